@@ -1,0 +1,11 @@
+#!/usr/bin/env bash
+# Set up (scripts/setup.sh) and run the main job on its defaults.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+bash "$root/scripts/setup.sh"
+cd "$root"
+# shellcheck disable=SC1091
+source scripts/env.sh
+for move in fig6 fig7 fig8; do
+  twolink inverse-dynamics "$move" --out results/inverse-dynamics
+done

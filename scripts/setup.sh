@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# Set up twolink on a fresh machine: .venv/ with the pinned wheels, then the colcon build.
+# Idempotent: re-running only installs what changed and rebuilds the workspace.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+
+python_bin="${TWOLINK_PYTHON:-}"
+if [ -z "$python_bin" ]; then
+  for candidate in python3.11 python3; do
+    if command -v "$candidate" >/dev/null 2>&1 &&
+       "$candidate" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))'; then
+      python_bin="$candidate"; break
+    fi
+  done
+fi
+if [ -z "$python_bin" ]; then
+  echo "setup: Python 3.11 is required (the ROS 2 Jazzy wheels are built for cp311)" >&2
+  exit 1
+fi
+
+if [ ! -x .venv/bin/python ]; then
+  echo "setup: creating .venv with $("$python_bin" --version)"
+  "$python_bin" -m venv .venv
+fi
+
+stamp=.venv/.twolink-requirements.sha256
+want="$(sha256sum requirements.txt | cut -d' ' -f1)"
+if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+  echo "setup: installing pinned requirements"
+  .venv/bin/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
+  echo "$want" > "$stamp"
+fi
+
+echo "setup: building ros2_ws"
+# colcon must run with the venv's interpreter so the node executables use it.
+# shellcheck disable=SC1091
+source .venv/bin/activate
+(cd ros2_ws && colcon --log-level error build --symlink-install \
+    --event-handlers console_cohesion- status- summary+ >/dev/null) || {
+  echo "setup: colcon build failed; see ros2_ws/log/latest_build" >&2; exit 1; }
+echo "setup: done. In a shell: source .venv/bin/activate && source ros2_ws/install/setup.bash"

@@ -1,0 +1,24 @@
+"""Setup for twolink_bringup: installs the launch description and the parameter file."""
+from glob import glob
+
+from setuptools import setup
+
+package_name = 'twolink_bringup'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=[],
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.xml')),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='twolink developers',
+    maintainer_email='twolink-dev@example.org',
+    description='Launch description and parameter file of the twolink graph.',
+    license='Apache-2.0',
+)

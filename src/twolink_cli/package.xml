@@ -1,0 +1,23 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>twolink_cli</name>
+  <version>0.1.0</version>
+  <description>The twolink command-line tool: kinematics and dynamics queries, the graph runner, experiments, bag analysis and the offline simulator.</description>
+  <maintainer email="twolink-dev@example.org">twolink developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>twolink_core</exec_depend>
+  <exec_depend>twolink_bringup</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

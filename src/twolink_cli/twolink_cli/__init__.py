@@ -1,0 +1,1 @@
+"""twolink command-line tool."""

@@ -1,0 +1,39 @@
+"""``twolink``: the command-line tool. Each verb is a thin wrapper over the core."""
+from __future__ import annotations
+
+import sys
+
+from twolink_cli.common import CliError
+from twolink_cli.common import EXIT_USAGE
+from twolink_cli.common import OneLineParser
+from twolink_cli.verbs import dynamics
+from twolink_cli.verbs import kinematics
+from twolink_core.errors import ParameterError
+from twolink_core.errors import UnreachableError
+
+VERB_MODULES = (kinematics, dynamics)
+
+
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(prog='twolink', description='Two-link arm: model, graph, '
+                           'experiments and analysis (see README.md).')
+    subparsers = parser.add_subparsers(dest='verb', required=True, parser_class=OneLineParser)
+    for module in VERB_MODULES:
+        module.add_parsers(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (CliError, ParameterError, UnreachableError, FileNotFoundError) as err:
+        sys.stderr.write(f'twolink {args.verb}: error: {err}\n')
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

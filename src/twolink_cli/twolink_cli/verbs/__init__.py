@@ -1,0 +1,1 @@
+"""twolink subcommands; each module has add_parser(subparsers) and run(args)."""

@@ -1,0 +1,18 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>twolink_core</name>
+  <version>0.1.0</version>
+  <description>ROS-free model core of the two-link arm: kinematics, Lagrange and Newton-Euler dynamics, Stribeck/LuGre friction, motor, PID, trajectories, offline simulator.</description>
+  <maintainer email="twolink-dev@example.org">twolink developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

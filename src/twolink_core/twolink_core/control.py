@@ -1,0 +1,199 @@
+"""The arm controller: per-joint PID + friction compensator (Fig. 13) + model feedforward.
+
+Modes (``ControllerConfig.mode``):
+
+* ``pid``: eq. (41) alone, the paper's baseline.
+* ``pid_friction``: PID plus the compensator of eq. (42), the paper's proposal.
+* ``pid_friction_feedforward``: both, plus inverse-dynamics feedforward from the model
+  ``tau_ff = M(q_d) qdd_d + h(q_d, qd_d) + G(q_d)`` (eq. 15-24 with rotor inertia), turned
+  into volts through the motor model. The paper lacks it.
+
+Every part is a voltage at the motor terminals; the command is converted to PWM counts
+(the topic's unit) only at the output, and the total is clamped to the bridge's range with
+the PID's anti-windup aware of it.
+
+The compensator's curve is the paper's own: Table 2 is the PWM needed to move at a velocity
+(friction and back-EMF together), so eq. (42) with those values, converted from counts and
+deg/s to volts and rad/s, is the voltage feedforward that cancels both.
+Which velocity drives it (the paper: "the velocity estimated from encoder") is a parameter:
+
+* ``measured``: the encoder velocity; zero inside the dead zone.
+* ``desired``: the reference velocity; zero inside the dead zone.
+* ``hybrid`` (default): the measured velocity when outside the dead zone, else the desired
+  velocity when outside it, else - at standstill - a Coulomb-level push in the direction
+  of the position error, ramped linearly over ``standstill_error_band_rad`` so the arm
+  does not hunt around the set point. This is what lets the compensator remove the
+  steady-state error the paper saw with PID alone (at rest the measured velocity is zero
+  and eq. 42 alone would output nothing).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+from twolink_core.config import Config
+from twolink_core.config import spec
+from twolink_core.dynamics import ArmModel
+from twolink_core.dynamics import inverse_dynamics
+from twolink_core.errors import ParameterError
+from twolink_core.friction import stribeck_scalar
+from twolink_core.params import DriverParams
+from twolink_core.params import PwmFrictionTable
+from twolink_core.params import RobotParams
+from twolink_core.params import StribeckParams
+from twolink_core.pid import Pid
+from twolink_core.pid import PidGains
+from twolink_core.units import RAD_PER_DEG
+from twolink_core.units import voltage_to_pwm
+
+MODES = ('pid', 'pid_friction', 'pid_friction_feedforward')
+VELOCITY_SOURCES = ('measured', 'desired', 'hybrid')
+
+
+def table_to_volts(table: PwmFrictionTable, supply_voltage_v: float,
+                   pwm_max_counts: int) -> StribeckParams:
+    """Table 2 (counts, deg/s) as the same curve in volts and rad/s."""
+    vpc = supply_voltage_v / pwm_max_counts
+    out = {}
+    for side in ('pos', 'neg'):
+        out['fs_' + side] = getattr(table, 'fs_' + side) * vpc
+        out['fc_' + side] = getattr(table, 'fc_' + side) * vpc
+        out['fv_' + side] = getattr(table, 'fv_' + side) * vpc / RAD_PER_DEG
+        out['vs_' + side] = getattr(table, 'vs_' + side) * RAD_PER_DEG
+    return StribeckParams(**out)
+
+
+_TABLE2_VOLTS = table_to_volts(PwmFrictionTable(), DriverParams().supply_voltage_v,
+                               DriverParams().pwm_max_counts)
+
+
+@dataclass(frozen=True)
+class CompensatorConfig(Config):
+    """Friction compensator: eq. (42) in volts and rad/s, and the velocity that drives it."""
+
+    velocity_source: str = spec('hybrid', 'Velocity fed to eq. (42)', choices=VELOCITY_SOURCES)
+    dead_zone_rad_s: float = spec(0.1, 'Speeds below this count as standstill '
+                                  '(about one encoder count per velocity window)',
+                                  lo=0.0, hi=100.0, unit='rad/s')
+    standstill_error_band_rad: float = spec(0.5 * RAD_PER_DEG, 'Hybrid mode at standstill: '
+                                            'position error that gets the full Coulomb '
+                                            'push', lo=0.0, lo_open=True, hi=1.0, unit='rad')
+    joint1: StribeckParams = spec(_TABLE2_VOLTS, 'Joint 1 curve (default: Table 2 in V, '
+                                  'rad/s)')
+    joint2: StribeckParams = spec(_TABLE2_VOLTS, 'Joint 2 curve (default: Table 2 in V, '
+                                  'rad/s)')
+
+    def voltage(self, index: int, v_measured: float, v_desired: float,
+                error: float) -> float:
+        """Compensation voltage for joint ``index`` (0 or 1)."""
+        curve = (self.joint1, self.joint2)[index]
+        dz = self.dead_zone_rad_s
+        src = self.velocity_source
+        if src == 'measured' and abs(v_measured) > dz:
+            return stribeck_scalar(v_measured, curve)
+        if src in ('desired', 'hybrid') and abs(v_desired) > dz:
+            return stribeck_scalar(v_desired, curve)
+        if src == 'hybrid' and error != 0.0:
+            ramp = max(-1.0, min(1.0, error / self.standstill_error_band_rad))
+            return ramp * (curve.fc_pos if ramp > 0.0 else curve.fc_neg)
+        return 0.0
+
+
+@dataclass(frozen=True)
+class ControllerConfig(Config):
+    """Everything the controller is tuned with (the YAML's controller section)."""
+
+    mode: str = spec('pid_friction', 'Control law', choices=MODES)
+    joint1: PidGains = spec(PidGains(), 'Joint 1 PID (default: Table 3 at 1 kHz)')
+    joint2: PidGains = spec(PidGains(), 'Joint 2 PID (default: Table 3 at 1 kHz)')
+    compensator: CompensatorConfig = spec(CompensatorConfig(), 'Friction compensator')
+    feedforward_gain: float = spec(1.0, 'Scale of the inverse-dynamics feedforward '
+                                   '(mode pid_friction_feedforward)', lo=0.0, hi=2.0)
+
+    def gains(self, index: int) -> PidGains:
+        """PID gains of joint ``index``."""
+        return (self.joint1, self.joint2)[index]
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """One controller update: PWM command and its parts in volts, per joint."""
+
+    pwm: tuple[float, float]
+    voltage: tuple[float, float]
+    p: tuple[float, float]
+    i: tuple[float, float]
+    d: tuple[float, float]
+    friction: tuple[float, float]
+    feedforward: tuple[float, float]
+    error: tuple[float, float]
+
+
+class ArmController:
+    """Two-joint controller over :class:`ControllerConfig`; sees only reference and encoder.
+
+    ``robot`` is the controller's *belief* of the plant (for feedforward and the bridge
+    scale); it may differ from the simulated plant in mismatch studies.
+    """
+
+    def __init__(self, config: ControllerConfig, robot: RobotParams, dt_s: float) -> None:
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise ParameterError('dt_s', dt_s, 'must be a positive finite period')
+        self.dt_s = dt_s
+        self.robot = robot
+        self.model = ArmModel.from_params(robot.arm, robot.motor)
+        self._pids = (Pid(config.joint1), Pid(config.joint2))
+        self.config = config
+        self.last: ControlOutput | None = None
+
+    def set_config(self, config: ControllerConfig) -> None:
+        """Swap the configuration; integral terms are kept (bumpless gain change)."""
+        for pid, gains in zip(self._pids, (config.joint1, config.joint2)):
+            pid.set_gains(gains)
+        self.config = config
+
+    def reset(self) -> None:
+        """Forget integral and derivative history (e.g. after a restart or a fault)."""
+        for pid in self._pids:
+            pid.reset()
+        self.last = None
+
+    def feedforward_torque(self, q_d, qd_d, qdd_d) -> tuple[float, float]:
+        """Inverse-dynamics torque of the reference, eq. (15)-(16) with rotor inertia."""
+        tau = inverse_dynamics(self.model, q_d, qd_d, qdd_d)
+        return float(tau[0]), float(tau[1])
+
+    def update(self, q_d, qd_d, qdd_d, q_meas, qd_meas) -> ControlOutput:
+        """One control sample: reference (position, velocity, acceleration) and encoder."""
+        cfg = self.config
+        drv = self.robot.driver
+        use_fric = cfg.mode in ('pid_friction', 'pid_friction_feedforward')
+        ff_v = (0.0, 0.0)
+        if cfg.mode == 'pid_friction_feedforward' and cfg.feedforward_gain > 0.0:
+            tau = self.feedforward_torque(q_d, qd_d, qdd_d)
+            k = cfg.feedforward_gain / self.robot.motor.torque_per_volt
+            ff_v = (k * tau[0], k * tau[1])
+        out = {name: [0.0, 0.0] for name in ('pwm', 'voltage', 'p', 'i', 'd', 'friction',
+                                             'error')}
+        for j in (0, 1):
+            error = q_d[j] - q_meas[j]
+            fric = cfg.compensator.voltage(j, qd_meas[j], qd_d[j], error) if use_fric else 0.0
+            offset = fric + ff_v[j]
+            pid = self._pids[j]
+            u_pid = pid.update(error, self.dt_s, error_dot=qd_d[j] - qd_meas[j], offset=offset)
+            gains = cfg.gains(j)
+            volts = min(gains.u_clamp_max, max(gains.u_clamp_min, u_pid + offset))
+            out['voltage'][j] = volts
+            out['pwm'][j] = voltage_to_pwm(volts, drv.supply_voltage_v, drv.pwm_max_counts)
+            out['p'][j], out['i'][j], out['d'][j] = pid.last.p, pid.last.i, pid.last.d
+            out['friction'][j] = fric
+            out['error'][j] = error
+        self.last = ControlOutput(feedforward=ff_v,
+                                  **{k: (v[0], v[1]) for k, v in out.items()})
+        return self.last
+
+
+def config_with_mode(config: ControllerConfig, mode: str) -> ControllerConfig:
+    """Copy of ``config`` with another mode (validated)."""
+    return dataclasses.replace(config, mode=mode)

@@ -1,0 +1,51 @@
+"""Quadrature encoder model: what the bridge reports instead of the plant's true angles.
+
+Position is quantised to whole counts (``floor(q / rad_per_count)``: a counter that was
+zeroed at q = 0). Velocity is the count difference over a moving window of
+``velocity_window_s``, the usual estimate on a microcontroller; with 6533 counts/rev and a
+10 ms window one count is about 0.096 rad/s, which sets the compensator's dead zone.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+
+from twolink_core.errors import ParameterError
+from twolink_core.params import EncoderParams
+
+
+class Encoder:
+    """Two-joint encoder sampled once per plant step."""
+
+    def __init__(self, params: EncoderParams, sample_period_s: float) -> None:
+        if not (math.isfinite(sample_period_s) and sample_period_s > 0.0):
+            raise ParameterError('sample_period_s', sample_period_s, 'must be positive')
+        window = params.velocity_window_s / sample_period_s
+        if window < 1.0 - 1e-9:
+            raise ParameterError('encoder.velocity_window_s', params.velocity_window_s,
+                                 f'must be at least one sample ({sample_period_s} s)')
+        self.params = params
+        self.sample_period_s = sample_period_s
+        self.window_steps = max(1, int(round(window)))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the velocity history (e.g. after the plant restarts)."""
+        self._history: deque[tuple[int, int]] = deque(maxlen=self.window_steps + 1)
+
+    def counts(self, q: float) -> int:
+        """Counter value for a true angle."""
+        return math.floor(q / self.params.rad_per_count)
+
+    def measure(self, q1: float, q2: float) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Quantised positions and windowed velocity estimates for true angles."""
+        c = (self.counts(q1), self.counts(q2))
+        self._history.append(c)
+        oldest = self._history[0]
+        span = (len(self._history) - 1) * self.sample_period_s
+        rpc = self.params.rad_per_count
+        if span > 0.0:
+            vel = ((c[0] - oldest[0]) * rpc / span, (c[1] - oldest[1]) * rpc / span)
+        else:
+            vel = (0.0, 0.0)
+        return (c[0] * rpc, c[1] * rpc), vel

@@ -1,0 +1,75 @@
+"""Loop rates of the graph, in one validated object shared by every node and the simulator.
+
+Time is kept as integer nanoseconds (``k * plant_period_ns``) so that the nodes, the
+offline simulator and the bag all agree on every sample instant exactly.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from twolink_core.config import Config
+from twolink_core.config import spec
+from twolink_core.errors import ParameterError
+
+NS_PER_S = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class LoopTiming(Config):
+    """Plant, controller and trajectory rates; the latter two divide the plant rate."""
+
+    plant_rate_hz: float = spec(1000.0, 'Plant integration and joint_states rate',
+                                lo=1.0, hi=100000.0, unit='Hz')
+    control_rate_hz: float = spec(1000.0, 'Controller rate (plant rate / integer)',
+                                  lo=0.1, hi=100000.0, unit='Hz')
+    trajectory_rate_hz: float = spec(1000.0, 'Reference rate (plant rate / integer)',
+                                     lo=0.1, hi=100000.0, unit='Hz')
+
+    def validate(self) -> None:
+        period = NS_PER_S / self.plant_rate_hz
+        if abs(period - round(period)) > 1e-6:
+            raise ParameterError('plant_rate_hz', self.plant_rate_hz,
+                                 'period must be a whole number of nanoseconds')
+        for name in ('control_rate_hz', 'trajectory_rate_hz'):
+            rate = getattr(self, name)
+            ratio = self.plant_rate_hz / rate
+            if rate > self.plant_rate_hz or abs(ratio - round(ratio)) > 1e-9:
+                raise ParameterError(name, rate, f'must divide plant_rate_hz '
+                                     f'({self.plant_rate_hz}) by a whole number')
+
+    @property
+    def plant_period_ns(self) -> int:
+        """Plant step in integer nanoseconds."""
+        return int(round(NS_PER_S / self.plant_rate_hz))
+
+    @property
+    def plant_period_s(self) -> float:
+        """Plant step in seconds."""
+        return self.plant_period_ns / NS_PER_S
+
+    @property
+    def control_divisor(self) -> int:
+        """Plant steps per controller sample."""
+        return int(round(self.plant_rate_hz / self.control_rate_hz))
+
+    @property
+    def trajectory_divisor(self) -> int:
+        """Plant steps per reference sample."""
+        return int(round(self.plant_rate_hz / self.trajectory_rate_hz))
+
+    @property
+    def control_period_s(self) -> float:
+        """Controller sample period in seconds."""
+        return self.control_divisor * self.plant_period_ns / NS_PER_S
+
+    def stamp_ns(self, step: int) -> int:
+        """Time of plant step ``step`` in nanoseconds."""
+        return step * self.plant_period_ns
+
+    def is_control_step(self, step: int) -> bool:
+        """Whether the controller samples at plant step ``step``."""
+        return step % self.control_divisor == 0
+
+    def is_trajectory_step(self, step: int) -> bool:
+        """Whether the trajectory publishes at plant step ``step``."""
+        return step % self.trajectory_divisor == 0

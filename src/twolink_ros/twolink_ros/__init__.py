@@ -1,0 +1,1 @@
+"""twolink_ros."""
