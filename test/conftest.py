@@ -1,12 +1,27 @@
-"""Shared fixtures of the cross-package tests."""
+"""Shared fixtures of the cross-package tests.
+
+Tests that start nodes get their own ROS_DOMAIN_ID (so tests never see each other) and
+localhost-only discovery (so they never see the network), and every process a test starts
+is stopped by its own pid when the test ends, pass or fail.
+"""
+import itertools
 import os
 import subprocess
 import sys
 
 import pytest
 
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+# Domains 1-100: start at a pid-dependent point so two suites on one machine rarely meet.
+_DOMAINS = itertools.count(os.getpid() % 50)
 
-def run_cli(*args, timeout=120, env=None):
+
+def next_domain_id() -> int:
+    """A fresh ROS_DOMAIN_ID in 1..100 for one test."""
+    return next(_DOMAINS) % 100 + 1
+
+
+def run_cli(*args, timeout=300, env=None):
     """Run the installed ``twolink`` command; return the CompletedProcess."""
     return subprocess.run(['twolink', *args], capture_output=True, text=True, timeout=timeout,
                           env=env or os.environ.copy())
@@ -20,3 +35,25 @@ def cli():
 @pytest.fixture(scope='session')
 def python():
     return sys.executable
+
+
+@pytest.fixture
+def domain_id():
+    return next_domain_id()
+
+
+@pytest.fixture
+def make_session(domain_id, tmp_path):
+    """Factory of GraphSessions on this test's domain; all are closed at the end."""
+    from twolink_cli.session import GraphSession
+    sessions = []
+
+    def factory(**kwargs):
+        kwargs.setdefault('domain_id', domain_id)
+        kwargs.setdefault('log_dir', str(tmp_path / f'logs{len(sessions)}'))
+        session = GraphSession(**kwargs)
+        sessions.append(session)
+        return session
+    yield factory
+    for session in sessions:
+        session.close()

@@ -8,10 +8,12 @@ from twolink_cli.common import EXIT_USAGE
 from twolink_cli.common import OneLineParser
 from twolink_cli.verbs import dynamics
 from twolink_cli.verbs import kinematics
+from twolink_cli.verbs import params
+from twolink_cli.verbs import up
 from twolink_core.errors import ParameterError
 from twolink_core.errors import UnreachableError
 
-VERB_MODULES = (kinematics, dynamics)
+VERB_MODULES = (kinematics, dynamics, params, up)
 
 
 def build_parser() -> OneLineParser:

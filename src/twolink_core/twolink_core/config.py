@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
 import typing
 from typing import Any, Mapping, TypeVar
 
@@ -116,7 +117,7 @@ class Config:
     def from_dict(cls: type[T], data: Mapping[str, Any] | None, path: str = '') -> T:
         """Build from a nested mapping; unknown keys and wrong types name the field."""
         data = dict(data or {})
-        hints = typing.get_type_hints(cls)
+        hints = {k: _optional_inner(v) for k, v in typing.get_type_hints(cls).items()}
         kwargs: dict[str, Any] = {}
         names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
         for key in data:
@@ -127,7 +128,9 @@ class Config:
                 continue
             value = data[f.name]
             hint = hints[f.name]
-            if isinstance(hint, type) and issubclass(hint, Config):
+            if value is None and f.default is None:
+                pass
+            elif isinstance(hint, type) and issubclass(hint, Config):
                 if not isinstance(value, Mapping):
                     raise ParameterError(path + f.name, value, 'must be a mapping')
                 value = hint.from_dict(value, path + f.name + '.')
@@ -164,11 +167,21 @@ class Config:
             return cls.from_dict(yaml.safe_load(stream) or {})
 
 
+def _optional_inner(hint: Any) -> Any:
+    """``X | None`` -> ``X`` (for nested configs that may be absent)."""
+    args = [a for a in typing.get_args(hint) if a is not type(None)]
+    if typing.get_origin(hint) in (typing.Union, types.UnionType) and len(args) == 1:
+        return args[0]
+    return hint
+
+
 def flatten(cfg: Config, prefix: str = '') -> dict[str, tuple[Any, dataclasses.Field]]:
     """Map dotted names (``arm.link1_length_m``) to (value, field) for every leaf."""
     out: dict[str, tuple[Any, dataclasses.Field]] = {}
     for f in dataclasses.fields(cfg):  # type: ignore[arg-type]
         value = getattr(cfg, f.name)
+        if value is None:
+            continue                      # an absent optional sub-config
         if isinstance(value, Config):
             out.update(flatten(value, prefix + f.name + '.'))
         else:

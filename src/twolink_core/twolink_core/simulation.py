@@ -42,6 +42,11 @@ class PlantConfig(Config):
                                        'default hanging down', unit='rad')
     substeps: int = spec(1, 'RK4 sub-steps per plant step (LuGre wants 10 or more)',
                          lo=1, hi=1000)
+    autostart: bool = spec(True, 'Start when the graph is matched; false: wait for a call '
+                           'of the ~/start service')
+    startup_settle_s: float = spec(0.5, 'After every loop topic has a publisher and a '
+                                   'subscriber, wait this long (wall) before the first step',
+                                   lo=0.0, hi=60.0, unit='s')
 
     def validate(self) -> None:
         q = self.initial_position_rad
@@ -61,6 +66,13 @@ class Scenario(Config):
     timing: LoopTiming = spec(LoopTiming(), 'Loop rates')
     duration_s: float = spec(3.0, 'Simulated time', lo=0.0, lo_open=True, hi=1.0e6,
                              unit='s')
+    controller_model: RobotParams | None = spec(None, 'What the controller believes the '
+                                                'plant is (default: the plant itself)')
+
+    @property
+    def believed_robot(self) -> RobotParams:
+        """The controller's model of the plant."""
+        return self.controller_model if self.controller_model is not None else self.robot
 
 
 @dataclass
@@ -91,7 +103,7 @@ class LoopStep:
         self.plant = Plant(scenario.robot, timing.plant_period_s, scenario.plant.substeps,
                            scenario.plant.initial_position_rad)
         self.encoder = Encoder(scenario.robot.encoder, timing.plant_period_s)
-        self.controller = ArmController(scenario.controller, scenario.robot,
+        self.controller = ArmController(scenario.controller, scenario.believed_robot,
                                         timing.control_period_s)
         self.trajectory = Trajectory(scenario.trajectory)
         self.reference = self.trajectory.sample(0.0)

@@ -12,6 +12,7 @@ from twolink_core.config import spec
 from twolink_core.errors import ParameterError
 
 NS_PER_S = 1_000_000_000
+LOOP_MODES = ('lockstep', 'realtime')
 
 
 @dataclass(frozen=True)
@@ -24,6 +25,16 @@ class LoopTiming(Config):
                                   lo=0.1, hi=100000.0, unit='Hz')
     trajectory_rate_hz: float = spec(1000.0, 'Reference rate (plant rate / integer)',
                                      lo=0.1, hi=100000.0, unit='Hz')
+    mode: str = spec('lockstep', 'lockstep: the plant steps when the commands for the step '
+                     'have arrived (deterministic); realtime: wall-clock plant timer with a '
+                     'zero-order hold on the latest command', choices=LOOP_MODES)
+    command_timeout_s: float = spec(0.25, 'realtime watchdog: with no fresh command for '
+                                    'this long (wall clock) the voltage goes to 0 V',
+                                    lo=0.001, hi=60.0, unit='s')
+    lockstep_timeout_s: float = spec(2.0, 'lockstep watchdog: a step whose command has not '
+                                     'arrived after this long (wall clock) gets 0 V. Large, '
+                                     'so that a stalled process on a loaded machine never '
+                                     'changes the simulation', lo=0.001, hi=600.0, unit='s')
 
     def validate(self) -> None:
         period = NS_PER_S / self.plant_rate_hz

@@ -1,0 +1,209 @@
+"""Start, watch and stop the twolink node graph as separate processes (no ros2 launch).
+
+Executables are found exactly as ``ros2 run`` finds them: the package's ament index
+prefix plus ``lib/<package>/<executable>``. Every process gets the same parameter file
+and namespace; DDS discovery stays on localhost unless the caller says otherwise. Every
+process started here is stopped here, by its own pid (SIGINT, then SIGTERM, then SIGKILL).
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import IO, Sequence
+
+from twolink_core import interfaces
+
+
+def executable_path(package: str, executable: str) -> str:
+    """``<prefix>/lib/<package>/<executable>`` from the ament index, as ``ros2 run`` does."""
+    from ament_index_python.packages import get_package_prefix
+    from ament_index_python.packages import PackageNotFoundError
+    try:
+        prefix = get_package_prefix(package)
+    except PackageNotFoundError:
+        raise FileNotFoundError(f'package {package!r} not found in AMENT_PREFIX_PATH '
+                                '(source ros2_ws/install/setup.bash)') from None
+    path = os.path.join(prefix, 'lib', package, executable)
+    if not os.access(path, os.X_OK):
+        raise FileNotFoundError(f'no executable {executable!r} in {package!r} ({path})')
+    return path
+
+
+def default_params_file() -> str:
+    """The installed ``twolink_bringup/config/twolink.yaml``."""
+    from ament_index_python.packages import get_package_share_directory
+    return os.path.join(get_package_share_directory('twolink_bringup'), 'config',
+                        'twolink.yaml')
+
+
+def graph_env(domain_id: int | None = None, localhost: bool = True) -> dict[str, str]:
+    """Environment for the graph's processes."""
+    env = os.environ.copy()
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    if localhost:
+        env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault('PYTHONUNBUFFERED', '1')
+    env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
+    return env
+
+
+@dataclass
+class NodeProcess:
+    """One running node executable."""
+
+    package: str
+    executable: str
+    name: str
+    popen: subprocess.Popen
+    log_path: str | None = None
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+
+@dataclass
+class Graph:
+    """The four-node graph (or a subset) as processes sharing params and a namespace."""
+
+    params_file: str | None = None
+    namespace: str = interfaces.DEFAULT_NAMESPACE
+    overrides: Sequence[str] = ()
+    domain_id: int | None = None
+    localhost: bool = True
+    log_dir: str | None = None
+    nodes: list[NodeProcess] = field(default_factory=list)
+
+    def command(self, package: str, executable: str, extra: Sequence[str] = ()) -> list[str]:
+        """The argv of one node, as ``ros2 run`` would build it."""
+        args = [executable_path(package, executable), '--ros-args',
+                '-r', f'__ns:={self.namespace}',
+                '--params-file', self.params_file or default_params_file()]
+        for item in list(self.overrides) + list(extra):
+            args += ['-p', item]
+        return args
+
+    def start_node(self, package: str, executable: str, name: str,
+                   extra: Sequence[str] = ()) -> NodeProcess:
+        """Start one node process in its own session (so it can be signalled alone)."""
+        out: IO | int = subprocess.DEVNULL
+        log_path = None
+        if self.log_dir:
+            os.makedirs(self.log_dir, exist_ok=True)
+            log_path = os.path.join(self.log_dir, f'{name}.log')
+            out = open(log_path, 'ab')
+        popen = subprocess.Popen(self.command(package, executable, extra), stdout=out,
+                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                 env=graph_env(self.domain_id, self.localhost),
+                                 start_new_session=True)
+        if out is not subprocess.DEVNULL:
+            out.close()
+        proc = NodeProcess(package, executable, name, popen, log_path)
+        self.nodes.append(proc)
+        return proc
+
+    def start(self, skip: Sequence[str] = ()) -> None:
+        """Start every node of :data:`interfaces.GRAPH` except those named in ``skip``."""
+        for package, executable, name in interfaces.GRAPH:
+            if name not in skip:
+                self.start_node(package, executable, name)
+
+    def node(self, name: str) -> NodeProcess:
+        """The most recently started process of node ``name``."""
+        for proc in reversed(self.nodes):
+            if proc.name == name:
+                return proc
+        raise KeyError(name)
+
+    def dead(self) -> list[NodeProcess]:
+        """Processes that exited, newest process per node only."""
+        latest = {p.name: p for p in self.nodes}
+        return [p for p in latest.values() if not p.alive()]
+
+    def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
+        """Send ``sig`` to node ``name`` by its pid and reap it."""
+        proc = self.node(name)
+        if proc.alive():
+            os.kill(proc.pid, sig)
+        try:
+            proc.popen.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.popen.wait(timeout=10)
+
+    def stop(self, timeout_s: float = 8.0) -> dict[str, int]:
+        """Stop every process started here: SIGINT, then SIGTERM, then SIGKILL."""
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            alive = [p for p in self.nodes if p.alive()]
+            if not alive:
+                break
+            for p in alive:
+                try:
+                    os.kill(p.pid, sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + (timeout_s if sig != signal.SIGKILL else 10.0)
+            for p in alive:
+                try:
+                    p.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
+        return {f'{p.name}[{p.pid}]': p.popen.returncode for p in self.nodes}
+
+    def __enter__(self) -> 'Graph':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def wait_for_graph(probe, namespace: str, nodes: Sequence[str], timeout_s: float,
+                   topics: Sequence[str] | None = None, spin=None) -> None:
+    """Spin ``probe`` until every node is up and every loop topic has both ends.
+
+    ``spin(timeout_sec)`` processes the probe's callbacks (default: rclpy.spin_once).
+    """
+    import rclpy
+    if spin is None:
+        def spin(timeout_sec):
+            rclpy.spin_once(probe, timeout_sec=timeout_sec)
+    topics = list(topics if topics is not None else (
+        interfaces.JOINT_STATES, interfaces.ENCODER_STATES, interfaces.REFERENCE,
+        *interfaces.PWM, *interfaces.VOLTAGE))
+    ns = namespace.rstrip('/')
+    deadline = time.monotonic() + timeout_s
+    missing: list[str] = []
+    while time.monotonic() < deadline:
+        spin(0.05)
+        present = {(n_ns.rstrip('/') or '/', n) for n, n_ns in
+                   probe.get_node_names_and_namespaces()}
+        missing = [n for n in nodes if (ns or '/', n) not in present]
+        for topic in topics:
+            full = f'{ns}/{topic}'
+            if probe.count_publishers(full) < 1 or probe.count_subscribers(full) < 1:
+                missing.append(full)
+        if not missing:
+            return
+    raise TimeoutError('graph not ready after {:g} s: missing {}'.format(
+        timeout_s, ', '.join(missing)))
+
+
+def log_tail(proc: NodeProcess, lines: int = 20) -> str:
+    """Last lines of a node's log (for error reports)."""
+    if not proc.log_path or not os.path.exists(proc.log_path):
+        return ''
+    with open(proc.log_path, 'rb') as stream:
+        return b''.join(stream.readlines()[-lines:]).decode(errors='replace')
+
+
+def eprint(*args) -> None:
+    """Progress and diagnostics go to stderr."""
+    print(*args, file=sys.stderr, flush=True)

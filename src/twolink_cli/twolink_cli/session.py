@@ -1,0 +1,215 @@
+"""A running graph plus an in-process probe node: what ``twolink up``, the experiments and
+the topic-level tests all use.
+
+The probe lives in its own rclpy context on the graph's domain. The plant is started with
+``plant.autostart:=false`` and released through its ``~/start`` service only after every
+node is up, every loop topic is matched and the probe's own subscriptions are matched, so
+nothing the caller wants to see is missed, from step 0 on.
+"""
+from __future__ import annotations
+
+import os
+import struct
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_srvs.srv import Trigger
+
+from twolink_cli.graph import Graph
+from twolink_cli.graph import wait_for_graph
+from twolink_core import interfaces
+from twolink_ros import qos
+from twolink_ros.messages import stamp_to_ns
+
+
+PROBE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100_000,
+                       reliability=ReliabilityPolicy.RELIABLE)
+
+
+def header_stamp_ns(cdr: bytes) -> int:
+    """Header stamp of a serialized message that starts with std_msgs/Header (CDR LE)."""
+    sec, nanosec = struct.unpack_from('<iI', cdr, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+@dataclass
+class Recorded:
+    """One topic as the probe received it: raw CDR bytes (cheap to take at 1 kHz) and
+    probe receive times; :attr:`messages` deserializes them on first use."""
+
+    topic: str
+    msg_type: Any
+    raw: list = field(default_factory=list)
+    received_ns: list = field(default_factory=list)
+    _decoded: list = field(default_factory=list)
+    subscription: Any = None
+
+    def __len__(self) -> int:
+        return len(self.raw)
+
+    @property
+    def messages(self) -> list:
+        """Deserialized messages, in arrival order."""
+        if len(self._decoded) < len(self.raw):
+            self._decoded.extend(deserialize_message(b, self.msg_type)
+                                 for b in self.raw[len(self._decoded):])
+        return self._decoded
+
+    def last_stamp_ns(self) -> int:
+        """Header stamp of the newest message (-1 if none); header-carrying types only."""
+        return header_stamp_ns(self.raw[-1]) if self.raw else -1
+
+
+class GraphSession:
+    """Start a graph (or attach to nodes started elsewhere) and watch it from a probe."""
+
+    def __init__(self, params_file: str | None = None, overrides: Sequence[str] = (),
+                 namespace: str = interfaces.DEFAULT_NAMESPACE,
+                 domain_id: int | None = None, log_dir: str | None = None,
+                 skip_nodes: Sequence[str] = (), autostart: bool = False,
+                 localhost: bool = True, watch_clock: bool = False) -> None:
+        self.namespace = namespace
+        self.domain_id = domain_id if domain_id is not None else int(
+            os.environ.get('ROS_DOMAIN_ID', '0'))
+        extra = [] if autostart else ['plant.autostart:=false']
+        self.graph = Graph(params_file=params_file, namespace=namespace,
+                           overrides=list(overrides) + extra, domain_id=self.domain_id,
+                           log_dir=log_dir, localhost=localhost)
+        self.skip_nodes = tuple(skip_nodes)
+        self.autostart = autostart
+        if localhost:
+            os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=self.domain_id)
+        self.probe: Node = rclpy.create_node('twolink_probe', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.probe)
+        self.recorded: dict[str, Recorded] = {}
+        self.sim_time_ns = -1
+        if watch_clock:
+            self.probe.create_subscription(ClockMsg, interfaces.CLOCK, self._on_clock,
+                                           qos.CLOCK)
+
+    # -- topics -----------------------------------------------------------------------
+    def topic(self, relative: str) -> str:
+        """Fully qualified name of a graph topic."""
+        if relative.startswith('/'):
+            return relative
+        return f'{self.namespace.rstrip("/")}/{relative}'
+
+    def record(self, relative: str, msg_type: Any) -> Recorded:
+        """Collect every message of a topic from now on (raw, deserialized on demand)."""
+        rec = Recorded(self.topic(relative), msg_type)
+
+        def callback(data, rec=rec):
+            rec.raw.append(data)
+            rec.received_ns.append(time.monotonic_ns())
+        rec.subscription = self.probe.create_subscription(msg_type, rec.topic, callback,
+                                                          PROBE_QOS, raw=True)
+        self.recorded[relative] = rec
+        return rec
+
+    def publisher(self, relative: str, msg_type: Any, qos_profile=qos.LOOP):
+        """A probe publisher on a graph topic (for injecting messages)."""
+        return self.probe.create_publisher(msg_type, self.topic(relative), qos_profile)
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        self.sim_time_ns = stamp_to_ns(msg.clock)
+
+    # -- life cycle -------------------------------------------------------------------
+    def spin(self, seconds: float) -> None:
+        """Process probe callbacks for a wall-clock time."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+
+    def spin_until(self, predicate: Callable[[], bool], timeout_s: float,
+                   what: str = 'condition') -> None:
+        """Spin until ``predicate()`` is true; TimeoutError naming ``what`` otherwise."""
+        end = time.monotonic() + timeout_s
+        while not predicate():
+            if time.monotonic() > end:
+                raise TimeoutError(f'timed out after {timeout_s:g} s waiting for {what}')
+            dead = self.graph.dead()
+            if dead:
+                raise RuntimeError('node(s) exited: ' + ', '.join(
+                    f'{p.name} (status {p.popen.returncode})' for p in dead))
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def start(self, timeout_s: float = 60.0, start_simulation: bool = True) -> None:
+        """Start the nodes, wait until all is matched, then release the plant."""
+        self.graph.start(skip=self.skip_nodes)
+        nodes = [n for _, _, n in interfaces.GRAPH if n not in self.skip_nodes]
+        if not self.skip_nodes:
+            wait_for_graph(self.probe, self.namespace, nodes, timeout_s,
+                           spin=lambda t: self.executor.spin_once(timeout_sec=t))
+        self.wait_for_probe_matches(timeout_s)
+        if start_simulation and not self.autostart:
+            self.start_simulation(timeout_s)
+
+    def wait_for_probe_matches(self, timeout_s: float) -> None:
+        """Until every probe subscription is matched with a publisher at the DDS level
+        (the graph cache can know a publisher before the reader has matched it)."""
+        for rec in self.recorded.values():
+            self.spin_until(lambda rec=rec: rec.subscription.get_publisher_count() > 0,
+                            timeout_s, f'a matched publisher on {rec.topic}')
+
+    def start_simulation(self, timeout_s: float = 30.0) -> None:
+        """Call the plant's ``~/start`` service."""
+        client = self.probe.create_client(Trigger, self.topic(f'{interfaces.PLANT_NODE}/start'))
+        self.spin_until(lambda: client.service_is_ready(), timeout_s, 'the plant start service')
+        future = client.call_async(Trigger.Request())
+        self.spin_until(future.done, timeout_s, 'the plant start reply')
+        self.probe.destroy_client(client)
+
+    def now_ns(self, clock_topic: str | None = None) -> int:
+        """Simulated time seen by the probe: a recorded stamped topic's, else /clock's."""
+        if clock_topic is not None:
+            return self.recorded[clock_topic].last_stamp_ns()
+        return self.sim_time_ns
+
+    def run_until_sim_time(self, seconds: float, timeout_s: float,
+                           progress: Callable[[float], None] | None = None,
+                           clock_topic: str | None = interfaces.JOINT_STATES) -> None:
+        """Spin until simulated time reaches ``seconds``.
+
+        Time is read from a recorded stamped topic (default joint_states, which must be
+        recorded) or, with ``clock_topic=None``, from /clock (``watch_clock=True``).
+        """
+        target = int(round(seconds * 1e9))
+        last_report = 0.0
+
+        def reached() -> bool:
+            nonlocal last_report
+            now = self.now_ns(clock_topic)
+            if progress is not None and time.monotonic() - last_report > 1.0:
+                last_report = time.monotonic()
+                progress(max(now, 0) / 1e9)
+            return now >= target
+        self.spin_until(reached, timeout_s, f'simulated time {seconds:g} s')
+
+    def close(self) -> dict[str, int]:
+        """Stop every process, then the probe."""
+        codes = self.graph.stop()
+        try:
+            self.executor.shutdown(timeout_sec=1.0)
+            self.probe.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=self.context)
+        return codes
+
+    def __enter__(self) -> 'GraphSession':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

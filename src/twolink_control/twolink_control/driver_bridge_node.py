@@ -1,0 +1,140 @@
+"""Encoder/PWM driver bridge: the hardware-interface side (the only node a real arm changes).
+
+Subscribes ``joint_states`` (the plant's truth) and ``joint{1,2}/pwm`` (std_msgs/Float64,
+counts); publishes ``encoder/joint_states`` (6533-count quantised angle, windowed velocity)
+and ``joint{1,2}/voltage`` (L298N output: duty clamped to [-255, 255], integer, of 12 V).
+
+lockstep: after forwarding the encoder sample of a control step it waits for one PWM
+command per joint and answers each with exactly one voltage, so the plant can count them.
+realtime: every PWM command is converted and forwarded at once.
+Watchdog (wall clock): no command within ``timing.command_timeout_s`` (realtime) or, after
+a control step's encoder sample, within ``timing.lockstep_timeout_s`` (lockstep) -> 0 V and
+a warning; while tripped, lockstep steps are answered with 0 V at once until commands
+return.
+Parameters: ``robot.driver.*``, ``robot.encoder.*``, ``timing.*`` (read-only).
+"""
+from __future__ import annotations
+
+import time
+
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from twolink_core import interfaces
+from twolink_core.encoder import Encoder
+from twolink_core.motor import pwm_to_voltage
+from twolink_core.parameter_file import NODE_SECTIONS
+from twolink_ros import qos
+from twolink_ros.messages import check_scalar
+from twolink_ros.messages import make_joint_state
+from twolink_ros.messages import MessageError
+from twolink_ros.messages import parse_joint_state
+from twolink_ros.messages import StampGate
+from twolink_ros.node_support import run_node
+from twolink_ros.node_support import Throttled
+from twolink_ros.parameters import ConfigParameters
+
+
+class DriverBridgeNode(Node):
+    """Encoder model and PWM-to-voltage driver around the core's Encoder and motor."""
+
+    def __init__(self) -> None:
+        super().__init__(interfaces.BRIDGE_NODE)
+        self._params = ConfigParameters(self, NODE_SECTIONS[interfaces.BRIDGE_NODE],
+                                        read_only=('robot', 'timing'),
+                                        node_kind=interfaces.BRIDGE_NODE)
+        cfg = self._params.configs
+        self.timing = cfg['timing']
+        self.driver = cfg['robot.driver']
+        self.encoder = Encoder(cfg['robot.encoder'], self.timing.plant_period_s)
+        self._pwm_limit = self.driver.pwm_max_counts * (1.0 + 1e-9)
+        self._lockstep = self.timing.mode == 'lockstep'
+        self._warn = Throttled(self)
+        self._enc_pub = self.create_publisher(JointState, interfaces.ENCODER_STATES, qos.LOOP)
+        self._volt_pubs = [self.create_publisher(Float64, t, qos.LOOP)
+                           for t in interfaces.VOLTAGE]
+        self.create_subscription(JointState, interfaces.JOINT_STATES, self._on_state, qos.LOOP)
+        for j, topic in enumerate(interfaces.PWM):
+            self.create_subscription(Float64, topic, lambda m, j=j: self._on_pwm(j, m),
+                                     qos.LOOP)
+        self._gate = StampGate(self.timing.plant_period_ns)
+        self._awaiting = [False, False]
+        self._awaiting_since = 0.0
+        self._last_command = [time.monotonic()] * 2
+        self._tripped = [False, False]
+        self._voltage_msg = Float64()
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.005, self._check_watchdog, clock=steady)
+
+    def _publish_voltage(self, joint: int, volts: float) -> None:
+        self._voltage_msg.data = volts
+        self._volt_pubs[joint].publish(self._voltage_msg)
+
+    def _on_state(self, msg: JointState) -> None:
+        try:
+            stamp, values = parse_joint_state(msg, need=('position',))
+            verdict = self._gate.check(stamp)
+        except MessageError as err:
+            self._warn.reject(interfaces.JOINT_STATES, err)
+            return
+        if verdict == 'duplicate':
+            return                                    # never measure a step twice
+        if verdict == 'restart':
+            self._warn.warn('jump', f'{interfaces.JOINT_STATES} time went back to '
+                            f'{stamp / 1e9:g} s: plant restarted, resetting the encoder')
+            self.encoder.reset()
+        q, qd = self.encoder.measure(*values['position'])
+        self._enc_pub.publish(make_joint_state(stamp, q, qd))
+        if self._lockstep and self.timing.is_control_step(stamp // self.timing.plant_period_ns):
+            for j in (0, 1):
+                if self._tripped[j]:
+                    self._publish_voltage(j, 0.0)       # answer at once while tripped
+                else:
+                    self._awaiting[j] = True
+            self._awaiting_since = time.monotonic()
+
+    def _on_pwm(self, joint: int, msg: Float64) -> None:
+        try:
+            pwm = check_scalar(msg.data, f'{interfaces.PWM[joint]}.data', self._pwm_limit)
+        except MessageError as err:
+            self._warn.reject(interfaces.PWM[joint], err)
+            return
+        self._last_command[joint] = time.monotonic()
+        if self._tripped[joint]:
+            self._tripped[joint] = False
+            self.get_logger().info(f'{interfaces.PWM[joint]}: commands resumed')
+            if self._lockstep:
+                return              # that step was already answered with 0 V
+        if self._lockstep and not self._awaiting[joint]:
+            self._warn.warn(f'unsolicited{joint}', f'{interfaces.PWM[joint]}: command '
+                            'outside a control step ignored (lockstep)')
+            return
+        self._awaiting[joint] = False
+        self._publish_voltage(joint, pwm_to_voltage(pwm, self.driver))
+
+    def _check_watchdog(self) -> None:
+        now = time.monotonic()
+        timeout = (self.timing.lockstep_timeout_s if self._lockstep
+                   else self.timing.command_timeout_s)
+        for j in (0, 1):
+            if self._lockstep:
+                late = self._awaiting[j] and now - self._awaiting_since > timeout
+            else:
+                late = not self._tripped[j] and now - self._last_command[j] > timeout
+            if late:
+                self._awaiting[j] = False
+                self._tripped[j] = True
+                self._publish_voltage(j, 0.0)
+                self._warn.warn(f'watchdog{j}', f'watchdog: no command on '
+                                f'{interfaces.PWM[j]} for {timeout:g} s, output 0 V')
+
+
+def main(args=None) -> int:
+    return run_node(DriverBridgeNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

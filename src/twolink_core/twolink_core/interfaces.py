@@ -1,0 +1,41 @@
+"""Names shared by every node, the recorder, the analysis and the tests (one source).
+
+Topic names are relative, so ``-r __ns:=/other`` moves the whole graph; the default
+namespace is :data:`DEFAULT_NAMESPACE`. ``/clock`` is absolute by ROS convention.
+"""
+JOINT_NAMES = ('joint1', 'joint2')
+DEFAULT_NAMESPACE = '/twolink'
+
+#: sensor_msgs/JointState, trajectory -> controller: desired position [rad], velocity
+#: [rad/s] and acceleration [rad/s^2] (carried in the effort field).
+REFERENCE = 'reference'
+#: sensor_msgs/JointState, plant -> bridge, recorder: true position, velocity, and effort =
+#: motor output torque at the joint [N*m].
+JOINT_STATES = 'joint_states'
+#: sensor_msgs/JointState, bridge -> controller: encoder-quantised position [rad] and
+#: windowed velocity estimate [rad/s].
+ENCODER_STATES = 'encoder/joint_states'
+#: std_msgs/Float64 per joint, controller -> bridge: PWM command [counts], sign = direction.
+PWM = tuple(f'{j}/pwm' for j in JOINT_NAMES)
+#: std_msgs/Float64 per joint, bridge -> plant: motor terminal voltage [V].
+VOLTAGE = tuple(f'{j}/voltage' for j in JOINT_NAMES)
+#: rosgraph_msgs/Clock, plant -> all: simulated time.
+CLOCK = '/clock'
+#: std_msgs/Float64MultiArray, controller -> recorder: the command's parts, volts, rows in
+#: :data:`CONTROLLER_TERM_NAMES` order, one column per joint (layout dims term x joint).
+CONTROLLER_TERMS = 'controller/terms'
+CONTROLLER_TERM_NAMES = ('error', 'p', 'i', 'd', 'friction', 'feedforward', 'voltage')
+
+#: Node names (also the keys of the parameter file).
+PLANT_NODE = 'plant'
+BRIDGE_NODE = 'driver_bridge'
+CONTROLLER_NODE = 'controller'
+TRAJECTORY_NODE = 'trajectory_generator'
+
+#: (package, executable, node name) of the graph, in start order.
+GRAPH = (
+    ('twolink_control', 'driver_bridge', BRIDGE_NODE),
+    ('twolink_control', 'controller', CONTROLLER_NODE),
+    ('twolink_trajectory', 'trajectory_generator', TRAJECTORY_NODE),
+    ('twolink_plant', 'plant', PLANT_NODE),
+)

@@ -1,0 +1,219 @@
+"""Plant node: two gearmotors, gearbox friction and the two-link dynamics (the simulator).
+
+Subscribes ``joint1/voltage``, ``joint2/voltage`` (std_msgs/Float64, V); publishes
+``joint_states`` (true position, velocity, effort = motor torque) and ``/clock``.
+It owns simulated time: step k is stamped ``k * plant_period``.
+
+* lockstep (default): after publishing step k it integrates to k+1 only once both
+  voltages for step k have arrived (at control steps; in between it holds the last
+  voltages). Nothing depends on machine speed.
+* realtime: a wall-clock timer steps the plant with the latest voltages (zero-order hold).
+
+Start: with ``plant.autostart`` (default) it starts once every loop topic has both ends
+plus ``plant.startup_settle_s``; otherwise it waits for a call of ``~/start``
+(std_srvs/Trigger), so a runner can attach recorders and probes first.
+Watchdog: realtime, a joint whose voltage is older than ``timing.command_timeout_s`` gets
+0 V; lockstep, after twice ``timing.lockstep_timeout_s`` without the step's voltages (the
+bridge's own watchdog acts first) the step is taken with 0 V. Each with a warning.
+Parameters: ``robot.*`` and ``timing.*`` (read-only), ``plant.*``.
+"""
+from __future__ import annotations
+
+import time
+
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+from twolink_core import interfaces
+from twolink_core.parameter_file import NODE_SECTIONS
+from twolink_core.plant import Plant
+from twolink_ros import qos
+from twolink_ros.messages import check_scalar
+from twolink_ros.messages import make_joint_state
+from twolink_ros.messages import MessageError
+from twolink_ros.messages import ns_to_stamp
+from twolink_ros.node_support import run_node
+from twolink_ros.node_support import Throttled
+from twolink_ros.parameters import ConfigParameters
+
+#: realtime: most plant steps taken in one timer callback to catch up with the wall clock.
+MAX_CATCH_UP = 20
+#: Topics that must have both ends before the first lockstep step.
+LOOP_TOPICS = (interfaces.JOINT_STATES, interfaces.ENCODER_STATES, interfaces.REFERENCE,
+               *interfaces.PWM, *interfaces.VOLTAGE)
+
+
+class PlantNode(Node):
+    """Thin ROS wrapper around :class:`twolink_core.plant.Plant`."""
+
+    def __init__(self) -> None:
+        super().__init__(interfaces.PLANT_NODE)
+        self._params = ConfigParameters(self, NODE_SECTIONS[interfaces.PLANT_NODE],
+                                        read_only=('robot', 'timing', 'plant'),
+                                        node_kind=interfaces.PLANT_NODE)
+        cfg = self._params.configs
+        self.timing = cfg['timing']
+        self.plant_cfg = cfg['plant']
+        self.plant = Plant(cfg['robot'], self.timing.plant_period_s, self.plant_cfg.substeps,
+                           self.plant_cfg.initial_position_rad)
+        self._v_limit = cfg['robot'].driver.supply_voltage_v * (1.0 + 1e-9)
+        self._warn = Throttled(self)
+        self._state_pub = self.create_publisher(JointState, interfaces.JOINT_STATES, qos.LOOP)
+        self._clock_pub = self.create_publisher(ClockMsg, interfaces.CLOCK, qos.CLOCK)
+        self._clock_msg = ClockMsg()
+        self._voltage = [0.0, 0.0]
+        self._fresh = [False, False]
+        self._received_at = [time.monotonic()] * 2
+        self._awaiting_since: float | None = None
+        for j, topic in enumerate(interfaces.VOLTAGE):
+            self.create_subscription(Float64, topic, lambda m, j=j: self._on_voltage(j, m),
+                                     qos.LOOP)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._started = False
+        self._ready_since: float | None = None
+        self._start_requested = self.plant_cfg.autostart
+        self.create_service(Trigger, '~/start', self._on_start_request)
+        self._start_timer = self.create_timer(0.02, self._try_start, clock=self._steady)
+        self._watchdog = self.create_timer(0.01, self._check_watchdog, clock=self._steady)
+        self._step_timer = None
+        self.rt_stats = {'steps': 0, 'late': 0, 'dropped': 0, 'max_lateness_s': 0.0}
+        self.get_logger().info(
+            f'plant ready to start: {self.timing.mode}, {self.timing.plant_rate_hz:g} Hz, '
+            f'friction {cfg["robot"].friction.model}, q0 = {self.plant_cfg.initial_position_rad}')
+
+    # -- start-up -------------------------------------------------------------------
+    def _graph_ready(self) -> bool:
+        """Every loop topic has both ends, and this node's writers have matched every
+        subscription the graph knows of (so recorders and probes get step 0)."""
+        for topic in LOOP_TOPICS:
+            if self.count_publishers(topic) < 1 or self.count_subscribers(topic) < 1:
+                return False
+        for pub, topic in ((self._state_pub, interfaces.JOINT_STATES),
+                           (self._clock_pub, interfaces.CLOCK)):
+            if pub.get_subscription_count() < max(1, self.count_subscribers(topic)):
+                return False
+        return True
+
+    def _on_start_request(self, request: Trigger.Request,
+                          response: Trigger.Response) -> Trigger.Response:
+        response.success = not self._started
+        response.message = 'already running' if self._started else 'starting'
+        self._start_requested = True
+        return response
+
+    def _try_start(self) -> None:
+        if self._started or not self._start_requested:
+            return
+        if not self._graph_ready():
+            self._ready_since = None
+            return
+        now = time.monotonic()
+        if self._ready_since is None:
+            self._ready_since = now
+        if now - self._ready_since < self.plant_cfg.startup_settle_s:
+            return
+        self._started = True
+        self._start_timer.cancel()
+        self.get_logger().info('graph matched: starting the simulation')
+        self._publish_state()
+        if self.timing.mode == 'realtime':
+            self._rt_origin = time.monotonic()
+            self._step_timer = self.create_timer(self.timing.plant_period_s, self._on_tick,
+                                                 clock=self._steady)
+
+    # -- loop -----------------------------------------------------------------------
+    def _publish_state(self) -> None:
+        """Publish step k; in lockstep, run ahead to the next control step."""
+        while True:
+            stamp_ns = self.timing.stamp_ns(self.plant.steps)
+            state = self.plant.snapshot()
+            ns_to_stamp(stamp_ns, self._clock_msg.clock)
+            self._clock_pub.publish(self._clock_msg)
+            self._state_pub.publish(make_joint_state(stamp_ns, state.position, state.velocity,
+                                                     state.motor_torque))
+            if self.timing.mode != 'lockstep':
+                return
+            if self.timing.is_control_step(self.plant.steps):
+                self._fresh = [False, False]
+                self._awaiting_since = time.monotonic()
+                return
+            self.plant.step(*self._voltage)          # zero-order hold between commands
+
+    def _on_voltage(self, joint: int, msg: Float64) -> None:
+        try:
+            value = check_scalar(msg.data, f'{interfaces.VOLTAGE[joint]}.data', self._v_limit)
+        except MessageError as err:
+            self._warn.reject(interfaces.VOLTAGE[joint], err)
+            return
+        self._voltage[joint] = value
+        self._received_at[joint] = time.monotonic()
+        if self.timing.mode == 'lockstep' and self._awaiting_since is not None:
+            self._fresh[joint] = True
+            if all(self._fresh):
+                self._advance()
+
+    def _advance(self) -> None:
+        self._awaiting_since = None
+        self.plant.step(*self._voltage)
+        self._publish_state()
+
+    def _on_tick(self) -> None:
+        """realtime: take every step that is due by the wall clock (catching up after a
+        late timer, at most ``MAX_CATCH_UP`` at once) so simulated time tracks wall time."""
+        period = self.timing.plant_period_s
+        due = int((time.monotonic() - self._rt_origin) / period)
+        behind = due - self.plant.steps
+        for _ in range(min(max(behind, 0), MAX_CATCH_UP)):
+            lateness = time.monotonic() - (self._rt_origin + (self.plant.steps + 1) * period)
+            self.rt_stats['steps'] += 1
+            self.rt_stats['max_lateness_s'] = max(self.rt_stats['max_lateness_s'], lateness)
+            if lateness > period:
+                self.rt_stats['late'] += 1
+            self.plant.step(*self._voltage)
+            self._publish_state()
+        if behind > MAX_CATCH_UP:
+            self.rt_stats['dropped'] += behind - MAX_CATCH_UP
+            self._rt_origin += (behind - MAX_CATCH_UP) * period     # give up on those
+
+    def destroy_node(self) -> None:
+        if self.timing.mode == 'realtime' and self.rt_stats['steps']:
+            st = self.rt_stats
+            self.get_logger().info(
+                f'realtime stats: steps={st["steps"]} late={st["late"]} '
+                f'dropped={st["dropped"]} max_lateness_ms={1e3 * st["max_lateness_s"]:.3f}')
+        super().destroy_node()
+
+    def _check_watchdog(self) -> None:
+        if not self._started:
+            return
+        now = time.monotonic()
+        if self.timing.mode == 'lockstep':
+            limit = 2.0 * self.timing.lockstep_timeout_s
+            if self._awaiting_since is not None and now - self._awaiting_since > limit:
+                missing = [interfaces.VOLTAGE[j] for j in (0, 1) if not self._fresh[j]]
+                self._warn.warn('lockstep', f'no command on {", ".join(missing)} for '
+                                f'{limit:g} s: stepping with 0 V')
+                for j in (0, 1):
+                    if not self._fresh[j]:
+                        self._voltage[j] = 0.0
+                self._advance()
+            return
+        for j in (0, 1):
+            if self._voltage[j] != 0.0 and now - self._received_at[j] > \
+                    self.timing.command_timeout_s:
+                self._voltage[j] = 0.0
+                self._warn.warn(f'stale{j}', f'no command on {interfaces.VOLTAGE[j]} for '
+                                f'{self.timing.command_timeout_s:g} s: 0 V')
+
+
+def main(args=None) -> int:
+    return run_node(PlantNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

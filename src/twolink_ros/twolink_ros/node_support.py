@@ -1,0 +1,76 @@
+"""What every twolink node shares: the canonical main, start-up errors, throttled warnings."""
+from __future__ import annotations
+
+import re
+import sys
+import time
+from typing import Callable
+
+import rclpy
+from rclpy.exceptions import InvalidParameterTypeException
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.exceptions import ParameterException
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.executors import ExternalShutdownException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from twolink_core.errors import ParameterError
+
+EXIT_BAD_PARAMETER = 2
+
+
+class Throttled:
+    """Warn at most once per ``period_s`` per key (so each distinct problem is shown)."""
+
+    def __init__(self, node: Node, period_s: float = 2.0) -> None:
+        self._node = node
+        self._period = period_s
+        self._last: dict[str, float] = {}
+        self.counts: dict[str, int] = {}
+
+    def warn(self, key: str, text: str) -> None:
+        """Log ``text`` unless ``key`` was logged within the period; count every call."""
+        self.counts[key] = self.counts.get(key, 0) + 1
+        now = time.monotonic()
+        if now - self._last.get(key, -1e9) >= self._period:
+            self._last[key] = now
+            suppressed = self.counts[key] - 1
+            extra = f' ({suppressed} more since last report)' if suppressed > 0 else ''
+            self._node.get_logger().warning(text + extra)
+            self.counts[key] = 0
+
+    def reject(self, topic: str, err: Exception) -> None:
+        """Report a rejected message; throttled per topic and per kind of fault (the text
+        with its numbers masked), so each distinct problem is reported."""
+        kind = re.sub(r'[-+]?(\d+\.?\d*(e[-+]?\d+)?|nan|inf)', '#', str(err))
+        self.warn(f'{topic}|{kind}', f'rejected {topic}: {err}')
+
+
+def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """demo_nodes_py's main: init, spin, clean exit on Ctrl-C/SIGTERM; bad parameters
+    stop the node with a message naming the parameter and exit status 2."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RCLError:
+        # SIGINT/SIGTERM shut the context down while the executor was waiting; rclpy of
+        # this version reports that as an RCLError rather than ExternalShutdownException.
+        if rclpy.ok():
+            raise
+    except (ParameterError, InvalidParameterValueException, InvalidParameterTypeException,
+            ParameterException) as err:
+        sys.stderr.write(f'[FATAL] invalid parameter: {err}\n')
+        sys.stderr.flush()
+        return EXIT_BAD_PARAMETER
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

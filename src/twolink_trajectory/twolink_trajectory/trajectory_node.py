@@ -1,0 +1,68 @@
+"""Trajectory generator: step / set point, sinusoid, and the paper's Fig. 6-8 moves.
+
+Subscribes ``/clock`` (the plant's simulated time); at every trajectory step publishes
+``reference`` (sensor_msgs/JointState stamped with that time: desired position [rad],
+velocity [rad/s], and acceleration [rad/s^2] in ``effort``). ``trajectory.*`` can be changed
+while it runs. Parameters: ``timing.*`` (read-only), ``trajectory.*``.
+"""
+from __future__ import annotations
+
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+
+from twolink_core import interfaces
+from twolink_core.parameter_file import NODE_SECTIONS
+from twolink_core.timing import NS_PER_S
+from twolink_core.trajectory import Trajectory
+from twolink_ros import qos
+from twolink_ros.messages import make_joint_state
+from twolink_ros.messages import MessageError
+from twolink_ros.messages import StampGate
+from twolink_ros.messages import stamp_to_ns
+from twolink_ros.node_support import run_node
+from twolink_ros.node_support import Throttled
+from twolink_ros.parameters import ConfigParameters
+
+
+class TrajectoryNode(Node):
+    """Thin ROS wrapper around :class:`twolink_core.trajectory.Trajectory`."""
+
+    def __init__(self) -> None:
+        super().__init__(interfaces.TRAJECTORY_NODE)
+        self._params = ConfigParameters(self, NODE_SECTIONS[interfaces.TRAJECTORY_NODE],
+                                        on_change=self._on_params, read_only=('timing',),
+                                        node_kind=interfaces.TRAJECTORY_NODE)
+        cfg = self._params.configs
+        self.timing = cfg['timing']
+        self.trajectory = Trajectory(cfg['trajectory'])
+        self._pub = self.create_publisher(JointState, interfaces.REFERENCE, qos.LOOP)
+        self.create_subscription(ClockMsg, interfaces.CLOCK, self._on_clock, qos.CLOCK)
+        self._gate = StampGate(self.timing.plant_period_ns)
+        self._warn = Throttled(self)
+        self.get_logger().info(f'trajectory {cfg["trajectory"].kind}, '
+                               f'{self.timing.trajectory_rate_hz:g} Hz')
+
+    def _on_params(self, configs) -> None:
+        self.trajectory = Trajectory(configs['trajectory'])
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        try:
+            verdict = self._gate.check(stamp_to_ns(msg.clock), 'clock')
+        except MessageError as err:
+            self._warn.reject(interfaces.CLOCK, err)
+            return
+        stamp = self._gate.last_ns
+        if verdict == 'duplicate' or not self.timing.is_trajectory_step(
+                stamp // self.timing.plant_period_ns):
+            return
+        s = self.trajectory.sample(stamp / NS_PER_S)
+        self._pub.publish(make_joint_state(stamp, s.position, s.velocity, s.acceleration))
+
+
+def main(args=None) -> int:
+    return run_node(TrajectoryNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

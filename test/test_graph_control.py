@@ -1,0 +1,85 @@
+"""Controller behaviour over topics: runtime parameter changes, compensation vs PID."""
+import math
+
+import numpy as np
+import pytest
+from sensor_msgs.msg import JointState
+
+from graph_helpers import get_parameters
+from graph_helpers import joint_state_arrays
+from graph_helpers import set_parameters
+from graph_helpers import steady_error_deg
+from twolink_core import interfaces
+from twolink_core.trajectory import TrajectoryConfig
+
+pytestmark = pytest.mark.ros
+
+TARGET = (TrajectoryConfig().joint1.target_rad, TrajectoryConfig().joint2.target_rad)
+CTRL = interfaces.CONTROLLER_NODE
+
+
+def settle(make_session, mode, seconds=5.0):
+    session = make_session(overrides=[f'controller.mode:={mode}'])
+    states = session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    session.run_until_sim_time(seconds, timeout_s=120)
+    session.close()
+    stamps, pos, _ = joint_state_arrays(states.messages)
+    return steady_error_deg(stamps, pos, TARGET)
+
+
+def test_friction_compensation_leaves_less_steady_state_error_than_pid(make_session):
+    """Same settings, two runs: PID alone vs PID + friction compensation (the paper's
+    claim). Measured here: PID 0.81 / 0.12 deg, with compensation 0.10 / 0.07 deg."""
+    err_pid = settle(make_session, 'pid')
+    err_comp = settle(make_session, 'pid_friction')
+    assert np.all(err_comp < err_pid), (err_comp, err_pid)
+
+
+def test_runtime_mode_switch_and_refused_values(make_session):
+    """5 s under PID alone, then switch the running controller to PID + friction
+    compensation through the parameter service: joint 1's error shrinks at once.
+    Invalid values are refused with a reason and change nothing."""
+    session = make_session(overrides=['controller.mode:=pid'])
+    states = session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    session.run_until_sim_time(5.0, timeout_s=120)
+    stamps, pos, _ = joint_state_arrays(states.messages)
+    err_pid = steady_error_deg(stamps, pos, TARGET)
+
+    for bad, needle in (({'controller.joint1.p': -1.0}, 'controller.joint1.p'),
+                        ({'controller.mode': 'magic'}, 'controller.mode'),
+                        ({'controller.joint2.i': math.nan}, 'controller.joint2.i'),
+                        ({'controller.joint1.u_clamp_min': 20.0}, 'u_clamp_min'),
+                        ({'controller.joint1.d': 'soft'}, 'must be a number'),
+                        ({'robot.arm.link1_length_m': 0.3}, 'read-only')):
+        result = set_parameters(session, CTRL, bad)[0]
+        assert not result.successful and needle in result.reason, (bad, result.reason)
+    assert get_parameters(session, CTRL, ['controller.mode', 'controller.joint1.p']) == \
+        ['pid', pytest.approx(10 * 12 / 255 * 180 / math.pi)]
+
+    assert set_parameters(session, CTRL, {'controller.mode': 'pid_friction'})[0].successful
+    session.run_until_sim_time(8.0, timeout_s=120)
+    stamps, pos, _ = joint_state_arrays(states.messages)
+    err_comp = steady_error_deg(stamps, pos, TARGET)
+    assert err_comp[0] < 0.5 * err_pid[0], (err_comp, err_pid)
+    assert np.all(err_comp < 0.2), err_comp
+
+
+def test_runtime_gain_change_takes_effect(make_session):
+    """After setting joint 2's Kp mid-run, every published P term is Kp_new * error."""
+    from std_msgs.msg import Float64MultiArray
+    session = make_session()
+    terms = session.record(interfaces.CONTROLLER_TERMS, Float64MultiArray)
+    states = session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    session.run_until_sim_time(0.5, timeout_s=60)
+    new_kp = 123.0
+    assert set_parameters(session, CTRL, {'controller.joint2.p': new_kp})[0].successful
+    count = len(terms)
+    session.run_until_sim_time(states.last_stamp_ns() / 1e9 + 0.2, timeout_s=60)
+    rows = interfaces.CONTROLLER_TERM_NAMES
+    after = np.array([list(m.data) for m in terms.messages[count:]]).reshape(-1, len(rows), 2)
+    error, p_term = after[:, rows.index('error'), 1], after[:, rows.index('p'), 1]
+    assert len(after) > 100 and np.any(np.abs(error) > 1e-3)
+    assert np.allclose(p_term, new_kp * error, rtol=1e-12, atol=0)

@@ -1,0 +1,49 @@
+"""The four-process graph in lockstep: set point, determinism, equality with offline."""
+import numpy as np
+import pytest
+from sensor_msgs.msg import JointState
+
+from graph_helpers import joint_state_arrays
+from graph_helpers import offline
+from graph_helpers import steady_error_deg
+from twolink_core import interfaces
+from twolink_core.trajectory import TrajectoryConfig
+
+pytestmark = pytest.mark.ros
+
+TARGET = (TrajectoryConfig().joint1.target_rad, TrajectoryConfig().joint2.target_rad)
+
+
+def run_graph(make_session, seconds, overrides=()):
+    session = make_session(overrides=list(overrides))
+    states = session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    session.run_until_sim_time(seconds, timeout_s=120)
+    session.close()                     # the plant stops first, so nothing is in flight
+    stamps, pos, vel = joint_state_arrays(states.messages)
+    return stamps, pos, vel
+
+
+def test_lockstep_is_deterministic_and_equals_offline_simulation(make_session):
+    """Two runs give identical data, and both equal the offline loop of the same core."""
+    a = run_graph(make_session, 1.5)
+    b = run_graph(make_session, 1.5)
+    n = min(len(a[0]), len(b[0]))
+    assert n >= 1500
+    assert np.array_equal(a[0][:n], np.arange(n) * 1_000_000)      # every step, in order
+    assert np.array_equal(a[1][:n], b[1][:n]) and np.array_equal(a[2][:n], b[2][:n])
+    ref = offline(n / 1000.0)
+    assert np.max(np.abs(a[1][:n] - ref.position[:n])) <= 1e-9
+    assert np.max(np.abs(a[2][:n] - ref.velocity[:n])) <= 1e-9
+
+
+def test_setpoint_60_degrees_reached_on_both_joints(make_session):
+    """The default controller (PID + friction compensation) settles within 0.2 deg.
+
+    0.2 deg is under four encoder counts (6533 counts/rev: 0.055 deg each): the encoder
+    quantises what the controller sees, and static friction holds the arm wherever the
+    remaining torque falls below breakaway, so zero error is not physical.
+    """
+    stamps, pos, _ = run_graph(make_session, 5.0)
+    err = steady_error_deg(stamps, pos, TARGET)
+    assert np.all(err < 0.2), err

@@ -1,0 +1,196 @@
+"""Safety and bad input: watchdog, message floods, start-up parameters, shutdown."""
+import math
+import os
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from graph_helpers import joint_state_arrays
+from graph_helpers import offline
+from twolink_cli.graph import executable_path
+from twolink_cli.graph import graph_env
+from twolink_core import interfaces
+
+pytestmark = pytest.mark.ros
+INJECTED_SEC = 999_999
+
+
+@pytest.mark.parametrize('mode,timeout_s', [('realtime', 0.25), ('lockstep', 0.3)])
+def test_killing_the_controller_ends_in_zero_volts_within_the_timeout(make_session, mode,
+                                                                      timeout_s):
+    name = 'command_timeout_s' if mode == 'realtime' else 'lockstep_timeout_s'
+    session = make_session(overrides=[f'timing.mode:={mode}', f'timing.{name}:={timeout_s}'])
+    volts = [session.record(t, Float64) for t in interfaces.VOLTAGE]
+    states = session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    session.run_until_sim_time(1.0, timeout_s=60)
+    assert any(abs(m.data) > 0.5 for m in volts[0].messages), 'never drove the motor'
+    killed_at = time.monotonic_ns()
+    session.graph.kill(interfaces.CONTROLLER_NODE, signal.SIGKILL)
+    session.spin(timeout_s + 1.0)
+    for rec in volts:
+        after = [(t, m.data) for t, m in zip(rec.received_ns, rec.messages) if t > killed_at]
+        zeros = [t for t, v in after if v == 0.0]
+        assert zeros, f'{rec.topic}: no 0 V after the kill'
+        # the first 0 V within the timeout; the slack covers the probe's own delivery
+        # delay when four nodes and the probe share two cores
+        delay = (zeros[0] - killed_at) / 1e9
+        assert delay < timeout_s + 0.5, f'{rec.topic}: first 0 V after {delay:.3f} s'
+        late = [v for t, v in after if t > zeros[0]]
+        assert all(v == 0.0 for v in late), f'{rec.topic}: non-zero after the watchdog'
+    n_before = len(states)
+    session.spin(0.5)
+    assert len(states) > n_before                                  # the plant runs on
+    assert [p.name for p in session.graph.dead()] == [interfaces.CONTROLLER_NODE]
+
+
+def bad_joint_states():
+    """Adversarial JointState messages: each must be rejected."""
+    out = []
+    for names, pos, vel, eff in (
+            (['joint1', 'joint2'], [math.nan, 0.0], [0.0, 0.0], []),
+            (['joint1', 'joint2'], [0.0, math.inf], [0.0, 0.0], []),
+            (['joint1', 'joint2'], [1e308, 0.0], [0.0, 0.0], []),
+            (['joint1', 'joint2'], [0.0], [0.0, 0.0], []),
+            (['joint1', 'elbow'], [0.0, 0.0], [0.0, 0.0], []),
+            ([], [], [], []),
+            (['joint1', 'joint2', 'joint3'], [0.0, 0.0, 0.0], [0.0] * 3, []),
+            (['joint1', 'joint2'], [0.0, 0.0], [0.0, -math.inf], [0.0, 0.0])):
+        msg = JointState()
+        msg.header.stamp.sec = INJECTED_SEC         # marks ours in the probe's record
+        msg.name, msg.position, msg.velocity, msg.effort = names, pos, vel, eff
+        out.append(msg)
+    return out
+
+
+def test_bad_message_flood_is_rejected_and_does_not_disturb_the_loop(make_session):
+    """A flood of invalid messages on every subscribed topic, mid-run: no node dies,
+    and the lockstep run stays identical to the undisturbed offline simulation."""
+    session = make_session()
+    states = session.record(interfaces.JOINT_STATES, JointState)
+    targets = [interfaces.JOINT_STATES, interfaces.ENCODER_STATES, interfaces.REFERENCE]
+    js_pubs = [session.publisher(t, JointState) for t in targets]
+    f_pubs = [session.publisher(t, Float64) for t in interfaces.PWM + interfaces.VOLTAGE]
+    session.start()
+    session.run_until_sim_time(0.3, timeout_s=60)
+    bad_floats = [math.nan, math.inf, -math.inf, 1e308, -1e9, 256.0e3]
+    end = time.monotonic() + 2.0
+    sent = 0
+    while time.monotonic() < end:
+        for pub in js_pubs:
+            for msg in bad_joint_states():
+                pub.publish(msg)
+                sent += 1
+        for pub in f_pubs:
+            for value in bad_floats:
+                pub.publish(Float64(data=value))
+                sent += 1
+        session.spin(0.005)
+    assert sent > 1000
+    session.run_until_sim_time(session.now_ns(interfaces.JOINT_STATES) / 1e9 + 0.3, 60)
+    assert not session.graph.dead()
+    session.close()
+    plant_msgs = [m for m in states.messages if m.header.stamp.sec != INJECTED_SEC]
+    stamps, pos, _ = joint_state_arrays(plant_msgs)
+    n = len(stamps)
+    assert np.array_equal(stamps, np.arange(n) * 1_000_000)
+    ref = offline(n / 1000.0)
+    assert np.max(np.abs(pos - ref.position[:n])) <= 1e-9
+    logs = ''.join(open(p.log_path).read() for p in session.graph.nodes)
+    for needle in ('not finite', 'expected [', 'values for', 'outside'):
+        assert needle in logs, needle
+    assert 'Traceback' not in logs
+
+
+def test_two_graphs_in_different_namespaces_do_not_cross_talk(make_session):
+    """/arm_a runs PID alone, /arm_b the default: each equals its own offline run."""
+    from twolink_core.control import ControllerConfig
+    a = make_session(namespace='/arm_a', overrides=['controller.mode:=pid'])
+    b = make_session(namespace='/arm_b')
+    rec_a = a.record(interfaces.JOINT_STATES, JointState)
+    rec_b = b.record(interfaces.JOINT_STATES, JointState)
+    a.graph.start()
+    b.start()
+    a.start(start_simulation=True) if False else a.start_simulation()
+    for s in (a, b):
+        s.run_until_sim_time(1.0, timeout_s=120)
+    a.close()
+    b.close()
+    sa, pa, _ = joint_state_arrays(rec_a.messages)
+    sb, pb, _ = joint_state_arrays(rec_b.messages)
+    n = min(len(sa), len(sb))
+    assert n >= 1000
+    ref_a = offline(n / 1000.0, controller=ControllerConfig(mode='pid'))
+    ref_b = offline(n / 1000.0)
+    assert np.max(np.abs(pa[:n] - ref_a.position[:n])) <= 1e-9
+    assert np.max(np.abs(pb[:n] - ref_b.position[:n])) <= 1e-9
+    assert np.max(np.abs(pa[:n] - pb[:n])) > 1e-3          # they really differ
+
+
+@pytest.mark.parametrize('package,exe,arg,needle', [
+    ('twolink_plant', 'plant', 'robot.arm.link1_length_m:=-0.2', 'robot.arm.link1_length_m'),
+    ('twolink_plant', 'plant', 'timing.control_rate_hz:=300.0', 'timing.control_rate_hz'),
+    ('twolink_control', 'controller', 'controller.joint1.antiwindup_strategy:=magic',
+     'controller.joint1.antiwindup_strategy'),
+    ('twolink_control', 'controller', 'controller.joint1.pp:=1.0', 'controller.joint1.pp'),
+    ('twolink_control', 'driver_bridge', 'robot.encoder.counts_per_rev:=0',
+     'robot.encoder.counts_per_rev'),
+    ('twolink_trajectory', 'trajectory_generator', 'trajectory.kind:=spiral',
+     'trajectory.kind'),
+])
+def test_invalid_startup_parameter_stops_the_node_naming_it(domain_id, package, exe, arg,
+                                                            needle):
+    from twolink_cli.graph import default_params_file
+    cmd = [executable_path(package, exe), '--ros-args', '--params-file',
+           default_params_file(), '-p', arg]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=60,
+                         env=graph_env(domain_id))
+    assert res.returncode != 0
+    out = res.stdout + res.stderr
+    assert needle in out and 'Traceback' not in out, out
+
+
+def test_sigterm_and_sigint_end_every_node_cleanly(make_session):
+    session = make_session()
+    session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    session.run_until_sim_time(0.2, timeout_s=60)
+    half = session.graph.nodes[:2]
+    for proc in half:
+        os.kill(proc.pid, signal.SIGTERM)
+    for proc in half:
+        assert proc.popen.wait(timeout=10) == 0
+    codes = session.close()                              # SIGINT for the rest
+    assert all(code == 0 for code in codes.values()), codes
+    logs = ''.join(open(p.log_path).read() for p in session.graph.nodes)
+    assert 'Traceback' not in logs
+
+
+def test_twolink_up_runs_and_leaves_no_process_behind(domain_id, tmp_path):
+    env = graph_env(domain_id)
+    res = subprocess.run(['twolink', 'up', '--duration', '0.5', '--log-dir', str(tmp_path)],
+                         capture_output=True, text=True, timeout=120, env=env)
+    assert res.returncode == 0, res.stderr
+    pids = [int(part.split('[')[1].split(']')[0]) for part in
+            res.stderr.split('stopped ')[1].split(', ')]
+    assert len(pids) == 4
+    for pid in pids:
+        assert not os.path.exists(f'/proc/{pid}'), pid
+    # Ctrl-C in the middle of a run
+    proc = subprocess.Popen(['twolink', 'up', '--log-dir', str(tmp_path / 'b')],
+                            stderr=subprocess.PIPE, text=True, env=env)
+    deadline = time.monotonic() + 60
+    line = ''
+    while 'running' not in line and time.monotonic() < deadline:
+        line = proc.stderr.readline()
+    children = [int(x.split('=')[1]) for x in line.split('(')[1].split(')')[0].split(', ')]
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=60) == 0
+    proc.stderr.close()
+    for pid in children:
+        assert not os.path.exists(f'/proc/{pid}'), pid
