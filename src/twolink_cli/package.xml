@@ -8,6 +8,8 @@
   <license>Apache-2.0</license>
 
   <exec_depend>twolink_core</exec_depend>
+  <exec_depend>twolink_bag</exec_depend>
+  <exec_depend>twolink_analysis</exec_depend>
   <exec_depend>twolink_bringup</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rclpy</exec_depend>

@@ -57,6 +57,7 @@
       trajectory_rate_hz: 1000.0
       mode: lockstep
       command_timeout_s: 0.25
+      max_recorder_lag_steps: 200
       lockstep_timeout_s: 2.0
     plant:
       initial_position_rad:

@@ -6,6 +6,7 @@ import sys
 from twolink_cli.common import CliError
 from twolink_cli.common import EXIT_USAGE
 from twolink_cli.common import OneLineParser
+from twolink_cli.verbs import bags
 from twolink_cli.verbs import dynamics
 from twolink_cli.verbs import kinematics
 from twolink_cli.verbs import params
@@ -13,7 +14,7 @@ from twolink_cli.verbs import up
 from twolink_core.errors import ParameterError
 from twolink_core.errors import UnreachableError
 
-VERB_MODULES = (kinematics, dynamics, params, up)
+VERB_MODULES = (kinematics, dynamics, params, up, bags)
 
 
 def build_parser() -> OneLineParser:

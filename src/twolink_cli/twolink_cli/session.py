@@ -8,6 +8,7 @@ nothing the caller wants to see is missed, from step 0 on.
 """
 from __future__ import annotations
 
+import atexit
 import os
 import struct
 import time
@@ -70,6 +71,13 @@ class Recorded:
         return header_stamp_ns(self.raw[-1]) if self.raw else -1
 
 
+def _yaml(text: str):
+    """A -p value as rcl would read it (YAML scalar or list)."""
+    import yaml
+    value = yaml.safe_load(text)
+    return tuple(value) if isinstance(value, list) else value
+
+
 class GraphSession:
     """Start a graph (or attach to nodes started elsewhere) and watch it from a probe."""
 
@@ -77,7 +85,9 @@ class GraphSession:
                  namespace: str = interfaces.DEFAULT_NAMESPACE,
                  domain_id: int | None = None, log_dir: str | None = None,
                  skip_nodes: Sequence[str] = (), autostart: bool = False,
-                 localhost: bool = True, watch_clock: bool = False) -> None:
+                 localhost: bool = True, watch_clock: bool = False,
+                 record_to: str | None = None,
+                 recorder_args: Sequence[str] = ()) -> None:
         self.namespace = namespace
         self.domain_id = domain_id if domain_id is not None else int(
             os.environ.get('ROS_DOMAIN_ID', '0'))
@@ -86,6 +96,8 @@ class GraphSession:
                            overrides=list(overrides) + extra, domain_id=self.domain_id,
                            log_dir=log_dir, localhost=localhost)
         self.skip_nodes = tuple(skip_nodes)
+        self.record_to = record_to
+        self.recorder_args = list(recorder_args)
         self.autostart = autostart
         if localhost:
             os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -99,6 +111,8 @@ class GraphSession:
         if watch_clock:
             self.probe.create_subscription(ClockMsg, interfaces.CLOCK, self._on_clock,
                                            qos.CLOCK)
+        self._closed = False
+        atexit.register(self.close)          # never leave processes behind
 
     # -- topics -----------------------------------------------------------------------
     def topic(self, relative: str) -> str:
@@ -146,9 +160,37 @@ class GraphSession:
                     f'{p.name} (status {p.popen.returncode})' for p in dead))
             self.executor.spin_once(timeout_sec=0.05)
 
+    def start_recorder(self) -> None:
+        """Start the recorder node (before the graph, so it sees every message)."""
+        extra = [f'recorder.output:={self.record_to}'] + self.recorder_args
+        self.graph.start_node('twolink_bag', 'recorder', 'recorder', extra=extra)
+
+    def wait_for_recorder(self, timeout_s: float) -> None:
+        """Until the recorder subscribes every loop topic and /clock."""
+        topics = [self.topic(t) for t in (interfaces.JOINT_STATES, interfaces.ENCODER_STATES,
+                                          interfaces.REFERENCE, *interfaces.PWM,
+                                          *interfaces.VOLTAGE, interfaces.CONTROLLER_TERMS)]
+        topics.append(interfaces.CLOCK)
+        from twolink_bag.bagio import RecorderConfig
+        from twolink_bag.bagio import selects
+        given = dict(arg.split(':=', 1) for arg in self.recorder_args)
+        cfg = RecorderConfig.from_dict({k.split('.', 1)[1]: _yaml(v) for k, v in given.items()})
+        topics = [t for t in topics if selects(cfg, t, '/')]
+
+        def subscribed(topic: str) -> bool:
+            return any(i.node_name == 'recorder'
+                       for i in self.probe.get_subscriptions_info_by_topic(topic))
+        for topic in topics:
+            self.spin_until(lambda t=topic: subscribed(t), timeout_s,
+                            f'the recorder to subscribe {topic}')
+
     def start(self, timeout_s: float = 60.0, start_simulation: bool = True) -> None:
         """Start the nodes, wait until all is matched, then release the plant."""
+        if self.record_to:
+            self.start_recorder()
         self.graph.start(skip=self.skip_nodes)
+        if self.record_to:
+            self.wait_for_recorder(timeout_s)
         nodes = [n for _, _, n in interfaces.GRAPH if n not in self.skip_nodes]
         if not self.skip_nodes:
             wait_for_graph(self.probe, self.namespace, nodes, timeout_s,
@@ -199,8 +241,21 @@ class GraphSession:
         self.spin_until(reached, timeout_s, f'simulated time {seconds:g} s')
 
     def close(self) -> dict[str, int]:
-        """Stop every process, then the probe."""
+        """Stop every process (the recorder last, so it has every message), then the
+        probe."""
+        if self._closed:
+            return {f'{p.name}[{p.pid}]': p.popen.returncode for p in self.graph.nodes}
+        self._closed = True
+        atexit.unregister(self.close)
+        recorders = [p for p in self.graph.nodes if p.name == 'recorder']
+        others = [p for p in self.graph.nodes if p.name != 'recorder']
+        self.graph.nodes = others
         codes = self.graph.stop()
+        if recorders:
+            time.sleep(0.5)                 # let the last messages reach the recorder
+            self.graph.nodes = recorders
+            codes.update(self.graph.stop(timeout_s=30.0))
+            self.graph.nodes = others + recorders
         try:
             self.executor.shutdown(timeout_sec=1.0)
             self.probe.destroy_node()

@@ -30,6 +30,8 @@ from twolink_ros import qos
 from twolink_ros.messages import MessageError
 from twolink_ros.messages import parse_joint_state
 from twolink_ros.messages import StampGate
+from twolink_ros.node_support import CountingPublisher
+from twolink_ros.node_support import report_published
 from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
@@ -39,6 +41,7 @@ class ControllerNode(Node):
     """Thin ROS wrapper around :class:`twolink_core.control.ArmController`."""
 
     def __init__(self) -> None:
+        self._published: list[CountingPublisher] = []
         super().__init__(interfaces.CONTROLLER_NODE)
         self._params = ConfigParameters(self, NODE_SECTIONS[interfaces.CONTROLLER_NODE],
                                         on_change=self._on_params,
@@ -49,9 +52,9 @@ class ControllerNode(Node):
         self.controller = ArmController(cfg['controller'], cfg['robot'],
                                         self.timing.control_period_s)
         self._warn = Throttled(self)
-        self._pwm_pubs = [self.create_publisher(Float64, t, qos.LOOP) for t in interfaces.PWM]
-        self._terms_pub = self.create_publisher(Float64MultiArray, interfaces.CONTROLLER_TERMS,
-                                                qos.LOOP)
+        self._pwm_pubs = [self._counted(self.create_publisher(Float64, t, qos.LOOP)) for t in interfaces.PWM]
+        self._terms_pub = self._counted(self.create_publisher(Float64MultiArray, interfaces.CONTROLLER_TERMS,
+                                                qos.LOOP))
         self.create_subscription(JointState, interfaces.ENCODER_STATES, self._on_encoder,
                                  qos.LOOP)
         self.create_subscription(JointState, interfaces.REFERENCE, self._on_reference,
@@ -72,6 +75,11 @@ class ControllerNode(Node):
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'controller mode {cfg["controller"].mode}, '
                                f'{self.timing.control_rate_hz:g} Hz')
+
+    def _counted(self, publisher) -> CountingPublisher:
+        counted = CountingPublisher(publisher)
+        self._published.append(counted)
+        return counted
 
     def _on_params(self, configs) -> None:
         self.controller.set_config(configs['controller'])
@@ -149,6 +157,10 @@ class ControllerNode(Node):
         self._terms_msg.data = terms
         self._terms_pub.publish(self._terms_msg)
 
+
+    def destroy_node(self) -> None:
+        report_published(self, self._published)
+        super().destroy_node()
 
 def main(args=None) -> int:
     return run_node(ControllerNode, args)

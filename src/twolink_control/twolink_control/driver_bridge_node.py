@@ -33,6 +33,8 @@ from twolink_ros.messages import make_joint_state
 from twolink_ros.messages import MessageError
 from twolink_ros.messages import parse_joint_state
 from twolink_ros.messages import StampGate
+from twolink_ros.node_support import CountingPublisher
+from twolink_ros.node_support import report_published
 from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
@@ -42,6 +44,7 @@ class DriverBridgeNode(Node):
     """Encoder model and PWM-to-voltage driver around the core's Encoder and motor."""
 
     def __init__(self) -> None:
+        self._published: list[CountingPublisher] = []
         super().__init__(interfaces.BRIDGE_NODE)
         self._params = ConfigParameters(self, NODE_SECTIONS[interfaces.BRIDGE_NODE],
                                         read_only=('robot', 'timing'),
@@ -53,8 +56,8 @@ class DriverBridgeNode(Node):
         self._pwm_limit = self.driver.pwm_max_counts * (1.0 + 1e-9)
         self._lockstep = self.timing.mode == 'lockstep'
         self._warn = Throttled(self)
-        self._enc_pub = self.create_publisher(JointState, interfaces.ENCODER_STATES, qos.LOOP)
-        self._volt_pubs = [self.create_publisher(Float64, t, qos.LOOP)
+        self._enc_pub = self._counted(self.create_publisher(JointState, interfaces.ENCODER_STATES, qos.LOOP))
+        self._volt_pubs = [self._counted(self.create_publisher(Float64, t, qos.LOOP))
                            for t in interfaces.VOLTAGE]
         self.create_subscription(JointState, interfaces.JOINT_STATES, self._on_state, qos.LOOP)
         for j, topic in enumerate(interfaces.PWM):
@@ -68,6 +71,11 @@ class DriverBridgeNode(Node):
         self._voltage_msg = Float64()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.005, self._check_watchdog, clock=steady)
+
+    def _counted(self, publisher) -> CountingPublisher:
+        counted = CountingPublisher(publisher)
+        self._published.append(counted)
+        return counted
 
     def _publish_voltage(self, joint: int, volts: float) -> None:
         self._voltage_msg.data = volts
@@ -131,6 +139,10 @@ class DriverBridgeNode(Node):
                 self._warn.warn(f'watchdog{j}', f'watchdog: no command on '
                                 f'{interfaces.PWM[j]} for {timeout:g} s, output 0 V')
 
+
+    def destroy_node(self) -> None:
+        report_published(self, self._published)
+        super().destroy_node()
 
 def main(args=None) -> int:
     return run_node(DriverBridgeNode, args)

@@ -26,6 +26,11 @@ CLOCK = '/clock'
 CONTROLLER_TERMS = 'controller/terms'
 CONTROLLER_TERM_NAMES = ('error', 'p', 'i', 'd', 'friction', 'feedforward', 'voltage')
 
+#: rosgraph_msgs/Clock, recorder -> plant: the newest joint_states stamp the recorder has
+#: written. A lockstep plant never runs more than ``timing.max_recorder_lag_steps`` ahead
+#: of a recorder that publishes it, so the bag loses nothing.
+RECORDER_PROGRESS = 'recorder/progress'
+
 #: Node names (also the keys of the parameter file).
 PLANT_NODE = 'plant'
 BRIDGE_NODE = 'driver_bridge'

@@ -31,6 +31,10 @@ class LoopTiming(Config):
     command_timeout_s: float = spec(0.25, 'realtime watchdog: with no fresh command for '
                                     'this long (wall clock) the voltage goes to 0 V',
                                     lo=0.001, hi=60.0, unit='s')
+    max_recorder_lag_steps: int = spec(200, 'lockstep flow control: the plant waits while '
+                                       'a recorder is more than this many steps behind '
+                                       '(the writers keep 1000 messages per topic)',
+                                       lo=1, hi=900)
     lockstep_timeout_s: float = spec(2.0, 'lockstep watchdog: a step whose command has not '
                                      'arrived after this long (wall clock) gets 0 V. Large, '
                                      'so that a stalled process on a loaded machine never '

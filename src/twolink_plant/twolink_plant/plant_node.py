@@ -37,6 +37,9 @@ from twolink_ros.messages import check_scalar
 from twolink_ros.messages import make_joint_state
 from twolink_ros.messages import MessageError
 from twolink_ros.messages import ns_to_stamp
+from twolink_ros.messages import stamp_to_ns
+from twolink_ros.node_support import CountingPublisher
+from twolink_ros.node_support import report_published
 from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
@@ -52,6 +55,7 @@ class PlantNode(Node):
     """Thin ROS wrapper around :class:`twolink_core.plant.Plant`."""
 
     def __init__(self) -> None:
+        self._published: list[CountingPublisher] = []
         super().__init__(interfaces.PLANT_NODE)
         self._params = ConfigParameters(self, NODE_SECTIONS[interfaces.PLANT_NODE],
                                         read_only=('robot', 'timing', 'plant'),
@@ -63,13 +67,17 @@ class PlantNode(Node):
                            self.plant_cfg.initial_position_rad)
         self._v_limit = cfg['robot'].driver.supply_voltage_v * (1.0 + 1e-9)
         self._warn = Throttled(self)
-        self._state_pub = self.create_publisher(JointState, interfaces.JOINT_STATES, qos.LOOP)
-        self._clock_pub = self.create_publisher(ClockMsg, interfaces.CLOCK, qos.CLOCK)
+        self._state_pub = self._counted(self.create_publisher(JointState, interfaces.JOINT_STATES, qos.LOOP))
+        self._clock_pub = self._counted(self.create_publisher(ClockMsg, interfaces.CLOCK, qos.CLOCK))
         self._clock_msg = ClockMsg()
         self._voltage = [0.0, 0.0]
         self._fresh = [False, False]
         self._received_at = [time.monotonic()] * 2
         self._awaiting_since: float | None = None
+        self._recorder_ns: int | None = None      # newest stamp a recorder wrote
+        self._held = False                          # an advance waits for the recorder
+        self.create_subscription(ClockMsg, interfaces.RECORDER_PROGRESS, self._on_progress,
+                                 qos.LOOP)
         for j, topic in enumerate(interfaces.VOLTAGE):
             self.create_subscription(Float64, topic, lambda m, j=j: self._on_voltage(j, m),
                                      qos.LOOP)
@@ -87,6 +95,11 @@ class PlantNode(Node):
             f'friction {cfg["robot"].friction.model}, q0 = {self.plant_cfg.initial_position_rad}')
 
     # -- start-up -------------------------------------------------------------------
+    def _counted(self, publisher) -> CountingPublisher:
+        counted = CountingPublisher(publisher)
+        self._published.append(counted)
+        return counted
+
     def _graph_ready(self) -> bool:
         """Every loop topic has both ends, and this node's writers have matched every
         subscription the graph knows of (so recorders and probes get step 0)."""
@@ -157,7 +170,26 @@ class PlantNode(Node):
             if all(self._fresh):
                 self._advance()
 
+    def _on_progress(self, msg: ClockMsg) -> None:
+        self._recorder_ns = stamp_to_ns(msg.clock)
+        if self._held and not self._recorder_behind():
+            self._held = False
+            self._advance()
+
+    def _recorder_behind(self) -> bool:
+        """Whether a recorder that reports progress is too far behind to step on."""
+        if self._recorder_ns is None:
+            return False
+        if self.count_publishers(interfaces.RECORDER_PROGRESS) == 0:
+            self._recorder_ns = None                # the recorder is gone: stop pacing
+            return False
+        lag = self.timing.stamp_ns(self.plant.steps) - self._recorder_ns
+        return lag > self.timing.max_recorder_lag_steps * self.timing.plant_period_ns
+
     def _advance(self) -> None:
+        if self._recorder_behind():
+            self._held = True                       # _on_progress resumes
+            return
         self._awaiting_since = None
         self.plant.step(*self._voltage)
         self._publish_state()
@@ -181,6 +213,7 @@ class PlantNode(Node):
             self._rt_origin += (behind - MAX_CATCH_UP) * period     # give up on those
 
     def destroy_node(self) -> None:
+        report_published(self, self._published)
         if self.timing.mode == 'realtime' and self.rt_stats['steps']:
             st = self.rt_stats
             self.get_logger().info(
@@ -194,6 +227,8 @@ class PlantNode(Node):
         now = time.monotonic()
         if self.timing.mode == 'lockstep':
             limit = 2.0 * self.timing.lockstep_timeout_s
+            if self._held:
+                self._awaiting_since = now          # waiting on the recorder, not a command
             if self._awaiting_since is not None and now - self._awaiting_since > limit:
                 missing = [interfaces.VOLTAGE[j] for j in (0, 1) if not self._fresh[j]]
                 self._warn.warn('lockstep', f'no command on {", ".join(missing)} for '

@@ -74,3 +74,36 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+class CountingPublisher:
+    """A publisher that counts what it sent (reported at shutdown, checked against bags)."""
+
+    def __init__(self, publisher) -> None:
+        self.publisher = publisher
+        self.count = 0
+
+    def publish(self, msg) -> None:
+        try:
+            self.publisher.publish(msg)
+        finally:
+            # a shutdown signal arriving while publish() is in C surfaces on return:
+            # the message was handed to DDS, so it is counted
+            self.count += 1
+
+    def __getattr__(self, name):
+        return getattr(self.publisher, name)
+
+
+def report_published(node: Node, publishers, flush_s: float = 1.0) -> None:
+    """At shutdown: give reliable readers (a recorder) up to ``flush_s`` to acknowledge
+    the last messages, then log ``published: <topic>=<count>, ...`` (tests compare it
+    with bag counts). Never called from a callback: waiting there would stall the loop."""
+    from rclpy.duration import Duration
+    for pub in publishers:
+        try:
+            pub.wait_for_all_acked(Duration(seconds=flush_s))
+        except Exception:               # context already shut down: nothing to flush
+            break
+    counts = ', '.join(f'{p.topic_name}={p.count}' for p in publishers)
+    node.get_logger().info(f'published: {counts}')

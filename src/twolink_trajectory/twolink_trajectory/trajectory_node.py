@@ -20,6 +20,8 @@ from twolink_ros.messages import make_joint_state
 from twolink_ros.messages import MessageError
 from twolink_ros.messages import StampGate
 from twolink_ros.messages import stamp_to_ns
+from twolink_ros.node_support import CountingPublisher
+from twolink_ros.node_support import report_published
 from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
@@ -29,6 +31,7 @@ class TrajectoryNode(Node):
     """Thin ROS wrapper around :class:`twolink_core.trajectory.Trajectory`."""
 
     def __init__(self) -> None:
+        self._published: list[CountingPublisher] = []
         super().__init__(interfaces.TRAJECTORY_NODE)
         self._params = ConfigParameters(self, NODE_SECTIONS[interfaces.TRAJECTORY_NODE],
                                         on_change=self._on_params, read_only=('timing',),
@@ -36,12 +39,17 @@ class TrajectoryNode(Node):
         cfg = self._params.configs
         self.timing = cfg['timing']
         self.trajectory = Trajectory(cfg['trajectory'])
-        self._pub = self.create_publisher(JointState, interfaces.REFERENCE, qos.LOOP)
+        self._pub = self._counted(self.create_publisher(JointState, interfaces.REFERENCE, qos.LOOP))
         self.create_subscription(ClockMsg, interfaces.CLOCK, self._on_clock, qos.CLOCK)
         self._gate = StampGate(self.timing.plant_period_ns)
         self._warn = Throttled(self)
         self.get_logger().info(f'trajectory {cfg["trajectory"].kind}, '
                                f'{self.timing.trajectory_rate_hz:g} Hz')
+
+    def _counted(self, publisher) -> CountingPublisher:
+        counted = CountingPublisher(publisher)
+        self._published.append(counted)
+        return counted
 
     def _on_params(self, configs) -> None:
         self.trajectory = Trajectory(configs['trajectory'])
@@ -59,6 +67,10 @@ class TrajectoryNode(Node):
         s = self.trajectory.sample(stamp / NS_PER_S)
         self._pub.publish(make_joint_state(stamp, s.position, s.velocity, s.acceleration))
 
+
+    def destroy_node(self) -> None:
+        report_published(self, self._published)
+        super().destroy_node()
 
 def main(args=None) -> int:
     return run_node(TrajectoryNode, args)

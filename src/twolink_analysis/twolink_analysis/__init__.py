@@ -1,0 +1,1 @@
+"""twolink_analysis: from bags to metrics, plots and reports."""

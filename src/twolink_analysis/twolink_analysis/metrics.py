@@ -1,0 +1,204 @@
+"""Aligned signals of a run and the metrics the paper's readers expect (pure numpy).
+
+:func:`align` puts every topic on the plant's time axis (joint_states stamps): stamped
+topics by stamp, headerless ones (PWM, voltage, controller terms) by the recorder's log
+time, both as a zero-order hold. :func:`compute_metrics` derives per-joint figures.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from twolink_analysis.bagread import BagData
+from twolink_analysis.bagread import TopicData
+from twolink_bag.bagio import BagError
+from twolink_core import interfaces
+from twolink_core.params import RobotParams
+
+PWM_SATURATION_COUNTS = 254.5
+
+
+@dataclass
+class Signals:
+    """Every signal of a run on one time axis (rows: plant steps; columns: joints)."""
+
+    time: NDArray
+    position: NDArray
+    velocity: NDArray
+    effort: NDArray
+    reference_position: NDArray | None = None
+    reference_velocity: NDArray | None = None
+    encoder_position: NDArray | None = None
+    encoder_velocity: NDArray | None = None
+    pwm: NDArray | None = None
+    voltage: NDArray | None = None
+    terms: dict[str, NDArray] = field(default_factory=dict)
+
+    def columns(self) -> dict[str, NDArray]:
+        """Flat name -> 1-D column mapping (for the CSV)."""
+        out = {'time_s': self.time}
+        for name in ('position', 'velocity', 'effort', 'reference_position',
+                     'reference_velocity', 'encoder_position', 'encoder_velocity', 'pwm',
+                     'voltage'):
+            value = getattr(self, name)
+            if value is not None:
+                for j, joint in enumerate(interfaces.JOINT_NAMES):
+                    out[f'{name}_{joint}'] = value[:, j]
+        for term, value in self.terms.items():
+            for j, joint in enumerate(interfaces.JOINT_NAMES):
+                out[f'term_{term}_{joint}'] = value[:, j]
+        return out
+
+
+def _hold(src_t: NDArray, values: NDArray, t: NDArray) -> NDArray:
+    """Zero-order hold of ``values`` sampled at ``src_t`` onto ``t`` (NaN before)."""
+    order = np.argsort(src_t, kind='stable')
+    src_t, values = src_t[order], values[order]
+    idx = np.searchsorted(src_t, t, side='right') - 1
+    out = values[np.clip(idx, 0, None)].astype(float)
+    out[idx < 0] = np.nan
+    return out
+
+
+def _joint_columns(topic: TopicData, field_name: str) -> NDArray:
+    values = topic.fields.get(field_name)
+    if values is None or values.shape[1] == 0:
+        return np.full((len(topic), 2), np.nan)
+    names = list(topic.joint_names)
+    if sorted(names) != sorted(interfaces.JOINT_NAMES):
+        raise BagError(f'{topic.name}: joints {names}, expected {list(interfaces.JOINT_NAMES)}')
+    return values[:, [names.index(j) for j in interfaces.JOINT_NAMES]]
+
+
+def align(bag: BagData) -> Signals:
+    """Put the bag's topics on the joint_states time axis."""
+    states = bag.find(interfaces.JOINT_STATES)
+    if states is None or states.msgtype != 'sensor_msgs/msg/JointState' or not len(states):
+        raise BagError(f'{bag.path}: no {interfaces.JOINT_STATES} topic '
+                       '(sensor_msgs/msg/JointState) with messages: not a twolink run')
+    order = np.argsort(states.stamp, kind='stable')
+    t_ns = states.stamp[order]
+    keep = np.concatenate([[True], np.diff(t_ns) > 0])      # drop duplicate stamps
+    t_ns = t_ns[keep]
+    sel = order[keep]
+    sig = Signals(time=t_ns / 1e9, position=_joint_columns(states, 'position')[sel],
+                  velocity=_joint_columns(states, 'velocity')[sel],
+                  effort=_joint_columns(states, 'effort')[sel])
+    ref = bag.find(interfaces.REFERENCE)
+    if ref is not None and len(ref):
+        sig.reference_position = _hold(ref.stamp, _joint_columns(ref, 'position'), t_ns)
+        sig.reference_velocity = _hold(ref.stamp, _joint_columns(ref, 'velocity'), t_ns)
+    enc = bag.find(interfaces.ENCODER_STATES)
+    if enc is not None and len(enc):
+        sig.encoder_position = _hold(enc.stamp, _joint_columns(enc, 'position'), t_ns)
+        sig.encoder_velocity = _hold(enc.stamp, _joint_columns(enc, 'velocity'), t_ns)
+    for attr, topics in (('pwm', interfaces.PWM), ('voltage', interfaces.VOLTAGE)):
+        found = [bag.find(t) for t in topics]
+        if all(f is not None and len(f) for f in found):
+            setattr(sig, attr, np.stack([_hold(f.log_time, f.fields['data'], t_ns)
+                                         for f in found], axis=1))
+    terms = bag.find(interfaces.CONTROLLER_TERMS)
+    if terms is not None and len(terms):
+        data = terms.fields['data']
+        rows = interfaces.CONTROLLER_TERM_NAMES
+        if data.shape[1] == 2 * len(rows):
+            cube = data.reshape(len(data), len(rows), 2)
+            for r, name in enumerate(rows):
+                sig.terms[name] = _hold(terms.log_time, cube[:, r, :], t_ns)
+    return sig
+
+
+@dataclass
+class JointMetrics:
+    """Figures of one joint over a run (degrees, seconds, joules)."""
+
+    kind: str
+    steady_state_error_deg: float | None = None
+    overshoot_percent: float | None = None
+    rise_time_s: float | None = None
+    settling_time_s: float | None = None
+    rmse_deg: float | None = None
+    max_error_deg: float | None = None
+    pwm_saturated_share: float | None = None
+    friction_share: float | None = None
+    feedforward_share: float | None = None
+    electrical_energy_j: float | None = None
+    mechanical_work_j: float | None = None
+
+
+def _f(value) -> float | None:
+    return None if value is None or not np.isfinite(value) else float(value)
+
+
+def step_metrics(t: NDArray, q: NDArray, q0: float, target: float,
+                 band_fraction: float = 0.02) -> dict:
+    """Steady-state error (mean of the last 10 %), overshoot, 10-90 % rise, settling."""
+    span = target - q0
+    tail = q[int(0.9 * len(q)):]
+    sse = abs(target - float(np.mean(tail)))
+    out = {'steady_state_error_deg': np.degrees(sse)}
+    if abs(span) < 1e-9:
+        return out
+    frac = (q - q0) / span
+    out['overshoot_percent'] = max(0.0, float(np.max(frac)) - 1.0) * 100.0
+    hit10, hit90 = np.nonzero(frac >= 0.1)[0], np.nonzero(frac >= 0.9)[0]
+    if len(hit10) and len(hit90):
+        out['rise_time_s'] = float(t[hit90[0]] - t[hit10[0]])
+    outside = np.nonzero(np.abs(q - target) > band_fraction * abs(span))[0]
+    if len(outside) == 0:
+        out['settling_time_s'] = 0.0
+    elif outside[-1] < len(q) - 1:
+        out['settling_time_s'] = float(t[outside[-1] + 1] - t[0])
+    return out
+
+
+def compute_metrics(sig: Signals, robot: RobotParams | None = None) -> dict[str, JointMetrics]:
+    """Per-joint metrics; the kind (step or tracking) is read off the reference."""
+    robot = robot or RobotParams()
+    out = {}
+    dt = np.diff(sig.time, prepend=sig.time[0])
+    for j, joint in enumerate(interfaces.JOINT_NAMES):
+        m = JointMetrics(kind='none')
+        if sig.reference_position is not None:
+            ref = sig.reference_position[:, j]
+            valid = np.isfinite(ref)
+            levels = np.unique(np.round(ref[valid], 9))
+            err = ref[valid] - sig.position[valid, j]
+            if len(levels) <= 2:
+                m.kind = 'step'
+                start = np.nonzero(valid)[0][0]
+                jumps = np.nonzero(np.abs(np.diff(ref[valid])) > 0)[0]
+                k0 = start + (jumps[0] + 1 if len(jumps) else 0)
+                for key, value in step_metrics(sig.time[k0:] - sig.time[k0],
+                                               sig.position[k0:, j], sig.position[k0, j],
+                                               float(ref[-1])).items():
+                    setattr(m, key, _f(value))
+            else:
+                m.kind = 'tracking'
+            m.rmse_deg = _f(np.degrees(np.sqrt(np.mean(err ** 2))))
+            m.max_error_deg = _f(np.degrees(np.max(np.abs(err))))
+        if sig.pwm is not None:
+            m.pwm_saturated_share = _f(np.mean(np.abs(sig.pwm[:, j]) >= PWM_SATURATION_COUNTS))
+        if sig.terms:
+            parts = [np.abs(sig.terms[k][:, j]) for k in ('p', 'i', 'd', 'friction',
+                                                          'feedforward') if k in sig.terms]
+            total = np.nansum(np.sum(parts, axis=0))
+            if total > 0:
+                m.friction_share = _f(np.nansum(np.abs(sig.terms['friction'][:, j])) / total)
+                m.feedforward_share = _f(np.nansum(np.abs(sig.terms['feedforward'][:, j]))
+                                         / total)
+        if sig.voltage is not None:
+            mot = robot.motor
+            volts = np.nan_to_num(sig.voltage[:, j])
+            current = (volts - mot.back_emf_v_s_rad * sig.velocity[:, j]) / mot.resistance_ohm
+            m.electrical_energy_j = _f(np.sum(np.abs(volts * current) * dt))
+        m.mechanical_work_j = _f(np.nansum(np.abs(sig.effort[:, j] * sig.velocity[:, j]) * dt))
+        out[joint] = m
+    return out
+
+
+def metrics_dict(metrics: dict[str, JointMetrics]) -> dict:
+    """JSON-ready form."""
+    return {joint: asdict(m) for joint, m in metrics.items()}

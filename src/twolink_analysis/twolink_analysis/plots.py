@@ -1,0 +1,84 @@
+"""Figures a reader of the paper expects (PNG, Agg backend)."""
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from twolink_core import interfaces  # noqa: E402
+
+
+def tracking(sig, path: str, title: str) -> None:
+    """Desired against actual angle per joint over time (Fig. 14-19)."""
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for j, ax in enumerate(axes):
+        if sig.reference_position is not None:
+            ax.plot(sig.time, np.degrees(sig.reference_position[:, j]), label='desired')
+        ax.plot(sig.time, np.degrees(sig.position[:, j]), label='actual')
+        if sig.encoder_position is not None:
+            ax.plot(sig.time, np.degrees(sig.encoder_position[:, j]), ':', label='encoder')
+        ax.set_ylabel(f'{interfaces.JOINT_NAMES[j]} [deg]')
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc='best')
+    axes[-1].set_xlabel('t [s]')
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def command(sig, path: str, title: str) -> None:
+    """The command and its parts (P, I, D, friction, feedforward) in volts."""
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for j, ax in enumerate(axes):
+        for name in ('p', 'i', 'd', 'friction', 'feedforward', 'voltage'):
+            if name in sig.terms and np.any(np.nan_to_num(sig.terms[name][:, j])):
+                ax.plot(sig.time, sig.terms[name][:, j], label=name,
+                        lw=1.5 if name == 'voltage' else 0.9)
+        ax.set_ylabel(f'{interfaces.JOINT_NAMES[j]} [V]')
+        ax.grid(alpha=0.3)
+        ax.legend(loc='best', fontsize=8)
+    axes[-1].set_xlabel('t [s]')
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def torque(sig, path: str, title: str, limit_nm: float) -> None:
+    """Motor torque at each joint against the stall torque (Fig. 6-8 style)."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for j in (0, 1):
+        ax.plot(sig.time, sig.effort[:, j], label=f'{interfaces.JOINT_NAMES[j]} motor torque')
+    for sign in (1, -1):
+        ax.axhline(sign * limit_nm, color='r', lw=0.8)
+    ax.set_xlabel('t [s]')
+    ax.set_ylabel('torque [N*m]')
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def friction_curve(v_deg_s, pwm, fitted, true_curve, paper_curve, path: str) -> None:
+    """PWM against velocity with the fitted, true and Table 2 curves (Fig. 10-11)."""
+    fig, ax = plt.subplots(figsize=(8, 5))
+    ax.plot(v_deg_s, pwm, '.', ms=2, alpha=0.3, label='samples')
+    grid = np.linspace(np.nanmin(v_deg_s), np.nanmax(v_deg_s), 400)
+    grid = grid[grid != 0]
+    for curve, style, label in ((fitted, '-', 'fit of eq. (42)'),
+                                (true_curve, '--', 'plant (true)'),
+                                (paper_curve, ':', 'Table 2')):
+        if curve is not None:
+            ax.plot(grid, curve(grid), style, label=label)
+    ax.set_xlabel('velocity [deg/s]')
+    ax.set_ylabel('PWM [counts]')
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

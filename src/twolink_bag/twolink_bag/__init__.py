@@ -1,0 +1,1 @@
+"""twolink_bag: recording, reading and recovering rosbag2 bags."""

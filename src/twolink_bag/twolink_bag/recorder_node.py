@@ -1,0 +1,144 @@
+"""Recorder node: writes the graph's topics to a rosbag2 bag (MCAP, metadata v9).
+
+Subscribes every topic (or ``recorder.topics`` / ``recorder.regex``, minus
+``recorder.exclude_regex``) with raw, serialized subscriptions: the CDR bytes go to disk
+unchanged, with each publisher's offered QoS and the Jazzy type hash. Messages are logged
+at the latest simulated time seen on ``/clock`` (what ``ros2 bag record --use-sim-time``
+does), or the node clock when ``/clock`` is not recorded. Ctrl-C or SIGTERM closes the bag
+properly; after a SIGKILL, ``twolink bag recover`` rebuilds it from what reached the disk.
+Parameters: ``recorder.*``.
+"""
+from __future__ import annotations
+
+import struct
+import time
+
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy
+from rclpy.qos import HistoryPolicy
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from twolink_bag.bagio import BagError
+from twolink_bag.bagio import BagWriter
+from twolink_bag.bagio import make_qos
+from twolink_bag.bagio import RecorderConfig
+from twolink_bag.bagio import selects
+from twolink_bag.bagio import TYPESTORE
+from twolink_core import interfaces
+from twolink_ros import qos as ros_qos
+from twolink_ros.node_support import run_node
+from twolink_ros.node_support import Throttled
+from twolink_ros.parameters import ConfigParameters
+
+RECORDER_NODE = 'recorder'
+#: Progress is reported every this many joint_states messages written.
+PROGRESS_EVERY = 20
+READER_DEPTH = 100_000          # the reader never drops what the writer delivered
+
+
+def get_message(msgtype: str):
+    """The Python class of ``pkg/msg/Name`` (rosidl_runtime_py is not a wheel here)."""
+    import importlib
+    package, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)
+
+
+class RecorderNode(Node):
+    """Raw subscriptions -> :class:`twolink_bag.bagio.BagWriter`."""
+
+    def __init__(self) -> None:
+        super().__init__(RECORDER_NODE)
+        self._params = ConfigParameters(self, {'recorder': RecorderConfig()},
+                                        read_only=('recorder',))
+        cfg = self._params.configs['recorder']
+        self.cfg = cfg
+        output = cfg.output or time.strftime('bags/twolink_%Y%m%d_%H%M%S')
+        self._writer = BagWriter(output, cfg.compression,
+                                 int(cfg.max_bag_duration_s * 1e9), cfg.max_bag_size_bytes)
+        self._subs: dict[str, object] = {}
+        self._clock_ns = -1
+        self._warn = Throttled(self)
+        self.received = 0
+        self._states_topic = self._qualify(interfaces.JOINT_STATES)
+        self._states_written = 0
+        self._progress_pub = self.create_publisher(ClockMsg, interfaces.RECORDER_PROGRESS,
+                                                   ros_qos.LOOP)
+        self._progress_msg = ClockMsg()
+        self.create_timer(cfg.discovery_period_s, self._discover,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._discover()
+        self.get_logger().info(f'recording to {output}')
+
+    def _qualify(self, topic: str) -> str:
+        if topic.startswith('/'):
+            return topic
+        ns = self.get_namespace().rstrip('/')
+        return f'{ns}/{topic}'
+
+    def _selected(self, topic: str) -> bool:
+        return selects(self.cfg, topic, self.get_namespace())
+
+    def _discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._subs or not self._selected(topic):
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos or len(types) != 1:
+                continue                   # wait for a publisher (and one type)
+            msgtype = types[0]
+            if msgtype not in TYPESTORE.fielddefs:
+                self._warn.warn('type' + topic, f'{topic}: type {msgtype} not recordable')
+                continue
+            offered = [i.qos_profile for i in infos]
+            reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+            durable = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=READER_DEPTH,
+                             reliability=(ReliabilityPolicy.RELIABLE if reliable
+                                          else ReliabilityPolicy.BEST_EFFORT),
+                             durability=(DurabilityPolicy.TRANSIENT_LOCAL if durable
+                                         else DurabilityPolicy.VOLATILE))
+            try:
+                self._writer.add_topic(topic, msgtype, [
+                    make_qos(q.reliability == ReliabilityPolicy.RELIABLE,
+                             q.durability == DurabilityPolicy.TRANSIENT_LOCAL, q.depth,
+                             q.history == HistoryPolicy.KEEP_ALL) for q in offered])
+            except BagError as err:
+                self._warn.warn('add' + topic, str(err))
+                continue
+            is_clock = topic == '/clock'
+            self._subs[topic] = self.create_subscription(
+                get_message(msgtype), topic,
+                lambda data, t=topic, c=is_clock: self._on_message(t, data, c), qos, raw=True)
+            self.get_logger().info(f'recording {topic} [{msgtype}]')
+
+    def _on_message(self, topic: str, data: bytes, is_clock: bool) -> None:
+        if is_clock:
+            sec, nsec = struct.unpack_from('<iI', data, 4)
+            self._clock_ns = sec * 1_000_000_000 + nsec
+        stamp = self._clock_ns if self._clock_ns >= 0 else self.get_clock().now().nanoseconds
+        self._writer.write(topic, stamp, data)
+        self.received += 1
+        if topic == self._states_topic:
+            self._states_written += 1
+            if self._states_written % PROGRESS_EVERY == 0:
+                sec, nsec = struct.unpack_from('<iI', data, 4)
+                self._progress_msg.clock.sec, self._progress_msg.clock.nanosec = sec, nsec
+                self._progress_pub.publish(self._progress_msg)
+
+    def destroy_node(self) -> None:
+        path = self._writer.close()
+        counts = ', '.join(f'{t}: {n}' for t, n in sorted(self._writer.counts.items()))
+        self.get_logger().info(f'bag closed: {path} ({self.received} messages; {counts})')
+        super().destroy_node()
+
+
+def main(args=None) -> int:
+    return run_node(RecorderNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,125 @@
+"""The recorder: real rosbag2 bags, zero loss at the full rate, options, and recovery."""
+import os
+import re
+import signal
+import subprocess
+from collections import Counter
+from pathlib import Path
+
+import pytest
+import yaml
+from sensor_msgs.msg import JointState
+
+from twolink_core import interfaces
+
+pytestmark = pytest.mark.ros
+
+LOOP = [interfaces.JOINT_STATES, interfaces.ENCODER_STATES, interfaces.REFERENCE,
+        *interfaces.PWM, *interfaces.VOLTAGE, interfaces.CONTROLLER_TERMS]
+
+
+def published_counts(session):
+    """Each node's own count of what it published (logged at shutdown)."""
+    counts = {}
+    for proc in session.graph.nodes:
+        for line in open(proc.log_path):
+            if 'published:' in line:
+                for item in line.split('published:')[1].strip().split(', '):
+                    topic, n = item.rsplit('=', 1)
+                    counts[topic] = int(n)
+    return counts
+
+
+def bag_counts_rosbags(bag):
+    from rosbags.highlevel import AnyReader
+    with AnyReader([Path(bag)]) as reader:
+        return Counter(c.topic for c, _, _ in reader.messages())
+
+
+def bag_counts_mcap(bag):
+    from mcap_ros2.reader import read_ros2_messages
+    counts = Counter()
+    for mcap in sorted(Path(bag).glob('*.mcap')):
+        for msg in read_ros2_messages(str(mcap)):
+            counts[msg.channel.topic] += 1
+    return counts
+
+
+def record(make_session, tmp_path, seconds, args=(), overrides=()):
+    bag = tmp_path / 'bag'
+    session = make_session(record_to=str(bag), recorder_args=list(args),
+                           overrides=list(overrides))
+    session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    session.run_until_sim_time(seconds, timeout_s=180)
+    codes = session.close()
+    assert all(c == 0 for c in codes.values()), codes
+    return bag, session
+
+
+def test_zero_loss_at_full_rate_and_both_readers_agree(make_session, tmp_path):
+    """Every loop topic at 1 kHz: the bag holds exactly what each publisher sent."""
+    bag, session = record(make_session, tmp_path, 2.0)
+    sent = published_counts(session)
+    got = bag_counts_rosbags(bag)
+    assert got == bag_counts_mcap(bag)                   # an independent reader agrees
+    for topic in LOOP + [interfaces.CLOCK]:
+        full = session.topic(topic)
+        assert sent[full] >= 2000, (full, sent[full])
+        assert got[full] == sent[full], (full, got[full], sent[full])
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['version'] == 9 and meta['storage_identifier'] == 'mcap'
+    by_name = {t['topic_metadata']['name']: t['topic_metadata']
+               for t in meta['topics_with_message_count']}
+    js = by_name[session.topic(interfaces.JOINT_STATES)]
+    assert js['type'] == 'sensor_msgs/msg/JointState'
+    assert js['type_description_hash'].startswith('RIHS01_')
+    assert js['offered_qos_profiles'][0]['reliability'] == 'reliable'
+
+
+def test_topic_selection_split_and_zstd(make_session, tmp_path):
+    args = ['recorder.regex:=joint_states$|/clock$', 'recorder.compression:=zstd',
+            'recorder.max_bag_duration_s:=0.5']
+    bag, session = record(make_session, tmp_path, 1.6, args=args)
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert len(meta['relative_file_paths']) >= 3               # split every 0.5 s
+    assert all((bag / f).exists() for f in meta['relative_file_paths'])
+    got = bag_counts_rosbags(bag)
+    assert set(got) == {session.topic(interfaces.JOINT_STATES),
+                        session.topic(interfaces.ENCODER_STATES), interfaces.CLOCK}
+    assert sum(got.values()) == meta['message_count']
+    sent = published_counts(session)
+    assert got[session.topic(interfaces.JOINT_STATES)] == sent[session.topic(
+        interfaces.JOINT_STATES)]
+    raw = (bag / meta['relative_file_paths'][0]).read_bytes()
+    assert b'zstd' in raw                                        # chunk compression
+
+
+def test_sigkill_mid_write_then_recover(make_session, tmp_path, cli):
+    """After a SIGKILL the bag has no metadata; `twolink bag recover` rebuilds it with
+    every message up to the last chunk on disk (MCAP chunks are 1 MiB)."""
+    bag = tmp_path / 'bag'
+    session = make_session(record_to=str(bag))
+    session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    session.run_until_sim_time(4.0, timeout_s=180)
+    session.graph.kill('recorder', signal.SIGKILL)
+    session.close()
+    assert not (bag / 'metadata.yaml').exists()
+    res = cli('bag', 'recover', str(bag), '--json')
+    assert res.returncode == 0, res.stderr
+    import json
+    report = json.loads(res.stdout)
+    out = Path(report['output'])
+    assert report['complete_chunks'] >= 1 and report['messages'] > 1000
+    got = bag_counts_rosbags(out)
+    assert sum(got.values()) == report['messages']
+    assert got == bag_counts_mcap(out)
+    # the recovered messages are a prefix of what was sent: joint_states stamps 0, 1, ... ms
+    from rosbags.highlevel import AnyReader
+    with AnyReader([out]) as reader:
+        conns = [c for c in reader.connections if c.topic == '/twolink/joint_states']
+        stamps = [reader.deserialize(raw, c.msgtype).header.stamp
+                  for c, _, raw in reader.messages(connections=conns)]
+    ns = [s.sec * 10 ** 9 + s.nanosec for s in stamps]
+    assert ns == [k * 1_000_000 for k in range(len(ns))]
