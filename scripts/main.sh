@@ -6,7 +6,4 @@ bash "$root/scripts/setup.sh"
 cd "$root"
 # shellcheck disable=SC1091
 source scripts/env.sh
-twolink up --duration 5
-for move in fig6 fig7 fig8; do
-  twolink inverse-dynamics "$move" --out results/inverse-dynamics
-done
+twolink experiment paper --out results/paper

@@ -8,13 +8,14 @@ from twolink_cli.common import EXIT_USAGE
 from twolink_cli.common import OneLineParser
 from twolink_cli.verbs import bags
 from twolink_cli.verbs import dynamics
+from twolink_cli.verbs import experiment
 from twolink_cli.verbs import kinematics
 from twolink_cli.verbs import params
 from twolink_cli.verbs import up
 from twolink_core.errors import ParameterError
 from twolink_core.errors import UnreachableError
 
-VERB_MODULES = (kinematics, dynamics, params, up, bags)
+VERB_MODULES = (kinematics, dynamics, params, up, bags, experiment)
 
 
 def build_parser() -> OneLineParser:

@@ -171,6 +171,8 @@ class GraphSession:
                                           interfaces.REFERENCE, *interfaces.PWM,
                                           *interfaces.VOLTAGE, interfaces.CONTROLLER_TERMS)]
         topics.append(interfaces.CLOCK)
+        if interfaces.CONTROLLER_NODE in self.skip_nodes:     # nobody publishes the terms
+            topics.remove(self.topic(interfaces.CONTROLLER_TERMS))
         from twolink_bag.bagio import RecorderConfig
         from twolink_bag.bagio import selects
         given = dict(arg.split(':=', 1) for arg in self.recorder_args)

@@ -1,0 +1,52 @@
+"""``twolink experiment NAME``: the paper's experiments through the real graph."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+from twolink_cli.common import CliError
+from twolink_cli.graph import eprint
+from twolink_cli.verbs.up import check_params_file
+
+NAMES = ('setpoint', 'tracking', 'friction-id', 'inverse-dynamics', 'paper')
+
+
+def add_parsers(subparsers) -> None:
+    e = subparsers.add_parser('experiment', help='run an experiment of the paper through '
+                              'the node graph, with bag, metrics, plots and report')
+    e.add_argument('name', choices=NAMES)
+    e.add_argument('--params', metavar='FILE', help='parameter file for the graph')
+    e.add_argument('--out', help='results folder (default: results/<name>)')
+    e.add_argument('--set', action='append', default=[], metavar='NAME:=VALUE',
+                   help='parameter override for every run (repeatable)')
+    e.add_argument('--domain-id', type=int, default=None)
+    e.add_argument('--json', action='store_true', help='print the summary as JSON')
+    e.set_defaults(func=run_experiment)
+
+
+def run_experiment(args: argparse.Namespace) -> int:
+    from twolink_cli import experiments
+    check_params_file(args.params)
+    for item in args.set:
+        if ':=' not in item:
+            raise CliError(f'--set takes NAME:=VALUE, got {item!r}')
+    out = args.out or os.path.join('results', args.name)
+    ctx = experiments.Context(out=out, params=args.params, domain_id=args.domain_id,
+                              set=list(args.set))
+    started = time.monotonic()
+    eprint(f'twolink experiment {args.name}: results in {out}')
+    try:
+        summary = experiments.run(args.name, ctx)
+    except (TimeoutError, RuntimeError) as err:
+        raise CliError(str(err)) from None
+    eprint(f'twolink experiment {args.name}: finished in {time.monotonic() - started:.0f} s')
+    if args.json:
+        print(json.dumps(summary, indent=2, default=float))
+        return 0
+    for claim in summary['claims']:
+        print(f'- {claim["claim"]}\n    measured: {claim["measured"]}\n'
+              f'    verdict: {claim["verdict"]}')
+    print(f'report: {summary["report"]}')
+    return 0
