@@ -180,13 +180,73 @@ def _decode(msgtype: str, raws: list[bytes]) -> dict:
     return out
 
 
+def _mcap_files(p: Path) -> list[Path] | None:
+    """The bag's MCAP files in order, or None when it is not an MCAP bag."""
+    if p.is_file():
+        return [p] if p.suffix == '.mcap' else None
+    meta = p / 'metadata.yaml'
+    if meta.exists():
+        import yaml
+        try:
+            info = yaml.safe_load(meta.read_text())['rosbag2_bagfile_information']
+            names = info['relative_file_paths']
+        except Exception as err:
+            raise BagError(f'{p}: metadata.yaml is not valid rosbag2 metadata '
+                           f'({type(err).__name__}: {err})') from None
+        if info.get('storage_identifier') != 'mcap' or info.get('compression_mode'):
+            return None
+        files = [p / name for name in names]
+        missing = [str(f) for f in files if not f.exists()]
+        if missing:
+            raise BagError(f'{p}: storage file missing: {missing[0]}')
+        return files
+    return None
+
+
+def _read_mcap(files: list[Path], topics) -> tuple[dict, dict, dict]:
+    """Raw messages per topic from MCAP files (a record walk, no per-message objects)."""
+    from twolink_bag.bagio import _scan_mcap
+    raws: dict[str, list] = defaultdict(list)
+    times: dict[str, list] = defaultdict(list)
+    types: dict[str, str] = {}
+    for path in files:
+        schemas: dict = {}
+        channels: dict = {}
+        messages: list = []
+        _, _, complete = _scan_mcap(path.read_bytes(), schemas, channels, messages)
+        if not complete:
+            raise BagError(f'{path}: truncated MCAP file (no footer); '
+                           'rebuild it with `twolink bag recover`')
+        names = {}
+        for cid, (sid, topic, _meta) in channels.items():
+            if topics is None or topic in topics:
+                names[cid] = topic
+                types[topic] = schemas[sid][0] if sid in schemas else '?'
+        for cid, log_time, data in messages:
+            topic = names.get(cid)
+            if topic is not None:
+                raws[topic].append(data)
+                times[topic].append(log_time)
+    return raws, times, types
+
+
 def read_bag(path: str, topics: tuple[str, ...] | None = None) -> BagData:
     """Read a bag directory (or a single .mcap / .db3 file) into :class:`BagData`."""
-    from rosbags.rosbag2 import Reader
-    from rosbags.rosbag2.errors import ReaderError
     p = Path(path)
     if not p.exists():
         raise BagError(f'{path}: no such file or directory')
+    files = _mcap_files(p)
+    if files:
+        raws, times, types = _read_mcap(files, topics)
+        return _build(p, raws, times, types, 'mcap')
+    return _read_with_rosbags(p, topics)
+
+
+def _read_with_rosbags(p: Path, topics) -> BagData:
+    """Any other storage (sqlite3, compressed bags) through the rosbags reader."""
+    path = str(p)
+    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2.errors import ReaderError
     try:
         reader = Reader(p)
     except ReaderError as err:
@@ -203,22 +263,27 @@ def read_bag(path: str, topics: tuple[str, ...] | None = None) -> BagData:
             for c in conns:
                 types[c.topic] = c.msgtype
             for conn, timestamp, raw in reader.messages(connections=conns):
-                raws[conn.topic].append(raw)
+                raws[conn.topic].append(bytes(raw))
                 times[conn.topic].append(timestamp)
     except BagError:
         raise
     except Exception as err:
         raise BagError(f'{path}: bag is corrupt or truncated ({type(err).__name__}: '
                        f'{err}); try `twolink bag recover`') from None
-    files = [q.suffix for q in (p.iterdir() if p.is_dir() else [p])]
-    storage = 'mcap' if '.mcap' in files else 'sqlite3' if '.db3' in files else 'unknown'
+    suffixes = [q.suffix for q in (p.iterdir() if p.is_dir() else [p])]
+    storage = 'mcap' if '.mcap' in suffixes else 'sqlite3' if '.db3' in suffixes else 'unknown'
+    return _build(p, raws, times, types, storage)
+
+
+def _build(p: Path, raws: dict, times: dict, types: dict, storage: str) -> BagData:
+    """Decode the raw messages of each topic into :class:`TopicData`."""
     data: dict[str, TopicData] = {}
     counts = {topic: len(raws.get(topic, ())) for topic in types}
     for topic, msgtype in types.items():
         if msgtype not in DECODED_TYPES or not raws.get(topic):
             continue
         try:
-            fields = _decode(msgtype, [bytes(r) for r in raws[topic]])
+            fields = _decode(msgtype, raws[topic])
         except BagError:
             raise
         except Exception as err:
@@ -227,4 +292,6 @@ def read_bag(path: str, topics: tuple[str, ...] | None = None) -> BagData:
         stamp = fields.pop('stamp', None)
         data[topic] = TopicData(topic, msgtype, np.asarray(times[topic], dtype=np.int64),
                                 stamp, fields, tuple(names))
+    if not types:
+        raise BagError(f'{p}: the bag holds no topics')
     return BagData(str(p), data, counts, storage)

@@ -257,14 +257,19 @@ def _records(buf: memoryview, off: int, end: int) -> Iterable[tuple[int, memoryv
         off = body_end
 
 
-def _scan_mcap(data: bytes, schemas: dict, channels: dict, messages: list) -> tuple[int, int]:
-    """Collect schema, channel and message records from a possibly truncated MCAP file."""
+def _scan_mcap(data: bytes, schemas: dict, channels: dict,
+               messages: list) -> tuple[int, int, bool]:
+    """Collect schema, channel and message records from a possibly truncated MCAP file.
+
+    Returns (complete chunks, bytes after the last complete record, footer reached).
+    """
     if not data.startswith(MCAP_MAGIC):
         raise BagError('not an MCAP file (bad magic)')
     buf = memoryview(data)
     off = len(MCAP_MAGIC)
     chunks = 0
     last = off
+    complete = False
 
     def handle(op: int, body: memoryview) -> None:
         if op == 0x03:                                    # Schema
@@ -297,6 +302,9 @@ def _scan_mcap(data: bytes, schemas: dict, channels: dict, messages: list) -> tu
             if comp == 'zstd':
                 import zstandard
                 raw = zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
+            elif comp == 'lz4':
+                import lz4.frame
+                raw = lz4.frame.decompress(raw)
             elif comp:
                 raise BagError(f'unsupported chunk compression {comp!r}')
             inner = memoryview(raw)
@@ -304,12 +312,13 @@ def _scan_mcap(data: bytes, schemas: dict, channels: dict, messages: list) -> tu
                 handle(iop, ibody)
             chunks += 1
         elif op == 0x02:                                  # Footer: file is complete
-            last = nxt
+            last = nxt + len(MCAP_MAGIC)
+            complete = True
             break
         else:
             handle(op, body)
         last = nxt
-    return chunks, len(buf) - last
+    return chunks, max(0, len(buf) - last), complete
 
 
 def recover(bag: str, output: str | None = None) -> RecoveryReport:
@@ -335,7 +344,7 @@ def recover(bag: str, output: str | None = None) -> RecoveryReport:
     for path in files:
         channels: dict = {}
         file_msgs: list = []
-        c, t = _scan_mcap(path.read_bytes(), schemas, channels, file_msgs)
+        c, t, _ = _scan_mcap(path.read_bytes(), schemas, channels, file_msgs)
         chunks += c
         truncated += t
         per_file_channels.append(channels)

@@ -33,7 +33,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except (CliError, ParameterError, UnreachableError, FileNotFoundError) as err:
-        sys.stderr.write(f'twolink {args.verb}: error: {err}\n')
+        text = ' '.join(str(err).split())            # always one line
+        sys.stderr.write(f'twolink {args.verb}: error: {text}\n')
         return EXIT_USAGE
     except KeyboardInterrupt:
         return 130
