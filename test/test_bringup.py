@@ -29,8 +29,12 @@ def test_launch_xml_starts_every_graph_node_with_the_parameter_file():
     assert args['namespace'] == interfaces.DEFAULT_NAMESPACE.strip('/')
     assert args['params_file'].endswith('/config/twolink.yaml')
     nodes = {(n.get('pkg'), n.get('exec'), n.get('name')) for n in root.findall('node')}
-    assert nodes == set(interfaces.GRAPH)
+    assert nodes == set(interfaces.GRAPH) | {('twolink_bag', 'recorder', 'recorder')}
+    recorder = [n for n in root.findall('node') if n.get('name') == 'recorder'][0]
+    assert recorder.get('if') == '$(var record)' and args['record'] == 'false'
     for node in root.findall('node'):
+        if node.get('name') == 'recorder':
+            continue
         assert node.get('namespace') == '$(var namespace)'
         assert any(p.get('from') == '$(var params_file)' for p in node.findall('param'))
         assert os.access(executable_path(node.get('pkg'), node.get('exec')), os.X_OK)

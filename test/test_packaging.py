@@ -14,6 +14,7 @@ EXECUTABLES = {
     'twolink_plant': ['plant'],
     'twolink_control': ['driver_bridge', 'controller'],
     'twolink_trajectory': ['trajectory_generator'],
+    'twolink_bag': ['recorder'],
 }
 
 

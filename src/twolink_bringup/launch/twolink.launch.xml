@@ -3,7 +3,7 @@
   The twolink graph: plant, encoder/PWM driver bridge, controller, trajectory generator.
   On a full Jazzy install:
     ros2 launch twolink_bringup twolink.launch.xml [mode:=realtime] [namespace:=arm2]
-        [params_file:=/path/to/twolink.yaml]
+        [params_file:=/path/to/twolink.yaml] [record:=true bag:=runs/my_bag]
   Without ros2 launch, `twolink up` starts the same processes from the same file.
 -->
 <launch>
@@ -11,6 +11,14 @@
   <arg name="params_file" default="$(find-pkg-share twolink_bringup)/config/twolink.yaml"
        description="parameter file (ros__parameters form)"/>
   <arg name="mode" default="lockstep" description="lockstep or realtime"/>
+  <arg name="record" default="false" description="also run the recorder"/>
+  <arg name="bag" default="" description="recorder output (default bags/twolink_TIME)"/>
+
+  <node pkg="twolink_bag" exec="recorder" name="recorder" if="$(var record)"
+        namespace="$(var namespace)" output="screen">
+    <param name="use_sim_time" value="true"/>
+    <param name="recorder.output" value="$(var bag)"/>
+  </node>
 
   <node pkg="twolink_control" exec="driver_bridge" name="driver_bridge"
         namespace="$(var namespace)" output="screen">
