@@ -48,10 +48,11 @@ def bag_counts_mcap(bag):
 def record(make_session, tmp_path, seconds, args=(), overrides=()):
     bag = tmp_path / 'bag'
     session = make_session(record_to=str(bag), recorder_args=list(args),
-                           overrides=list(overrides))
+                           overrides=list(overrides) + [f'plant.stop_after_s:={seconds}'])
     session.record(interfaces.JOINT_STATES, JointState)
     session.start()
     session.run_until_sim_time(seconds, timeout_s=180)
+    session.spin(1.0)                     # the last step's answers; then all is idle
     codes = session.close()
     assert all(c == 0 for c in codes.values()), codes
     return bag, session

@@ -64,6 +64,7 @@
       - -1.5707963267948966
       - 0.0
       substeps: 1
+      stop_after_s: 0.0
       autostart: true
       startup_settle_s: 0.5
     controller:

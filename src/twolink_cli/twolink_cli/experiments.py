@@ -75,6 +75,7 @@ def run_case(ctx: Context, case: str, overrides: list[str], seconds: float,
         shutil.rmtree(case_dir)
     eprint(f'[{case}] starting the graph ({", ".join(overrides) or "defaults"})')
     from sensor_msgs.msg import JointState
+    overrides = overrides + [f'plant.stop_after_s:={seconds}']
     with GraphSession(params_file=ctx.params, overrides=list(ctx.set) + overrides,
                       domain_id=ctx.domain_id, log_dir=os.path.join(case_dir, 'logs'),
                       record_to=bag, skip_nodes=skip) as session:
@@ -84,6 +85,7 @@ def run_case(ctx: Context, case: str, overrides: list[str], seconds: float,
         session.start(timeout_s=90.0)
         session.run_until_sim_time(seconds, timeout_s=60.0 + 60.0 * seconds,
                                    progress=_progress(case, seconds, time.monotonic()))
+        session.spin(0.5)                 # the last step's answers reach the recorder
     result = analyze(bag, os.path.join(case_dir, 'analysis'), title=case)
     eprint(f'[{case}] done: {result.files["report"]}')
     return result

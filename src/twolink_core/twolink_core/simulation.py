@@ -42,6 +42,9 @@ class PlantConfig(Config):
                                        'default hanging down', unit='rad')
     substeps: int = spec(1, 'RK4 sub-steps per plant step (LuGre wants 10 or more)',
                          lo=1, hi=1000)
+    stop_after_s: float = spec(0.0, 'Stop stepping at this simulated time (0: never); the '
+                               'graph then idles, so a runner can stop it with nothing in '
+                               'flight', lo=0.0, hi=1.0e9, unit='s')
     autostart: bool = spec(True, 'Start when the graph is matched; false: wait for a call '
                            'of the ~/start service')
     startup_settle_s: float = spec(0.5, 'After every loop topic has a publisher and a '

@@ -76,6 +76,7 @@ class PlantNode(Node):
         self._awaiting_since: float | None = None
         self._recorder_ns: int | None = None      # newest stamp a recorder wrote
         self._held = False                          # an advance waits for the recorder
+        self._stop_logged = False
         self.create_subscription(ClockMsg, interfaces.RECORDER_PROGRESS, self._on_progress,
                                  qos.LOOP)
         for j, topic in enumerate(interfaces.VOLTAGE):
@@ -151,6 +152,8 @@ class PlantNode(Node):
                                                      state.motor_torque))
             if self.timing.mode != 'lockstep':
                 return
+            if self._stopped():
+                return
             if self.timing.is_control_step(self.plant.steps):
                 self._fresh = [False, False]
                 self._awaiting_since = time.monotonic()
@@ -186,7 +189,20 @@ class PlantNode(Node):
         lag = self.timing.stamp_ns(self.plant.steps) - self._recorder_ns
         return lag > self.timing.max_recorder_lag_steps * self.timing.plant_period_ns
 
+    def _stopped(self) -> bool:
+        """Whether ``plant.stop_after_s`` has been reached (the plant then idles)."""
+        stop = self.plant_cfg.stop_after_s
+        if stop > 0.0 and self.plant.time_s >= stop - 0.5 * self.timing.plant_period_s:
+            if not self._stop_logged:
+                self._stop_logged = True
+                self.get_logger().info(f'reached plant.stop_after_s = {stop:g} s: idle')
+            return True
+        return False
+
     def _advance(self) -> None:
+        if self._stopped():
+            self._awaiting_since = None
+            return
         if self._recorder_behind():
             self._held = True                       # _on_progress resumes
             return
@@ -200,6 +216,8 @@ class PlantNode(Node):
         period = self.timing.plant_period_s
         due = int((time.monotonic() - self._rt_origin) / period)
         behind = due - self.plant.steps
+        if self._stopped():
+            return
         for _ in range(min(max(behind, 0), MAX_CATCH_UP)):
             lateness = time.monotonic() - (self._rt_origin + (self.plant.steps + 1) * period)
             self.rt_stats['steps'] += 1

@@ -84,12 +84,8 @@ class CountingPublisher:
         self.count = 0
 
     def publish(self, msg) -> None:
-        try:
-            self.publisher.publish(msg)
-        finally:
-            # a shutdown signal arriving while publish() is in C surfaces on return:
-            # the message was handed to DDS, so it is counted
-            self.count += 1
+        self.publisher.publish(msg)
+        self.count += 1
 
     def __getattr__(self, name):
         return getattr(self.publisher, name)

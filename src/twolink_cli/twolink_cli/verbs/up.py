@@ -65,6 +65,8 @@ def check_params_file(path: str | None) -> None:
 def run_up(args: argparse.Namespace) -> int:
     check_params_file(args.params)
     overrides = graph_overrides(args)
+    if args.duration is not None:
+        overrides.append(f'plant.stop_after_s:={args.duration}')
     session = GraphSession(params_file=args.params, overrides=overrides,
                            namespace=args.namespace, domain_id=args.domain_id,
                            log_dir=args.log_dir, localhost=not args.network,
