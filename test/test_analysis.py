@@ -72,8 +72,12 @@ def test_analyze_writes_metrics_csv_plots_and_report(tmp_path, cli):
     out = json.loads(res.stdout)
     j1 = out['metrics']['joint1']
     assert j1['kind'] == 'step'
-    assert j1['steady_state_error_deg'] == pytest.approx(
-        math.degrees(0.5 * math.exp(-0.9 * 300 / 50) * 0), abs=0.2)
+    # the synthetic joint 1 approaches -0.5 rad as -1 + 0.5 (1 - exp(-k / 50)): the error
+    # is the mean of 0.5 exp(-k / 50) over the last 10 % of the 300 samples
+    expected = math.degrees(0.5 * np.mean(np.exp(-np.arange(270, 300) / 50)))
+    assert j1['steady_state_error_deg'] == pytest.approx(expected, rel=1e-9)
+    assert out['metrics']['joint2']['steady_state_error_deg'] == pytest.approx(
+        math.degrees(0.8 * np.mean(np.exp(-np.arange(270, 300) / 30))), rel=1e-9)
     for name in ('metrics.json', 'signals.csv', 'tracking.png', 'torque.png', 'report.html'):
         assert (tmp_path / 'an' / name).stat().st_size > 100, name
     assert 'data:image/png;base64' in (tmp_path / 'an' / 'report.html').read_text()

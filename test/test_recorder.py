@@ -1,8 +1,5 @@
 """The recorder: real rosbag2 bags, zero loss at the full rate, options, and recovery."""
-import os
-import re
 import signal
-import subprocess
 from collections import Counter
 from pathlib import Path
 

@@ -196,14 +196,6 @@ def wait_for_graph(probe, namespace: str, nodes: Sequence[str], timeout_s: float
         timeout_s, ', '.join(missing)))
 
 
-def log_tail(proc: NodeProcess, lines: int = 20) -> str:
-    """Last lines of a node's log (for error reports)."""
-    if not proc.log_path or not os.path.exists(proc.log_path):
-        return ''
-    with open(proc.log_path, 'rb') as stream:
-        return b''.join(stream.readlines()[-lines:]).decode(errors='replace')
-
-
 def eprint(*args) -> None:
     """Progress and diagnostics go to stderr."""
     print(*args, file=sys.stderr, flush=True)

@@ -1,5 +1,4 @@
 """Trajectories (step, sinusoid, Fig. 6-8 quintics) and the offline closed loop."""
-import math
 import subprocess
 import sys
 

@@ -28,7 +28,6 @@ Which velocity drives it (the paper: "the velocity estimated from encoder") is a
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -192,8 +191,3 @@ class ArmController:
         self.last = ControlOutput(feedforward=ff_v,
                                   **{k: (v[0], v[1]) for k, v in out.items()})
         return self.last
-
-
-def config_with_mode(config: ControllerConfig, mode: str) -> ControllerConfig:
-    """Copy of ``config`` with another mode (validated)."""
-    return dataclasses.replace(config, mode=mode)

@@ -42,11 +42,6 @@ def stribeck_curve_magnitude(v: float, p: StribeckParams) -> float:
     return p.fc_neg + (p.fs_neg - p.fc_neg) * math.exp(v / p.vs_neg)
 
 
-def breakaway(direction: float, p: StribeckParams) -> float:
-    """Static friction magnitude Fs for motion starting in ``direction`` (sign)."""
-    return p.fs_pos if direction >= 0.0 else p.fs_neg
-
-
 def lugre_rates(v: float, z: float, p: StribeckParams, sigma0: float,
                 sigma1: float) -> tuple[float, float]:
     """LuGre (Canudas de Wit et al., 1995): bristle rate dz/dt and friction F.
