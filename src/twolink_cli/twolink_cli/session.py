@@ -17,6 +17,8 @@ from typing import Any, Callable, Sequence
 
 import rclpy
 from rclpy.context import Context
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.executors import ExternalShutdownException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy
@@ -141,11 +143,23 @@ class GraphSession:
         self.sim_time_ns = stamp_to_ns(msg.clock)
 
     # -- life cycle -------------------------------------------------------------------
+    def _spin_once(self, timeout_sec: float) -> None:
+        """One executor turn; a SIGINT that rclpy's handler turned into a context shutdown
+        (it does so while waiting in C, instead of raising) becomes KeyboardInterrupt."""
+        if not self.context.ok():
+            raise KeyboardInterrupt
+        try:
+            self.executor.spin_once(timeout_sec=timeout_sec)
+        except (ExternalShutdownException, RCLError):
+            if self.context.ok():
+                raise
+            raise KeyboardInterrupt from None
+
     def spin(self, seconds: float) -> None:
         """Process probe callbacks for a wall-clock time."""
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+            self._spin_once(min(0.05, max(0.0, end - time.monotonic())))
 
     def spin_until(self, predicate: Callable[[], bool], timeout_s: float,
                    what: str = 'condition') -> None:
@@ -158,7 +172,7 @@ class GraphSession:
             if dead:
                 raise RuntimeError('node(s) exited: ' + ', '.join(
                     f'{p.name} (status {p.popen.returncode})' for p in dead))
-            self.executor.spin_once(timeout_sec=0.05)
+            self._spin_once(0.05)
 
     def start_recorder(self) -> None:
         """Start the recorder node (before the graph, so it sees every message)."""
@@ -196,7 +210,7 @@ class GraphSession:
         nodes = [n for _, _, n in interfaces.GRAPH if n not in self.skip_nodes]
         if not self.skip_nodes:
             wait_for_graph(self.probe, self.namespace, nodes, timeout_s,
-                           spin=lambda t: self.executor.spin_once(timeout_sec=t))
+                           spin=self._spin_once)
         self.wait_for_probe_matches(timeout_s)
         if start_simulation and not self.autostart:
             self.start_simulation(timeout_s)
