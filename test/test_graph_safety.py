@@ -188,13 +188,51 @@ def test_twolink_up_runs_and_leaves_no_process_behind(domain_id, tmp_path):
     # Ctrl-C in the middle of a run
     proc = subprocess.Popen(['twolink', 'up', '--log-dir', str(tmp_path / 'b')],
                             stderr=subprocess.PIPE, text=True, env=env)
-    deadline = time.monotonic() + 60
-    line = ''
-    while 'running' not in line and time.monotonic() < deadline:
-        line = proc.stderr.readline()
-    children = [int(x.split('=')[1]) for x in line.split('(')[1].split(')')[0].split(', ')]
-    proc.send_signal(signal.SIGINT)
-    assert proc.wait(timeout=60) == 0
-    proc.stderr.close()
-    for pid in children:
-        assert not os.path.exists(f'/proc/{pid}'), pid
+    children = []
+    try:
+        deadline = time.monotonic() + 90
+        line = ''
+        while 'running' not in line and time.monotonic() < deadline:
+            line = proc.stderr.readline()
+        children = [int(x.split('=')[1]) for x in line.split('(')[1].split(')')[0].split(', ')]
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=90) == 0
+        for pid in children:
+            assert not os.path.exists(f'/proc/{pid}'), pid
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stderr.close()
+        for pid in children:                     # never leave a graph behind for others
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+def test_nodes_die_with_a_killed_runner(domain_id, tmp_path):
+    """Even a SIGKILLed `twolink up` leaves no node behind (PR_SET_PDEATHSIG)."""
+    proc = subprocess.Popen(['twolink', 'up', '--log-dir', str(tmp_path)],
+                            stderr=subprocess.PIPE, text=True, env=graph_env(domain_id))
+    children = []
+    try:
+        line = ''
+        deadline = time.monotonic() + 90
+        while 'running' not in line and time.monotonic() < deadline:
+            line = proc.stderr.readline()
+        children = [int(x.split('=')[1]) for x in line.split('(')[1].split(')')[0].split(', ')]
+        proc.kill()
+        proc.wait(timeout=30)
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and any(os.path.exists(f'/proc/{p}')
+                                                  for p in children):
+            time.sleep(0.2)
+        assert not [p for p in children if os.path.exists(f'/proc/{p}')]
+    finally:
+        proc.stderr.close()
+        for pid in children:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass

@@ -18,6 +18,17 @@ from typing import IO, Sequence
 from twolink_core import interfaces
 
 
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the starting process dies (Linux
+    PR_SET_PDEATHSIG), so no node outlives its runner, even one killed with SIGKILL."""
+    try:
+        import ctypes
+        libc = ctypes.CDLL('libc.so.6', use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)          # PR_SET_PDEATHSIG = 1
+    except OSError:
+        pass
+
+
 def executable_path(package: str, executable: str) -> str:
     """``<prefix>/lib/<package>/<executable>`` from the ament index, as ``ros2 run`` does."""
     from ament_index_python.packages import get_package_prefix
@@ -103,7 +114,7 @@ class Graph:
         popen = subprocess.Popen(self.command(package, executable, extra), stdout=out,
                                  stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                  env=graph_env(self.domain_id, self.localhost),
-                                 start_new_session=True)
+                                 start_new_session=True, preexec_fn=_die_with_parent)
         if out is not subprocess.DEVNULL:
             out.close()
         proc = NodeProcess(package, executable, name, popen, log_path)
