@@ -25,6 +25,7 @@ from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
@@ -104,7 +105,11 @@ class GraphSession:
         if localhost:
             os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         self.context = Context()
-        rclpy.init(context=self.context, domain_id=self.domain_id)
+        # rclpy's signal handlers would act at any point inside rclpy; the runner decides
+        # what a signal means instead (request_stop) and stops at a safe point
+        rclpy.init(context=self.context, domain_id=self.domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.stop_requested = False
         self.probe: Node = rclpy.create_node('twolink_probe', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.probe)
@@ -143,10 +148,15 @@ class GraphSession:
         self.sim_time_ns = stamp_to_ns(msg.clock)
 
     # -- life cycle -------------------------------------------------------------------
+    def request_stop(self, *_args) -> None:
+        """Signal-handler safe: ask the running loop to stop (KeyboardInterrupt at the next
+        turn)."""
+        self.stop_requested = True
+
     def _spin_once(self, timeout_sec: float) -> None:
-        """One executor turn; a SIGINT that rclpy's handler turned into a context shutdown
-        (it does so while waiting in C, instead of raising) becomes KeyboardInterrupt."""
-        if not self.context.ok():
+        """One executor turn; a requested stop, or a context shut down from outside,
+        becomes KeyboardInterrupt here, at a safe point."""
+        if self.stop_requested or not self.context.ok():
             raise KeyboardInterrupt
         try:
             self.executor.spin_once(timeout_sec=timeout_sec)

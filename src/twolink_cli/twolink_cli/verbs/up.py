@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import time
 
 from twolink_cli.common import CliError
@@ -71,6 +72,8 @@ def run_up(args: argparse.Namespace) -> int:
                            log_dir=args.log_dir, localhost=not args.network,
                            watch_clock=True)
     started = time.monotonic()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, session.request_stop)
     try:
         eprint(f'twolink up: starting {len(interfaces.GRAPH)} nodes in {args.namespace} '
                f'(domain {session.domain_id})')
