@@ -37,6 +37,24 @@ def test_lockstep_is_deterministic_and_equals_offline_simulation(make_session):
     assert np.max(np.abs(a[2][:n] - ref.velocity[:n])) <= 1e-9
 
 
+OVERRIDES = ('trajectory.kind:=sinusoid', 'controller.mode:=pid_friction_feedforward',
+             'timing.control_rate_hz:=500.0', 'robot.arm.payload_mass_kg:=0.1',
+             'controller.joint1.p:=40.0')
+
+
+def test_graph_equals_the_batch_simulator_on_the_same_settings(make_session):
+    """`twolink simulate`'s compiled loop, fed the graph's overrides, is the graph's run."""
+    from twolink_cli.verbs.simulate import build_scenario
+    from twolink_core.batch import simulate_batch
+    stamps, pos, _ = run_graph(make_session, 1.2, OVERRIDES)
+    n = len(stamps)
+    assert n >= 1200
+    scenario = build_scenario(None, list(OVERRIDES), n / 1000.0)
+    assert scenario.controller.mode == 'pid_friction_feedforward'
+    batch = simulate_batch([scenario])
+    assert np.max(np.abs(pos - batch.position[0, :n])) <= 1e-9
+
+
 def test_setpoint_60_degrees_reached_on_both_joints(make_session):
     """The default controller (PID + friction compensation) settles within 0.2 deg.
 

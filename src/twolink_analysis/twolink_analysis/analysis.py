@@ -7,7 +7,9 @@ import html
 import json
 import os
 import shutil
+from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Iterator
 
 import numpy as np
 
@@ -38,6 +40,25 @@ def write_csv(sig: Signals, path: str) -> None:
         writer = csv.writer(stream)
         writer.writerow(cols)
         writer.writerows(np.column_stack(list(cols.values())).tolist())
+
+
+@contextmanager
+def staged_dir(out_dir: str) -> Iterator[str]:
+    """A temporary folder beside ``out_dir`` that replaces it only if the block succeeds.
+
+    So a failed or interrupted run never leaves a partial result looking complete.
+    """
+    tmp = out_dir.rstrip('/') + '.partial'
+    shutil.rmtree(tmp, ignore_errors=True)
+    os.makedirs(tmp)
+    try:
+        yield tmp
+        if os.path.exists(out_dir):
+            shutil.rmtree(out_dir)
+        os.replace(tmp, out_dir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
 
 
 def embed_png(path: str) -> str:
@@ -78,10 +99,7 @@ def analyze(bag_path: str, out_dir: str, title: str | None = None,
     sig = align(bag)
     metrics = metrics_dict(compute_metrics(sig, robot))
     title = title or os.path.basename(os.path.normpath(bag_path))
-    tmp = out_dir.rstrip('/') + '.partial'
-    shutil.rmtree(tmp, ignore_errors=True)
-    os.makedirs(tmp)
-    try:
+    with staged_dir(out_dir) as tmp:
         files = {'metrics': 'metrics.json', 'signals': 'signals.csv',
                  'tracking_plot': 'tracking.png', 'command_plot': 'command.png',
                  'torque_plot': 'torque.png', 'report': 'report.html'}
@@ -109,11 +127,5 @@ def analyze(bag_path: str, out_dir: str, title: str | None = None,
             stream.write(f'<!doctype html><html><head><meta charset="utf-8"><title>'
                          f'{html.escape(title)}</title>{STYLE}</head><body>'
                          + '\n'.join(body) + '</body></html>')
-        if os.path.exists(out_dir):
-            shutil.rmtree(out_dir)
-        os.replace(tmp, out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return AnalysisResult(bag, sig, metrics, {k: os.path.join(out_dir, v)
                                               for k, v in files.items()})

@@ -11,11 +11,12 @@ from twolink_cli.verbs import dynamics
 from twolink_cli.verbs import experiment
 from twolink_cli.verbs import kinematics
 from twolink_cli.verbs import params
+from twolink_cli.verbs import simulate
 from twolink_cli.verbs import up
 from twolink_core.errors import ParameterError
 from twolink_core.errors import UnreachableError
 
-VERB_MODULES = (kinematics, dynamics, params, up, bags, experiment)
+VERB_MODULES = (kinematics, dynamics, params, up, bags, experiment, simulate)
 
 
 def build_parser() -> OneLineParser:

@@ -1,0 +1,388 @@
+"""Studies over many arms: gain sweeps, plant/model mismatch and Monte Carlo (no ROS).
+
+A study is a base :class:`~twolink_core.simulation.Scenario` plus
+
+* sweeps ``NAME=START:STOP:N`` (or ``NAME=V1,V2,...``), crossed into a grid. ``NAME`` is
+  a dotted scenario parameter (``controller.joint1.p``, ``timing.control_rate_hz``,
+  ``robot.arm.payload_mass_kg``: the arm really is like that, and the controller knows it),
+  ``true.<robot parameter>`` (only the simulated plant changes; the controller keeps the
+  base model, e.g. an unknown payload), or one of :data:`MISMATCH_KNOBS`: the plant's
+  friction or masses off by a percentage from what the compensator and feedforward assume;
+* a Monte Carlo count: at every grid point, ``n`` plants whose link masses and joint
+  friction are drawn around the base values (normal, relative standard deviations), the
+  controller still holding the base model.
+
+:func:`run_study` runs every arm through the compiled batch (:mod:`twolink_core.batch`),
+in chunks so that it can report progress, and the LuGre plant (not compiled) through
+:func:`~twolink_core.simulation.simulate` in a process pool. The result is a table, one
+row per arm: the study's inputs, then the metrics.
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from itertools import product
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from twolink_core.batch import BatchResult
+from twolink_core.batch import compatible
+from twolink_core.batch import simulate_batch
+from twolink_core.batch import warm_up
+from twolink_core.config import Config
+from twolink_core.config import flatten
+from twolink_core.config import spec
+from twolink_core.errors import ParameterError
+from twolink_core.params import RobotParams
+from twolink_core.simulation import Scenario
+from twolink_core.simulation import simulate
+from twolink_core.units import DEG_PER_RAD
+
+#: Plant-only changes in percent: the controller's compensator and model stay at the base.
+MISMATCH_KNOBS = {
+    'plant_friction_error_pct': 'plant friction (Fs, Fc, Fv of both joints, both sides) '
+                                'this many percent above what the compensator assumes',
+    'plant_mass_error_pct': 'plant link, elbow-motor and payload masses this many percent '
+                            'above the controller model',
+}
+TRUE_PREFIX = 'true.'
+MAX_ARMS = 1_000_000
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """One study axis: a parameter name and the values it takes."""
+
+    name: str
+    values: tuple[float, ...]
+
+
+def parse_sweep(text: str) -> Sweep:
+    """``NAME=START:STOP:N`` (N evenly spaced values, ends included) or ``NAME=V1,V2,...``."""
+    name, sep, spec_text = text.partition('=')
+    name = name.strip()
+    if not sep or not name:
+        raise ParameterError('--sweep', text, 'must be NAME=START:STOP:N or NAME=V1,V2,...')
+    try:
+        if ':' in spec_text:
+            parts = spec_text.split(':')
+            if len(parts) != 3:
+                raise ValueError
+            start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
+            if count < 1:
+                raise ParameterError('--sweep', text, 'N must be at least 1')
+            values = tuple(float(v) for v in np.linspace(start, stop, count))
+        else:
+            values = tuple(float(v) for v in spec_text.split(','))
+    except ValueError:
+        raise ParameterError('--sweep', text, 'must be NAME=START:STOP:N or '
+                             'NAME=V1,V2,... with numbers') from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise ParameterError('--sweep', text, 'values must be finite numbers')
+    return Sweep(name, values)
+
+
+def _set_path(tree: dict, dotted: str, value: Any, what: str) -> None:
+    node = tree
+    *parents, leaf = dotted.split('.')
+    for part in parents:
+        child = node.get(part)
+        if not isinstance(child, dict):
+            raise ParameterError(what, dotted, 'unknown parameter (see `twolink params`)')
+        node = child
+    if leaf not in node or isinstance(node[leaf], dict):
+        raise ParameterError(what, dotted, 'unknown parameter (see `twolink params`)')
+    old = node[leaf]
+    if isinstance(old, bool):
+        raise ParameterError(what, dotted, 'is true/false: not a sweepable number')
+    if isinstance(old, int) and float(value).is_integer():
+        value = int(value)
+    elif isinstance(old, str) or isinstance(old, list):
+        raise ParameterError(what, dotted, 'is not a number')
+    node[leaf] = value
+
+
+def _scaled_friction(robot: RobotParams, factors: Sequence[float]) -> RobotParams:
+    """Scale Fs, Fc, Fv of joint 1 and 2 by factors (f1, f2) (or one factor for both)."""
+    fr = robot.friction
+    joints = []
+    for joint, factor in zip((fr.joint1, fr.joint2), factors):
+        changes = {f'{k}_{side}': getattr(joint, f'{k}_{side}') * factor
+                   for k in ('fs', 'fc', 'fv') for side in ('pos', 'neg')}
+        joints.append(joint.replace(**changes))
+    return robot.replace(friction=fr.replace(joint1=joints[0], joint2=joints[1]))
+
+
+def _scaled_mass(robot: RobotParams, factor: float) -> RobotParams:
+    arm = robot.arm
+    return robot.replace(arm=arm.replace(
+        link_density_kg_m3=arm.link_density_kg_m3 * factor,
+        elbow_motor_mass_kg=arm.elbow_motor_mass_kg * factor,
+        payload_mass_kg=arm.payload_mass_kg * factor))
+
+
+def apply(scenario: Scenario, name: str, value: float) -> Scenario:
+    """The scenario with study parameter ``name`` set to ``value`` (validated)."""
+    if name in MISMATCH_KNOBS:
+        if not value > -100.0:
+            raise ParameterError(name, value, 'must be > -100 %')
+        belief = scenario.believed_robot
+        factor = 1.0 + value / 100.0
+        robot = (_scaled_friction(scenario.robot, (factor, factor))
+                 if name == 'plant_friction_error_pct' else _scaled_mass(scenario.robot, factor))
+        return scenario.replace(robot=robot, controller_model=belief)
+    if name.startswith(TRUE_PREFIX):
+        path = name[len(TRUE_PREFIX):]
+        if not path.startswith('robot.'):
+            raise ParameterError(name, value, 'true. applies to robot.* parameters only')
+        tree = scenario.robot.to_dict()
+        _set_path({'robot': tree}, path, value, '--sweep')
+        return scenario.replace(robot=RobotParams.from_dict(tree, 'robot.'),
+                                controller_model=scenario.believed_robot)
+    tree = scenario.to_dict()
+    if name.startswith('controller_model.') and scenario.controller_model is None:
+        tree['controller_model'] = scenario.robot.to_dict()
+    _set_path(tree, name, value, '--sweep')
+    return Scenario.from_dict(tree)
+
+
+@dataclass(frozen=True)
+class MonteCarlo(Config):
+    """Uncertain plants around the base: relative standard deviations, normal draws."""
+
+    count: int = spec(0, 'Plants drawn at every grid point (0: none)', lo=0, hi=MAX_ARMS)
+    mass_sd_pct: float = spec(10.0, 'Relative standard deviation of the link, elbow-motor '
+                              'and payload masses (one factor per plant)', lo=0.0, hi=50.0,
+                              unit='%')
+    friction_sd_pct: float = spec(20.0, 'Relative standard deviation of each joint\'s '
+                                  'friction (Fs, Fc, Fv scaled together)', lo=0.0, hi=50.0,
+                                  unit='%')
+    seed: int = spec(1, 'Random seed (the same seed draws the same plants)', lo=0,
+                     hi=2 ** 32 - 1)
+
+
+@dataclass
+class StudyArm:
+    """One arm of a study: the inputs that made it, and its scenario."""
+
+    inputs: dict[str, float]
+    scenario: Scenario
+
+
+def build_arms(base: Scenario, sweeps: Sequence[Sweep] = (),
+               monte_carlo: MonteCarlo | None = None) -> list[StudyArm]:
+    """Cross the sweeps into a grid; at every grid point, draw the Monte Carlo plants."""
+    names = [s.name for s in sweeps]
+    if len(set(names)) != len(names):
+        raise ParameterError('--sweep', names, 'each parameter may be swept once')
+    total = math.prod(len(s.values) for s in sweeps) * max(1, monte_carlo.count
+                                                             if monte_carlo else 1)
+    if total > MAX_ARMS:
+        raise ParameterError('study size', total, f'must be at most {MAX_ARMS} arms')
+    rng = np.random.default_rng(monte_carlo.seed if monte_carlo else 0)
+    arms = []
+    for combo in product(*(s.values for s in sweeps)):
+        scen = base
+        for sweep, value in zip(sweeps, combo):
+            scen = apply(scen, sweep.name, value)
+        inputs = dict(zip(names, combo))
+        if not monte_carlo or monte_carlo.count == 0:
+            arms.append(StudyArm(inputs, scen))
+            continue
+        belief = scen.believed_robot
+        for draw in range(monte_carlo.count):
+            mass = max(0.1, 1.0 + rng.normal() * monte_carlo.mass_sd_pct / 100.0)
+            fr = np.maximum(0.05, 1.0 + rng.normal(size=2) * monte_carlo.friction_sd_pct
+                            / 100.0)
+            robot = _scaled_friction(_scaled_mass(scen.robot, mass), fr)
+            arms.append(StudyArm({**inputs, 'mc_draw': float(draw), 'mc_mass_factor': mass,
+                                  'mc_friction_factor_j1': float(fr[0]),
+                                  'mc_friction_factor_j2': float(fr[1])},
+                                 scen.replace(robot=robot, controller_model=belief)))
+    return arms
+
+
+METRIC_COLUMNS = ('rmse_deg', 'max_error_deg', 'final_error_deg', 'saturation_fraction',
+                  'final_position_deg')
+
+
+@dataclass
+class StudyResult:
+    """A finished study: one row per arm (inputs, then metrics per joint), and timing."""
+
+    input_names: list[str]
+    inputs: NDArray
+    metrics: dict[str, NDArray]
+    time: NDArray
+    position: NDArray
+    reference: NDArray
+    voltage: NDArray
+    duration_s: float
+    wall_s: float
+    compiled_arms: int
+    scalar_arms: int
+    threads: int
+    compile_s: float = 0.0
+
+    @property
+    def n_arms(self) -> int:
+        """Arms simulated."""
+        return int(self.inputs.shape[0])
+
+    @property
+    def arm_seconds_per_s(self) -> float:
+        """Simulated arm-seconds per wall second over the whole study."""
+        return self.n_arms * self.duration_s / self.wall_s if self.wall_s > 0 else math.inf
+
+    def columns(self) -> dict[str, NDArray]:
+        """The results table as named columns (joint metrics split into _j1, _j2)."""
+        out = {'arm': np.arange(self.n_arms, dtype=float)}
+        for i, name in enumerate(self.input_names):
+            out[name] = self.inputs[:, i]
+        for name, values in self.metrics.items():
+            out[name + '_j1'], out[name + '_j2'] = values[:, 0], values[:, 1]
+        return out
+
+
+def _metrics_deg(batch: BatchResult) -> dict[str, NDArray]:
+    return {'rmse_deg': batch.rmse_rad * DEG_PER_RAD,
+            'max_error_deg': batch.max_error_rad * DEG_PER_RAD,
+            'final_error_deg': batch.final_error_rad * DEG_PER_RAD,
+            'saturation_fraction': batch.saturation_fraction,
+            'final_position_deg': batch.final_position_rad * DEG_PER_RAD}
+
+
+def scalar_metrics(scenario: Scenario, record_every: int,
+                   final_window_s: float) -> tuple[dict[str, NDArray], NDArray, NDArray, NDArray]:
+    """The batch's metrics for one arm from :func:`simulate` (the LuGre path)."""
+    res = simulate(scenario)
+    err = np.abs(res.reference_position - res.position)
+    n = err.shape[0]
+    final_from = max(0, n - int(round(final_window_s * scenario.timing.plant_rate_hz)))
+    drv = scenario.robot.driver
+    control = np.arange(n) % scenario.timing.control_divisor == 0
+    saturated = np.abs(np.round(res.voltage / drv.supply_voltage_v * drv.pwm_max_counts)) \
+        >= drv.pwm_max_counts
+    metrics = {'rmse_deg': np.sqrt(np.mean(err ** 2, axis=0)) * DEG_PER_RAD,
+               'max_error_deg': err.max(axis=0) * DEG_PER_RAD,
+               'final_error_deg': err[final_from:].mean(axis=0) * DEG_PER_RAD,
+               'saturation_fraction': saturated[control].mean(axis=0),
+               'final_position_deg': res.position[-1] * DEG_PER_RAD}
+    return (metrics, res.position[::record_every], res.reference_position[::record_every],
+            res.voltage[::record_every])
+
+
+def _scalar_job(args: tuple) -> tuple:
+    return scalar_metrics(*args)
+
+
+@dataclass
+class Progress:
+    """What :func:`run_study` reports after every chunk."""
+
+    done: int
+    total: int
+    elapsed_s: float
+    arm_seconds_per_s: float
+    extra: dict = field(default_factory=dict)
+
+
+def run_study(arms: Sequence[StudyArm], record_period_s: float = 0.01,
+              final_window_s: float = 0.5, threads: int | None = None,
+              chunk_arms: int | None = None,
+              progress: Callable[[Progress], None] | None = None) -> StudyResult:
+    """Simulate every arm; returns the table and the recorded signals of every arm."""
+    if not arms:
+        raise ParameterError('study', 0, 'has no arms')
+    threads = threads or os.cpu_count() or 1
+    durations = {a.scenario.duration_s for a in arms}
+    rates = {a.scenario.timing.plant_rate_hz for a in arms}
+    if len(durations) != 1 or len(rates) != 1:
+        raise ParameterError('duration_s / timing.plant_rate_hz', sorted(durations | rates),
+                             'must be the same for every arm of a study')
+    first = arms[0].scenario
+    dt = first.timing.plant_period_s
+    every = max(1, int(round(record_period_s / dt)))
+    n_steps = int(round(first.duration_s * first.timing.plant_rate_hz))
+    n_rec = (n_steps + every - 1) // every
+    n = len(arms)
+    input_names = sorted({k for a in arms for k in a.inputs},
+                         key=lambda k: (k.startswith('mc_'), k))
+    inputs = np.array([[a.inputs.get(k, math.nan) for k in input_names] for a in arms],
+                      dtype=float).reshape(n, len(input_names))
+    metrics = {name: np.zeros((n, 2)) for name in METRIC_COLUMNS}
+    signals = [np.zeros((n, n_rec, 2)) for _ in range(3)]
+    compiled = [i for i, a in enumerate(arms) if compatible(a.scenario)]
+    scalar = [i for i, a in enumerate(arms) if not compatible(a.scenario)]
+    compile_s = warm_up() if compiled else 0.0
+    tables: dict = {}
+    start = time.perf_counter()
+    done = 0
+
+    def report() -> None:
+        if progress is not None:
+            elapsed = time.perf_counter() - start
+            rate = done * first.duration_s / elapsed if elapsed > 0 else 0.0
+            progress(Progress(done, n, elapsed, rate))
+
+    # group compiled arms by what a batch must share, then run each group in chunks
+    groups: dict[tuple, list[int]] = {}
+    for i in compiled:
+        s = arms[i].scenario
+        key = (s.timing.control_divisor, s.plant.substeps, s.robot.friction.model)
+        groups.setdefault(key, []).append(i)
+    size = chunk_arms or max(8 * threads, min(1024, math.ceil(n / 20)))
+    for members in groups.values():
+        for lo in range(0, len(members), size):
+            idx = members[lo:lo + size]
+            res = simulate_batch([arms[i].scenario for i in idx], record_period_s=every * dt,
+                                 final_window_s=final_window_s, threads=threads,
+                                 tables=tables)
+            for name, values in _metrics_deg(res).items():
+                metrics[name][idx] = values
+            for target, source in zip(signals, (res.position, res.reference, res.voltage)):
+                target[idx] = source
+            done += len(idx)
+            report()
+    if scalar:
+        jobs = [(arms[i].scenario, every, final_window_s) for i in scalar]
+        workers = min(threads, len(jobs))
+        if workers > 1:
+            with concurrent.futures.ProcessPoolExecutor(workers) as pool:
+                outputs = pool.map(_scalar_job, jobs)
+                for i, out in zip(scalar, outputs):
+                    _store(metrics, signals, i, out)
+                    done += 1
+                    report()
+        else:
+            for i, job in zip(scalar, jobs):
+                _store(metrics, signals, i, _scalar_job(job))
+                done += 1
+                report()
+    wall = time.perf_counter() - start
+    return StudyResult(input_names=input_names, inputs=inputs, metrics=metrics,
+                       time=np.arange(n_rec) * every * dt, position=signals[0],
+                       reference=signals[1], voltage=signals[2], duration_s=n_steps * dt,
+                       wall_s=wall, compiled_arms=len(compiled), scalar_arms=len(scalar),
+                       threads=threads, compile_s=compile_s)
+
+
+def _store(metrics: dict, signals: list, i: int, out: tuple) -> None:
+    values, q, ref, volts = out
+    for name, v in values.items():
+        metrics[name][i] = v
+    for target, source in zip(signals, (q, ref, volts)):
+        target[i] = source
+
+
+def describe_parameters(base: Scenario) -> list[str]:
+    """Every sweepable name with its current value (for error messages and --list)."""
+    names = [f'{k} = {v}' for k, (v, _) in flatten(base).items()
+             if isinstance(v, (int, float)) and not isinstance(v, bool)]
+    names += [f'{k}: {doc}' for k, doc in MISMATCH_KNOBS.items()]
+    return names

@@ -1,0 +1,57 @@
+"""`twolink simulate`: sweeps and Monte Carlo to a table, plots and report; clean refusals."""
+import csv
+import json
+import os
+
+
+def test_sweep_and_monte_carlo_write_a_complete_study(cli, tmp_path):
+    out = tmp_path / 'study'
+    res = cli('simulate', '--duration', '0.5', '--sweep', 'controller.joint1.p=10:40:3',
+              '--sweep', 'plant_friction_error_pct=-20,20', '--monte-carlo', '4',
+              '--set', 'trajectory.kind:=sinusoid', '--out', str(out), '--json')
+    assert res.returncode == 0, res.stderr
+    info = json.loads(res.stdout)
+    assert info['arms'] == 3 * 2 * 4 and info['compiled_arms'] == 24
+    assert info['arm_seconds_per_s'] > 0
+    assert info['settings']['set'] == ['trajectory.kind:=sinusoid']
+    with open(out / 'results.csv') as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == 24
+    assert {'controller.joint1.p', 'plant_friction_error_pct', 'mc_mass_factor',
+            'rmse_deg_j1', 'final_error_deg_j2', 'saturation_fraction_j1'} <= set(rows[0])
+    for name in ('summary.json', 'report.html', 'traces.png', 'grid.png', 'monte_carlo.png',
+                 'sweep_controller.joint1.p.png', 'sweep_plant_friction_error_pct.png'):
+        assert (out / name).is_file(), name
+    assert 'arms (100 %)' in res.stderr
+
+
+def test_single_arm_default_run(cli, tmp_path):
+    res = cli('simulate', '--duration', '0.3', '--out', str(tmp_path / 'one'), '--no-plots')
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.startswith('1 arms x 0.3 s')
+    assert sorted(os.listdir(tmp_path / 'one')) == ['results.csv', 'summary.json']
+
+
+def test_bad_input_is_one_line_status_2_and_leaves_nothing(cli, tmp_path):
+    out = tmp_path / 'bad'
+    for args, needle in ((['--sweep', 'controller.joint1.q=1:2:2'], 'unknown parameter'),
+                         (['--sweep', 'controller.joint1.p=-1,2'], 'controller.joint1.p'),
+                         (['--sweep', 'controller.joint1.p'], '--sweep'),
+                         (['--set', 'controller.nope:=1'], 'controller.nope'),
+                         (['--set', 'controller.mode:=fast'], 'controller.mode'),
+                         (['--monte-carlo', '3', '--mass-sd', '90'], 'mass_sd_pct'),
+                         (['--duration', '0'], '--duration'),
+                         (['--params', str(tmp_path / 'missing.yaml')], 'missing.yaml')):
+        res = cli('simulate', '--out', str(out), *args)
+        assert res.returncode == 2, (args, res.stderr)
+        assert needle in res.stderr, (args, res.stderr)
+        assert 'Traceback' not in res.stderr
+        assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+        assert not out.exists() and not (tmp_path / 'bad.partial').exists()
+
+
+def test_list_parameters_names_the_mismatch_knobs(cli):
+    res = cli('simulate', '--list-parameters')
+    assert res.returncode == 0
+    assert 'controller.joint1.p = ' in res.stdout
+    assert 'plant_friction_error_pct:' in res.stdout
