@@ -13,7 +13,9 @@ node graph - bit for bit (tested). Without numba the same functions run as Pytho
 What is *not* duplicated here: parameter defaults and derived constants (read from the
 core's config objects by :func:`pack`), the reference trajectory and the inverse-dynamics
 feedforward (evaluated once per distinct trajectory and controller model by the core's own
-:class:`~twolink_core.trajectory.Trajectory` and :class:`~twolink_core.control.ArmController`).
+:class:`~twolink_core.trajectory.Trajectory` and :class:`~twolink_core.control.ArmController`;
+the compiled loop evaluates the reference's position and velocity itself, mirrored from
+:class:`~twolink_core.trajectory.Trajectory`, tested bit-equal like the rest).
 The LuGre plant is not compiled: :func:`simulate_batch` refuses it, and the study runner
 (:mod:`twolink_core.study`) sends those arms to :func:`~twolink_core.simulation.simulate`.
 """
@@ -35,6 +37,7 @@ from twolink_core.errors import ParameterError
 from twolink_core.pid import ANTI_WINDUP
 from twolink_core.simulation import Scenario
 from twolink_core.timing import NS_PER_S
+from twolink_core.trajectory import KINDS
 from twolink_core.trajectory import Trajectory
 from twolink_core.units import volts_per_count
 
@@ -262,13 +265,46 @@ def _pid(g, i_term, error, dt, error_dot, offset):
 
 
 # ---------------------------------------------------------------------------------------
+# Reference: trajectory.Trajectory position and velocity (the acceleration only feeds the
+# feedforward, whose table the core's ArmController computes). t row: _TRAJ_COLS.
+
+@_jit(inline=INLINE)
+def _quintic(tau):
+    if tau <= 0.0:
+        return 0.0, 0.0
+    if tau >= 1.0:
+        return 1.0, 0.0
+    t2 = tau * tau
+    return (t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2),
+            30.0 * t2 * (1.0 - 2.0 * tau + t2))
+
+
+@_jit(inline=INLINE)
+def _reference(tr, j, t):
+    """(position, velocity) of joint j (0, 1) at time t: Trajectory._joint."""
+    kind, start, duration = tr[0], tr[1], tr[2]
+    base = 3 + 6 * j
+    initial, target, amplitude = tr[base], tr[base + 1], tr[base + 2]
+    frequency, offset, phase = tr[base + 3], tr[base + 4], tr[base + 5]
+    if kind == 0.0:
+        return (target if t >= start else initial), 0.0
+    if kind == 1.0:
+        w = 2.0 * math.pi * frequency
+        arg = w * t + phase
+        return offset + amplitude * math.sin(arg), amplitude * w * math.cos(arg)
+    span = target - initial
+    s, ds = _quintic((t - start) / duration)
+    return initial + span * s, span * ds / duration
+
+
+# ---------------------------------------------------------------------------------------
 # One arm through the whole run (LoopStep.advance, n_steps times).
 
 @_jit()
 def _run_arm(p, fr1, fr2, stribeck, substeps, dt, ctrl, gains1, gains2, comp1, comp2,
-             ctrl_dt, control_divisor, ref, ff, q_init, plant_pwm_max, plant_supply,
-             record_every, final_from, rec_q, rec_ref, rec_v, metrics):
-    n_steps = ref.shape[0]
+             ctrl_dt, control_divisor, traj, traj_divisor, period_ns, n_steps, ff, q_init,
+             plant_pwm_max, plant_supply, record_every, final_from, rec_q, rec_ref, rec_v,
+             metrics):
     mode = int(ctrl[0])
     source = int(ctrl[1])
     dead_zone, band, vpc = ctrl[2], ctrl[3], ctrl[4]
@@ -291,6 +327,8 @@ def _run_arm(p, fr1, fr2, stribeck, substeps, dt, ctrl, gains1, gains2, comp1, c
     slot = -1                       # ring buffer of the last window + 1 counts
     n_hist = 0
     to_control = 0                  # counters instead of k % divisor (integer division)
+    to_traj = 0
+    rp1 = rp2 = rv1 = rv2 = 0.0
     to_record = 0
     r = 0
     for k in range(n_steps):
@@ -313,7 +351,12 @@ def _run_arm(p, fr1, fr2, stribeck, substeps, dt, ctrl, gains1, gains2, comp1, c
             vel1 = vel2 = 0.0
         enc1, enc2 = c1 * rpc, c2 * rpc
         # 3: the reference held since the last trajectory step
-        rp1, rp2, rv1, rv2 = ref[k, 0], ref[k, 1], ref[k, 2], ref[k, 3]
+        if to_traj == 0:
+            to_traj = traj_divisor
+            t = float(k * period_ns) / 1.0e9        # = timing.stamp_ns(k) / NS_PER_S
+            rp1, rv1 = _reference(traj, 0, t)
+            rp2, rv2 = _reference(traj, 1, t)
+        to_traj -= 1
         # 4-5: controller and bridge
         if to_control == 0:
             to_control = control_divisor
@@ -372,12 +415,13 @@ def _run_arm(p, fr1, fr2, stribeck, substeps, dt, ctrl, gains1, gains2, comp1, c
 
 @_jit(parallel=True)
 def _run_batch(plant, fric, stribeck, substeps, dt, ctrl, gains, comp, ctrl_dt,
-               control_divisor, refs, ref_index, ffs, ff_index, q_init, plant_drv,
-               record_every, final_from, rec_q, rec_ref, rec_v, metrics):
+               control_divisor, traj, traj_divisor, period_ns, n_steps, ffs, ff_index,
+               q_init, plant_drv, record_every, final_from, rec_q, rec_ref, rec_v, metrics):
     for a in _prange(plant.shape[0]):
         _run_arm(plant[a], fric[a, 0], fric[a, 1], stribeck, substeps, dt, ctrl[a],
                  gains[a, 0], gains[a, 1], comp[a, 0], comp[a, 1], ctrl_dt,
-                 control_divisor, refs[ref_index[a]], ffs[ff_index[a]], q_init[a],
+                 control_divisor, traj[a], traj_divisor, period_ns, n_steps,
+                 ffs[ff_index[a]], q_init[a],
                  plant_drv[a, 0], plant_drv[a, 1], record_every, final_from,
                  rec_q[a], rec_ref[a], rec_v[a], metrics[a])
 
@@ -434,6 +478,14 @@ def _plant_row(robot) -> list[float]:
             robot.friction.stick_velocity_rad_s]
 
 
+def _traj_row(traj) -> list[float]:
+    row = [float(KINDS.index(traj.kind)), traj.start_time_s, traj.duration_s]
+    for j in (traj.joint1, traj.joint2):
+        row += [j.initial_rad, j.target_rad, j.amplitude_rad, j.frequency_hz, j.offset_rad,
+                j.phase_rad]
+    return row
+
+
 def _curve_row(curve) -> list[float]:
     return [float(getattr(curve, name)) for name in _STRIBECK_COLS]
 
@@ -458,7 +510,10 @@ def reference_table(scenario: Scenario) -> NDArray:
 
 
 def feedforward_table(scenario: Scenario, ref: NDArray) -> NDArray:
-    """Feedforward volts at every control step, by the core's ArmController (else 0)."""
+    """Feedforward volts at every control step, by the core's ArmController (else 0).
+
+    ``ref`` is :func:`reference_table` (the feedforward needs the reference acceleration).
+    """
     cfg = scenario.controller
     out = np.zeros((ref.shape[0], 2))
     if cfg.mode != 'pid_friction_feedforward' or cfg.feedforward_gain <= 0.0:
@@ -530,27 +585,20 @@ def simulate_batch(scenarios: Sequence[Scenario], record_period_s: float | None 
     final_from = max(0, n_steps - int(round(final_window_s / dt)))
 
     tables = {} if tables is None else tables
-    refs, ref_of, ffs, ff_of = [], {}, [], {}
-    ref_index = np.zeros(len(scenarios), dtype=np.int64)
+    ffs, ff_of = [np.zeros((n_steps, 2))], {}          # table 0: no feedforward
     ff_index = np.zeros(len(scenarios), dtype=np.int64)
     for a, scen in enumerate(scenarios):
-        rkey = ('ref', scen.trajectory, key)
-        if rkey not in tables:
-            tables[rkey] = reference_table(scen)
-        if rkey not in ref_of:
-            ref_of[rkey] = len(refs)
-            refs.append(tables[rkey])
-        ref_index[a] = ref_of[rkey]
-        fkey = ('ff', scen.trajectory, key, scen.controller.mode,
-                scen.controller.feedforward_gain, scen.believed_robot.arm,
+        cfg = scen.controller
+        if cfg.mode != 'pid_friction_feedforward' or cfg.feedforward_gain <= 0.0:
+            continue
+        fkey = ('ff', scen.trajectory, key, cfg.feedforward_gain, scen.believed_robot.arm,
                 scen.believed_robot.motor)
         if fkey not in tables:
-            tables[fkey] = feedforward_table(scen, tables[rkey])
+            tables[fkey] = feedforward_table(scen, reference_table(scen))
         if fkey not in ff_of:
             ff_of[fkey] = len(ffs)
             ffs.append(tables[fkey])
         ff_index[a] = ff_of[fkey]
-
     plant = np.array([_plant_row(s.robot) for s in scenarios])
     fric = np.array([[_curve_row(s.robot.friction.joint1), _curve_row(s.robot.friction.joint2)]
                      for s in scenarios])
@@ -572,8 +620,9 @@ def simulate_batch(scenarios: Sequence[Scenario], record_period_s: float | None 
     start = time.perf_counter()
     _run_batch(plant, fric, FRICTION_CODES[first.robot.friction.model] == 1,
                first.plant.substeps, dt, ctrl, gains, comp, timing.control_period_s,
-               timing.control_divisor, np.stack(refs), ref_index, np.stack(ffs), ff_index,
-               q_init, plant_drv, every, final_from, rec_q, rec_ref, rec_v, metrics)
+               timing.control_divisor, np.array([_traj_row(s.trajectory) for s in scenarios]),
+               timing.trajectory_divisor, timing.plant_period_ns, n_steps, np.stack(ffs),
+               ff_index, q_init, plant_drv, every, final_from, rec_q, rec_ref, rec_v, metrics)
     wall = time.perf_counter() - start
     return BatchResult(
         time=np.arange(n_rec) * every * timing.plant_period_ns / NS_PER_S,
