@@ -72,6 +72,7 @@ class NodeProcess:
     name: str
     popen: subprocess.Popen
     log_path: str | None = None
+    extra: tuple = ()
 
     @property
     def pid(self) -> int:
@@ -117,9 +118,17 @@ class Graph:
                                  start_new_session=True, preexec_fn=_die_with_parent)
         if out is not subprocess.DEVNULL:
             out.close()
-        proc = NodeProcess(package, executable, name, popen, log_path)
+        proc = NodeProcess(package, executable, name, popen, log_path, tuple(extra))
         self.nodes.append(proc)
         return proc
+
+    def restart(self, name: str) -> NodeProcess:
+        """Start node ``name`` again (after it died or was killed), same arguments; its
+        log continues in the same file."""
+        old = self.node(name)
+        if old.alive():
+            raise RuntimeError(f'{name} is still running (pid {old.pid})')
+        return self.start_node(old.package, old.executable, old.name, old.extra)
 
     def start(self, skip: Sequence[str] = ()) -> None:
         """Start every node of :data:`interfaces.GRAPH` except those named in ``skip``."""

@@ -232,13 +232,27 @@ class GraphSession:
             self.spin_until(lambda rec=rec: rec.subscription.get_publisher_count() > 0,
                             timeout_s, f'a matched publisher on {rec.topic}')
 
-    def start_simulation(self, timeout_s: float = 30.0) -> None:
-        """Call the plant's ``~/start`` service."""
-        client = self.probe.create_client(Trigger, self.topic(f'{interfaces.PLANT_NODE}/start'))
-        self.spin_until(lambda: client.service_is_ready(), timeout_s, 'the plant start service')
-        future = client.call_async(Trigger.Request())
-        self.spin_until(future.done, timeout_s, 'the plant start reply')
-        self.probe.destroy_client(client)
+    def start_simulation(self, timeout_s: float = 30.0, attempt_s: float = 5.0) -> None:
+        """Call the plant's ``~/start`` service, again if a request goes unanswered (a
+        request sent before the server matched, or to a plant that died and was
+        restarted, is lost: services do not queue for late joiners)."""
+        deadline = time.monotonic() + timeout_s
+        name = self.topic(f'{interfaces.PLANT_NODE}/start')
+        while True:
+            client = self.probe.create_client(Trigger, name)
+            try:
+                left = max(0.1, deadline - time.monotonic())
+                self.spin_until(lambda: client.service_is_ready(), left,
+                                'the plant start service')
+                future = client.call_async(Trigger.Request())
+                try:
+                    self.spin_until(future.done, min(attempt_s, left), 'the plant start reply')
+                    return
+                except TimeoutError:
+                    if time.monotonic() >= deadline:
+                        raise
+            finally:
+                self.probe.destroy_client(client)
 
     def now_ns(self, clock_topic: str | None = None) -> int:
         """Simulated time seen by the probe: a recorded stamped topic's, else /clock's."""

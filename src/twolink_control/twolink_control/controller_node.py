@@ -17,7 +17,6 @@ from collections import deque
 
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
@@ -30,18 +29,17 @@ from twolink_ros import qos
 from twolink_ros.messages import MessageError
 from twolink_ros.messages import parse_joint_state
 from twolink_ros.messages import StampGate
-from twolink_ros.node_support import CountingPublisher
-from twolink_ros.node_support import report_published
+from twolink_ros.node_support import CountingNode
+from twolink_ros.node_support import InputWatch
 from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
 
 
-class ControllerNode(Node):
+class ControllerNode(CountingNode):
     """Thin ROS wrapper around :class:`twolink_core.control.ArmController`."""
 
     def __init__(self) -> None:
-        self._published: list[CountingPublisher] = []
         super().__init__(interfaces.CONTROLLER_NODE)
         self._params = ConfigParameters(self, NODE_SECTIONS[interfaces.CONTROLLER_NODE],
                                         on_change=self._on_params,
@@ -52,9 +50,9 @@ class ControllerNode(Node):
         self.controller = ArmController(cfg['controller'], cfg['robot'],
                                         self.timing.control_period_s)
         self._warn = Throttled(self)
-        self._pwm_pubs = [self._counted(self.create_publisher(Float64, t, qos.LOOP)) for t in interfaces.PWM]
-        self._terms_pub = self._counted(self.create_publisher(Float64MultiArray, interfaces.CONTROLLER_TERMS,
-                                                qos.LOOP))
+        self._pwm_pubs = [self.create_counted_publisher(Float64, t, qos.LOOP) for t in interfaces.PWM]
+        self._terms_pub = self.create_counted_publisher(Float64MultiArray, interfaces.CONTROLLER_TERMS,
+                                                qos.LOOP)
         self.create_subscription(JointState, interfaces.ENCODER_STATES, self._on_encoder,
                                  qos.LOOP)
         self.create_subscription(JointState, interfaces.REFERENCE, self._on_reference,
@@ -62,8 +60,12 @@ class ControllerNode(Node):
         self._refs: deque = deque(maxlen=4 * self.timing.control_divisor
                                   // self.timing.trajectory_divisor + 8)
         self._pending = None            # (stamp, q, qd, since)
+        self._fresh = True              # the next sample is the first from a clean state
         self._enc_gate = StampGate(self.timing.plant_period_ns)
-        self._ref_gate = StampGate(self.timing.plant_period_ns)
+        self._ref_gate = StampGate(self.timing.plant_period_ns
+                                   * self.timing.trajectory_divisor)
+        self._enc_watch = InputWatch(self, interfaces.ENCODER_STATES, self._warn)
+        self._ref_watch = InputWatch(self, interfaces.REFERENCE, self._warn)
         self._pwm_msg = Float64()
         self._terms_msg = Float64MultiArray()
         names = interfaces.CONTROLLER_TERM_NAMES
@@ -76,10 +78,6 @@ class ControllerNode(Node):
         self.get_logger().info(f'controller mode {cfg["controller"].mode}, '
                                f'{self.timing.control_rate_hz:g} Hz')
 
-    def _counted(self, publisher) -> CountingPublisher:
-        counted = CountingPublisher(publisher)
-        self._published.append(counted)
-        return counted
 
     def _on_params(self, configs) -> None:
         self.controller.set_config(configs['controller'])
@@ -93,6 +91,7 @@ class ControllerNode(Node):
             return
         if verdict == 'duplicate':
             return
+        self._ref_watch.seen()
         if verdict == 'restart':
             self._refs.clear()                         # time went back: plant restarted
         self._refs.append((stamp, v['position'], v['velocity'], v['effort'] or (0.0, 0.0)))
@@ -116,10 +115,16 @@ class ControllerNode(Node):
             return
         if verdict == 'duplicate':
             return
+        self._enc_watch.seen()
         if verdict == 'restart':
             self._warn.warn('jump', 'encoder time went back: plant restarted, resetting')
             self.controller.reset()
+            self._fresh = True
             self._pending = None
+            # references of the old timeline (later than this stamp) no longer apply
+            kept = [r for r in self._refs if r[0] <= stamp]
+            self._refs.clear()
+            self._refs.extend(kept)
         if not self.timing.is_control_step(stamp // self.timing.plant_period_ns):
             return
         if self._refs and self._refs[-1][0] >= self._required(stamp):
@@ -147,6 +152,11 @@ class ControllerNode(Node):
                     ref = candidate
                     break
         out = self.controller.update(ref[1], ref[2], ref[3], q, qd)
+        if self._fresh:
+            self._fresh = False
+            self.get_logger().info(f'first control sample from a clean state at '
+                                   f'{stamp} ns (integral 0, derivative on the measured '
+                                   'velocity)')
         for j in (0, 1):
             self._pwm_msg.data = out.pwm[j]
             self._pwm_pubs[j].publish(self._pwm_msg)
@@ -157,10 +167,6 @@ class ControllerNode(Node):
         self._terms_msg.data = terms
         self._terms_pub.publish(self._terms_msg)
 
-
-    def destroy_node(self) -> None:
-        report_published(self, self._published)
-        super().destroy_node()
 
 def main(args=None) -> int:
     return run_node(ControllerNode, args)

@@ -19,7 +19,6 @@ import time
 
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
@@ -33,18 +32,17 @@ from twolink_ros.messages import make_joint_state
 from twolink_ros.messages import MessageError
 from twolink_ros.messages import parse_joint_state
 from twolink_ros.messages import StampGate
-from twolink_ros.node_support import CountingPublisher
-from twolink_ros.node_support import report_published
+from twolink_ros.node_support import CountingNode
+from twolink_ros.node_support import InputWatch
 from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
 
 
-class DriverBridgeNode(Node):
+class DriverBridgeNode(CountingNode):
     """Encoder model and PWM-to-voltage driver around the core's Encoder and motor."""
 
     def __init__(self) -> None:
-        self._published: list[CountingPublisher] = []
         super().__init__(interfaces.BRIDGE_NODE)
         self._params = ConfigParameters(self, NODE_SECTIONS[interfaces.BRIDGE_NODE],
                                         read_only=('robot', 'timing'),
@@ -56,14 +54,15 @@ class DriverBridgeNode(Node):
         self._pwm_limit = self.driver.pwm_max_counts * (1.0 + 1e-9)
         self._lockstep = self.timing.mode == 'lockstep'
         self._warn = Throttled(self)
-        self._enc_pub = self._counted(self.create_publisher(JointState, interfaces.ENCODER_STATES, qos.LOOP))
-        self._volt_pubs = [self._counted(self.create_publisher(Float64, t, qos.LOOP))
+        self._enc_pub = self.create_counted_publisher(JointState, interfaces.ENCODER_STATES, qos.LOOP)
+        self._volt_pubs = [self.create_counted_publisher(Float64, t, qos.LOOP)
                            for t in interfaces.VOLTAGE]
         self.create_subscription(JointState, interfaces.JOINT_STATES, self._on_state, qos.LOOP)
         for j, topic in enumerate(interfaces.PWM):
             self.create_subscription(Float64, topic, lambda m, j=j: self._on_pwm(j, m),
                                      qos.LOOP)
         self._gate = StampGate(self.timing.plant_period_ns)
+        self._state_watch = InputWatch(self, interfaces.JOINT_STATES, self._warn)
         self._awaiting = [False, False]
         self._awaiting_since = 0.0
         self._last_command = [time.monotonic()] * 2
@@ -72,10 +71,6 @@ class DriverBridgeNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.005, self._check_watchdog, clock=steady)
 
-    def _counted(self, publisher) -> CountingPublisher:
-        counted = CountingPublisher(publisher)
-        self._published.append(counted)
-        return counted
 
     def _publish_voltage(self, joint: int, volts: float) -> None:
         self._voltage_msg.data = volts
@@ -90,6 +85,7 @@ class DriverBridgeNode(Node):
             return
         if verdict == 'duplicate':
             return                                    # never measure a step twice
+        self._state_watch.seen()
         if verdict == 'restart':
             self._warn.warn('jump', f'{interfaces.JOINT_STATES} time went back to '
                             f'{stamp / 1e9:g} s: plant restarted, resetting the encoder')
@@ -139,10 +135,6 @@ class DriverBridgeNode(Node):
                 self._warn.warn(f'watchdog{j}', f'watchdog: no command on '
                                 f'{interfaces.PWM[j]} for {timeout:g} s, output 0 V')
 
-
-    def destroy_node(self) -> None:
-        report_published(self, self._published)
-        super().destroy_node()
 
 def main(args=None) -> int:
     return run_node(DriverBridgeNode, args)

@@ -14,7 +14,10 @@ plus ``plant.startup_settle_s``; otherwise it waits for a call of ``~/start``
 (std_srvs/Trigger), so a runner can attach recorders and probes first.
 Watchdog: realtime, a joint whose voltage is older than ``timing.command_timeout_s`` gets
 0 V; lockstep, after twice ``timing.lockstep_timeout_s`` without the step's voltages (the
-bridge's own watchdog acts first) the step is taken with 0 V. Each with a warning.
+bridge's own watchdog acts first) the step is taken with 0 V. A recorder that reports
+progress paces the lockstep plant (zero loss); one that makes no progress for
+``timing.lockstep_timeout_s`` (killed, stalled) stops pacing it until it reports again.
+Each with a warning.
 Parameters: ``robot.*`` and ``timing.*`` (read-only), ``plant.*``.
 """
 from __future__ import annotations
@@ -23,7 +26,6 @@ import time
 
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -38,8 +40,7 @@ from twolink_ros.messages import make_joint_state
 from twolink_ros.messages import MessageError
 from twolink_ros.messages import ns_to_stamp
 from twolink_ros.messages import stamp_to_ns
-from twolink_ros.node_support import CountingPublisher
-from twolink_ros.node_support import report_published
+from twolink_ros.node_support import CountingNode
 from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
@@ -51,11 +52,10 @@ LOOP_TOPICS = (interfaces.JOINT_STATES, interfaces.ENCODER_STATES, interfaces.RE
                *interfaces.PWM, *interfaces.VOLTAGE)
 
 
-class PlantNode(Node):
+class PlantNode(CountingNode):
     """Thin ROS wrapper around :class:`twolink_core.plant.Plant`."""
 
     def __init__(self) -> None:
-        self._published: list[CountingPublisher] = []
         super().__init__(interfaces.PLANT_NODE)
         self._params = ConfigParameters(self, NODE_SECTIONS[interfaces.PLANT_NODE],
                                         read_only=('robot', 'timing', 'plant'),
@@ -67,8 +67,8 @@ class PlantNode(Node):
                            self.plant_cfg.initial_position_rad)
         self._v_limit = cfg['robot'].driver.supply_voltage_v * (1.0 + 1e-9)
         self._warn = Throttled(self)
-        self._state_pub = self._counted(self.create_publisher(JointState, interfaces.JOINT_STATES, qos.LOOP))
-        self._clock_pub = self._counted(self.create_publisher(ClockMsg, interfaces.CLOCK, qos.CLOCK))
+        self._state_pub = self.create_counted_publisher(JointState, interfaces.JOINT_STATES, qos.LOOP)
+        self._clock_pub = self.create_counted_publisher(ClockMsg, interfaces.CLOCK, qos.CLOCK)
         self._clock_msg = ClockMsg()
         self._voltage = [0.0, 0.0]
         self._fresh = [False, False]
@@ -76,6 +76,8 @@ class PlantNode(Node):
         self._awaiting_since: float | None = None
         self._recorder_ns: int | None = None      # newest stamp a recorder wrote
         self._held = False                          # an advance waits for the recorder
+        self._held_since = 0.0
+        self._recorder_ignored = False              # it stalled: stepping on without it
         self._stop_logged = False
         self.create_subscription(ClockMsg, interfaces.RECORDER_PROGRESS, self._on_progress,
                                  qos.LOOP)
@@ -96,10 +98,6 @@ class PlantNode(Node):
             f'friction {cfg["robot"].friction.model}, q0 = {self.plant_cfg.initial_position_rad}')
 
     # -- start-up -------------------------------------------------------------------
-    def _counted(self, publisher) -> CountingPublisher:
-        counted = CountingPublisher(publisher)
-        self._published.append(counted)
-        return counted
 
     def _graph_ready(self) -> bool:
         """Every loop topic has both ends, and this node's writers have matched every
@@ -175,13 +173,16 @@ class PlantNode(Node):
 
     def _on_progress(self, msg: ClockMsg) -> None:
         self._recorder_ns = stamp_to_ns(msg.clock)
+        if self._recorder_ignored:
+            self._recorder_ignored = False
+            self.get_logger().info('recorder progressing again: pacing on it')
         if self._held and not self._recorder_behind():
             self._held = False
             self._advance()
 
     def _recorder_behind(self) -> bool:
         """Whether a recorder that reports progress is too far behind to step on."""
-        if self._recorder_ns is None:
+        if self._recorder_ns is None or self._recorder_ignored:
             return False
         if self.count_publishers(interfaces.RECORDER_PROGRESS) == 0:
             self._recorder_ns = None                # the recorder is gone: stop pacing
@@ -204,6 +205,8 @@ class PlantNode(Node):
             self._awaiting_since = None
             return
         if self._recorder_behind():
+            if not self._held:
+                self._held_since = time.monotonic()
             self._held = True                       # _on_progress resumes
             return
         self._awaiting_since = None
@@ -231,7 +234,6 @@ class PlantNode(Node):
             self._rt_origin += (behind - MAX_CATCH_UP) * period     # give up on those
 
     def destroy_node(self) -> None:
-        report_published(self, self._published)
         if self.timing.mode == 'realtime' and self.rt_stats['steps']:
             st = self.rt_stats
             self.get_logger().info(
@@ -247,6 +249,14 @@ class PlantNode(Node):
             limit = 2.0 * self.timing.lockstep_timeout_s
             if self._held:
                 self._awaiting_since = now          # waiting on the recorder, not a command
+                if now - self._held_since > self.timing.lockstep_timeout_s:
+                    # a killed recorder is seen as gone only after the DDS lease expires
+                    self._warn.warn('recorder', 'recorder made no progress for '
+                                    f'{self.timing.lockstep_timeout_s:g} s: stepping on '
+                                    'without waiting for it')
+                    self._recorder_ignored = True
+                    self._held = False
+                    self._advance()
             if self._awaiting_since is not None and now - self._awaiting_since > limit:
                 missing = [interfaces.VOLTAGE[j] for j in (0, 1) if not self._fresh[j]]
                 self._warn.warn('lockstep', f'no command on {", ".join(missing)} for '

@@ -89,29 +89,56 @@ def parse_joint_state(msg: JointState, need: Sequence[str] = ('position', 'veloc
 
 
 class StampGate:
-    """Order check for stamped loop messages from one source.
+    """Order check for one stamped loop stream (the plant publishes every step, in order).
 
-    ``check(stamp)`` returns ``'new'`` for the next sample, ``'duplicate'`` for one already
-    seen, ``'restart'`` when time goes back (the plant was restarted), and raises
-    :class:`MessageError` for a stamp off the plant's step grid or jumping implausibly far
-    ahead (a rogue publisher), so one bad message cannot derail the loop.
+    ``check(stamp)`` returns ``'new'`` for the next sample (``last + period``),
+    ``'duplicate'`` for the one already seen, and ``'restart'`` for stamp 0 (a restarted
+    plant begins there) or when ``resync_after`` consecutive out-of-sequence messages
+    continue each other (messages were lost, or the stream restarted elsewhere). Any other
+    stamp - off the step grid, older than the last, skipping ahead - raises
+    :class:`MessageError`, so a stray or rogue message can neither derail the loop nor
+    reset it. What it cannot catch: a foreign publisher sending exactly the next stamp or
+    0 (rclpy's MessageInfo carries no sender identity; keep foreign publishers off the
+    loop topics, e.g. with SROS2; :class:`~twolink_ros.node_support.InputWatch` warns when
+    a loop topic has more publishers than expected).
     """
 
-    def __init__(self, period_ns: int, max_forward_ns: int = 1_000_000_000) -> None:
+    def __init__(self, period_ns: int, resync_after: int = 3) -> None:
         self.period_ns = period_ns
-        self.max_forward_ns = max_forward_ns
+        self.resync_after = resync_after
         self.last_ns = -1
+        self._candidate_ns = -1
+        self._candidate_run = 0
 
     def check(self, stamp_ns: int, field: str = 'header.stamp') -> str:
         if stamp_ns % self.period_ns:
             raise MessageError(f'{field}: {stamp_ns} ns is not on the {self.period_ns} ns '
-                               'plant step grid')
-        if stamp_ns == self.last_ns:
+                               'step grid')
+        last = self.last_ns
+        if last < 0 or stamp_ns == last + self.period_ns:
+            return self._accept(stamp_ns, 'new')
+        if stamp_ns == last:
             return 'duplicate'
-        if self.last_ns >= 0 and stamp_ns > self.last_ns + self.max_forward_ns:
-            raise MessageError(f'{field}: jumps {(stamp_ns - self.last_ns) / 1e9:g} s ahead')
-        verdict = 'restart' if stamp_ns < self.last_ns else 'new'
+        if stamp_ns == 0:
+            return self._accept(stamp_ns, 'restart')
+        if stamp_ns == self._candidate_ns + self.period_ns:
+            self._candidate_run += 1
+        else:
+            self._candidate_run = 1
+        self._candidate_ns = stamp_ns
+        if self._candidate_run >= self.resync_after:
+            return self._accept(stamp_ns, 'restart')
+        if stamp_ns < last:
+            raise MessageError(f'{field}: {stamp_ns / 1e9:.6f} s is older than the last '
+                               f'sample ({last / 1e9:.6f} s)')
+        raise MessageError(f'{field}: {stamp_ns / 1e9:.6f} s skips '
+                           f'{(stamp_ns - last) // self.period_ns - 1} steps after '
+                           f'{last / 1e9:.6f} s')
+
+    def _accept(self, stamp_ns: int, verdict: str) -> str:
         self.last_ns = stamp_ns
+        self._candidate_ns = -1
+        self._candidate_run = 0
         return verdict
 
 

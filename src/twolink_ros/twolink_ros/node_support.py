@@ -1,4 +1,5 @@
-"""What every twolink node shares: the canonical main, start-up errors, throttled warnings."""
+"""What every twolink node shares: the canonical main, start-up errors, throttled warnings,
+publisher counting and input-stall watching."""
 from __future__ import annotations
 
 import re
@@ -12,6 +13,8 @@ from rclpy.exceptions import InvalidParameterValueException
 from rclpy.exceptions import ParameterException
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
@@ -59,9 +62,10 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RCLError:
-        # SIGINT/SIGTERM shut the context down while the executor was waiting; rclpy of
-        # this version reports that as an RCLError rather than ExternalShutdownException.
+    except (RCLError, RuntimeError):
+        # SIGINT/SIGTERM shut the context down while the executor was waiting or taking a
+        # message; rclpy of this version reports that as an RCLError, or as a RuntimeError
+        # from the message conversion, rather than ExternalShutdownException.
         if rclpy.ok():
             raise
     except (ParameterError, InvalidParameterValueException, InvalidParameterTypeException,
@@ -103,3 +107,63 @@ def report_published(node: Node, publishers, flush_s: float = 1.0) -> None:
             break
     counts = ', '.join(f'{p.topic_name}={p.count}' for p in publishers)
     node.get_logger().info(f'published: {counts}')
+
+
+class CountingNode(Node):
+    """A Node whose loop publishers count what they send; the counts are logged at
+    shutdown (``published: topic=count, ...``), so tests can check a bag against them."""
+
+    def __init__(self, name: str, **kwargs) -> None:
+        self._published: list[CountingPublisher] = []
+        super().__init__(name, **kwargs)
+
+    def create_counted_publisher(self, msg_type, topic: str, qos_profile) -> CountingPublisher:
+        """create_publisher, counted."""
+        counted = CountingPublisher(self.create_publisher(msg_type, topic, qos_profile))
+        self._published.append(counted)
+        return counted
+
+    def destroy_node(self) -> None:
+        report_published(self, self._published)
+        super().destroy_node()
+
+
+class InputWatch:
+    """Watches one input stream: warns when it stops after having flowed (its publisher
+    died or stopped), says when it resumes, and warns when the topic has more publishers
+    than the one expected (their messages could disturb the loop)."""
+
+    def __init__(self, node: Node, topic: str, warn: Throttled, stall_s: float = 1.0,
+                 expected_publishers: int = 1) -> None:
+        self._node = node
+        self._topic = topic
+        self._warn = warn
+        self._stall_s = stall_s
+        self._expected = expected_publishers
+        self._last: float | None = None
+        self._stalled = False
+        self._crowded = False
+        node.create_timer(0.25, self._check, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def seen(self) -> None:
+        """Call for every accepted message."""
+        now = time.monotonic()
+        if self._stalled:
+            self._stalled = False
+            self._node.get_logger().info(f'{self._topic}: messages again after '
+                                         f'{now - self._last:.1f} s')
+        self._last = now
+
+    def _check(self) -> None:
+        if self._last is not None:
+            idle = time.monotonic() - self._last
+            if idle > self._stall_s:
+                self._stalled = True
+                self._warn.warn(f'stall|{self._topic}', f'no {self._topic} for {idle:.1f} s '
+                                '(publisher stopped or gone?): waiting')
+        count = self._node.count_publishers(self._topic)
+        if count > self._expected and not self._crowded:
+            self._warn.warn(f'crowd|{self._topic}', f'{count} publishers on {self._topic}, '
+                            f'expected {self._expected}: messages from the others can '
+                            'disturb the loop')
+        self._crowded = count > self._expected

@@ -7,7 +7,6 @@ while it runs. Parameters: ``timing.*`` (read-only), ``trajectory.*``.
 """
 from __future__ import annotations
 
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
@@ -20,18 +19,17 @@ from twolink_ros.messages import make_joint_state
 from twolink_ros.messages import MessageError
 from twolink_ros.messages import StampGate
 from twolink_ros.messages import stamp_to_ns
-from twolink_ros.node_support import CountingPublisher
-from twolink_ros.node_support import report_published
+from twolink_ros.node_support import CountingNode
+from twolink_ros.node_support import InputWatch
 from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
 
 
-class TrajectoryNode(Node):
+class TrajectoryNode(CountingNode):
     """Thin ROS wrapper around :class:`twolink_core.trajectory.Trajectory`."""
 
     def __init__(self) -> None:
-        self._published: list[CountingPublisher] = []
         super().__init__(interfaces.TRAJECTORY_NODE)
         self._params = ConfigParameters(self, NODE_SECTIONS[interfaces.TRAJECTORY_NODE],
                                         on_change=self._on_params, read_only=('timing',),
@@ -39,17 +37,14 @@ class TrajectoryNode(Node):
         cfg = self._params.configs
         self.timing = cfg['timing']
         self.trajectory = Trajectory(cfg['trajectory'])
-        self._pub = self._counted(self.create_publisher(JointState, interfaces.REFERENCE, qos.LOOP))
+        self._pub = self.create_counted_publisher(JointState, interfaces.REFERENCE, qos.LOOP)
         self.create_subscription(ClockMsg, interfaces.CLOCK, self._on_clock, qos.CLOCK)
         self._gate = StampGate(self.timing.plant_period_ns)
         self._warn = Throttled(self)
+        self._clock_watch = InputWatch(self, interfaces.CLOCK, self._warn)
         self.get_logger().info(f'trajectory {cfg["trajectory"].kind}, '
                                f'{self.timing.trajectory_rate_hz:g} Hz')
 
-    def _counted(self, publisher) -> CountingPublisher:
-        counted = CountingPublisher(publisher)
-        self._published.append(counted)
-        return counted
 
     def _on_params(self, configs) -> None:
         self.trajectory = Trajectory(configs['trajectory'])
@@ -60,6 +55,7 @@ class TrajectoryNode(Node):
         except MessageError as err:
             self._warn.reject(interfaces.CLOCK, err)
             return
+        self._clock_watch.seen()
         stamp = self._gate.last_ns
         if verdict == 'duplicate' or not self.timing.is_trajectory_step(
                 stamp // self.timing.plant_period_ns):
@@ -67,10 +63,6 @@ class TrajectoryNode(Node):
         s = self.trajectory.sample(stamp / NS_PER_S)
         self._pub.publish(make_joint_state(stamp, s.position, s.velocity, s.acceleration))
 
-
-    def destroy_node(self) -> None:
-        report_published(self, self._published)
-        super().destroy_node()
 
 def main(args=None) -> int:
     return run_node(TrajectoryNode, args)
