@@ -113,6 +113,10 @@ def test_sigkill_mid_write_then_recover(make_session, tmp_path, cli):
     got = bag_counts_rosbags(out)
     assert sum(got.values()) == report['messages']
     assert got == bag_counts_mcap(out)
+    # every message of every chunk that reached the disk (independent mcap reader)
+    from test_bag_fuzz import complete_chunk_messages
+    on_disk = sum(complete_chunk_messages(p) for p in sorted(bag.glob('*.mcap')))
+    assert report['messages'] == on_disk
     # the recovered messages are a prefix of what was sent: joint_states stamps 0, 1, ... ms
     from rosbags.highlevel import AnyReader
     with AnyReader([out]) as reader:

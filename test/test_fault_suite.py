@@ -1,0 +1,516 @@
+"""Faults and bad input at topic level: kills and restarts, fuzzing, isolation.
+
+Each test bounds its time, runs its own graph on its own ROS domain and ends every process
+it started (the make_session fixture). Figures (messages sent, cases tried) are printed
+as ``FIGURE name=value`` lines for the README's reliability table (``pytest -s``).
+"""
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_msgs.msg import Float64MultiArray
+
+from graph_helpers import get_parameters
+from graph_helpers import joint_state_arrays
+from graph_helpers import offline
+from graph_helpers import set_parameters
+from twolink_cli.graph import graph_env
+from twolink_core import interfaces
+
+pytestmark = pytest.mark.ros
+TERMS = interfaces.CONTROLLER_TERM_NAMES
+
+
+def figure(name, value):
+    print(f'FIGURE {name}={value}')
+
+
+def logs_of(session, name):
+    return ''.join(open(p.log_path).read() for p in session.graph.nodes if p.name == name)
+
+
+def terms_of(msg):
+    """A controller/terms message as {term: (joint1, joint2)}."""
+    data = list(msg.data)
+    return {name: (data[2 * i], data[2 * i + 1]) for i, name in enumerate(TERMS)}
+
+
+# -- kills and restarts ----------------------------------------------------------------
+
+def test_controller_killed_then_restarted_resumes_bumpless(make_session, tmp_path):
+    """kill -9 of the controller: 0 V within the watchdog timeout, the plant and the
+    recorder run on; a new controller takes over without a bump - its integral starts at
+    zero (no stale wind-up) and its derivative acts on the measured velocity (no kick)."""
+    kd = 0.05                                 # a derivative a kick would show (V s/rad)
+    session = make_session(record_to=str(tmp_path / 'bag'), overrides=[
+        'timing.lockstep_timeout_s:=0.3', f'controller.joint1.d:={kd}',
+        f'controller.joint2.d:={kd}'])
+    states = session.record(interfaces.JOINT_STATES, JointState)
+    volts = session.record(interfaces.VOLTAGE[0], Float64)
+    terms = session.record(interfaces.CONTROLLER_TERMS, Float64MultiArray)
+    enc = session.record(interfaces.ENCODER_STATES, JointState)
+    ref = session.record(interfaces.REFERENCE, JointState)
+    session.start()
+    session.run_until_sim_time(1.5, timeout_s=120)
+    before = terms_of(terms.messages[-1])
+    assert abs(before['i'][0]) > 0.3, 'the integral should be holding the arm by now'
+    n_terms = len(terms)
+    session.graph.kill(interfaces.CONTROLLER_NODE, signal.SIGKILL)
+    killed_at = time.monotonic_ns()
+    sim_at_kill = session.now_ns(interfaces.JOINT_STATES)
+    session.spin(2.0)
+    samples = list(zip(volts.received_ns, (m.data for m in volts.messages)))
+    settled = [v for t, v in samples if t > killed_at + 800_000_000]   # timeout + slack
+    assert settled and all(v == 0.0 for v in settled)
+    sim_outage = session.now_ns(interfaces.JOINT_STATES)
+    assert sim_outage > sim_at_kill + 100_000_000, 'the plant stopped with the controller'
+    n_terms = len(terms)
+    session.graph.restart(interfaces.CONTROLLER_NODE)
+    session.spin_until(lambda: len(terms) > n_terms + 500, 120, 'control to resume')
+    session.run_until_sim_time(session.now_ns(interfaces.JOINT_STATES) / 1e9 + 1.0, 120)
+    session.close()
+    # The probe matches the new controller's publisher some time after it starts, so its
+    # first samples may be unseen: the controller logs the stamp of its first one. A
+    # controller started clean at that stamp, fed the recorded encoder and reference,
+    # must produce exactly the commands seen (a stale integral or an error-difference
+    # derivative would not).
+    log = logs_of(session, interfaces.CONTROLLER_NODE)
+    t0 = int(log.rsplit('first control sample from a clean state at ', 1)[1].split()[0])
+    assert t0 > sim_at_kill
+    seen = [terms_of(m)['voltage'] for m in terms.messages[n_terms:]]
+    replay = replay_fresh_controller(enc.messages, ref.messages, t0,
+                                     overrides={'d': kd})
+    offset = next(i for i, v in enumerate(replay) if v == seen[0])
+    assert replay[offset:offset + len(seen)] == seen[:len(replay) - offset]
+    assert len(seen) > 400
+    first = terms_of(terms.messages[n_terms])
+    for j in (0, 1):
+        assert abs(first['d'][j] / kd) < 20.0, f'derivative kick: {first["d"][j]:.3g} V'
+    final = terms_of(terms.messages[-1])
+    assert abs(final['error'][0]) < abs(first['error'][0]) or abs(first['error'][0]) < 0.01
+    # the recorder recorded through the outage: every plant step, none missing
+    from twolink_analysis.bagread import read_bag
+    bag = read_bag(str(tmp_path / 'bag'))
+    stamps = bag.find(interfaces.JOINT_STATES).stamp
+    assert np.array_equal(stamps, np.arange(len(stamps)) * 1_000_000)
+    assert len(stamps) >= len(states) - 5
+    figure('controller_kill_outage_sim_s', round((sim_outage - sim_at_kill) / 1e9, 2))
+
+
+def replay_fresh_controller(encoder_msgs, reference_msgs, t0_ns, overrides):
+    """Voltages of a clean ArmController from stamp t0 on, fed recorded inputs."""
+    from twolink_core.control import ArmController
+    from twolink_core.parameter_file import load_scenario
+    from twolink_ros.messages import stamp_to_ns
+    scen = load_scenario(duration_s=1.0)
+    gains = [getattr(scen.controller, f'joint{j}').replace(**overrides) for j in (1, 2)]
+    cfg = scen.controller.replace(joint1=gains[0], joint2=gains[1])
+    ctrl = ArmController(cfg, scen.robot, scen.timing.control_period_s)
+    refs = {stamp_to_ns(m.header.stamp): m for m in reference_msgs}
+    out = []
+    for m in encoder_msgs:
+        stamp = stamp_to_ns(m.header.stamp)
+        if stamp < t0_ns or stamp not in refs:
+            continue
+        r = refs[stamp]
+        res = ctrl.update(tuple(r.position), tuple(r.velocity), tuple(r.effort),
+                          tuple(m.position), tuple(m.velocity))
+        out.append(res.voltage)
+    return out
+
+
+def test_plant_killed_then_restarted_the_others_warn_and_resume(make_session):
+    """kill -9 of the plant: bridge, controller and trajectory warn that their inputs
+    stopped and stay up; a new plant starts at t = 0, and the run from there equals the
+    offline simulation bit for bit (every node reset on the restart)."""
+    session = make_session()
+    states = session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    session.run_until_sim_time(0.5, timeout_s=120)
+    session.graph.kill(interfaces.PLANT_NODE, signal.SIGKILL)
+    n_old = len(states)
+    session.spin(2.5)
+    alive = {p.name for p in session.graph.nodes if p.alive()}
+    assert alive == {interfaces.BRIDGE_NODE, interfaces.CONTROLLER_NODE,
+                     interfaces.TRAJECTORY_NODE}
+    assert f'no {interfaces.JOINT_STATES} for' in logs_of(session, interfaces.BRIDGE_NODE)
+    assert f'no {interfaces.ENCODER_STATES} for' in logs_of(session,
+                                                             interfaces.CONTROLLER_NODE)
+    assert f'no {interfaces.CLOCK} for' in logs_of(session, interfaces.TRAJECTORY_NODE)
+    session.graph.restart(interfaces.PLANT_NODE)
+    session.start_simulation(timeout_s=60)
+    session.spin_until(lambda: len(states) > n_old + 1000, 120, 'the new plant to run')
+    session.close()
+    all_stamps, _, _ = joint_state_arrays(states.messages)
+    restart_at = int(np.flatnonzero(all_stamps == 0)[-1])
+    assert restart_at >= n_old - 50
+    stamps, pos, _ = joint_state_arrays(states.messages[restart_at:])
+    n = len(stamps)
+    assert np.array_equal(stamps, np.arange(n) * 1_000_000)
+    ref = offline(n / 1000.0)
+    assert np.max(np.abs(pos - ref.position[:n])) <= 1e-9
+    for node in (interfaces.BRIDGE_NODE, interfaces.CONTROLLER_NODE):
+        assert 'plant restarted' in logs_of(session, node), node
+    assert 'messages again after' in logs_of(session, interfaces.BRIDGE_NODE)
+    assert 'Traceback' not in ''.join(logs_of(session, n) for n in alive)
+
+
+# -- fuzzing the topics --------------------------------------------------------------------
+
+def _stamp(msg, ns):
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), 10 ** 9)
+
+
+def fuzz_joint_states(rng, now_ns):
+    """Random and adversarial JointStates, each invalid by content or by stamp."""
+    names_pool = [['joint1', 'joint2'], ['joint2', 'joint1'], ['joint1', 'elbow'], [],
+                  ['joint1'], ['joint1', 'joint2', 'joint3'], ['', ''], ['joint1', 'joint1']]
+    bad_values = [math.nan, math.inf, -math.inf, 1e308, -1e308, 2e6]
+    msg = JointState()
+    msg.header.frame_id = 'fuzz'                    # so the probe can drop its own
+    kind = rng.integers(6)
+    msg.name = list(names_pool[rng.integers(len(names_pool))])
+    n = len(msg.name)
+    lengths = [n, n, max(0, n - 1), n + 1]
+
+    def arr(valid):
+        m = lengths[rng.integers(len(lengths))]
+        vals = rng.normal(size=m) * 10.0 ** rng.integers(-3, 4)
+        if not valid and m:
+            vals[rng.integers(m)] = bad_values[rng.integers(len(bad_values))]
+        return [float(v) for v in vals]
+    msg.position, msg.velocity, msg.effort = arr(kind != 0), arr(kind != 1), arr(True)
+    if kind in (0, 1):                              # content invalid, plausible stamp
+        _stamp(msg, now_ns + int(rng.integers(-5, 5)) * 1_000_000)
+    else:                                            # content may be valid: bad stamp
+        msg.name, msg.position, msg.velocity = ['joint1', 'joint2'], [0.1, 0.2], [0.0, 0.0]
+        choice = rng.integers(4)
+        if choice == 0:
+            _stamp(msg, now_ns + int(rng.integers(1, 999_999)))          # off the grid
+        elif choice == 1:
+            _stamp(msg, max(1, now_ns - int(rng.integers(2, 500))) // 1_000_000
+                   * 1_000_000 or 1_000_000)                              # older
+        elif choice == 2:
+            _stamp(msg, now_ns + int(rng.integers(3, 5000)) * 1_000_000)  # skips ahead
+        else:
+            msg.header.stamp.sec = -int(rng.integers(1, 10))              # negative
+    return msg
+
+
+def fuzz_clock(rng, now_ns):
+    msg = ClockMsg()
+    choice = rng.integers(3)
+    if choice == 0:
+        ns = now_ns + int(rng.integers(1, 999_999))
+    elif choice == 1:
+        ns = now_ns + int(rng.integers(3, 100_000)) * 1_000_000
+    else:
+        ns = max(2_000_000, now_ns - int(rng.integers(2, 300)) * 1_000_000)
+    msg.clock.sec, msg.clock.nanosec = divmod(ns, 10 ** 9)
+    return msg
+
+
+def fuzz_float(rng):
+    pool = [math.nan, math.inf, -math.inf, 1e308, -1e308, 1e9, -300.0, 256.0e3, 5e4]
+    value = pool[rng.integers(len(pool))]
+    if rng.random() < 0.3:
+        value = float(rng.choice([-1.0, 1.0]) * 10.0 ** rng.uniform(3.0, 300.0))
+    return Float64(data=value)
+
+
+def genuine_now_ns(rec):
+    """Stamp of the newest joint_states the plant sent (the probe also hears its own fuzz:
+    those carry frame_id 'fuzz'; the plant's is empty, a CDR string of length 1)."""
+    from twolink_cli.session import header_stamp_ns
+    for raw in reversed(rec.raw[-2000:]):
+        if raw[12:16] == b'\x01\x00\x00\x00':
+            return header_stamp_ns(raw)
+    return 0
+
+
+def genuine_rate(rec, start_ns, end_ns):
+    """Plant steps per second received by the probe between two monotonic times."""
+    n = sum(1 for raw, t in zip(rec.raw, rec.received_ns)
+            if start_ns <= t < end_ns and raw[12:16] == b'\x01\x00\x00\x00')
+    return n / ((end_ns - start_ns) / 1e9)
+
+
+def fuzz(session, seconds, burst=50, pause_s=0.02, seed=1):
+    """Bursts of ``burst`` messages on one topic at a time (sent back to back: more than
+    ten times the 1 kHz loop rate while a burst lasts), every topic in turn, with a
+    ``pause_s`` spin between bursts, for ``seconds``. Returns (sent, mean msg/s, burst
+    msg/s)."""
+    rng = np.random.default_rng(seed)
+    js_topics = [interfaces.JOINT_STATES, interfaces.ENCODER_STATES, interfaces.REFERENCE]
+    makers = [(session.publisher(t, JointState), 'js') for t in js_topics]
+    makers += [(session.publisher(t, Float64), 'f') for t in interfaces.PWM + interfaces.VOLTAGE]
+    from twolink_ros import qos
+    makers.append((session.probe.create_publisher(ClockMsg, interfaces.CLOCK, qos.CLOCK),
+                   'clock'))
+    sent = 0
+    burst_time = 0.0
+    start = time.monotonic()
+    i = 0
+    while time.monotonic() - start < seconds:
+        pub, kind = makers[i % len(makers)]
+        i += 1
+        now = genuine_now_ns(session.recorded[interfaces.JOINT_STATES])
+        msgs = [fuzz_joint_states(rng, now) if kind == 'js' else
+                fuzz_clock(rng, now) if kind == 'clock' else fuzz_float(rng)
+                for _ in range(burst)]
+        t0 = time.monotonic()
+        for msg in msgs:
+            pub.publish(msg)
+        burst_time += time.monotonic() - t0
+        sent += burst
+        session.spin(pause_s)
+    return sent, sent / (time.monotonic() - start), sent / max(burst_time, 1e-9)
+
+
+def test_fuzz_on_every_topic_leaves_the_lockstep_run_identical(make_session):
+    """Random and adversarial messages on every subscribed topic (NaN, inf, 1e308, empty
+    and mismatched arrays, unknown or repeated names, stamps off the grid, older,
+    skipping ahead or negative, /clock from nowhere), in bursts far above the loop rate:
+    no node dies, every message is rejected, and the run equals the undisturbed one."""
+    session = make_session()
+    states = session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    session.run_until_sim_time(0.3, timeout_s=60)
+    t0 = time.monotonic_ns()
+    session.spin(1.0)
+    t1 = time.monotonic_ns()
+    sent, per_s, burst_rate = fuzz(session, 3.0)
+    t2 = time.monotonic_ns()
+    rate_before = genuine_rate(states, t0, t1)
+    rate_during = genuine_rate(states, t1, t2)
+    session.spin(1.0)
+    assert not session.graph.dead()
+    session.close()
+    stamps, pos, _ = joint_state_arrays([m for m in states.messages
+                                         if m.header.frame_id != 'fuzz'])
+    n = len(stamps)
+    assert np.array_equal(stamps, np.arange(n) * 1_000_000)
+    ref = offline(n / 1000.0)
+    assert np.max(np.abs(pos - ref.position[:n])) <= 1e-9
+    logs = ''.join(open(p.log_path).read() for p in session.graph.nodes)
+    for needle in ('not finite', 'expected [', 'values for', 'out of range', 'outside',
+                   'not on the', 'older than', 'skips', 'negative'):
+        assert needle in logs, needle
+    assert 'Traceback' not in logs
+    figure('fuzz_messages', sent)
+    figure('fuzz_mean_msgs_per_s', int(per_s))
+    figure('fuzz_burst_msgs_per_s', int(burst_rate))
+    figure('fuzz_loop_rate_before_steps_per_s', int(rate_before))
+    figure('fuzz_loop_rate_during_steps_per_s', int(rate_during))
+    assert burst_rate > 10_000                     # ten times the 1 kHz loop rate
+    assert rate_during > 0.25 * rate_before, (rate_before, rate_during)
+
+
+def test_fuzz_in_realtime_keeps_the_plant_on_the_wall_clock(make_session):
+    """The same fuzz against a realtime graph: no node dies and simulated time keeps pace
+    with the wall clock (the plant steps on its timer whatever arrives). Its control
+    quality is not compared: realtime runs on this 2-core machine already differ from
+    run to run by more than any useful band (README, realtime findings)."""
+    session = make_session(overrides=['timing.mode:=realtime'])
+    states = session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    session.run_until_sim_time(0.5, timeout_s=60)
+    t0 = time.monotonic_ns()
+    session.spin(1.5)
+    t1 = time.monotonic_ns()
+    sent, _, _ = fuzz(session, 2.0, seed=2)
+    t2 = time.monotonic_ns()
+    figure('realtime_fuzz_messages', sent)
+    session.spin(0.5)
+    assert not session.graph.dead()
+    session.close()
+    pace_quiet = genuine_rate(states, t0, t1) / 1000.0
+    pace_fuzzed = genuine_rate(states, t1, t2) / 1000.0
+    stamps, _, _ = joint_state_arrays([m for m in states.messages
+                                       if m.header.frame_id != 'fuzz'])
+    assert np.array_equal(stamps, np.arange(len(stamps)) * 1_000_000)
+    figure('realtime_pace_quiet', round(pace_quiet, 3))
+    figure('realtime_pace_fuzzed', round(pace_fuzzed, 3))
+    assert pace_fuzzed > 0.7 * pace_quiet and pace_fuzzed > 0.5, (pace_quiet, pace_fuzzed)
+    logs = ''.join(open(p.log_path).read() for p in session.graph.nodes)
+    assert 'Traceback' not in logs
+
+
+# -- parameters ------------------------------------------------------------------------------
+
+PARAM_CASES = {
+    interfaces.CONTROLLER_NODE: [
+        {'controller.joint1.p': 'ten'}, {'controller.joint1.p': math.nan},
+        {'controller.joint1.p': math.inf}, {'controller.joint1.p': -1.0},
+        {'controller.joint1.i': -0.5}, {'controller.joint2.d': -1e-3},
+        {'controller.joint1.p': True}, {'controller.joint1.p': [1.0, 2.0]},
+        {'controller.joint1.u_clamp_min': 20.0},
+        {'controller.joint1.antiwindup_strategy': 'magic'},
+        {'controller.mode': 'fast'}, {'controller.mode': 3},
+        {'controller.feedforward_gain': 5.0},
+        {'controller.compensator.dead_zone_rad_s': -1.0},
+        {'controller.compensator.joint1.fs_pos': 0.0},
+        {'controller.compensator.velocity_source': ''},
+        {'timing.control_rate_hz': 500.0}, {'timing.mode': 'realtime'},
+        {'robot.arm.link1_length_m': 0.3}, {'controller.joint1.pp': 1.0},
+    ],
+    interfaces.TRAJECTORY_NODE: [
+        {'trajectory.kind': 'spiral'}, {'trajectory.duration_s': 0.0},
+        {'trajectory.joint1.frequency_hz': -1.0}, {'trajectory.joint1.target_rad': math.nan},
+        {'trajectory.start_time_s': 'soon'}, {'timing.trajectory_rate_hz': 7.0},
+    ],
+    interfaces.PLANT_NODE: [
+        {'plant.substeps': 0}, {'plant.substeps': 2.5}, {'robot.arm.gravity_m_s2': -9.8},
+        {'timing.plant_rate_hz': 1e9}, {'robot.friction.model': 'glue'},
+    ],
+    interfaces.BRIDGE_NODE: [
+        {'robot.encoder.counts_per_rev': 0}, {'robot.driver.supply_voltage_v': math.inf},
+        {'timing.command_timeout_s': -1.0},
+    ],
+}
+
+
+def test_parameter_service_fuzz_is_refused_with_reasons_and_changes_nothing(make_session):
+    """Wrong types, NaN, inf, negative gains, out-of-range and read-only values, unknown
+    names, on every node: each refused with a reason, no value changes, the run is the
+    undisturbed one."""
+    session = make_session()
+    states = session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    session.run_until_sim_time(0.2, timeout_s=60)
+    tried = 0
+    for node, cases in PARAM_CASES.items():
+        names = sorted({k for case in cases for k in case if not k.endswith('.pp')})
+        before = get_parameters(session, node, names)
+        for case in cases:
+            results = set_parameters(session, node, case)
+            tried += 1
+            assert len(results) == 1 and not results[0].successful, (node, case)
+            assert results[0].reason, (node, case)
+        assert get_parameters(session, node, names) == before, node
+    session.run_until_sim_time(1.0, timeout_s=60)
+    assert not session.graph.dead()
+    session.close()
+    stamps, pos, _ = joint_state_arrays(states.messages)
+    n = len(stamps)
+    assert np.max(np.abs(pos - offline(n / 1000.0).position[:n])) <= 1e-9
+    figure('parameter_service_cases', tried)
+
+
+YAML_CASES = {
+    'unknown key': ('/**:\n  ros__parameters:\n    controller:\n      joint1:\n        pp: 1.0\n',
+                    'controller.joint1.pp'),
+    'wrong type': ('/**:\n  ros__parameters:\n    controller:\n      joint1:\n        p: fast\n',
+                   'controller.joint1.p'),
+    'list for a number': ('/**:\n  ros__parameters:\n    robot:\n      arm:\n'
+                          '        link1_length_m: [1, 2]\n', 'robot.arm.link1_length_m'),
+    'out of range': ('/**:\n  ros__parameters:\n    timing:\n      plant_rate_hz: -5.0\n',
+                     'timing.plant_rate_hz'),
+    'no ros__parameters': ('/**:\n  controller:\n    mode: pid\n', 'ros__parameters'),
+    'not a mapping': ('- 1\n- 2\n', 'mapping'),
+    'broken yaml': ('/**: {ros__parameters: [\n', 'YAML'),
+    'bad choice': ('/**:\n  ros__parameters:\n    controller:\n      mode: turbo\n',
+                   'controller.mode'),
+}
+
+
+def test_parameter_file_fuzz_is_refused_naming_the_parameter(tmp_path, cli, domain_id):
+    """Bad parameter files: the simulator refuses each (exit 2, one line naming it);
+    a node started with one stops naming it; a file with keys missing uses defaults."""
+    for label, (text, needle) in YAML_CASES.items():
+        path = tmp_path / (label.replace(' ', '_') + '.yaml')
+        path.write_text(text)
+        res = cli('simulate', '--params', str(path), '--duration', '0.1',
+                  '--out', str(tmp_path / 'out'), '--no-plots')
+        assert res.returncode == 2, (label, res.stderr)
+        assert needle in res.stderr and len(res.stderr.strip().splitlines()) == 1, \
+            (label, res.stderr)
+        assert not (tmp_path / 'out').exists()
+    missing = tmp_path / 'partial.yaml'
+    missing.write_text('/**:\n  ros__parameters:\n    controller:\n      mode: pid\n')
+    res = cli('simulate', '--params', str(missing), '--duration', '0.1', '--out',
+              str(tmp_path / 'ok'), '--no-plots', '--json')
+    assert res.returncode == 0, res.stderr
+    from twolink_cli.graph import executable_path
+    for label in ('unknown key', 'wrong type', 'out of range'):
+        path = tmp_path / (label.replace(' ', '_') + '.yaml')
+        cmd = [executable_path('twolink_control', 'controller'), '--ros-args',
+               '--params-file', str(path)]
+        if label == 'out of range':
+            cmd = [executable_path('twolink_plant', 'plant'), '--ros-args', '--params-file',
+                   str(path)]
+        run = subprocess.run(cmd, capture_output=True, text=True, timeout=60,
+                             env=graph_env(domain_id))
+        out = run.stdout + run.stderr
+        assert run.returncode != 0 and YAML_CASES[label][1] in out, (label, out)
+        assert 'Traceback' not in out, out
+    figure('parameter_file_cases', len(YAML_CASES) + 1 + 3)
+
+
+# -- isolation ----------------------------------------------------------------------------
+
+def _tx_packets():
+    total = 0
+    with open('/proc/net/dev') as stream:
+        for line in stream.read().splitlines()[2:]:
+            name, data = line.split(':', 1)
+            if name.strip() != 'lo':
+                total += int(data.split()[9])
+    return total
+
+
+def _talk(domain_id, discovery_range):
+    """A short-lived publisher with the given discovery range; packets sent off-loopback."""
+    env = dict(graph_env(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE=discovery_range)
+    code = ('import rclpy; from std_msgs.msg import Float64; rclpy.init(); '
+            'n = rclpy.create_node("talker"); p = n.create_publisher(Float64, "t", 10)\n'
+            'for _ in range(200):\n    p.publish(Float64(data=1.0)); '
+            'rclpy.spin_once(n, timeout_sec=0.01)\n')
+    before = _tx_packets()
+    subprocess.run([sys.executable, '-c', code], env=env, timeout=60, check=True)
+    return _tx_packets() - before
+
+
+def test_graphs_in_other_domains_and_namespaces_are_invisible_and_stay_on_loopback(
+        make_session, domain_id):
+    """Two graphs, different domains and namespaces: neither probe sees the other's
+    nodes, each run equals its own offline run; no packet leaves the loopback interface
+    while they run (a SUBNET talker, as a control, shows the count would see DDS)."""
+    from twolink_core.control import ControllerConfig
+    other = domain_id + 100                   # test domains are 1..100
+    tx0 = _tx_packets()
+    a = make_session(namespace='/arm_a', overrides=['controller.mode:=pid'])
+    b = make_session(namespace='/arm_b', domain_id=other)
+    rec_a = a.record(interfaces.JOINT_STATES, JointState)
+    rec_b = b.record(interfaces.JOINT_STATES, JointState)
+    a.start()
+    b.start()
+    for s in (a, b):
+        s.run_until_sim_time(0.8, timeout_s=120)
+    names_a = {ns for _, ns in a.probe.get_node_names_and_namespaces()}
+    names_b = {ns for _, ns in b.probe.get_node_names_and_namespaces()}
+    a.close()
+    b.close()
+    sent_off_loopback = _tx_packets() - tx0
+    assert '/arm_b' not in names_a and '/arm_a' not in names_b, (names_a, names_b)
+    assert '/arm_a' in names_a and '/arm_b' in names_b
+    for rec, ref_changes in ((rec_a, {'controller': ControllerConfig(mode='pid')}),
+                             (rec_b, {})):
+        stamps, pos, _ = joint_state_arrays(rec.messages)
+        n = len(stamps)
+        assert n >= 800
+        assert np.max(np.abs(pos - offline(n / 1000.0, **ref_changes).position[:n])) <= 1e-9
+    figure('packets_off_loopback_during_two_graphs', sent_off_loopback)
+    control = _talk(201 + domain_id % 30, 'SUBNET')
+    figure('packets_off_loopback_subnet_control', control)
+    if control == 0:
+        pytest.skip('no packet leaves this machine even with SUBNET: cannot tell')
+    assert sent_off_loopback <= 2, sent_off_loopback        # 2: unrelated stray traffic
