@@ -5,7 +5,6 @@ it started (the make_session fixture). Figures (messages sent, cases tried) are 
 as ``FIGURE name=value`` lines for the README's reliability table (``pytest -s``).
 """
 import math
-import os
 import signal
 import subprocess
 import sys
