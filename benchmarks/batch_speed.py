@@ -10,7 +10,7 @@ Prints figures only (no pass/fail). Simulated arm-seconds per wall second at 1 k
   ``mujoco.rollout`` (C loop, no Python per step) for the batch when available;
 * twolink: the compiled closed loop (encoder, PID + friction compensator, PWM bridge,
   stick-slip plant) for one arm and for a batch of 1000, and for reference the scalar
-  Python plant and the numpy ``BatchPlant``.
+  Python plant alone.
 
 Before timing, the two models are checked to be the same arm: a friction-free, unpowered
 swing from the horizontal, integrated by both for 1 s, must agree closely (printed).
@@ -28,7 +28,6 @@ from twolink_core import batch
 from twolink_core.dynamics import ArmModel
 from twolink_core.params import FrictionParams
 from twolink_core.params import RobotParams
-from twolink_core.plant import BatchPlant
 from twolink_core.plant import Plant
 from twolink_core.simulation import Scenario
 from twolink_core.trajectory import TrajectoryConfig
@@ -164,11 +163,6 @@ def main() -> None:
     plant = Plant(robot, 1e-3, 1, (-math.pi / 2, 0.0))
     figures['twolink scalar Python plant (no controller), 1 arm'] = rate(
         lambda: [plant.step(3.0, 1.0) for _ in range(int(short * 1000))], short, 1)
-    numpy_batch = BatchPlant(robot, 1e-3, n=args.arms)
-    numpy_batch.reset((-math.pi / 2, 0.0))
-    figures[f'twolink numpy BatchPlant (no controller), {args.arms} arms'] = rate(
-        lambda: [numpy_batch.step((3.0, 1.0)) for _ in range(int(short * 1000))],
-        args.arms * short, 1)
 
     mj1 = figures['mujoco mj_step, 1 arm (constant command)']
     width = max(len(k) for k in figures)

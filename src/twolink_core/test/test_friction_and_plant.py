@@ -14,7 +14,6 @@ from twolink_core.params import MotorParams
 from twolink_core.params import PwmFrictionTable
 from twolink_core.params import RobotParams
 from twolink_core.params import StribeckParams
-from twolink_core.plant import BatchPlant
 from twolink_core.plant import Plant
 
 FRIC = StribeckParams(fs_pos=0.3, fc_pos=0.2, fv_pos=0.05, vs_pos=0.1,
@@ -163,18 +162,20 @@ def test_frictionless_plant_matches_rigid_body_rk4():
 
 
 @pytest.mark.parametrize('model', ['stribeck', 'none'])
-def test_batch_plant_equals_scalar_plant(model):
+def test_compiled_plant_step_equals_scalar_plant(model):
+    """The batch kernel's plant sub-step against Plant, random poses and voltages."""
+    from twolink_core import batch
     rng = np.random.default_rng(3)
     robot = RobotParams(friction=FrictionParams(model=model))
-    n = 6
-    q0 = rng.uniform(-1.5, 1.5, (n, 2))
-    batch = BatchPlant(robot, 1e-3, n=n)
-    batch.reset(q0)
-    scalars = [Plant(robot, 1e-3, position=q) for q in q0]
-    for k in range(1500):
-        volts = 12.0 * np.sin(0.004 * k + np.arange(2 * n).reshape(n, 2))
-        batch.step(volts)
-        for i, plant in enumerate(scalars):
-            plant.step(*volts[i])
-    assert np.allclose(batch.q, [p.position for p in scalars], atol=1e-12, rtol=0)
-    assert np.allclose(batch.qd, [p.velocity for p in scalars], atol=1e-12, rtol=0)
+    p = np.array(batch._plant_row(robot))
+    fr1 = np.array(batch._curve_row(robot.friction.joint1))
+    fr2 = np.array(batch._curve_row(robot.friction.joint2))
+    for q0 in rng.uniform(-1.5, 1.5, (6, 2)):
+        plant = Plant(robot, 1e-3, position=q0)
+        state = (float(q0[0]), float(q0[1]), 0.0, 0.0)
+        for k in range(1500):
+            volts = 12.0 * np.sin(0.004 * k + np.array([0.0, 1.0]) + q0[0])
+            plant.step(*volts)
+            state = batch._plant_substep(p, fr1, fr2, model == 'stribeck', 1e-3,
+                                         float(volts[0]), float(volts[1]), *state)
+        assert state == plant.position + plant.velocity

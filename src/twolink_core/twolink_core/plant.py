@@ -17,8 +17,8 @@ without chattering. At the start of every sub-step:
    whose velocity crosses zero during it ends the sub-step at rest, to be re-examined.
 
 :class:`Plant` is the scalar implementation (one arm, plain floats: fast enough for the
-1 kHz node loop). :class:`BatchPlant` is the same algorithm vectorised over arms with
-numpy, for studies; the tests hold the two equal.
+1 kHz node loop). :mod:`twolink_core.batch` is the same algorithm compiled for many arms,
+for studies; the tests hold the two equal bit for bit.
 """
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from twolink_core.dynamics import ArmModel
 from twolink_core.errors import ParameterError
@@ -274,141 +274,3 @@ class Plant:
         return PlantState(self.time_s, self.position, self.velocity, self.motor_torque(),
                           (self._tau_f[0], self._tau_f[1]),
                           (self._stuck[0], self._stuck[1]))
-
-
-class BatchPlant:
-    """:class:`Plant`'s algorithm vectorised over ``n`` arms (numpy, shape (n,) per state).
-
-    Parameters may differ per arm (for Monte Carlo and mismatch studies): pass one
-    :class:`RobotParams` per arm, or one for all.
-    """
-
-    def __init__(self, robots: RobotParams | list[RobotParams], dt_s: float, n: int | None = None,
-                 substeps: int = 1) -> None:
-        if isinstance(robots, RobotParams):
-            robots = [robots] * int(n if n is not None else 1)
-        if not robots:
-            raise ParameterError('robots', robots, 'need at least one arm')
-        models = {r.friction.model for r in robots}
-        if len(models) != 1:
-            raise ParameterError('friction.model', sorted(models), 'must be equal in a batch')
-        self.friction_model = models.pop()
-        if self.friction_model == 'lugre':
-            raise ParameterError('friction.model', 'lugre', 'BatchPlant supports stribeck '
-                                 'and none; use Plant for LuGre')
-        self.n = len(robots)
-        self.dt_s = float(dt_s)
-        self.substeps = int(substeps)
-        arms = [ArmModel.from_params(r.arm, r.motor) for r in robots]
-
-        def col(values):
-            return np.array(values, dtype=float)
-        self._a = col([m.m1 * m.lg1 ** 2 + m.I1 + m.m2 * (m.l1 ** 2 + m.lg2 ** 2) + m.I2
-                       + m.armature1 for m in arms])
-        self._b = col([m.m2 * m.l1 * m.lg2 for m in arms])
-        self._d = col([m.m2 * m.lg2 ** 2 + m.I2 for m in arms])
-        self._d22 = self._d + col([m.armature2 for m in arms])
-        self._g1 = col([(m.m1 * m.lg1 + m.m2 * m.l1) * m.g for m in arms])
-        self._g2 = col([m.m2 * m.lg2 * m.g for m in arms])
-        self._k_tau = col([r.motor.torque_per_volt for r in robots])
-        self._k_emf = col([r.motor.back_emf_v_s_rad for r in robots])
-        self._v_stick = col([r.friction.stick_velocity_rad_s for r in robots])
-        names = ('fs_pos', 'fc_pos', 'fv_pos', 'vs_pos', 'fs_neg', 'fc_neg', 'fv_neg',
-                 'vs_neg')
-        self._fric = {name: np.stack([col([getattr(r.friction.joint(j), name)
-                                           for r in robots]) for j in (0, 1)], axis=-1)
-                      for name in names}
-        self.q = np.zeros((self.n, 2))
-        self.qd = np.zeros((self.n, 2))
-        self.time_s = 0.0
-        self.steps = 0
-
-    def reset(self, position: ArrayLike = (0.0, 0.0), velocity: ArrayLike = (0.0, 0.0)) -> None:
-        """Set every arm's pose and velocity (broadcast from shape (2,) or (n, 2))."""
-        self.q = np.broadcast_to(np.asarray(position, float), (self.n, 2)).copy()
-        self.qd = np.broadcast_to(np.asarray(velocity, float), (self.n, 2)).copy()
-        self.time_s = 0.0
-        self.steps = 0
-
-    def _bias(self, q, qd, volts):
-        h = -self._b * np.sin(q[:, 1])
-        cor1 = h * qd[:, 1] ** 2 + 2.0 * h * qd[:, 0] * qd[:, 1]
-        cor2 = -h * qd[:, 0] ** 2
-        g12 = self._g2 * np.cos(q[:, 0] + q[:, 1])
-        tm = self._k_tau[:, None] * (volts - self._k_emf[:, None] * qd)
-        rhs1 = tm[:, 0] - cor1 - self._g1 * np.cos(q[:, 0]) - g12
-        rhs2 = tm[:, 1] - cor2 - g12
-        return np.stack([rhs1, rhs2], axis=-1)
-
-    def _side(self, side: NDArray, name: str) -> NDArray:
-        return np.where(side > 0.0, self._fric[name + '_pos'], self._fric[name + '_neg'])
-
-    def _sliding(self, v: NDArray, side: NDArray) -> NDArray:
-        fs, fc = self._side(side, 'fs'), self._side(side, 'fc')
-        fv, vs = self._side(side, 'fv'), self._side(side, 'vs')
-        return side * (fc + (fs - fc) * np.exp(-side * v / vs)) + fv * v
-
-    def _locked(self, q2, rhs, f, lock):
-        """Vectorised :meth:`Plant._locked_accel`: (qdd (n,2), required friction (n,2))."""
-        c2 = np.cos(q2)
-        m11 = self._a + 2.0 * self._b * c2
-        m12 = self._d + self._b * c2
-        m22 = self._d22
-        r = rhs - f
-        det = m11 * m22 - m12 * m12
-        free1 = (m22 * r[:, 0] - m12 * r[:, 1]) / det
-        free2 = (m11 * r[:, 1] - m12 * r[:, 0]) / det
-        only2 = r[:, 1] / m22                      # joint 1 locked
-        only1 = r[:, 0] / m11                      # joint 2 locked
-        l1, l2 = lock[:, 0], lock[:, 1]
-        qdd1 = np.where(l1, 0.0, np.where(l2, only1, free1))
-        qdd2 = np.where(l2, 0.0, np.where(l1, only2, free2))
-        req1 = np.where(l1 & l2, rhs[:, 0], np.where(l1, rhs[:, 0] - m12 * only2, f[:, 0]))
-        req2 = np.where(l1 & l2, rhs[:, 1], np.where(l2, rhs[:, 1] - m12 * only1, f[:, 1]))
-        return np.stack([qdd1, qdd2], axis=-1), np.stack([req1, req2], axis=-1)
-
-    def step(self, volts: ArrayLike) -> None:
-        """Advance every arm one ``dt_s``; ``volts`` has shape (n, 2) or (2,)."""
-        volts = np.broadcast_to(np.asarray(volts, float), (self.n, 2))
-        h = self.dt_s / self.substeps
-        for _ in range(self.substeps):
-            self._substep(h, volts)
-        self.steps += 1
-        self.time_s = self.steps * self.dt_s
-
-    def _substep(self, h: float, volts: NDArray) -> None:
-        stribeck = self.friction_model == 'stribeck'
-        zeros = np.zeros_like(self.qd)
-        if stribeck:
-            lock = np.abs(self.qd) < self._v_stick[:, None]
-        else:
-            lock = np.zeros_like(self.qd, dtype=bool)
-        side = np.where(self.qd > 0.0, 1.0, -1.0)
-        qw = np.where(lock, 0.0, self.qd)
-        rhs = self._bias(self.q, qw, volts)
-        if stribeck:
-            for _ in range(2):
-                f = np.where(lock, 0.0, self._sliding(qw, side))
-                _, req = self._locked(self.q[:, 1], rhs, f, lock)
-                direction = np.where(req > 0.0, 1.0, -1.0)
-                breaks = lock & (np.abs(req) > self._side(direction, 'fs'))
-                side = np.where(breaks, direction, side)
-                lock = lock & ~breaks
-
-        def deriv(q, w):
-            w = np.where(lock, 0.0, w)
-            rhs_ = self._bias(q, w, volts)
-            f_ = np.where(lock, 0.0, self._sliding(w, side)) if stribeck else zeros
-            return self._locked(q[:, 1], rhs_, f_, lock)[0]
-        q0, w0 = self.q, np.where(lock, 0.0, self.qd)
-        a1 = deriv(q0, w0)
-        k2q, a2 = w0 + 0.5 * h * a1, deriv(q0 + 0.5 * h * w0, w0 + 0.5 * h * a1)
-        k3q, a3 = w0 + 0.5 * h * a2, deriv(q0 + 0.5 * h * k2q, w0 + 0.5 * h * a2)
-        k4q, a4 = w0 + h * a3, deriv(q0 + h * k3q, w0 + h * a3)
-        s = h / 6.0
-        self.q = q0 + s * (w0 + 2.0 * k2q + 2.0 * k3q + k4q)
-        qd = w0 + s * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        qd = np.where(lock, 0.0, qd)
-        if stribeck:
-            qd = np.where(qd * side < 0.0, 0.0, qd)
-        self.qd = qd
