@@ -9,8 +9,10 @@ Prints figures only (no pass/fail). Simulated arm-seconds per wall second at 1 k
   a Python PID computing the command every step (what a Python user's loop costs);
   ``mujoco.rollout`` (C loop, no Python per step) for the batch when available;
 * twolink: the compiled closed loop (encoder, PID + friction compensator, PWM bridge,
-  stick-slip plant) for one arm and for a batch of 1000, and for reference the scalar
-  Python plant alone.
+  stick-slip plant) for one arm and for a batch of 1000 tracking the 0.5 Hz sinusoid
+  (always moving: the hard case), for 1000 arms on the 60 deg set point (they settle and
+  stick, and a stuck step skips the integration), and for reference the scalar Python
+  plant alone.
 
 Before timing, the two models are checked to be the same arm: a friction-free, unpowered
 swing from the horizontal, integrated by both for 1 s, must agree closely (printed).
@@ -159,6 +161,12 @@ def main() -> None:
         figures[f'twolink compiled closed loop, {args.arms} arms, {threads} thread(s)'] = \
             rate(lambda: batch.simulate_batch(arms, record_period_s=0.01, threads=threads),
                  args.arms * args.seconds, args.repeats)
+    # the 60 deg set point: the arms settle and stick, and stuck steps skip the RK4
+    step = [Scenario(duration_s=args.seconds)] * args.arms
+    threads = os.cpu_count() or 1
+    figures[f'twolink compiled, {args.arms} arms, set point, {threads} thread(s)'] = rate(
+        lambda: batch.simulate_batch(step, record_period_s=0.01, threads=threads),
+        args.arms * args.seconds, args.repeats)
     short = min(args.seconds, 1.0)
     plant = Plant(robot, 1e-3, 1, (-math.pi / 2, 0.0))
     figures['twolink scalar Python plant (no controller), 1 arm'] = rate(

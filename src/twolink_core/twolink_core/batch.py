@@ -194,6 +194,8 @@ def _plant_substep(p, fr1, fr2, stribeck, h, v1, v2, q1, q2, qd1, qd2):
         lock2, side2, broke2 = _breakaway(fr2, req2, lock2, side2)
         if not (broke1 or broke2):
             break
+    if lock1 and lock2:
+        return q1, q2, 0.0, 0.0       # both stuck: RK4 would add exactly 0 (Plant: same)
     if lock1:
         qd1 = 0.0
     if lock2:

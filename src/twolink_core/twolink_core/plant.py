@@ -208,6 +208,11 @@ class Plant:
             if not changed:
                 break
         lock1, lock2 = lock
+        if lock1 and lock2:           # both stuck: RK4 would add exactly zero, skip it
+            self.qd1 = self.qd2 = 0.0
+            self._stuck = [True, True]
+            self._tau_f = [req[0], req[1]]
+            return
 
         def deriv(q1, q2, w1, w2):
             w1 = 0.0 if lock1 else w1
