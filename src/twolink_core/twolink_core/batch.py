@@ -431,10 +431,6 @@ def _run_batch(plant, fric, stribeck, substeps, dt, ctrl, gains, comp, ctrl_dt,
 # ---------------------------------------------------------------------------------------
 # Packing the core's config objects into arrays, and the public entry point.
 
-METRIC_NAMES = ('rmse_rad', 'max_error_rad', 'final_error_rad', 'saturation_fraction',
-                'final_position_rad')
-
-
 @dataclass
 class BatchResult:
     """Per-arm figures and recorded signals of one batch (python-control style names).
@@ -443,8 +439,8 @@ class BatchResult:
     ``max_error_rad`` of the true angle against the reference over the run,
     ``final_error_rad`` the mean absolute error over the final window,
     ``saturation_fraction`` the share of control samples at full PWM,
-    ``final_position_rad`` the angles at the last sample (t = duration - dt). Signals have shape
-    (n_arms, n_records, 2), sampled every ``record_period_s``.
+    ``final_position_rad`` the angles at the last sample (t = duration - dt). Signals have
+    shape (n_arms, n_records, 2), sampled every ``record_period_s``.
     """
 
     time: NDArray

@@ -99,15 +99,16 @@ def node_parameters(data: Mapping[str, Any], node: str,
         params = section['ros__parameters']
         if not isinstance(params, Mapping):
             raise ParameterError(f'{key}.ros__parameters', params, 'must be a mapping')
-        flat.update(_flatten_plain(params))
+        flat.update(flatten_plain(params))
     return flat
 
 
-def _flatten_plain(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+def flatten_plain(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    """A nested YAML mapping as dotted ROS parameter names (``a: {b: 1}`` -> ``a.b``)."""
     out: dict[str, Any] = {}
     for key, value in tree.items():
         if isinstance(value, Mapping):
-            out.update(_flatten_plain(value, f'{prefix}{key}.'))
+            out.update(flatten_plain(value, f'{prefix}{key}.'))
         else:
             out[f'{prefix}{key}'] = value
     return out

@@ -64,7 +64,7 @@ def build_scenario(params: str | None, overrides: list[str], duration_s: float):
     if overrides:
         data = dict(data)
         shared = dict(data.get('/**') or {'ros__parameters': {}})
-        flat = dict(pf._flatten_plain(shared.get('ros__parameters') or {}))
+        flat = dict(pf.flatten_plain(shared.get('ros__parameters') or {}))
         for item in overrides:
             name, sep, text = item.partition(':=')
             if not sep or not name:
