@@ -11,7 +11,7 @@ compiled loop reproduces :func:`~twolink_core.simulation.simulate` - and through
 node graph - bit for bit (tested). Without numba the same functions run as Python.
 
 What is *not* duplicated here: parameter defaults and derived constants (read from the
-core's config objects by :func:`pack`), the reference trajectory and the inverse-dynamics
+core's config objects when a batch is packed), the reference trajectory and the inverse-dynamics
 feedforward (evaluated once per distinct trajectory and controller model by the core's own
 :class:`~twolink_core.trajectory.Trajectory` and :class:`~twolink_core.control.ArmController`;
 the compiled loop evaluates the reference's position and velocity itself, mirrored from
@@ -33,6 +33,7 @@ from twolink_core.control import ArmController
 from twolink_core.control import MODES
 from twolink_core.control import VELOCITY_SOURCES
 from twolink_core.dynamics import ArmModel
+from twolink_core.encoder import Encoder
 from twolink_core.errors import ParameterError
 from twolink_core.pid import ANTI_WINDUP
 from twolink_core.simulation import Scenario
@@ -62,13 +63,13 @@ def _jit(parallel: bool = False, inline: str = 'never') -> Callable:
 INLINE = 'always'
 _prange = numba.prange if HAVE_NUMBA else range
 
-# Column layout of the packed per-arm arrays (see :func:`pack`).
+# Column layout of the packed per-arm arrays (built by the _*_row functions below).
 _PLANT_COLS = ('a', 'b', 'd', 'd22', 'g1', 'g2', 'k_tau', 'k_emf', 'v_stick')
 _STRIBECK_COLS = ('fs_pos', 'fc_pos', 'fv_pos', 'vs_pos', 'fs_neg', 'fc_neg', 'fv_neg',
                   'vs_neg')
 _GAIN_COLS = ('p', 'i', 'd', 'u_clamp_max', 'u_clamp_min', 'antiwindup', 'tracking_time')
 _CTRL_COLS = ('mode', 'velocity_source', 'dead_zone', 'band', 'ctrl_volts_per_count',
-              'pwm_max', 'supply', 'rad_per_count', 'window_steps')
+              'rad_per_count', 'window_steps')
 FRICTION_CODES = {'none': 0, 'stribeck': 1}
 
 
@@ -310,8 +311,8 @@ def _run_arm(p, fr1, fr2, stribeck, substeps, dt, ctrl, gains1, gains2, comp1, c
     mode = int(ctrl[0])
     source = int(ctrl[1])
     dead_zone, band, vpc = ctrl[2], ctrl[3], ctrl[4]
-    rpc = ctrl[7]
-    window = int(ctrl[8])
+    rpc = ctrl[5]
+    window = int(ctrl[6])
     hist1 = np.zeros(window + 1)
     hist2 = np.zeros(window + 1)
     q1, q2 = q_init[0], q_init[1]
@@ -496,7 +497,7 @@ def _gain_row(g) -> list[float]:
 def reference_table(scenario: Scenario) -> NDArray:
     """Held reference (q1, q2, qd1, qd2, qdd1, qdd2) at every plant step, from the core."""
     timing = scenario.timing
-    n = steps_of(scenario)
+    n = scenario.n_steps
     traj = Trajectory(scenario.trajectory)
     out = np.zeros((n, 6))
     sample = traj.sample(0.0)
@@ -525,15 +526,10 @@ def feedforward_table(scenario: Scenario, ref: NDArray) -> NDArray:
     return out
 
 
-def steps_of(scenario: Scenario) -> int:
-    """Plant steps of a run (as :func:`~twolink_core.simulation.simulate` counts them)."""
-    return int(round(scenario.duration_s * scenario.timing.plant_rate_hz))
-
-
 def _batch_key(scenario: Scenario) -> tuple:
     """What every arm of one compiled batch must share."""
     return (scenario.timing.plant_period_ns, scenario.timing.control_divisor,
-            steps_of(scenario), scenario.plant.substeps, scenario.robot.friction.model)
+            scenario.n_steps, scenario.plant.substeps, scenario.robot.friction.model)
 
 
 def compatible(scenario: Scenario) -> bool:
@@ -574,7 +570,7 @@ def simulate_batch(scenarios: Sequence[Scenario], record_period_s: float | None 
                              'the compiled batch runs stribeck and none; use simulate()')
     timing = first.timing
     dt = timing.plant_period_s
-    n_steps = steps_of(first)
+    n_steps = first.n_steps
     every = 1 if record_period_s is None else int(round(record_period_s / dt))
     if every < 1 or abs(every * dt - (record_period_s or dt)) > 1e-9:
         raise ParameterError('record_period_s', record_period_s,
@@ -634,13 +630,8 @@ def _ctrl_row(scenario: Scenario) -> list[float]:
     cfg = scenario.controller
     comp = cfg.compensator
     believed = scenario.believed_robot.driver
-    encoder = scenario.robot.encoder
-    window = encoder.velocity_window_s / scenario.timing.plant_period_s
-    if window < 1.0 - 1e-9:
-        raise ParameterError('encoder.velocity_window_s', encoder.velocity_window_s,
-                             f'must be at least one sample ({scenario.timing.plant_period_s} s)')
+    encoder = Encoder(scenario.robot.encoder, scenario.timing.plant_period_s)  # validates
     return [float(MODES.index(cfg.mode)), float(VELOCITY_SOURCES.index(comp.velocity_source)),
             comp.dead_zone_rad_s, comp.standstill_error_band_rad,
             volts_per_count(believed.supply_voltage_v, believed.pwm_max_counts),
-            float(believed.pwm_max_counts), believed.supply_voltage_v, encoder.rad_per_count,
-            float(max(1, int(round(window))))]
+            encoder.params.rad_per_count, float(encoder.window_steps)]

@@ -73,6 +73,11 @@ class Scenario(Config):
                                                 'plant is (default: the plant itself)')
 
     @property
+    def n_steps(self) -> int:
+        """Plant steps of the run."""
+        return int(round(self.duration_s * self.timing.plant_rate_hz))
+
+    @property
     def believed_robot(self) -> RobotParams:
         """The controller's model of the plant."""
         return self.controller_model if self.controller_model is not None else self.robot
@@ -136,7 +141,7 @@ class LoopStep:
 def simulate(scenario: Scenario) -> SimulationResult:
     """Run ``scenario`` offline; row k holds the signals at ``t_k`` and the command after."""
     loop = LoopStep(scenario)
-    n = int(round(scenario.duration_s * scenario.timing.plant_rate_hz))
+    n = scenario.n_steps
     cols = {name: np.zeros((n, 2)) for name in (
         'position', 'velocity', 'encoder_position', 'encoder_velocity', 'reference_position',
         'reference_velocity', 'pwm', 'voltage', 'motor_torque', 'friction_torque',

@@ -23,7 +23,7 @@ import concurrent.futures
 import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from itertools import product
 from typing import Any, Callable, Sequence
 
@@ -108,7 +108,7 @@ def _set_path(tree: dict, dotted: str, value: Any, what: str) -> None:
 
 
 def _scaled_friction(robot: RobotParams, factors: Sequence[float]) -> RobotParams:
-    """Scale Fs, Fc, Fv of joint 1 and 2 by factors (f1, f2) (or one factor for both)."""
+    """Joint 1's Fs, Fc, Fv (both sides) times ``factors[0]``, joint 2's times ``factors[1]``."""
     fr = robot.friction
     joints = []
     for joint, factor in zip((fr.joint1, fr.joint2), factors):
@@ -289,7 +289,6 @@ class Progress:
     total: int
     elapsed_s: float
     arm_seconds_per_s: float
-    extra: dict = field(default_factory=dict)
 
 
 def run_study(arms: Sequence[StudyArm], record_period_s: float = 0.01,
@@ -308,7 +307,7 @@ def run_study(arms: Sequence[StudyArm], record_period_s: float = 0.01,
     first = arms[0].scenario
     dt = first.timing.plant_period_s
     every = max(1, int(round(record_period_s / dt)))
-    n_steps = int(round(first.duration_s * first.timing.plant_rate_hz))
+    n_steps = first.n_steps
     n_rec = (n_steps + every - 1) // every
     n = len(arms)
     input_names = sorted({k for a in arms for k in a.inputs},
