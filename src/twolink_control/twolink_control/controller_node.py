@@ -26,11 +26,9 @@ from twolink_core import interfaces
 from twolink_core.control import ArmController
 from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_ros import qos
-from twolink_ros.messages import MessageError
 from twolink_ros.messages import parse_joint_state
-from twolink_ros.messages import StampGate
 from twolink_ros.node_support import CountingNode
-from twolink_ros.node_support import InputWatch
+from twolink_ros.node_support import StampedInput
 from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
@@ -50,9 +48,10 @@ class ControllerNode(CountingNode):
         self.controller = ArmController(cfg['controller'], cfg['robot'],
                                         self.timing.control_period_s)
         self._warn = Throttled(self)
-        self._pwm_pubs = [self.create_counted_publisher(Float64, t, qos.LOOP) for t in interfaces.PWM]
-        self._terms_pub = self.create_counted_publisher(Float64MultiArray, interfaces.CONTROLLER_TERMS,
-                                                qos.LOOP)
+        self._pwm_pubs = [self.create_counted_publisher(Float64, t, qos.LOOP)
+                          for t in interfaces.PWM]
+        self._terms_pub = self.create_counted_publisher(
+            Float64MultiArray, interfaces.CONTROLLER_TERMS, qos.LOOP)
         self.create_subscription(JointState, interfaces.ENCODER_STATES, self._on_encoder,
                                  qos.LOOP)
         self.create_subscription(JointState, interfaces.REFERENCE, self._on_reference,
@@ -61,16 +60,17 @@ class ControllerNode(CountingNode):
                                   // self.timing.trajectory_divisor + 8)
         self._pending = None            # (stamp, q, qd, since)
         self._fresh = True              # the next sample is the first from a clean state
-        self._enc_gate = StampGate(self.timing.plant_period_ns)
-        self._ref_gate = StampGate(self.timing.plant_period_ns
-                                   * self.timing.trajectory_divisor)
-        self._enc_watch = InputWatch(self, interfaces.ENCODER_STATES, self._warn)
-        self._ref_watch = InputWatch(self, interfaces.REFERENCE, self._warn)
+        self._encoder = StampedInput(self, interfaces.ENCODER_STATES, self._warn,
+                                     self.timing.plant_period_ns)
+        self._reference = StampedInput(self, interfaces.REFERENCE, self._warn,
+                                       self.timing.plant_period_ns
+                                       * self.timing.trajectory_divisor)
         self._pwm_msg = Float64()
         self._terms_msg = Float64MultiArray()
         names = interfaces.CONTROLLER_TERM_NAMES
         self._terms_msg.layout.dim = [
-            MultiArrayDimension(label='term:' + ','.join(names), size=len(names), stride=2 * len(names)),
+            MultiArrayDimension(label='term:' + ','.join(names), size=len(names),
+                                stride=2 * len(names)),
             MultiArrayDimension(label='joint:' + ','.join(interfaces.JOINT_NAMES), size=2,
                                 stride=2)]
         self.create_timer(0.01, self._check_reference_timeout,
@@ -83,15 +83,10 @@ class ControllerNode(CountingNode):
         self.controller.set_config(configs['controller'])
 
     def _on_reference(self, msg: JointState) -> None:
-        try:
-            stamp, v = parse_joint_state(msg, optional=('effort',))
-            verdict = self._ref_gate.check(stamp)
-        except MessageError as err:
-            self._warn.reject(interfaces.REFERENCE, err)
+        got = self._reference.accept(lambda: parse_joint_state(msg, optional=('effort',)))
+        if got is None:
             return
-        if verdict == 'duplicate':
-            return
-        self._ref_watch.seen()
+        verdict, stamp, v = got
         if verdict == 'restart':
             self._refs.clear()                         # time went back: plant restarted
         self._refs.append((stamp, v['position'], v['velocity'], v['effort'] or (0.0, 0.0)))
@@ -107,15 +102,10 @@ class ControllerNode(CountingNode):
         return (step // div) * div * self.timing.plant_period_ns
 
     def _on_encoder(self, msg: JointState) -> None:
-        try:
-            stamp, v = parse_joint_state(msg)
-            verdict = self._enc_gate.check(stamp)
-        except MessageError as err:
-            self._warn.reject(interfaces.ENCODER_STATES, err)
+        got = self._encoder.accept(lambda: parse_joint_state(msg))
+        if got is None:
             return
-        if verdict == 'duplicate':
-            return
-        self._enc_watch.seen()
+        verdict, stamp, v = got
         if verdict == 'restart':
             self._warn.warn('jump', 'encoder time went back: plant restarted, resetting')
             self.controller.reset()

@@ -31,9 +31,8 @@ from twolink_ros.messages import check_scalar
 from twolink_ros.messages import make_joint_state
 from twolink_ros.messages import MessageError
 from twolink_ros.messages import parse_joint_state
-from twolink_ros.messages import StampGate
 from twolink_ros.node_support import CountingNode
-from twolink_ros.node_support import InputWatch
+from twolink_ros.node_support import StampedInput
 from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
@@ -54,15 +53,16 @@ class DriverBridgeNode(CountingNode):
         self._pwm_limit = self.driver.pwm_max_counts * (1.0 + 1e-9)
         self._lockstep = self.timing.mode == 'lockstep'
         self._warn = Throttled(self)
-        self._enc_pub = self.create_counted_publisher(JointState, interfaces.ENCODER_STATES, qos.LOOP)
+        self._enc_pub = self.create_counted_publisher(JointState, interfaces.ENCODER_STATES,
+                                                      qos.LOOP)
         self._volt_pubs = [self.create_counted_publisher(Float64, t, qos.LOOP)
                            for t in interfaces.VOLTAGE]
         self.create_subscription(JointState, interfaces.JOINT_STATES, self._on_state, qos.LOOP)
         for j, topic in enumerate(interfaces.PWM):
             self.create_subscription(Float64, topic, lambda m, j=j: self._on_pwm(j, m),
                                      qos.LOOP)
-        self._gate = StampGate(self.timing.plant_period_ns)
-        self._state_watch = InputWatch(self, interfaces.JOINT_STATES, self._warn)
+        self._states = StampedInput(self, interfaces.JOINT_STATES, self._warn,
+                                    self.timing.plant_period_ns)
         self._awaiting = [False, False]
         self._awaiting_since = 0.0
         self._last_command = [time.monotonic()] * 2
@@ -77,15 +77,10 @@ class DriverBridgeNode(CountingNode):
         self._volt_pubs[joint].publish(self._voltage_msg)
 
     def _on_state(self, msg: JointState) -> None:
-        try:
-            stamp, values = parse_joint_state(msg, need=('position',))
-            verdict = self._gate.check(stamp)
-        except MessageError as err:
-            self._warn.reject(interfaces.JOINT_STATES, err)
-            return
-        if verdict == 'duplicate':
-            return                                    # never measure a step twice
-        self._state_watch.seen()
+        got = self._states.accept(lambda: parse_joint_state(msg, need=('position',)))
+        if got is None:
+            return                                    # rejected, or a step seen already
+        verdict, stamp, values = got
         if verdict == 'restart':
             self._warn.warn('jump', f'{interfaces.JOINT_STATES} time went back to '
                             f'{stamp / 1e9:g} s: plant restarted, resetting the encoder')

@@ -67,7 +67,8 @@ class PlantNode(CountingNode):
                            self.plant_cfg.initial_position_rad)
         self._v_limit = cfg['robot'].driver.supply_voltage_v * (1.0 + 1e-9)
         self._warn = Throttled(self)
-        self._state_pub = self.create_counted_publisher(JointState, interfaces.JOINT_STATES, qos.LOOP)
+        self._state_pub = self.create_counted_publisher(JointState, interfaces.JOINT_STATES,
+                                                        qos.LOOP)
         self._clock_pub = self.create_counted_publisher(ClockMsg, interfaces.CLOCK, qos.CLOCK)
         self._clock_msg = ClockMsg()
         self._voltage = [0.0, 0.0]

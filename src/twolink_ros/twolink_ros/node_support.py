@@ -19,6 +19,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from twolink_core.errors import ParameterError
+from twolink_ros.messages import MessageError
+from twolink_ros.messages import StampGate
 
 EXIT_BAD_PARAMETER = 2
 
@@ -50,6 +52,32 @@ class Throttled:
         self.warn(f'{topic}|{kind}', f'rejected {topic}: {err}')
 
 
+def _failed_in_take(err: BaseException) -> bool:
+    """Whether ``err`` came out of rclpy taking a message (not out of a callback)."""
+    tb = err.__traceback__
+    while tb is not None:
+        if tb.tb_frame.f_code.co_name == '_take_subscription':
+            return True
+        tb = tb.tb_next
+    return False
+
+
+def _spin(executor: SingleThreadedExecutor, node: Node) -> None:
+    """executor.spin(), but a message rclpy itself fails to take is dropped with a
+    throttled error instead of ending the node. Under a flood, rclpy 7's take sometimes
+    raises ``RuntimeError: Unable to convert call argument '0' to Python object``."""
+    warn = Throttled(node)
+    while rclpy.ok():
+        try:
+            executor.spin_once()
+        except RuntimeError as err:
+            if not rclpy.ok():
+                return                                 # shutting down anyway
+            if not _failed_in_take(err):
+                raise                                  # a bug in a callback: fail loudly
+            warn.warn('take', f'dropped an incoming message rclpy could not take: {err}')
+
+
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """demo_nodes_py's main: init, spin, clean exit on Ctrl-C/SIGTERM; bad parameters
     stop the node with a message naming the parameter and exit status 2."""
@@ -59,13 +87,12 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         node = factory()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        _spin(executor, node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (RCLError, RuntimeError):
-        # SIGINT/SIGTERM shut the context down while the executor was waiting or taking a
-        # message; rclpy of this version reports that as an RCLError, or as a RuntimeError
-        # from the message conversion, rather than ExternalShutdownException.
+    except RCLError:
+        # SIGINT/SIGTERM shut the context down while the executor was waiting; rclpy of
+        # this version reports that as an RCLError rather than ExternalShutdownException.
         if rclpy.ok():
             raise
     except (ParameterError, InvalidParameterValueException, InvalidParameterTypeException,
@@ -167,3 +194,30 @@ class InputWatch:
                             f'expected {self._expected}: messages from the others can '
                             'disturb the loop')
         self._crowded = count > self._expected
+
+
+class StampedInput:
+    """One stamped input stream: parse, order gate (:class:`StampGate`), stall watch
+    (:class:`InputWatch`) and throttled rejection in one place, for every node."""
+
+    def __init__(self, node: Node, topic: str, warn: Throttled, period_ns: int,
+                 field: str = 'header.stamp') -> None:
+        self.topic = topic
+        self.gate = StampGate(period_ns)
+        self._watch = InputWatch(node, topic, warn)
+        self._warn = warn
+        self._field = field
+
+    def accept(self, parse: Callable[[], tuple]) -> tuple | None:
+        """``parse()`` -> (stamp_ns, payload); returns (verdict, stamp_ns, payload) for a
+        new sample or a restart, ``None`` for a rejected message or a duplicate."""
+        try:
+            stamp, payload = parse()
+            verdict = self.gate.check(stamp, self._field)
+        except MessageError as err:
+            self._warn.reject(self.topic, err)
+            return None
+        if verdict == 'duplicate':
+            return None
+        self._watch.seen()
+        return verdict, stamp, payload

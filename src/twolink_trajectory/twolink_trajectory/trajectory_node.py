@@ -16,11 +16,9 @@ from twolink_core.timing import NS_PER_S
 from twolink_core.trajectory import Trajectory
 from twolink_ros import qos
 from twolink_ros.messages import make_joint_state
-from twolink_ros.messages import MessageError
-from twolink_ros.messages import StampGate
 from twolink_ros.messages import stamp_to_ns
 from twolink_ros.node_support import CountingNode
-from twolink_ros.node_support import InputWatch
+from twolink_ros.node_support import StampedInput
 from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
@@ -39,9 +37,9 @@ class TrajectoryNode(CountingNode):
         self.trajectory = Trajectory(cfg['trajectory'])
         self._pub = self.create_counted_publisher(JointState, interfaces.REFERENCE, qos.LOOP)
         self.create_subscription(ClockMsg, interfaces.CLOCK, self._on_clock, qos.CLOCK)
-        self._gate = StampGate(self.timing.plant_period_ns)
         self._warn = Throttled(self)
-        self._clock_watch = InputWatch(self, interfaces.CLOCK, self._warn)
+        self._clock = StampedInput(self, interfaces.CLOCK, self._warn,
+                                   self.timing.plant_period_ns, field='clock')
         self.get_logger().info(f'trajectory {cfg["trajectory"].kind}, '
                                f'{self.timing.trajectory_rate_hz:g} Hz')
 
@@ -50,16 +48,11 @@ class TrajectoryNode(CountingNode):
         self.trajectory = Trajectory(configs['trajectory'])
 
     def _on_clock(self, msg: ClockMsg) -> None:
-        try:
-            verdict = self._gate.check(stamp_to_ns(msg.clock), 'clock')
-        except MessageError as err:
-            self._warn.reject(interfaces.CLOCK, err)
+        got = self._clock.accept(lambda: (stamp_to_ns(msg.clock), None))
+        if got is None or not self.timing.is_trajectory_step(
+                got[1] // self.timing.plant_period_ns):
             return
-        self._clock_watch.seen()
-        stamp = self._gate.last_ns
-        if verdict == 'duplicate' or not self.timing.is_trajectory_step(
-                stamp // self.timing.plant_period_ns):
-            return
+        stamp = got[1]
         s = self.trajectory.sample(stamp / NS_PER_S)
         self._pub.publish(make_joint_state(stamp, s.position, s.velocity, s.acceleration))
 
