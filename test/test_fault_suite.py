@@ -301,7 +301,7 @@ def test_fuzz_on_every_topic_leaves_the_lockstep_run_identical(make_session):
     assert np.max(np.abs(pos - ref.position[:n])) <= 1e-9
     logs = ''.join(open(p.log_path).read() for p in session.graph.nodes)
     for needle in ('not finite', 'expected [', 'values for', 'out of range', 'outside',
-                   'not on the', 'older than', 'skips', 'negative'):
+                   'not on the', 'older than', 'skips', 'negative', 'publishers on'):
         assert needle in logs, needle
     assert 'Traceback' not in logs
     figure('fuzz_messages', sent)

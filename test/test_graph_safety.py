@@ -31,21 +31,33 @@ def test_killing_the_controller_ends_in_zero_volts_within_the_timeout(make_sessi
     session.run_until_sim_time(1.0, timeout_s=60)
     assert any(abs(m.data) > 0.5 for m in volts[0].messages), 'never drove the motor'
     killed_at = time.monotonic_ns()
+    killed_at_wall = time.time()
     session.graph.kill(interfaces.CONTROLLER_NODE, signal.SIGKILL)
-    session.spin(timeout_s + 1.0)
-    for rec in volts:
+
+    def zero_from(rec):
+        """Probe receive time of the first 0 V after the last non-zero command (a watchdog
+        already tripped before the kill under load counts: it is 0 V too)."""
         samples = list(zip(rec.received_ns, (m.data for m in rec.messages)))
         nonzero = [t for t, v in samples if v != 0.0]
-        # the output is 0 V from the first zero after the last non-zero command on (a
-        # watchdog already tripped before the kill under load counts: it is 0 V too)
-        zero_from = min((t for t, v in samples if v == 0.0 and (not nonzero or
-                                                                t > nonzero[-1])),
-                        default=None)
-        assert zero_from is not None, f'{rec.topic}: never reached 0 V'
-        assert samples[-1][1] == 0.0, f'{rec.topic}: last command not 0 V'
-        # within the timeout of the kill; the slack covers the probe's own delivery
-        # delay when four nodes and the probe share two cores
-        delay = (zero_from - killed_at) / 1e9
+        return min((t for t, v in samples if v == 0.0 and (not nonzero or t > nonzero[-1])),
+                   default=None)
+    # wait for delivery, which a loaded machine can delay by a DDS stall
+    session.spin_until(lambda: all(zero_from(r) is not None for r in volts), 10.0,
+                       '0 V on both joints', allow_dead=True)
+    session.spin(0.3)
+    bridge_log = open(session.graph.node(interfaces.BRIDGE_NODE).log_path).read()
+    for j, rec in enumerate(volts):
+        assert rec.messages[-1].data == 0.0, f'{rec.topic}: last command not 0 V'
+        # within the timeout of the kill: as the probe received it (slack for its own
+        # delivery delay with four nodes and the probe on two cores), or as the bridge
+        # logged the trip (its own clock)
+        delays = [(zero_from(rec) - killed_at) / 1e9]
+        for line in bridge_log.splitlines():
+            if f'no command on {interfaces.PWM[j]}' in line:
+                stamp = float(line.split('[')[2].split(']')[0])
+                if stamp > killed_at_wall:
+                    delays.append(stamp - killed_at_wall)
+        delay = min(delays)
         assert delay < timeout_s + 0.5, f'{rec.topic}: 0 V only {delay:.3f} s after the kill'
     n_before = len(states)
     session.spin(0.5)

@@ -102,7 +102,14 @@ def test_sigkill_mid_write_then_recover(make_session, tmp_path, cli):
     session.start()
     session.run_until_sim_time(4.0, timeout_s=180)
     session.graph.kill('recorder', signal.SIGKILL)
+    # the dead recorder paces the plant for at most timing.lockstep_timeout_s, then the
+    # plant steps on without it
+    at_kill = session.now_ns(interfaces.JOINT_STATES)
+    session.spin_until(lambda: session.now_ns(interfaces.JOINT_STATES) > at_kill + 500_000_000,
+                       60, 'the plant to step on without the recorder', allow_dead=True)
     session.close()
+    plant_log = open(session.graph.node(interfaces.PLANT_NODE).log_path).read()
+    assert 'recorder made no progress' in plant_log
     assert not (bag / 'metadata.yaml').exists()
     res = cli('bag', 'recover', str(bag), '--json')
     assert res.returncode == 0, res.stderr

@@ -172,13 +172,14 @@ class GraphSession:
             self._spin_once(min(0.05, max(0.0, end - time.monotonic())))
 
     def spin_until(self, predicate: Callable[[], bool], timeout_s: float,
-                   what: str = 'condition') -> None:
-        """Spin until ``predicate()`` is true; TimeoutError naming ``what`` otherwise."""
+                   what: str = 'condition', allow_dead: bool = False) -> None:
+        """Spin until ``predicate()`` is true; TimeoutError naming ``what`` otherwise.
+        A node that exits meanwhile is an error unless ``allow_dead`` (a test killed it)."""
         end = time.monotonic() + timeout_s
         while not predicate():
             if time.monotonic() > end:
                 raise TimeoutError(f'timed out after {timeout_s:g} s waiting for {what}')
-            dead = self.graph.dead()
+            dead = [] if allow_dead else self.graph.dead()
             if dead:
                 raise RuntimeError('node(s) exited: ' + ', '.join(
                     f'{p.name} (status {p.popen.returncode})' for p in dead))

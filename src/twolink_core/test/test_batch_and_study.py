@@ -69,6 +69,25 @@ def test_scalar_metric_path_matches_the_compiled_one():
         assert np.allclose(compiled.metrics[name][0], values, rtol=1e-9, atol=1e-12), name
 
 
+def test_without_numba_the_same_functions_run_as_python():
+    """NUMBA_DISABLE_JIT=1: the kernel's Python source itself equals the scalar loop."""
+    import os
+    import subprocess
+    import sys
+    code = ('import numpy as np\n'
+            'from twolink_core import batch\n'
+            'from twolink_core.simulation import Scenario, simulate\n'
+            'from twolink_core.trajectory import TrajectoryConfig\n'
+            's = Scenario(duration_s=0.1, trajectory=TrajectoryConfig(kind="sinusoid"))\n'
+            'assert np.array_equal(batch.simulate_batch([s]).position[0], '
+            'simulate(s).position)\n'
+            'print(batch.numba.config.DISABLE_JIT)\n')
+    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=120, env=dict(os.environ, NUMBA_DISABLE_JIT='1'))
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == '1'
+
+
 def test_batch_refuses_what_it_cannot_run():
     lugre = Scenario(duration_s=0.1, robot=RobotParams(friction=FrictionParams(model='lugre')))
     with pytest.raises(ParameterError, match='friction.model'):
