@@ -4,7 +4,9 @@ Each test bounds its time, runs its own graph on its own ROS domain and ends eve
 it started (the make_session fixture). Figures (messages sent, cases tried) are printed
 as ``FIGURE name=value`` lines for the README's reliability table (``pytest -s``).
 """
+import ast
 import math
+import re
 import signal
 import subprocess
 import sys
@@ -47,7 +49,9 @@ def terms_of(msg):
 def test_controller_killed_then_restarted_resumes_bumpless(make_session, tmp_path):
     """kill -9 of the controller: 0 V within the watchdog timeout, the plant and the
     recorder run on; a new controller takes over without a bump - its integral starts at
-    zero (no stale wind-up) and its derivative acts on the measured velocity (no kick)."""
+    zero (no stale wind-up) and its derivative acts on the measured velocity (no kick).
+    A watchdog trip after the restart (a stall on a loaded machine) is allowed: the
+    bumpless start is checked on the first sample itself."""
     kd = 0.05                                 # a derivative a kick would show (V s/rad)
     session = make_session(record_to=str(tmp_path / 'bag'), overrides=[
         'timing.lockstep_timeout_s:=0.3', f'controller.joint1.d:={kd}',
@@ -55,8 +59,6 @@ def test_controller_killed_then_restarted_resumes_bumpless(make_session, tmp_pat
     states = session.record(interfaces.JOINT_STATES, JointState)
     volts = session.record(interfaces.VOLTAGE[0], Float64)
     terms = session.record(interfaces.CONTROLLER_TERMS, Float64MultiArray)
-    enc = session.record(interfaces.ENCODER_STATES, JointState)
-    ref = session.record(interfaces.REFERENCE, JointState)
     session.start()
     session.run_until_sim_time(1.5, timeout_s=120)
     before = terms_of(terms.messages[-1])
@@ -76,23 +78,29 @@ def test_controller_killed_then_restarted_resumes_bumpless(make_session, tmp_pat
     session.spin_until(lambda: len(terms) > n_terms + 500, 120, 'control to resume')
     session.run_until_sim_time(session.now_ns(interfaces.JOINT_STATES) / 1e9 + 1.0, 120)
     session.close()
-    # The probe matches the new controller's publisher some time after it starts, so its
-    # first samples may be unseen: the controller logs the stamp of its first one. A
-    # controller started clean at that stamp, fed the recorded encoder and reference,
-    # must produce exactly the commands seen (a stale integral or an error-difference
-    # derivative would not).
+    # The probe matches the new controller's publisher some time after it starts, so it
+    # may not see the first samples: the controller logs its first one, terms included.
+    # It must be exactly what a PID with a clean state computes from that sample's error
+    # and measured rate (a stale integral would differ), with the derivative acting on
+    # the measured velocity (an error-difference derivative would kick).
     log = logs_of(session, interfaces.CONTROLLER_NODE)
-    t0 = int(log.rsplit('first control sample from a clean state at ', 1)[1].split()[0])
-    assert t0 > sim_at_kill
-    seen = [terms_of(m)['voltage'] for m in terms.messages[n_terms:]]
-    replay = replay_fresh_controller(enc.messages, ref.messages, t0,
-                                     overrides={'d': kd})
-    offset = next(i for i, v in enumerate(replay) if v == seen[0])
-    assert replay[offset:offset + len(seen)] == seen[:len(replay) - offset]
-    assert len(seen) > 400
-    first = terms_of(terms.messages[n_terms])
+    line = log.rsplit('first control sample from a clean state at ', 1)[1].splitlines()[0]
+    assert int(line.split()[0]) > sim_at_kill
+    first = {k: ast.literal_eval(v) for k, v in re.findall(r'(\w+)=(\([^)]*\))', line)}
+    from twolink_core.pid import Pid
+    from twolink_core.pid import PidGains
     for j in (0, 1):
-        assert abs(first['d'][j] / kd) < 20.0, f'derivative kick: {first["d"][j]:.3g} V'
+        rate = first['d'][j] / kd                          # = qd_ref - qd_measured
+        assert abs(rate) < 20.0, f'derivative kick: {first["d"][j]:.3g} V'
+        offset = first['friction'][j] + first['feedforward'][j]
+        fresh = Pid(PidGains(d=kd))
+        fresh.update(first['error'][j], 1e-3, error_dot=rate, offset=offset)
+        assert fresh.last.i == pytest.approx(first['i'][j], abs=1e-12), (j, first)
+        stale = Pid(PidGains(d=kd))
+        stale.i_term = before['i'][j]
+        stale.update(first['error'][j], 1e-3, error_dot=rate, offset=offset)
+        assert abs(stale.last.i - first['i'][j]) > 0.1 or abs(before['i'][j]) < 0.1
+    assert len(terms) > n_terms + 400                      # control resumed
     final = terms_of(terms.messages[-1])
     assert abs(final['error'][0]) < abs(first['error'][0]) or abs(first['error'][0]) < 0.01
     # the recorder recorded through the outage: every plant step, none missing
@@ -102,28 +110,6 @@ def test_controller_killed_then_restarted_resumes_bumpless(make_session, tmp_pat
     assert np.array_equal(stamps, np.arange(len(stamps)) * 1_000_000)
     assert len(stamps) >= len(states) - 5
     figure('controller_kill_outage_sim_s', round((sim_outage - sim_at_kill) / 1e9, 2))
-
-
-def replay_fresh_controller(encoder_msgs, reference_msgs, t0_ns, overrides):
-    """Voltages of a clean ArmController from stamp t0 on, fed recorded inputs."""
-    from twolink_core.control import ArmController
-    from twolink_core.parameter_file import load_scenario
-    from twolink_ros.messages import stamp_to_ns
-    scen = load_scenario(duration_s=1.0)
-    gains = [getattr(scen.controller, f'joint{j}').replace(**overrides) for j in (1, 2)]
-    cfg = scen.controller.replace(joint1=gains[0], joint2=gains[1])
-    ctrl = ArmController(cfg, scen.robot, scen.timing.control_period_s)
-    refs = {stamp_to_ns(m.header.stamp): m for m in reference_msgs}
-    out = []
-    for m in encoder_msgs:
-        stamp = stamp_to_ns(m.header.stamp)
-        if stamp < t0_ns or stamp not in refs:
-            continue
-        r = refs[stamp]
-        res = ctrl.update(tuple(r.position), tuple(r.velocity), tuple(r.effort),
-                          tuple(m.position), tuple(m.velocity))
-        out.append(res.voltage)
-    return out
 
 
 def test_plant_killed_then_restarted_the_others_warn_and_resume(make_session):

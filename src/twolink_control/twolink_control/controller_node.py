@@ -144,9 +144,11 @@ class ControllerNode(CountingNode):
         out = self.controller.update(ref[1], ref[2], ref[3], q, qd)
         if self._fresh:
             self._fresh = False
-            self.get_logger().info(f'first control sample from a clean state at '
-                                   f'{stamp} ns (integral 0, derivative on the measured '
-                                   'velocity)')
+            terms = ', '.join(f'{name}={getattr(out, name)!r}' for name in (
+                'error', 'p', 'i', 'd', 'friction', 'feedforward', 'voltage'))
+            self.get_logger().info(f'first control sample from a clean state at {stamp} ns '
+                                   f'(integral from 0, derivative on the measured '
+                                   f'velocity): {terms}')
         for j in (0, 1):
             self._pwm_msg.data = out.pwm[j]
             self._pwm_pubs[j].publish(self._pwm_msg)
