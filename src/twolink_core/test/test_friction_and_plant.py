@@ -179,3 +179,25 @@ def test_compiled_plant_step_equals_scalar_plant(model):
             state = batch._plant_substep(p, fr1, fr2, model == 'stribeck', 1e-3,
                                          float(volts[0]), float(volts[1]), *state)
         assert state == plant.position + plant.velocity
+
+
+def test_plant_stays_bounded_under_random_switching_voltages():
+    """A command that jumps between random voltages every step (a fuzzer, a broken
+    controller) keeps the arm physical. Before the Stribeck exponent was clamped on the
+    frozen side, an RK4 stage whose velocity crossed zero saw friction grow as
+    exp(|v| / vs) and the plant blew up within a few hundred steps (found by the
+    realtime fuzz test)."""
+    import random
+    from twolink_core.params import RobotParams
+    for seed in range(5):
+        rng = random.Random(seed)
+        plant = Plant(RobotParams(), 0.001, 1, (-math.pi / 2, 0.0))
+        fastest = 0.0
+        for _ in range(3000):
+            if rng.random() < 0.5:
+                plant.step(rng.uniform(-12.0, 12.0), rng.uniform(-12.0, 12.0))
+            else:
+                plant.step(*plant.voltage)
+            fastest = max(fastest, abs(plant.qd1), abs(plant.qd2))
+        # no-load speed at 12 V is 10.5 rad/s; the random drive averages far less
+        assert math.isfinite(fastest) and fastest < 10.5, (seed, fastest)

@@ -105,7 +105,7 @@ def _sliding(fr, v, side):
         fs, fc, fv, vs = fr[0], fr[1], fr[2], fr[3]
     else:
         fs, fc, fv, vs = fr[4], fr[5], fr[6], fr[7]
-    return side * (fc + (fs - fc) * math.exp(-side * v / vs)) + fv * v
+    return side * (fc + (fs - fc) * math.exp(-max(side * v, 0.0) / vs)) + fv * v
 
 
 @_jit(inline=INLINE)

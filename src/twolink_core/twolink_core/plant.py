@@ -128,7 +128,7 @@ class Plant:
     def _sliding(self, index: int, v: float, side: float) -> float:
         """Eq. (42) on the frozen side ``side`` (continuous through v = 0)."""
         fs, fc, fv, vs = _side_params(self._fric[index], side)
-        return side * (fc + (fs - fc) * math.exp(-side * v / vs)) + fv * v
+        return side * (fc + (fs - fc) * math.exp(-max(side * v, 0.0) / vs)) + fv * v
 
     def _locked_accel(self, q2: float, rhs1: float, rhs2: float, f1: float, f2: float,
                       lock1: bool, lock2: bool) -> tuple[float, float, float, float]:
