@@ -1,0 +1,325 @@
+"""The graph's messages as CDR bytes, the way they travel and sit in bags (ROS-free).
+
+One implementation of the wire layout of the loop's messages, used everywhere a message
+is handled as bytes: the nodes publish and take them raw (no rclpy message objects on
+the loop's hot path: building, serializing and deserializing those cost most of a
+node's time), the recorder and the probes read stamps from them, the bag reader decodes
+them. Layout: XCDR1 little endian, as rmw_fastrtps writes it (4-byte encapsulation
+header, then the fields, each primitive aligned to its size relative to the byte after
+the header). Padding is written as zeros (Fast CDR leaves it unset); decoders ignore it.
+
+Decoders check every length and offset and raise :class:`CdrError` on anything that is
+not a well-formed message of the type (a foreign writer can publish raw bytes).
+"""
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from typing import Sequence
+
+#: CDR, little endian, no options: what every rmw_fastrtps message starts with.
+ENCAPSULATION = b'\x00\x01\x00\x00'
+_ORIGIN = 4                          # alignment is relative to the byte after the header
+NS_PER_S = 1_000_000_000
+_U32 = struct.Struct('<I')
+_STAMP = struct.Struct('<iI')
+_F64 = struct.Struct('<d')
+
+
+class CdrError(ValueError):
+    """Bytes that are not a well-formed message of the expected type."""
+
+
+@dataclass(frozen=True)
+class JointStateData:
+    """A sensor_msgs/JointState as plain values (stamp in integer nanoseconds)."""
+
+    stamp_ns: int
+    frame_id: str
+    name: tuple[str, ...]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    effort: tuple[float, ...]
+
+
+class _Reader:
+    __slots__ = ('buf', 'off')
+
+    def __init__(self, buf: bytes) -> None:
+        if len(buf) < _ORIGIN or bytes(buf[:2]) != ENCAPSULATION[:2]:
+            raise CdrError('not little-endian CDR (bad encapsulation header)')
+        self.buf = buf
+        self.off = _ORIGIN
+
+    def align(self, n: int) -> None:
+        self.off += (-(self.off - _ORIGIN)) % n
+
+    def need(self, n: int) -> None:
+        if self.off + n > len(self.buf):
+            raise CdrError(f'truncated at byte {self.off} ({len(self.buf)} bytes)')
+
+    def u32(self) -> int:
+        self.align(4)
+        self.need(4)
+        (value,) = _U32.unpack_from(self.buf, self.off)
+        self.off += 4
+        return value
+
+    def stamp_ns(self) -> int:
+        self.align(4)
+        self.need(8)
+        sec, nsec = _STAMP.unpack_from(self.buf, self.off)
+        self.off += 8
+        if nsec >= NS_PER_S:
+            raise CdrError(f'nanosec {nsec} out of range')
+        return sec * NS_PER_S + nsec
+
+    def string(self) -> str:
+        size = self.u32()
+        if size == 0:
+            return ''
+        self.need(size)
+        raw = bytes(self.buf[self.off:self.off + size])
+        self.off += size
+        if raw[-1:] != b'\x00':
+            raise CdrError('string without its terminating NUL')
+        try:
+            return raw[:-1].decode('utf-8')
+        except UnicodeDecodeError:
+            raise CdrError('string is not UTF-8') from None
+
+    def count(self, item_size: int) -> int:
+        n = self.u32()
+        if n * item_size > len(self.buf) - self.off:
+            raise CdrError(f'sequence of {n} items longer than the message')
+        return n
+
+    def doubles(self) -> tuple[float, ...]:
+        n = self.count(8)
+        if not n:
+            return ()
+        self.align(8)
+        self.need(8 * n)
+        values = struct.unpack_from(f'<{n}d', self.buf, self.off)
+        self.off += 8 * n
+        return values
+
+    def f64(self) -> float:
+        self.align(8)
+        self.need(8)
+        (value,) = _F64.unpack_from(self.buf, self.off)
+        self.off += 8
+        return value
+
+
+class _Writer:
+    __slots__ = ('parts', 'size')
+
+    def __init__(self) -> None:
+        self.parts = [ENCAPSULATION]
+        self.size = _ORIGIN
+
+    def _pad(self, n: int) -> None:
+        pad = (-(self.size - _ORIGIN)) % n
+        if pad:
+            self.parts.append(b'\x00' * pad)
+            self.size += pad
+
+    def raw(self, data: bytes, align: int = 1) -> None:
+        self._pad(align)
+        self.parts.append(data)
+        self.size += len(data)
+
+    def u32(self, value: int) -> None:
+        self.raw(_U32.pack(value), 4)
+
+    def string(self, text: str) -> None:
+        data = text.encode('utf-8') + b'\x00'
+        self.u32(len(data))
+        self.raw(data)
+
+    def doubles(self, values: Sequence[float]) -> None:
+        self.u32(len(values))
+        if values:
+            self.raw(struct.pack(f'<{len(values)}d', *values), 8)
+
+    def bytes(self) -> bytes:
+        self._pad(8)                  # Fast CDR ends a message on an 8-byte boundary
+        return b''.join(self.parts)
+
+
+def header_stamp_ns(raw: bytes) -> int:
+    """Stamp [ns] of any message that starts with std_msgs/Header, or of a
+    rosgraph_msgs/Clock (both begin with builtin_interfaces/Time)."""
+    if len(raw) < _ORIGIN + 8:
+        raise CdrError(f'{len(raw)} bytes: too short for a stamp')
+    sec, nsec = _STAMP.unpack_from(raw, _ORIGIN)
+    return sec * NS_PER_S + nsec
+
+
+def decode_joint_state(raw: bytes) -> JointStateData:
+    """A sensor_msgs/JointState from its CDR bytes."""
+    r = _Reader(raw)
+    stamp = r.stamp_ns()
+    frame_id = r.string()
+    names = tuple(r.string() for _ in range(r.count(5)))
+    return JointStateData(stamp, frame_id, names, r.doubles(), r.doubles(), r.doubles())
+
+
+def encode_joint_state(stamp_ns: int, name: Sequence[str], position: Sequence[float],
+                       velocity: Sequence[float] = (), effort: Sequence[float] = (),
+                       frame_id: str = '') -> bytes:
+    """CDR bytes of a sensor_msgs/JointState (see :class:`JointStateCodec` for the fast,
+    fixed-names form the nodes use)."""
+    w = _Writer()
+    sec, nsec = divmod(int(stamp_ns), NS_PER_S)
+    w.raw(_STAMP.pack(sec, nsec), 4)
+    w.string(frame_id)
+    w.u32(len(name))
+    for item in name:
+        w.string(item)
+    for values in (position, velocity, effort):
+        w.doubles([float(v) for v in values])
+    return w.bytes()
+
+
+class JointStateCodec:
+    """Fast encoding and decoding of JointStates with fixed names and frame id (one
+    ``struct`` call per message): what the nodes publish and take at the loop rate.
+    A message with other names, frame id or array lengths is decoded the general way."""
+
+    def __init__(self, name: Sequence[str], frame_id: str = '') -> None:
+        self.name = tuple(name)
+        self.frame_id = frame_id
+        n = len(self.name)
+        # the bytes between the stamp and the first sequence never change
+        w = _Writer()
+        w.raw(b'\x00' * 8, 4)
+        w.string(frame_id)
+        w.u32(n)
+        for item in self.name:
+            w.string(item)
+        self._prefix = b''.join(w.parts)[_ORIGIN + 8:]
+        self._layouts: dict[tuple[int, int, int], struct.Struct] = {}
+        self._base = w.size
+
+    def _layout(self, counts: tuple[int, int, int]) -> struct.Struct:
+        fmt = ['<4siI', f'{len(self._prefix)}s']
+        size = self._base
+        for count in counts:
+            pad = (-(size - _ORIGIN)) % 4
+            fmt.append(f'{pad}x' if pad else '')
+            size += pad
+            fmt.append('I')
+            size += 4
+            if count:
+                pad = (-(size - _ORIGIN)) % 8
+                fmt.append(f'{pad}x' if pad else '')
+                size += pad
+                fmt.append(f'{count}d')
+                size += 8 * count
+        pad = (-(size - _ORIGIN)) % 8
+        fmt.append(f'{pad}x' if pad else '')
+        layout = struct.Struct(''.join(fmt))
+        self._layouts[counts] = layout
+        return layout
+
+    def encode(self, stamp_ns: int, position: Sequence[float],
+               velocity: Sequence[float] = (), effort: Sequence[float] = ()) -> bytes:
+        """CDR bytes of the JointState with these values."""
+        counts = (len(position), len(velocity), len(effort))
+        layout = self._layouts.get(counts) or self._layout(counts)
+        sec, nsec = divmod(int(stamp_ns), NS_PER_S)
+        return layout.pack(ENCAPSULATION, sec, nsec, self._prefix,
+                           counts[0], *position, counts[1], *velocity, counts[2], *effort)
+
+    def decode(self, raw: bytes) -> JointStateData:
+        """The JointState in ``raw``; fast when it has this codec's names and frame id."""
+        n = len(self.name)
+        start = _ORIGIN + 8
+        if raw[start:start + len(self._prefix)] == self._prefix and \
+                bytes(raw[:2]) == ENCAPSULATION[:2]:
+            for counts in ((n, n, n), (n, n, 0), (n, 0, 0)):
+                layout = self._layouts.get(counts) or self._layout(counts)
+                if len(raw) >= layout.size:
+                    fields = layout.unpack_from(raw)
+                    if fields[4:5] == (counts[0],) and \
+                            fields[5 + n:6 + n] == (counts[1],) and \
+                            fields[6 + n + counts[1]:7 + n + counts[1]] == (counts[2],):
+                        sec, nsec = fields[1], fields[2]
+                        if nsec >= NS_PER_S:
+                            raise CdrError(f'nanosec {nsec} out of range')
+                        p = 5
+                        position = fields[p:p + n]
+                        p += n + 1
+                        velocity = fields[p:p + counts[1]]
+                        p += counts[1] + 1
+                        return JointStateData(sec * NS_PER_S + nsec, self.frame_id, self.name,
+                                              position, velocity, fields[p:p + counts[2]])
+        return decode_joint_state(raw)
+
+
+_FLOAT64 = struct.Struct('<4sd')             # the double starts right after the header
+
+
+def encode_float64(value: float) -> bytes:
+    """CDR bytes of a std_msgs/Float64."""
+    return _FLOAT64.pack(ENCAPSULATION, value)
+
+
+def decode_float64(raw: bytes) -> float:
+    """The value of a std_msgs/Float64."""
+    if len(raw) < _FLOAT64.size or bytes(raw[:2]) != ENCAPSULATION[:2]:
+        raise CdrError(f'{len(raw)} bytes: not a std_msgs/Float64')
+    return _FLOAT64.unpack_from(raw)[1]
+
+
+def encode_clock(stamp_ns: int) -> bytes:
+    """CDR bytes of a rosgraph_msgs/Clock."""
+    sec, nsec = divmod(int(stamp_ns), NS_PER_S)
+    return ENCAPSULATION + _STAMP.pack(sec, nsec)
+
+
+def decode_clock(raw: bytes) -> int:
+    """The time [ns] of a rosgraph_msgs/Clock."""
+    if len(raw) < _ORIGIN + 8:
+        raise CdrError(f'{len(raw)} bytes: not a rosgraph_msgs/Clock')
+    r = _Reader(raw)
+    return r.stamp_ns()
+
+
+class Float64MultiArrayEncoder:
+    """Fast encoder for std_msgs/Float64MultiArray with a fixed layout (dimensions and
+    data offset) and a fixed number of values."""
+
+    def __init__(self, dims: Sequence[tuple[str, int, int]], count: int,
+                 data_offset: int = 0) -> None:
+        w = _Writer()
+        w.u32(len(dims))
+        for label, size, stride in dims:
+            w.string(label)
+            w.u32(size)
+            w.u32(stride)
+        w.u32(data_offset)
+        w.u32(count)
+        w._pad(8)
+        self._prefix = b''.join(w.parts)
+        self.count = count
+        self._data = struct.Struct(f'<{count}d')
+
+    def encode(self, values: Sequence[float]) -> bytes:
+        """CDR bytes of the array with these values."""
+        return self._prefix + self._data.pack(*values)
+
+
+def decode_float64_multiarray(raw: bytes) -> tuple[list[tuple[str, int, int]], int,
+                                                   tuple[float, ...]]:
+    """(dims as (label, size, stride), data offset, data) of a std_msgs/Float64MultiArray."""
+    r = _Reader(raw)
+    dims = []
+    for _ in range(r.count(12)):
+        label = r.string()
+        dims.append((label, r.u32(), r.u32()))
+    offset = r.u32()
+    return dims, offset, r.doubles()
+
