@@ -26,56 +26,14 @@ from rosbags.rosbag2.enums import CompressionMode
 from rosbags.typesys import get_typestore
 from rosbags.typesys import Stores
 
-from twolink_core.config import Config
-from twolink_core.config import spec
+from twolink_core.recording import COMPRESSIONS
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 BAG_VERSION = 9
-COMPRESSIONS = ('none', 'zstd')
 
 
 class BagError(Exception):
     """A bag cannot be read, written or recovered; the text says why in one line."""
-
-
-@dataclass(frozen=True)
-class RecorderConfig(Config):
-    """What ``ros2 bag record`` users expect: output, topic selection, split, compression."""
-
-    output: str = spec('', 'Bag directory to create (default: bags/twolink_<wall time>)')
-    topics: tuple = spec((), 'Topics to record (empty: all, or those matching regex)')
-    regex: str = spec('', 'Record topics matching this regular expression')
-    exclude_regex: str = spec('', 'Do not record topics matching this regular expression')
-    max_bag_duration_s: float = spec(0.0, 'Split the bag after this much recorded time '
-                                     '(0: never)', lo=0.0, hi=1.0e9, unit='s')
-    max_bag_size_bytes: int = spec(0, 'Split the bag at this file size (0: never)', lo=0,
-                                   hi=2 ** 62, unit='B')
-    compression: str = spec('none', 'MCAP chunk compression', choices=COMPRESSIONS)
-    discovery_period_s: float = spec(0.1, 'How often new topics are looked for', lo=0.01,
-                                     hi=60.0, unit='s')
-
-    def validate(self) -> None:
-        import re
-        for name in ('regex', 'exclude_regex'):
-            try:
-                re.compile(getattr(self, name))
-            except re.error as err:
-                from twolink_core.errors import ParameterError
-                raise ParameterError(self._prefix + name, getattr(self, name),
-                                     f'not a regular expression: {err}') from None
-
-
-def selects(cfg: RecorderConfig, topic: str, namespace: str = '/') -> bool:
-    """Whether a recorder with ``cfg`` in ``namespace`` records ``topic`` (absolute name)."""
-    import re
-    if cfg.topics:
-        ns = namespace.rstrip('/')
-        wanted = {t if t.startswith('/') else f'{ns}/{t}' for t in cfg.topics}
-        if topic not in wanted:
-            return False
-    if cfg.regex and not re.search(cfg.regex, topic):
-        return False
-    return not (cfg.exclude_regex and re.search(cfg.exclude_regex, topic))
 
 
 def make_qos(reliable: bool, transient_local: bool = False, depth: int = 0,

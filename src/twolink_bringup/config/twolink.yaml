@@ -3,7 +3,7 @@
 # Units are SI, angles in radians. Override with --params-file or -p.
 /**:
   ros__parameters:
-    use_sim_time: true
+    use_sim_time: false
     robot:
       arm:
         link1_length_m: 0.26
@@ -58,6 +58,7 @@
       mode: lockstep
       command_timeout_s: 0.25
       max_recorder_lag_steps: 200
+      realtime_priority: 50
       lockstep_timeout_s: 2.0
     plant:
       initial_position_rad:
@@ -126,3 +127,12 @@
         frequency_hz: 0.5
         offset_rad: 0.5235987755982988
         phase_rad: -1.5707963267948966
+    recorder:
+      output: ''
+      topics: []
+      regex: ''
+      exclude_regex: ''
+      max_bag_duration_s: 0.0
+      max_bag_size_bytes: 0
+      compression: none
+      discovery_period_s: 0.1

@@ -163,9 +163,15 @@ class ArmController:
         tau = inverse_dynamics(self.model, q_d, qd_d, qdd_d)
         return float(tau[0]), float(tau[1])
 
-    def update(self, q_d, qd_d, qdd_d, q_meas, qd_meas) -> ControlOutput:
-        """One control sample: reference (position, velocity, acceleration) and encoder."""
+    def update(self, q_d, qd_d, qdd_d, q_meas, qd_meas,
+               dt_s: float | None = None) -> ControlOutput:
+        """One control sample: reference (position, velocity, acceleration) and encoder.
+
+        ``dt_s`` is the interval since the previous sample when it is not the nominal
+        period (realtime, after a missed sample: :class:`~twolink_core.sampling.SampleClock`).
+        """
         cfg = self.config
+        dt = self.dt_s if dt_s is None else dt_s
         drv = self.robot.driver
         use_fric = cfg.mode in ('pid_friction', 'pid_friction_feedforward')
         ff_v = (0.0, 0.0)
@@ -180,7 +186,7 @@ class ArmController:
             fric = cfg.compensator.voltage(j, qd_meas[j], qd_d[j], error) if use_fric else 0.0
             offset = fric + ff_v[j]
             pid = self._pids[j]
-            u_pid = pid.update(error, self.dt_s, error_dot=qd_d[j] - qd_meas[j], offset=offset)
+            u_pid = pid.update(error, dt, error_dot=qd_d[j] - qd_meas[j], offset=offset)
             gains = cfg.gains(j)
             volts = min(gains.u_clamp_max, max(gains.u_clamp_min, u_pid + offset))
             out['voltage'][j] = volts

@@ -31,18 +31,30 @@ class Encoder:
 
     def reset(self) -> None:
         """Forget the velocity history (e.g. after the plant restarts)."""
-        self._history: deque[tuple[int, int]] = deque(maxlen=self.window_steps + 1)
+        self._history: deque[tuple[int, int, int]] = deque(maxlen=self.window_steps + 1)
+        self._step = -1
 
     def counts(self, q: float) -> int:
         """Counter value for a true angle."""
         return math.floor(q / self.params.rad_per_count)
 
-    def measure(self, q1: float, q2: float) -> tuple[tuple[float, float], tuple[float, float]]:
-        """Quantised positions and windowed velocity estimates for true angles."""
+    def measure(self, q1: float, q2: float, step: int | None = None
+                ) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Quantised positions and windowed velocity estimates for true angles.
+
+        ``step`` is the sample's plant step; by default the next one. Given, a sample after
+        missing ones (realtime) still gets its velocity over the window's real span.
+        """
+        step = self._step + 1 if step is None else step
+        self._step = step
         c = (self.counts(q1), self.counts(q2))
-        self._history.append(c)
+        while self._history and step - self._history[0][2] >= self.window_steps:
+            if len(self._history) == 1 or step - self._history[1][2] < self.window_steps:
+                break                          # keep the newest sample a window back
+            self._history.popleft()
+        self._history.append((c[0], c[1], step))
         oldest = self._history[0]
-        span = (len(self._history) - 1) * self.sample_period_s
+        span = (step - oldest[2]) * self.sample_period_s
         rpc = self.params.rad_per_count
         if span > 0.0:
             vel = ((c[0] - oldest[0]) * rpc / span, (c[1] - oldest[1]) * rpc / span)

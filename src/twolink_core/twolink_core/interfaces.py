@@ -31,16 +31,35 @@ CONTROLLER_TERM_NAMES = ('error', 'p', 'i', 'd', 'friction', 'feedforward', 'vol
 #: of a recorder that publishes it, so the bag loses nothing.
 RECORDER_PROGRESS = 'recorder/progress'
 
+#: The topics of the closed loop: every one must have both ends before a lockstep plant
+#: takes its first step, and the recorder records them all (with /clock and the terms).
+LOOP_TOPICS = (JOINT_STATES, ENCODER_STATES, REFERENCE, *PWM, *VOLTAGE)
+#: What a complete record of a run holds (relative names; /clock is absolute).
+RECORDED_TOPICS = (*LOOP_TOPICS, CONTROLLER_TERMS, CLOCK)
+
 #: Node names (also the keys of the parameter file).
 PLANT_NODE = 'plant'
 BRIDGE_NODE = 'driver_bridge'
 CONTROLLER_NODE = 'controller'
 TRAJECTORY_NODE = 'trajectory_generator'
+RECORDER_NODE = 'recorder'
 
-#: (package, executable, node name) of the graph, in start order.
-GRAPH = (
-    ('twolink_control', 'driver_bridge', BRIDGE_NODE),
-    ('twolink_control', 'controller', CONTROLLER_NODE),
-    ('twolink_trajectory', 'trajectory_generator', TRAJECTORY_NODE),
-    ('twolink_plant', 'plant', PLANT_NODE),
-)
+#: Every node: (package, executable, ``module:Class``). Each node is its own executable
+#: (``ros2 run <package> <executable>``) and a class the container can compose.
+NODES = {
+    BRIDGE_NODE: ('twolink_control', 'driver_bridge',
+                  'twolink_control.driver_bridge_node:DriverBridgeNode'),
+    CONTROLLER_NODE: ('twolink_control', 'controller',
+                      'twolink_control.controller_node:ControllerNode'),
+    TRAJECTORY_NODE: ('twolink_trajectory', 'trajectory_generator',
+                      'twolink_trajectory.trajectory_node:TrajectoryNode'),
+    PLANT_NODE: ('twolink_plant', 'plant', 'twolink_plant.plant_node:PlantNode'),
+    RECORDER_NODE: ('twolink_bag', 'recorder', 'twolink_bag.recorder_node:RecorderNode'),
+}
+#: The closed loop's nodes, in start order (the plant last: it owns time).
+LOOP_NODES = (BRIDGE_NODE, CONTROLLER_NODE, TRAJECTORY_NODE, PLANT_NODE)
+#: (package, executable, node name) of the loop, in start order.
+GRAPH = tuple((NODES[name][0], NODES[name][1], name) for name in LOOP_NODES)
+#: The executable that runs any set of nodes in one process under one executor (what a
+#: component container does): ``ros2 run twolink_bringup container --nodes a,b``.
+CONTAINER = ('twolink_bringup', 'container')

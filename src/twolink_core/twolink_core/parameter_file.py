@@ -12,7 +12,7 @@ simulator and the runner.
 from __future__ import annotations
 
 import fnmatch
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import yaml
 
@@ -25,6 +25,7 @@ from twolink_core.errors import ParameterError
 from twolink_core.params import DriverParams
 from twolink_core.params import EncoderParams
 from twolink_core.params import RobotParams
+from twolink_core.recording import RecorderConfig
 from twolink_core.simulation import PlantConfig
 from twolink_core.simulation import Scenario
 from twolink_core.timing import LoopTiming
@@ -39,11 +40,14 @@ NODE_SECTIONS: dict[str, dict[str, Config]] = {
     interfaces.CONTROLLER_NODE: {'robot': RobotParams(), 'timing': LoopTiming(),
                                  'controller': ControllerConfig()},
     interfaces.TRAJECTORY_NODE: {'timing': LoopTiming(), 'trajectory': TrajectoryConfig()},
+    interfaces.RECORDER_NODE: {'recorder': RecorderConfig()},
 }
 #: Sections shared by all nodes, written under ``/**``.
 SHARED_SECTIONS = ('robot', 'timing')
-#: Top-level parameters of every node besides the sections.
-SHARED_EXTRA = {'use_sim_time': True}
+#: Top-level parameters of every node besides the sections. No node reads the ROS clock
+#: (time comes from the stamps the plant writes), so none subscribes to /clock for it:
+#: rclpy's time source adds a /clock subscription to every node with use_sim_time true.
+SHARED_EXTRA = {'use_sim_time': False}
 
 
 def node_key(node: str) -> str:
@@ -191,3 +195,48 @@ def load_scenario(data: Mapping[str, Any] | None = None, duration_s: float = 3.0
     return Scenario(robot=robot, plant=plant['plant'], controller=control['controller'],
                     trajectory=traj['trajectory'], timing=plant['timing'],
                     duration_s=duration_s, controller_model=control['robot'])
+
+
+def parse_override(item: str) -> tuple[str, Any]:
+    """``NAME:=VALUE`` (what ``-p`` and ``--set`` take) -> (name, value read as YAML, the
+    way rcl reads it). Raises :class:`ParameterError` naming the problem."""
+    name, sep, text = str(item).partition(':=')
+    if not sep or not name:
+        raise ParameterError('override', item, 'takes NAME:=VALUE')
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError:
+        raise ParameterError(name, text, 'value is not valid YAML') from None
+    return name, tuple(value) if isinstance(value, list) else value
+
+
+def known_parameters() -> set[str]:
+    """Every parameter name some twolink node declares."""
+    return set().union(*(section_names(s) for s in NODE_SECTIONS.values())) | set(SHARED_EXTRA)
+
+
+def with_overrides(data: Mapping[str, Any] | None,
+                   overrides: Sequence[str] = ()) -> dict[str, Any]:
+    """A parameter file (default: the installed defaults) with ``NAME:=VALUE`` overrides
+    applied under ``/**``, as ``-p`` applies them to every node; unknown names refused."""
+    data = dict(default_parameter_file() if data is None else data)
+    if not overrides:
+        return data
+    shared = dict(data.get('/**') or {'ros__parameters': {}})
+    flat = dict(flatten_plain(shared.get('ros__parameters') or {}))
+    known = known_parameters()
+    for item in overrides:
+        name, value = parse_override(item)
+        if name not in known:
+            raise ParameterError(name, value, 'unknown parameter (see `twolink params`)')
+        flat[name] = list(value) if isinstance(value, tuple) else value
+    data['/**'] = {'ros__parameters': unflatten(flat)}
+    return data
+
+
+def build_scenario(params_path: str | None, overrides: Sequence[str] = (),
+                   duration_s: float = 3.0) -> Scenario:
+    """The scenario the graph runs with this parameter file and these overrides (what
+    ``twolink simulate``, the runner and the tests all use)."""
+    data = load_parameter_file(params_path) if params_path else None
+    return load_scenario(with_overrides(data, overrides), duration_s=duration_s)

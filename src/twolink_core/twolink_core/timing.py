@@ -35,6 +35,12 @@ class LoopTiming(Config):
                                        'a recorder is more than this many steps behind '
                                        '(the writers keep 1000 messages per topic)',
                                        lo=1, hi=900)
+    realtime_priority: int = spec(50, 'realtime mode: SCHED_FIFO priority (1-99) of the '
+                                  'process running the plant, the stand-in for the device '
+                                  '(its 1 kHz timer then keeps time as a bare loop does); the '
+                                  'controller\'s process runs 10 lower. 0: normal scheduling. '
+                                  'Without the right to it (CAP_SYS_NICE or an rtprio limit) '
+                                  'the node warns and runs normally', lo=0, hi=99)
     lockstep_timeout_s: float = spec(2.0, 'lockstep watchdog: a step whose command has not '
                                      'arrived after this long (wall clock) gets 0 V. Large, '
                                      'so that a stalled process on a loaded machine never '

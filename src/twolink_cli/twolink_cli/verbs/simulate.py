@@ -12,8 +12,6 @@ import os
 import sys
 import time
 
-import yaml
-
 from twolink_cli.common import CliError
 from twolink_cli.common import finite_float
 
@@ -57,29 +55,14 @@ def add_parsers(subparsers) -> None:
 
 
 def build_scenario(params: str | None, overrides: list[str], duration_s: float):
-    """The scenario the graph would run with this file and these overrides."""
-    from twolink_core import parameter_file as pf
-    from twolink_core.config import unflatten
-    data = pf.load_parameter_file(params) if params else pf.default_parameter_file()
-    if overrides:
-        data = dict(data)
-        shared = dict(data.get('/**') or {'ros__parameters': {}})
-        flat = dict(pf.flatten_plain(shared.get('ros__parameters') or {}))
-        for item in overrides:
-            name, sep, text = item.partition(':=')
-            if not sep or not name:
-                raise CliError(f'--set takes NAME:=VALUE, got {item!r}')
-            try:
-                flat[name] = yaml.safe_load(text)
-            except yaml.YAMLError:
-                raise CliError(f'--set {name}: value {text!r} is not valid YAML') from None
-        known = set().union(*(pf.section_names(s) for s in pf.NODE_SECTIONS.values()))
-        for item in overrides:
-            name = item.partition(':=')[0]
-            if name not in known:
-                raise CliError(f'--set {name}: unknown parameter (see `twolink params`)')
-        data['/**'] = {'ros__parameters': unflatten(flat)}
-    return pf.load_scenario(data, duration_s=duration_s)
+    """The scenario the graph would run with this file and these overrides; a bad file or
+    override is a one-line :class:`CliError`."""
+    from twolink_core.errors import ParameterError
+    from twolink_core.parameter_file import build_scenario as build
+    try:
+        return build(params, overrides, duration_s)
+    except ParameterError as err:
+        raise CliError(str(err)) from None
 
 
 def _progress_printer(quiet: bool):
