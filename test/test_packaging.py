@@ -15,6 +15,7 @@ EXECUTABLES = {
     'twolink_control': ['driver_bridge', 'controller'],
     'twolink_trajectory': ['trajectory_generator'],
     'twolink_bag': ['recorder'],
+    'twolink_bringup': ['container'],
 }
 
 

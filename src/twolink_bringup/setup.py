@@ -1,4 +1,5 @@
-"""Setup for twolink_bringup: installs the launch description and the parameter file."""
+"""Setup for twolink_bringup: the launch description, the parameter file and the node
+container (``ros2 run twolink_bringup container --nodes ...``)."""
 from glob import glob
 
 from setuptools import setup
@@ -8,7 +9,7 @@ package_name = 'twolink_bringup'
 setup(
     name=package_name,
     version='0.1.0',
-    packages=[],
+    packages=[package_name],
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -19,6 +20,11 @@ setup(
     zip_safe=True,
     maintainer='twolink developers',
     maintainer_email='twolink-dev@example.org',
-    description='Launch description and parameter file of the twolink graph.',
+    description='Launch description, parameter file and node container of the twolink graph.',
     license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'container = twolink_bringup.container:main',
+        ],
+    },
 )

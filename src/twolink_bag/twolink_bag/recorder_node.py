@@ -25,10 +25,10 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from twolink_bag.bagio import BagError
 from twolink_bag.bagio import BagWriter
 from twolink_bag.bagio import make_qos
-from twolink_bag.bagio import RecorderConfig
-from twolink_bag.bagio import selects
 from twolink_bag.bagio import TYPESTORE
 from twolink_core import interfaces
+from twolink_core.recording import RecorderConfig
+from twolink_core.recording import selects
 from twolink_ros import qos as ros_qos
 from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled

@@ -6,29 +6,40 @@ reference carries acceleration in ``effort``); publishes ``joint{1,2}/pwm``
 command's parts in volts). It never sees the plant's truth.
 
 At each control step (encoder stamp on the control grid) it waits for the reference of
-the latest trajectory step at or before that stamp, then computes. Gains, compensator and
-``controller.mode`` can be changed while it runs; invalid values are refused with the
-reason. Parameters: ``robot.*``, ``timing.*`` (read-only), ``controller.*``.
+the latest trajectory step at or before that stamp, then computes
+(:class:`~twolink_core.sampling.ReferenceBuffer`). Realtime: it takes only the newest
+encoder sample (a backlog is skipped), uses the real interval since the previous sample
+and restarts cleanly after a gap longer than ``timing.command_timeout_s``
+(:class:`~twolink_core.sampling.SampleClock`), and never waits for a reference: it
+takes the newest one at or before the sample (at most a trajectory step older than the
+one lockstep would use). Gains, compensator and ``controller.mode`` can be changed while it runs;
+invalid values are refused with the reason. Parameters: ``robot.*``, ``timing.*``
+(read-only), ``controller.*``.
 """
 from __future__ import annotations
 
 import time
-from collections import deque
 
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
-from std_msgs.msg import MultiArrayDimension
 
 from twolink_core import interfaces
+from twolink_core.cdr import encode_float64
+from twolink_core.cdr import Float64MultiArrayEncoder
 from twolink_core.control import ArmController
 from twolink_core.parameter_file import NODE_SECTIONS
+from twolink_core.sampling import ReferenceBuffer
+from twolink_core.sampling import SampleClock
+from twolink_core.timing import NS_PER_S
+from twolink_core.trajectory import ReferenceSample
 from twolink_ros import qos
 from twolink_ros.messages import parse_joint_state
 from twolink_ros.node_support import CountingNode
 from twolink_ros.node_support import StampedInput
+from twolink_ros.node_support import raise_process_priority
 from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
@@ -45,6 +56,7 @@ class ControllerNode(CountingNode):
                                         node_kind=interfaces.CONTROLLER_NODE)
         cfg = self._params.configs
         self.timing = cfg['timing']
+        realtime = self.timing.mode == 'realtime'
         self.controller = ArmController(cfg['controller'], cfg['robot'],
                                         self.timing.control_period_s)
         self._warn = Throttled(self)
@@ -52,96 +64,99 @@ class ControllerNode(CountingNode):
                           for t in interfaces.PWM]
         self._terms_pub = self.create_counted_publisher(
             Float64MultiArray, interfaces.CONTROLLER_TERMS, qos.LOOP)
+        # realtime: only the newest encoder sample matters; a backlog is skipped
         self.create_subscription(JointState, interfaces.ENCODER_STATES, self._on_encoder,
-                                 qos.LOOP)
+                                 qos.LATEST if realtime else qos.LOOP, raw=True)
         self.create_subscription(JointState, interfaces.REFERENCE, self._on_reference,
-                                 qos.LOOP)
-        self._refs: deque = deque(maxlen=4 * self.timing.control_divisor
-                                  // self.timing.trajectory_divisor + 8)
+                                 qos.LOOP, raw=True)
+        self._refs = ReferenceBuffer(self.timing)
+        self._sample_clock = SampleClock(self.timing, max_gap_s=self.timing.command_timeout_s)
+        #: lockstep: a sample waits for its own reference (up to the watchdog's patience);
+        #: realtime: it never waits, it takes the newest reference at or before it
+        self._realtime = realtime
+        self._reference_wait_s = self.timing.lockstep_timeout_s
         self._pending = None            # (stamp, q, qd, since)
         self._fresh = True              # the next sample is the first from a clean state
         self._encoder = StampedInput(self, interfaces.ENCODER_STATES, self._warn,
-                                     self.timing.plant_period_ns)
+                                     self.timing.plant_period_ns, allow_gaps=realtime)
         self._reference = StampedInput(self, interfaces.REFERENCE, self._warn,
                                        self.timing.plant_period_ns
-                                       * self.timing.trajectory_divisor)
-        self._pwm_msg = Float64()
-        self._terms_msg = Float64MultiArray()
+                                       * self.timing.trajectory_divisor, allow_gaps=realtime)
         names = interfaces.CONTROLLER_TERM_NAMES
-        self._terms_msg.layout.dim = [
-            MultiArrayDimension(label='term:' + ','.join(names), size=len(names),
-                                stride=2 * len(names)),
-            MultiArrayDimension(label='joint:' + ','.join(interfaces.JOINT_NAMES), size=2,
-                                stride=2)]
-        self.create_timer(0.01, self._check_reference_timeout,
+        self._terms = Float64MultiArrayEncoder(
+            [('term:' + ','.join(names), len(names), 2 * len(names)),
+             ('joint:' + ','.join(interfaces.JOINT_NAMES), 2, 2)], 2 * len(names))
+        self.create_timer(min(0.01, self._reference_wait_s), self._check_reference_timeout,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+        if self.timing.mode == 'realtime':        # the control path: just below the plant
+            raise_process_priority(self, self.timing.realtime_priority - 10)
         self.get_logger().info(f'controller mode {cfg["controller"].mode}, '
                                f'{self.timing.control_rate_hz:g} Hz')
-
 
     def _on_params(self, configs) -> None:
         self.controller.set_config(configs['controller'])
 
-    def _on_reference(self, msg: JointState) -> None:
+    def _on_reference(self, msg: bytes) -> None:
         got = self._reference.accept(lambda: parse_joint_state(msg, optional=('effort',)))
         if got is None:
             return
         verdict, stamp, v = got
         if verdict == 'restart':
             self._refs.clear()                         # time went back: plant restarted
-        self._refs.append((stamp, v['position'], v['velocity'], v['effort'] or (0.0, 0.0)))
-        if self._pending is not None and stamp >= self._required(self._pending[0]):
+        self._refs.add(stamp, ReferenceSample(stamp / NS_PER_S, v['position'], v['velocity'],
+                                              v['effort'] or (0.0, 0.0)))
+        if self._pending is not None and self._refs.ready(self._pending[0]):
             stamp_p, q, qd, _ = self._pending
             self._pending = None
             self._compute(stamp_p, q, qd)
 
-    def _required(self, stamp: int) -> int:
-        """Stamp of the trajectory step whose reference the control step at ``stamp`` uses."""
-        step = stamp // self.timing.plant_period_ns
-        div = self.timing.trajectory_divisor
-        return (step // div) * div * self.timing.plant_period_ns
-
-    def _on_encoder(self, msg: JointState) -> None:
+    def _on_encoder(self, msg: bytes) -> None:
         got = self._encoder.accept(lambda: parse_joint_state(msg))
         if got is None:
             return
         verdict, stamp, v = got
         if verdict == 'restart':
             self._warn.warn('jump', 'encoder time went back: plant restarted, resetting')
-            self.controller.reset()
-            self._fresh = True
-            self._pending = None
-            # references of the old timeline (later than this stamp) no longer apply
-            kept = [r for r in self._refs if r[0] <= stamp]
-            self._refs.clear()
-            self._refs.extend(kept)
+            self._restart()
+            self._refs.drop_after(stamp)   # references of the old timeline no longer apply
         if not self.timing.is_control_step(stamp // self.timing.plant_period_ns):
             return
-        if self._refs and self._refs[-1][0] >= self._required(stamp):
+        if self._refs.ready(stamp) or (self._realtime and self._refs.latest() is not None):
             self._compute(stamp, v['position'], v['velocity'])
         else:
             self._pending = (stamp, v['position'], v['velocity'], time.monotonic())
+
+    def _restart(self) -> None:
+        self.controller.reset()
+        self._sample_clock.reset()
+        self._fresh = True
+        self._pending = None
 
     def _check_reference_timeout(self) -> None:
         if self._pending is None:
             return
         stamp, q, qd, since = self._pending
-        if time.monotonic() - since > self.timing.lockstep_timeout_s:
+        if time.monotonic() - since > self._reference_wait_s:
             self._pending = None
-            if not self._refs:
+            if self._refs.latest() is None:
                 self._warn.warn('noref', f'no {interfaces.REFERENCE} yet: holding')
                 return
             self._warn.warn('lateref', f'{interfaces.REFERENCE} late: using the last one')
             self._compute(stamp, q, qd, use_latest=True)
 
     def _compute(self, stamp: int, q, qd, use_latest: bool = False) -> None:
-        ref = self._refs[-1]
-        if not use_latest:
-            for candidate in reversed(self._refs):
-                if candidate[0] <= stamp:
-                    ref = candidate
-                    break
-        out = self.controller.update(ref[1], ref[2], ref[3], q, qd)
+        ref = self._refs.latest() if use_latest else self._refs.for_sample(stamp)
+        if ref is None:
+            ref = self._refs.latest()
+        step = self._sample_clock.interval(stamp)
+        if step.restart:
+            self._warn.warn('gap', f'{step.missed} control samples missed '
+                            f'({step.missed * self.timing.control_period_s:.3f} s): '
+                            'restarting from a clean state')
+            self.controller.reset()
+            self._fresh = True
+        out = self.controller.update(ref.position, ref.velocity, ref.acceleration, q, qd,
+                                     dt_s=step.dt_s)
         if self._fresh:
             self._fresh = False
             terms = ', '.join(f'{name}={getattr(out, name)!r}' for name in (
@@ -150,14 +165,11 @@ class ControllerNode(CountingNode):
                                    f'(integral from 0, derivative on the measured '
                                    f'velocity): {terms}')
         for j in (0, 1):
-            self._pwm_msg.data = out.pwm[j]
-            self._pwm_pubs[j].publish(self._pwm_msg)
+            self._pwm_pubs[j].publish(encode_float64(out.pwm[j]))
         terms = []
         for name in interfaces.CONTROLLER_TERM_NAMES:
-            pair = out.voltage if name == 'voltage' else getattr(out, name)
-            terms.extend(pair)
-        self._terms_msg.data = terms
-        self._terms_pub.publish(self._terms_msg)
+            terms.extend(getattr(out, name))
+        self._terms_pub.publish(self._terms.encode(terms))
 
 
 def main(args=None) -> int:

@@ -23,16 +23,19 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from twolink_core import interfaces
+from twolink_core.cdr import encode_float64
 from twolink_core.encoder import Encoder
+from twolink_core.loopstats import SampleAnswers
 from twolink_core.motor import pwm_to_voltage
 from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_ros import qos
-from twolink_ros.messages import check_scalar
-from twolink_ros.messages import make_joint_state
+from twolink_ros.messages import joint_state_bytes
 from twolink_ros.messages import MessageError
+from twolink_ros.messages import parse_float64
 from twolink_ros.messages import parse_joint_state
 from twolink_ros.node_support import CountingNode
 from twolink_ros.node_support import StampedInput
+from twolink_ros.node_support import raise_process_priority
 from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
@@ -57,26 +60,31 @@ class DriverBridgeNode(CountingNode):
                                                       qos.LOOP)
         self._volt_pubs = [self.create_counted_publisher(Float64, t, qos.LOOP)
                            for t in interfaces.VOLTAGE]
-        self.create_subscription(JointState, interfaces.JOINT_STATES, self._on_state, qos.LOOP)
+        self.create_subscription(JointState, interfaces.JOINT_STATES, self._on_state, qos.LOOP,
+                                 raw=True)
         for j, topic in enumerate(interfaces.PWM):
             self.create_subscription(Float64, topic, lambda m, j=j: self._on_pwm(j, m),
-                                     qos.LOOP)
+                                     qos.LOOP, raw=True)
         self._states = StampedInput(self, interfaces.JOINT_STATES, self._warn,
-                                    self.timing.plant_period_ns)
+                                    self.timing.plant_period_ns,
+                                    allow_gaps=not self._lockstep)
         self._awaiting = [False, False]
         self._awaiting_since = 0.0
-        self._last_command = [time.monotonic()] * 2
+        #: realtime watchdog: armed by a joint's first command (before it, the output is
+        #: 0 V anyway, and a graph that is still starting is no fault)
+        self._last_command: list[float | None] = [None, None]
         self._tripped = [False, False]
-        self._voltage_msg = Float64()
+        self._answers = SampleAnswers()     # realtime: encoder sample -> command latency
+        if self.timing.mode == 'realtime':        # the control path: just below the plant
+            raise_process_priority(self, self.timing.realtime_priority - 10)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.005, self._check_watchdog, clock=steady)
 
 
     def _publish_voltage(self, joint: int, volts: float) -> None:
-        self._voltage_msg.data = volts
-        self._volt_pubs[joint].publish(self._voltage_msg)
+        self._volt_pubs[joint].publish(encode_float64(volts))
 
-    def _on_state(self, msg: JointState) -> None:
+    def _on_state(self, msg: bytes) -> None:
         got = self._states.accept(lambda: parse_joint_state(msg, need=('position',)))
         if got is None:
             return                                    # rejected, or a step seen already
@@ -85,9 +93,13 @@ class DriverBridgeNode(CountingNode):
             self._warn.warn('jump', f'{interfaces.JOINT_STATES} time went back to '
                             f'{stamp / 1e9:g} s: plant restarted, resetting the encoder')
             self.encoder.reset()
-        q, qd = self.encoder.measure(*values['position'])
-        self._enc_pub.publish(make_joint_state(stamp, q, qd))
-        if self._lockstep and self.timing.is_control_step(stamp // self.timing.plant_period_ns):
+        q, qd = self.encoder.measure(*values['position'],
+                                     step=stamp // self.timing.plant_period_ns)
+        self._enc_pub.publish(joint_state_bytes(stamp, q, qd))
+        control_step = self.timing.is_control_step(stamp // self.timing.plant_period_ns)
+        if control_step and not self._lockstep:
+            self._answers.sample_sent(time.monotonic())
+        if self._lockstep and control_step:
             for j in (0, 1):
                 if self._tripped[j]:
                     self._publish_voltage(j, 0.0)       # answer at once while tripped
@@ -95,13 +107,15 @@ class DriverBridgeNode(CountingNode):
                     self._awaiting[j] = True
             self._awaiting_since = time.monotonic()
 
-    def _on_pwm(self, joint: int, msg: Float64) -> None:
+    def _on_pwm(self, joint: int, msg: bytes) -> None:
         try:
-            pwm = check_scalar(msg.data, f'{interfaces.PWM[joint]}.data', self._pwm_limit)
+            pwm = parse_float64(msg, f'{interfaces.PWM[joint]}.data', self._pwm_limit)
         except MessageError as err:
             self._warn.reject(interfaces.PWM[joint], err)
             return
         self._last_command[joint] = time.monotonic()
+        if not self._lockstep:
+            self._answers.command(joint, self._last_command[joint])
         if self._tripped[joint]:
             self._tripped[joint] = False
             self.get_logger().info(f'{interfaces.PWM[joint]}: commands resumed')
@@ -122,13 +136,24 @@ class DriverBridgeNode(CountingNode):
             if self._lockstep:
                 late = self._awaiting[j] and now - self._awaiting_since > timeout
             else:
-                late = not self._tripped[j] and now - self._last_command[j] > timeout
+                last = self._last_command[j]
+                late = not self._tripped[j] and last is not None and now - last > timeout
             if late:
                 self._awaiting[j] = False
                 self._tripped[j] = True
                 self._publish_voltage(j, 0.0)
                 self._warn.warn(f'watchdog{j}', f'watchdog: no command on '
                                 f'{interfaces.PWM[j]} for {timeout:g} s, output 0 V')
+
+
+    def destroy_node(self) -> None:
+        if not self._lockstep and self._answers.stats.count:
+            st = self._answers.stats.summary()
+            self.get_logger().info(
+                f'realtime stats: samples={st["count"] + st["unanswered"]} '
+                f'unanswered={st["unanswered"]} latency_p50_ms={st["p50_ms"]:.3f} '
+                f'latency_p99_ms={st["p99_ms"]:.3f} latency_max_ms={st["max_ms"]:.3f}')
+        super().destroy_node()
 
 
 def main(args=None) -> int:

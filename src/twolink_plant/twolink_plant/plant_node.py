@@ -32,24 +32,22 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from twolink_core import interfaces
+from twolink_core.cdr import encode_clock
 from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_core.plant import Plant
 from twolink_ros import qos
-from twolink_ros.messages import check_scalar
-from twolink_ros.messages import make_joint_state
+from twolink_ros.messages import joint_state_bytes
 from twolink_ros.messages import MessageError
-from twolink_ros.messages import ns_to_stamp
-from twolink_ros.messages import stamp_to_ns
+from twolink_ros.messages import parse_clock
+from twolink_ros.messages import parse_float64
 from twolink_ros.node_support import CountingNode
+from twolink_ros.node_support import raise_process_priority
 from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
 
 #: realtime: most plant steps taken in one timer callback to catch up with the wall clock.
 MAX_CATCH_UP = 20
-#: Topics that must have both ends before the first lockstep step.
-LOOP_TOPICS = (interfaces.JOINT_STATES, interfaces.ENCODER_STATES, interfaces.REFERENCE,
-               *interfaces.PWM, *interfaces.VOLTAGE)
 
 
 class PlantNode(CountingNode):
@@ -70,7 +68,6 @@ class PlantNode(CountingNode):
         self._state_pub = self.create_counted_publisher(JointState, interfaces.JOINT_STATES,
                                                         qos.LOOP)
         self._clock_pub = self.create_counted_publisher(ClockMsg, interfaces.CLOCK, qos.CLOCK)
-        self._clock_msg = ClockMsg()
         self._voltage = [0.0, 0.0]
         self._fresh = [False, False]
         self._received_at = [time.monotonic()] * 2
@@ -81,10 +78,10 @@ class PlantNode(CountingNode):
         self._recorder_ignored = False              # it stalled: stepping on without it
         self._stop_logged = False
         self.create_subscription(ClockMsg, interfaces.RECORDER_PROGRESS, self._on_progress,
-                                 qos.LOOP)
+                                 qos.LOOP, raw=True)
         for j, topic in enumerate(interfaces.VOLTAGE):
             self.create_subscription(Float64, topic, lambda m, j=j: self._on_voltage(j, m),
-                                     qos.LOOP)
+                                     qos.LOOP, raw=True)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._started = False
         self._ready_since: float | None = None
@@ -103,7 +100,7 @@ class PlantNode(CountingNode):
     def _graph_ready(self) -> bool:
         """Every loop topic has both ends, and this node's writers have matched every
         subscription the graph knows of (so recorders and probes get step 0)."""
-        for topic in LOOP_TOPICS:
+        for topic in interfaces.LOOP_TOPICS:
             if self.count_publishers(topic) < 1 or self.count_subscribers(topic) < 1:
                 return False
         for pub, topic in ((self._state_pub, interfaces.JOINT_STATES),
@@ -135,6 +132,7 @@ class PlantNode(CountingNode):
         self.get_logger().info('graph matched: starting the simulation')
         self._publish_state()
         if self.timing.mode == 'realtime':
+            raise_process_priority(self, self.timing.realtime_priority)
             self._rt_origin = time.monotonic()
             self._step_timer = self.create_timer(self.timing.plant_period_s, self._on_tick,
                                                  clock=self._steady)
@@ -145,10 +143,9 @@ class PlantNode(CountingNode):
         while True:
             stamp_ns = self.timing.stamp_ns(self.plant.steps)
             state = self.plant.snapshot()
-            ns_to_stamp(stamp_ns, self._clock_msg.clock)
-            self._clock_pub.publish(self._clock_msg)
-            self._state_pub.publish(make_joint_state(stamp_ns, state.position, state.velocity,
-                                                     state.motor_torque))
+            self._clock_pub.publish(encode_clock(stamp_ns))
+            self._state_pub.publish(joint_state_bytes(stamp_ns, state.position, state.velocity,
+                                                      state.motor_torque))
             if self.timing.mode != 'lockstep':
                 return
             if self._stopped():
@@ -159,9 +156,9 @@ class PlantNode(CountingNode):
                 return
             self.plant.step(*self._voltage)          # zero-order hold between commands
 
-    def _on_voltage(self, joint: int, msg: Float64) -> None:
+    def _on_voltage(self, joint: int, msg: bytes) -> None:
         try:
-            value = check_scalar(msg.data, f'{interfaces.VOLTAGE[joint]}.data', self._v_limit)
+            value = parse_float64(msg, f'{interfaces.VOLTAGE[joint]}.data', self._v_limit)
         except MessageError as err:
             self._warn.reject(interfaces.VOLTAGE[joint], err)
             return
@@ -172,8 +169,12 @@ class PlantNode(CountingNode):
             if all(self._fresh):
                 self._advance()
 
-    def _on_progress(self, msg: ClockMsg) -> None:
-        self._recorder_ns = stamp_to_ns(msg.clock)
+    def _on_progress(self, msg: bytes) -> None:
+        try:
+            self._recorder_ns = parse_clock(msg, interfaces.RECORDER_PROGRESS)
+        except MessageError as err:
+            self._warn.reject(interfaces.RECORDER_PROGRESS, err)
+            return
         if self._recorder_ignored:
             self._recorder_ignored = False
             self.get_logger().info('recorder progressing again: pacing on it')
@@ -218,7 +219,9 @@ class PlantNode(CountingNode):
         """realtime: take every step that is due by the wall clock (catching up after a
         late timer, at most ``MAX_CATCH_UP`` at once) so simulated time tracks wall time."""
         period = self.timing.plant_period_s
-        due = int((time.monotonic() - self._rt_origin) / period)
+        # rounded, not floored: a tick a little early still finds its step due (floored,
+        # jitter around the due time would take 0 steps, then 2)
+        due = int((time.monotonic() - self._rt_origin) / period + 0.5)
         behind = due - self.plant.steps
         if self._stopped():
             return

@@ -1,8 +1,10 @@
 """Message conversion and validation at the node edges.
 
-Every inbound message is checked before anything reaches the core: names, array
-lengths, finiteness and range. A bad message raises :class:`MessageError` naming the field;
-nodes log it (throttled) and drop the message.
+The nodes take and publish the loop's messages as CDR bytes (:mod:`twolink_core.cdr`),
+so no rclpy message object is built on the hot path. Every inbound message is checked
+before anything reaches the core: well-formed bytes, names, array lengths, finiteness
+and range. A bad message raises :class:`MessageError` naming the field; nodes log it
+(throttled) and drop the message.
 """
 from __future__ import annotations
 
@@ -12,6 +14,11 @@ from typing import Sequence
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
 
+from twolink_core.cdr import CdrError
+from twolink_core.cdr import decode_clock
+from twolink_core.cdr import decode_float64
+from twolink_core.cdr import JointStateCodec
+from twolink_core.cdr import JointStateData
 from twolink_core.interfaces import JOINT_NAMES
 from twolink_core.timing import NS_PER_S
 
@@ -35,9 +42,14 @@ def ns_to_stamp(ns: int, stamp: Time | None = None) -> Time:
     return stamp
 
 
+#: The loop's JointStates: names in :data:`JOINT_NAMES` order, no frame id.
+JOINT_STATE_CODEC = JointStateCodec(JOINT_NAMES)
+
+
 def make_joint_state(stamp_ns: int, position: Sequence[float], velocity: Sequence[float],
                      effort: Sequence[float] = (), frame_id: str = '') -> JointState:
-    """A JointState for the two joints (names from :data:`JOINT_NAMES`)."""
+    """A JointState message object for the two joints (for probes and tests; the nodes
+    publish :func:`joint_state_bytes`)."""
     msg = JointState()
     ns_to_stamp(stamp_ns, msg.header.stamp)
     msg.header.frame_id = frame_id
@@ -48,15 +60,21 @@ def make_joint_state(stamp_ns: int, position: Sequence[float], velocity: Sequenc
     return msg
 
 
-def _values(msg: JointState, field: str, order: list[int], required: bool) -> tuple:
-    data = getattr(msg, field)
-    if len(data) == 0:
+def joint_state_bytes(stamp_ns: int, position: Sequence[float], velocity: Sequence[float],
+                      effort: Sequence[float] = ()) -> bytes:
+    """The serialized JointState of the two joints, as the nodes publish it."""
+    return JOINT_STATE_CODEC.encode(stamp_ns, position, velocity, effort)
+
+
+def _values(data: JointStateData, field: str, order: list[int], required: bool) -> tuple:
+    values = getattr(data, field)
+    if len(values) == 0:
         if required:
             raise MessageError(f'{field}: empty, {len(order)} values required')
         return ()
-    if len(data) != len(msg.name):
-        raise MessageError(f'{field}: {len(data)} values for {len(msg.name)} names')
-    out = tuple(float(data[i]) for i in order)
+    if len(values) != len(data.name):
+        raise MessageError(f'{field}: {len(values)} values for {len(data.name)} names')
+    out = tuple(float(values[i]) for i in order)
     for name, value in zip(JOINT_NAMES, out):
         if not math.isfinite(value):
             raise MessageError(f'{field}[{name}]: not finite ({value})')
@@ -65,27 +83,51 @@ def _values(msg: JointState, field: str, order: list[int], required: bool) -> tu
     return out
 
 
-def parse_joint_state(msg: JointState, need: Sequence[str] = ('position', 'velocity'),
+def parse_joint_state(raw: bytes, need: Sequence[str] = ('position', 'velocity'),
                       optional: Sequence[str] = ()) -> tuple[int, dict[str, tuple]]:
-    """Validated (stamp_ns, {field: (joint1, joint2)}); joints may come in any order.
+    """Validated (stamp_ns, {field: (joint1, joint2)}) from a serialized JointState;
+    joints may come in any order.
 
     Fields in ``need`` must be present; every other array that is present is validated
-    too (a message is accepted or rejected whole).
+    too (a message is accepted or rejected whole). Malformed bytes are rejected too.
     """
-    names = list(msg.name)
+    try:
+        data = JOINT_STATE_CODEC.decode(raw)
+    except CdrError as err:
+        raise MessageError(f'malformed JointState: {err}') from None
+    names = list(data.name)
     if sorted(names) != sorted(JOINT_NAMES) or len(names) != len(JOINT_NAMES):
         raise MessageError(f'name: expected {list(JOINT_NAMES)}, got {names}')
     order = [names.index(j) for j in JOINT_NAMES]
-    stamp = msg.header.stamp
-    if stamp.sec < 0:
-        raise MessageError(f'header.stamp: negative ({stamp.sec} s)')
-    out = {field: _values(msg, field, order, True) for field in need}
+    if data.stamp_ns < 0:
+        raise MessageError(f'header.stamp: negative ({data.stamp_ns / 1e9:g} s)')
+    out = {field: _values(data, field, order, True) for field in need}
     for field in ('position', 'velocity', 'effort'):
         if field not in out:
-            values = _values(msg, field, order, False)
+            values = _values(data, field, order, False)
             if field in optional:
                 out[field] = values
-    return stamp_to_ns(stamp), out
+    return data.stamp_ns, out
+
+
+def parse_float64(raw: bytes, field: str, limit: float) -> float:
+    """A serialized std_msgs/Float64, finite and within [-limit, limit]."""
+    try:
+        value = decode_float64(raw)
+    except CdrError as err:
+        raise MessageError(f'{field}: malformed Float64 ({err})') from None
+    return check_scalar(value, field, limit)
+
+
+def parse_clock(raw: bytes, field: str = 'clock') -> int:
+    """A serialized rosgraph_msgs/Clock: its time [ns], never negative."""
+    try:
+        stamp = decode_clock(raw)
+    except CdrError as err:
+        raise MessageError(f'{field}: malformed Clock ({err})') from None
+    if stamp < 0:
+        raise MessageError(f'{field}: negative ({stamp / 1e9:g} s)')
+    return stamp
 
 
 class StampGate:
@@ -103,9 +145,13 @@ class StampGate:
     a loop topic has more publishers than expected).
     """
 
-    def __init__(self, period_ns: int, resync_after: int = 3) -> None:
+    def __init__(self, period_ns: int, resync_after: int = 3, allow_gaps: bool = False) -> None:
         self.period_ns = period_ns
         self.resync_after = resync_after
+        #: realtime: a stamp that skips ahead is the next sample after lost ones (counted
+        #: in :attr:`skipped`), not an error; lockstep sees every step, so it is one there
+        self.allow_gaps = allow_gaps
+        self.skipped = 0
         self.last_ns = -1
         self._candidate_ns = -1
         self._candidate_run = 0
@@ -121,6 +167,9 @@ class StampGate:
             return 'duplicate'
         if stamp_ns == 0:
             return self._accept(stamp_ns, 'restart')
+        if self.allow_gaps and stamp_ns > last:
+            self.skipped += (stamp_ns - last) // self.period_ns - 1
+            return self._accept(stamp_ns, 'new')
         if stamp_ns == self._candidate_ns + self.period_ns:
             self._candidate_run += 1
         else:

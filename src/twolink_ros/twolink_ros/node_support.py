@@ -1,26 +1,32 @@
-"""What every twolink node shares: the canonical main, start-up errors, throttled warnings,
-publisher counting and input-stall watching."""
+"""What every twolink node shares: the canonical main (one node or several in one
+process), the executor, start-up errors, throttled warnings, publisher counting and
+input-stall watching."""
 from __future__ import annotations
 
+import os
 import re
+import signal
 import sys
 import time
-from typing import Callable
+from typing import Callable, Sequence
 
 import rclpy
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.exceptions import ParameterException
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.task import Future
 
 from twolink_core.errors import ParameterError
 from twolink_ros.messages import MessageError
 from twolink_ros.messages import StampGate
+from twolink_ros.rclpy_compat import raised_in_take
+from twolink_ros.rclpy_compat import RCLError
+from twolink_ros.rclpy_compat import take_waiting
 
 EXIT_BAD_PARAMETER = 2
 
@@ -52,48 +58,104 @@ class Throttled:
         self.warn(f'{topic}|{kind}', f'rejected {topic}: {err}')
 
 
-def _failed_in_take(err: BaseException) -> bool:
-    """Whether ``err`` came out of rclpy taking a message (not out of a callback)."""
-    tb = err.__traceback__
-    while tb is not None:
-        if tb.tb_frame.f_code.co_name == '_take_subscription':
-            return True
-        tb = tb.tb_next
-    return False
+#: Executors a process can spin its nodes with (``TWOLINK_EXECUTOR`` picks one).
+EXECUTORS = ('events', 'single')
+DEFAULT_EXECUTOR = 'events'
+#: Longest wait of one executor turn: the EventsExecutor must never wait unbounded (with no
+#: timeout its spin_once pins a core in C++ and ignores signals).
+SPIN_TIMEOUT_S = 0.1
 
 
-def _spin(executor: SingleThreadedExecutor, node: Node) -> None:
-    """executor.spin(), but a message rclpy itself fails to take is dropped with a
-    throttled error instead of ending the node. Under a flood, rclpy 7's take sometimes
-    raises ``RuntimeError: Unable to convert call argument '0' to Python object``."""
-    warn = Throttled(node)
-    while rclpy.ok():
+def make_executor(kind: str | None = None, context=None):
+    """The executor of a node process.
+
+    ``events`` (default): rclpy's EventsExecutor, which dispatches from C++ as events
+    arrive instead of rebuilding a wait set in Python for every callback (8 x the lockstep
+    rate of SingleThreadedExecutor with the loop in one process, measured).
+    ``single``: rclpy's SingleThreadedExecutor, for comparison (benchmarks).
+    """
+    kind = kind or os.environ.get('TWOLINK_EXECUTOR', DEFAULT_EXECUTOR)
+    if kind not in EXECUTORS:
+        raise ParameterError('TWOLINK_EXECUTOR', kind, 'must be one of ' + ', '.join(EXECUTORS))
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+class WaitingMessageSweep:
+    """A safety net under the EventsExecutor: every ``period_s`` it takes the messages
+    still waiting in any subscription of the process's nodes and runs their callbacks.
+
+    The EventsExecutor takes as many messages as the middleware reported events; should
+    rmw_fastrtps ever report fewer (seen with a recorder in another process under load),
+    a message would wait for the next one on its topic, which in lockstep never comes.
+    A sweep that finds one counts it (``found``); order per topic is kept (a reader hands
+    its messages out oldest first whoever takes them)."""
+
+    def __init__(self, nodes: Sequence[Node], period_s: float = 0.05) -> None:
+        self.nodes = list(nodes)
+        self.found = 0
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.timer = self.nodes[0].create_timer(period_s, self.sweep, clock=steady)
+
+    def sweep(self) -> None:
+        """Take and handle every waiting message now."""
+        for node in self.nodes:
+            for sub in list(node.subscriptions):
+                for msg in take_waiting(sub):
+                    self.found += 1
+                    sub.callback(msg)
+
+
+def spin_nodes(executor, nodes, context) -> None:
+    """Spin until the context shuts down, in bounded turns: the EventsExecutor runs its C++
+    event loop for :data:`SPIN_TIMEOUT_S` per turn (waiting on a future that never
+    completes: this rclpy's ``spin()`` takes no timeout, and one Python turn per callback
+    would cost a fifth of the loop). A message rclpy itself fails
+    to take is dropped with a throttled error; an error raised in a callback ends the
+    process (in every arrangement: composed or alone, a node that raises, raises)."""
+    warn = Throttled(nodes[0])
+    events = not isinstance(executor, SingleThreadedExecutor)
+    never = Future()                  # bounds the EventsExecutor's run to a timeout
+    while context.ok():
         try:
-            executor.spin_once()
+            if events:
+                executor.spin_until_future_complete(never, timeout_sec=SPIN_TIMEOUT_S)
+            else:
+                executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
         except RuntimeError as err:
-            if not rclpy.ok():
+            if not context.ok():
                 return                                 # shutting down anyway
-            if not _failed_in_take(err):
+            if not raised_in_take(err, 'spin_nodes'):
                 raise                                  # a bug in a callback: fail loudly
             warn.warn('take', f'dropped an incoming message rclpy could not take: {err}')
 
 
-def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
-    """demo_nodes_py's main: init, spin, clean exit on Ctrl-C/SIGTERM; bad parameters
-    stop the node with a message naming the parameter and exit status 2."""
+def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None) -> int:
+    """demo_nodes_py's main for one or several nodes in one process under one executor:
+    init, build every node, spin, and a clean exit with status 0 on Ctrl-C/SIGTERM. A bad
+    parameter stops the process with one line naming it and exit status 2."""
+    # rclpy's signal handler shuts the context down (which ends the spin loop) and then
+    # calls Python's; the default one would raise KeyboardInterrupt inside any callback.
+    signal.signal(signal.SIGINT, lambda *_: None)
     rclpy.init(args=args)
-    node = None
+    context = rclpy.get_default_context()
+    nodes: list[Node] = []
     try:
-        node = factory()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        _spin(executor, node)
+        for factory in factories:
+            nodes.append(factory())
+        executor = make_executor(context=context)
+        for node in nodes:
+            executor.add_node(node)
+        WaitingMessageSweep(nodes)
+        spin_nodes(executor, nodes, context)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RCLError:
         # SIGINT/SIGTERM shut the context down while the executor was waiting; rclpy of
         # this version reports that as an RCLError rather than ExternalShutdownException.
-        if rclpy.ok():
+        if context.ok():
             raise
     except (ParameterError, InvalidParameterValueException, InvalidParameterTypeException,
             ParameterException) as err:
@@ -101,10 +163,38 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         sys.stderr.flush()
         return EXIT_BAD_PARAMETER
     finally:
-        if node is not None:
+        for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """:func:`run_nodes` for a node that runs alone (its own executable)."""
+    return run_nodes([factory], args)
+
+
+def raise_process_priority(node: Node, priority: int) -> bool:
+    """Run every thread of this process (the executor's and the middleware's) with
+    SCHED_FIFO at ``priority`` or above, as a realtime control stack does (ros2_control's
+    ``thread_priority``). Threads already at or above it are left alone. Returns whether it
+    took effect; without the right to it, one warning and normal scheduling."""
+    if priority <= 0:
+        return False
+    try:
+        for tid in os.listdir('/proc/self/task'):
+            tid = int(tid)
+            if os.sched_getscheduler(tid) == os.SCHED_FIFO and \
+                    os.sched_getparam(tid).sched_priority >= priority:
+                continue
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as err:
+        node.get_logger().warning(f'realtime priority {priority} refused ({err}): running '
+                                  'with normal scheduling (grant CAP_SYS_NICE or an rtprio '
+                                  'limit, or set timing.realtime_priority:=0)')
+        return False
+    node.get_logger().info(f'running with SCHED_FIFO priority {priority}')
+    return True
 
 
 class CountingPublisher:
@@ -201,9 +291,9 @@ class StampedInput:
     (:class:`InputWatch`) and throttled rejection in one place, for every node."""
 
     def __init__(self, node: Node, topic: str, warn: Throttled, period_ns: int,
-                 field: str = 'header.stamp') -> None:
+                 field: str = 'header.stamp', allow_gaps: bool = False) -> None:
         self.topic = topic
-        self.gate = StampGate(period_ns)
+        self.gate = StampGate(period_ns, allow_gaps=allow_gaps)
         self._watch = InputWatch(node, topic, warn)
         self._warn = warn
         self._field = field

@@ -26,6 +26,7 @@ from twolink_core.errors import ParameterError
 from twolink_core.parameter_file import build_sections
 from twolink_core.parameter_file import SHARED_EXTRA
 from twolink_core.parameter_file import unknown_parameters
+from twolink_ros.rclpy_compat import parameter_overrides
 
 _BIG = 1.0e300
 
@@ -82,7 +83,7 @@ class ConfigParameters:
             for name, (value, field) in flatten(cfg, prefix + '.').items():
                 node.declare_parameter(name, _ros_value(value), descriptor_for(field, ro))
                 self._names[name] = value
-        overrides = getattr(node, '_parameter_overrides', {}) or {}
+        overrides = parameter_overrides(node)
         if node_kind is not None:
             flat = {name: p.value for name, p in overrides.items()
                     if name not in SHARED_EXTRA}

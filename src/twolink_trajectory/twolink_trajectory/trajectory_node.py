@@ -15,8 +15,8 @@ from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_core.timing import NS_PER_S
 from twolink_core.trajectory import Trajectory
 from twolink_ros import qos
-from twolink_ros.messages import make_joint_state
-from twolink_ros.messages import stamp_to_ns
+from twolink_ros.messages import joint_state_bytes
+from twolink_ros.messages import parse_clock
 from twolink_ros.node_support import CountingNode
 from twolink_ros.node_support import StampedInput
 from twolink_ros.node_support import run_node
@@ -36,10 +36,12 @@ class TrajectoryNode(CountingNode):
         self.timing = cfg['timing']
         self.trajectory = Trajectory(cfg['trajectory'])
         self._pub = self.create_counted_publisher(JointState, interfaces.REFERENCE, qos.LOOP)
-        self.create_subscription(ClockMsg, interfaces.CLOCK, self._on_clock, qos.CLOCK)
+        self.create_subscription(ClockMsg, interfaces.CLOCK, self._on_clock, qos.CLOCK,
+                                 raw=True)
         self._warn = Throttled(self)
-        self._clock = StampedInput(self, interfaces.CLOCK, self._warn,
-                                   self.timing.plant_period_ns, field='clock')
+        self._clock_input = StampedInput(self, interfaces.CLOCK, self._warn,
+                                         self.timing.plant_period_ns, field='clock',
+                                         allow_gaps=self.timing.mode == 'realtime')
         self.get_logger().info(f'trajectory {cfg["trajectory"].kind}, '
                                f'{self.timing.trajectory_rate_hz:g} Hz')
 
@@ -47,14 +49,14 @@ class TrajectoryNode(CountingNode):
     def _on_params(self, configs) -> None:
         self.trajectory = Trajectory(configs['trajectory'])
 
-    def _on_clock(self, msg: ClockMsg) -> None:
-        got = self._clock.accept(lambda: (stamp_to_ns(msg.clock), None))
+    def _on_clock(self, msg: bytes) -> None:
+        got = self._clock_input.accept(lambda: (parse_clock(msg), None))
         if got is None or not self.timing.is_trajectory_step(
                 got[1] // self.timing.plant_period_ns):
             return
         stamp = got[1]
         s = self.trajectory.sample(stamp / NS_PER_S)
-        self._pub.publish(make_joint_state(stamp, s.position, s.velocity, s.acceleration))
+        self._pub.publish(joint_state_bytes(stamp, s.position, s.velocity, s.acceleration))
 
 
 def main(args=None) -> int:

@@ -1,0 +1,1 @@
+"""twolink_bringup: the parameter file, the launch description and the node container."""
