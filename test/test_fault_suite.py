@@ -35,7 +35,7 @@ def figure(name, value):
 
 
 def logs_of(session, name):
-    return ''.join(open(p.log_path).read() for p in session.graph.nodes if p.name == name)
+    return ''.join(open(p.log_path).read() for p in session.graph.nodes if p.hosts(name))
 
 
 def terms_of(msg):
@@ -53,9 +53,10 @@ def test_controller_killed_then_restarted_resumes_bumpless(make_session, tmp_pat
     A watchdog trip after the restart (a stall on a loaded machine) is allowed: the
     bumpless start is checked on the first sample itself."""
     kd = 0.05                                 # a derivative a kick would show (V s/rad)
-    session = make_session(record_to=str(tmp_path / 'bag'), overrides=[
-        'timing.lockstep_timeout_s:=0.3', f'controller.joint1.d:={kd}',
-        f'controller.joint2.d:={kd}'])
+    session = make_session(record_to=str(tmp_path / 'bag'), arrangement='isolated',
+                           overrides=['timing.lockstep_timeout_s:=0.3',
+                                      f'controller.joint1.d:={kd}',
+                                      f'controller.joint2.d:={kd}'])
     states = session.record(interfaces.JOINT_STATES, JointState)
     volts = session.record(interfaces.VOLTAGE[0], Float64)
     terms = session.record(interfaces.CONTROLLER_TERMS, Float64MultiArray)
@@ -116,7 +117,7 @@ def test_plant_killed_then_restarted_the_others_warn_and_resume(make_session):
     """kill -9 of the plant: bridge, controller and trajectory warn that their inputs
     stopped and stay up; a new plant starts at t = 0, and the run from there equals the
     offline simulation bit for bit (every node reset on the restart)."""
-    session = make_session()
+    session = make_session(arrangement='isolated')
     states = session.record(interfaces.JOINT_STATES, JointState)
     session.start()
     session.run_until_sim_time(0.5, timeout_s=120)

@@ -59,7 +59,8 @@ def test_runtime_mode_switch_and_refused_values(make_session):
         ['pid', pytest.approx(10 * 12 / 255 * 180 / math.pi)]
 
     assert set_parameters(session, CTRL, {'controller.mode': 'pid_friction'})[0].successful
-    session.run_until_sim_time(8.0, timeout_s=120)
+    switched_s = session.now_ns(interfaces.JOINT_STATES) / 1e9    # the loop ran on meanwhile
+    session.run_until_sim_time(switched_s + 3.0, timeout_s=120)
     stamps, pos, _ = joint_state_arrays(states.messages)
     err_comp = steady_error_deg(stamps, pos, TARGET)
     assert err_comp[0] < 0.5 * err_pid[0], (err_comp, err_pid)

@@ -24,7 +24,8 @@ INJECTED_SEC = 999_999
 def test_killing_the_controller_ends_in_zero_volts_within_the_timeout(make_session, mode,
                                                                       timeout_s):
     name = 'command_timeout_s' if mode == 'realtime' else 'lockstep_timeout_s'
-    session = make_session(overrides=[f'timing.mode:={mode}', f'timing.{name}:={timeout_s}'])
+    session = make_session(overrides=[f'timing.mode:={mode}', f'timing.{name}:={timeout_s}'],
+                           arrangement='isolated')       # the controller alone is killed
     volts = [session.record(t, Float64) for t in interfaces.VOLTAGE]
     states = session.record(interfaces.JOINT_STATES, JointState)
     session.start()
@@ -171,8 +172,9 @@ def test_invalid_startup_parameter_stops_the_node_naming_it(domain_id, package, 
     assert needle in out and 'Traceback' not in out, out
 
 
-def test_sigterm_and_sigint_end_every_node_cleanly(make_session):
-    session = make_session()
+@pytest.mark.parametrize('arrangement', ['composed', 'isolated'])
+def test_sigterm_and_sigint_end_every_node_cleanly(make_session, arrangement):
+    session = make_session(arrangement=arrangement)
     session.record(interfaces.JOINT_STATES, JointState)
     session.start()
     session.run_until_sim_time(0.2, timeout_s=60)
@@ -194,7 +196,7 @@ def test_twolink_up_runs_and_leaves_no_process_behind(domain_id, tmp_path):
     assert res.returncode == 0, res.stderr
     pids = [int(part.split('[')[1].split(']')[0]) for part in
             res.stderr.split('stopped ')[1].split(', ')]
-    assert len(pids) == 4
+    assert len(pids) == 1                             # lockstep: the loop composed
     for pid in pids:
         assert not os.path.exists(f'/proc/{pid}'), pid
     # Ctrl-C in the middle of a run

@@ -97,11 +97,11 @@ def test_sigkill_mid_write_then_recover(make_session, tmp_path, cli):
     """After a SIGKILL the bag has no metadata; `twolink bag recover` rebuilds it with
     every message up to the last chunk on disk (MCAP chunks are 1 MiB)."""
     bag = tmp_path / 'bag'
-    session = make_session(record_to=str(bag))
+    session = make_session(record_to=str(bag), arrangement='isolated')  # kill it alone
     session.record(interfaces.JOINT_STATES, JointState)
     session.start()
     session.run_until_sim_time(4.0, timeout_s=180)
-    session.graph.kill('recorder', signal.SIGKILL)
+    session.graph.kill(interfaces.RECORDER_NODE, signal.SIGKILL)
     # the dead recorder paces the plant for at most timing.lockstep_timeout_s, then the
     # plant steps on without it
     at_kill = session.now_ns(interfaces.JOINT_STATES)

@@ -1,9 +1,11 @@
-"""Start, watch and stop the twolink node graph as separate processes (no ros2 launch).
+"""Start, watch and stop the twolink node graph as processes (no ros2 launch).
 
-Executables are found exactly as ``ros2 run`` finds them: the package's ament index
-prefix plus ``lib/<package>/<executable>``. Every process gets the same parameter file
-and namespace; DDS discovery stays on localhost unless the caller says otherwise. Every
-process started here is stopped here, by its own pid (SIGINT, then SIGTERM, then SIGKILL).
+A node alone runs its own executable, found exactly as ``ros2 run`` finds it (the
+package's ament index prefix plus ``lib/<package>/<executable>``); several nodes composed
+in one process run in ``twolink_bringup``'s container. Every process gets the same
+parameter file and namespace; DDS discovery stays on localhost unless the caller says
+otherwise. Every process started here is stopped here, by its own pid (SIGINT, then
+SIGTERM, then SIGKILL).
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import IO, Sequence
 
 from twolink_core import interfaces
+from twolink_core.arrangement import parse_arrangement
 
 
 def _die_with_parent() -> None:
@@ -65,14 +68,19 @@ def graph_env(domain_id: int | None = None, localhost: bool = True) -> dict[str,
 
 @dataclass
 class NodeProcess:
-    """One running node executable."""
+    """One running process: a node's own executable, or the container with several."""
 
     package: str
     executable: str
-    name: str
+    nodes: tuple[str, ...]
     popen: subprocess.Popen
     log_path: str | None = None
     extra: tuple = ()
+
+    @property
+    def name(self) -> str:
+        """The process's label: its node, or its nodes joined by ``+``."""
+        return '+'.join(self.nodes)
 
     @property
     def pid(self) -> int:
@@ -81,10 +89,15 @@ class NodeProcess:
     def alive(self) -> bool:
         return self.popen.poll() is None
 
+    def hosts(self, node: str) -> bool:
+        """Whether node ``node`` runs in this process."""
+        return node in self.nodes
+
 
 @dataclass
 class Graph:
-    """The four-node graph (or a subset) as processes sharing params and a namespace."""
+    """The graph's nodes as processes sharing a parameter file and a namespace, spread
+    over processes by an arrangement (:mod:`twolink_core.arrangement`)."""
 
     params_file: str | None = None
     namespace: str = interfaces.DEFAULT_NAMESPACE
@@ -94,62 +107,76 @@ class Graph:
     log_dir: str | None = None
     nodes: list[NodeProcess] = field(default_factory=list)
 
-    def command(self, package: str, executable: str, extra: Sequence[str] = ()) -> list[str]:
-        """The argv of one node, as ``ros2 run`` would build it."""
-        args = [executable_path(package, executable), '--ros-args',
-                '-r', f'__ns:={self.namespace}',
-                '--params-file', self.params_file or default_params_file()]
+    def command(self, nodes: Sequence[str], extra: Sequence[str] = ()) -> tuple[str, str, list[str]]:
+        """(package, executable, argv) of a process running ``nodes``: a node alone runs
+        its own executable, as ``ros2 run`` would start it; several run in the container."""
+        if len(nodes) == 1:
+            package, executable = interfaces.NODES[nodes[0]][:2]
+            args = [executable_path(package, executable)]
+        else:
+            package, executable = interfaces.CONTAINER
+            args = [executable_path(package, executable), '--nodes', ','.join(nodes)]
+        args += ['--ros-args', '-r', f'__ns:={self.namespace}',
+                 '--params-file', self.params_file or default_params_file()]
         for item in list(self.overrides) + list(extra):
             args += ['-p', item]
-        return args
+        return package, executable, args
 
-    def start_node(self, package: str, executable: str, name: str,
-                   extra: Sequence[str] = ()) -> NodeProcess:
-        """Start one node process in its own session (so it can be signalled alone)."""
+    def start_process(self, nodes: Sequence[str], extra: Sequence[str] = ()) -> NodeProcess:
+        """Start one process running ``nodes``, in its own session (so it can be signalled
+        alone); its output goes to ``<log_dir>/<a+b>.log``."""
+        nodes = tuple(nodes)
+        package, executable, argv = self.command(nodes, extra)
         out: IO | int = subprocess.DEVNULL
         log_path = None
         if self.log_dir:
             os.makedirs(self.log_dir, exist_ok=True)
-            log_path = os.path.join(self.log_dir, f'{name}.log')
+            log_path = os.path.join(self.log_dir, f'{"+".join(nodes)}.log')
             out = open(log_path, 'ab')
-        popen = subprocess.Popen(self.command(package, executable, extra), stdout=out,
-                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+        popen = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT,
+                                 stdin=subprocess.DEVNULL,
                                  env=graph_env(self.domain_id, self.localhost),
                                  start_new_session=True, preexec_fn=_die_with_parent)
         if out is not subprocess.DEVNULL:
             out.close()
-        proc = NodeProcess(package, executable, name, popen, log_path, tuple(extra))
+        proc = NodeProcess(package, executable, nodes, popen, log_path, tuple(extra))
         self.nodes.append(proc)
         return proc
 
     def restart(self, name: str) -> NodeProcess:
-        """Start node ``name`` again (after it died or was killed), same arguments; its
-        log continues in the same file."""
+        """Start the process hosting node ``name`` again (after it died or was killed),
+        with the same nodes and arguments; its log continues in the same file."""
         old = self.node(name)
         if old.alive():
-            raise RuntimeError(f'{name} is still running (pid {old.pid})')
-        return self.start_node(old.package, old.executable, old.name, old.extra)
+            raise RuntimeError(f'{old.name} is still running (pid {old.pid})')
+        return self.start_process(old.nodes, old.extra)
 
-    def start(self, skip: Sequence[str] = ()) -> None:
-        """Start every node of :data:`interfaces.GRAPH` except those named in ``skip``."""
-        for package, executable, name in interfaces.GRAPH:
-            if name not in skip:
-                self.start_node(package, executable, name)
+    def start(self, skip: Sequence[str] = (), arrangement: str = 'isolated') -> None:
+        """Start the loop's nodes (:data:`interfaces.LOOP_NODES`) but those in ``skip``,
+        spread over processes as ``arrangement`` says."""
+        wanted = [n for n in interfaces.LOOP_NODES if n not in skip]
+        for group in parse_arrangement(arrangement, wanted):
+            self.start_process(group)
 
     def node(self, name: str) -> NodeProcess:
-        """The most recently started process of node ``name``."""
+        """The most recently started process hosting node ``name``."""
         for proc in reversed(self.nodes):
-            if proc.name == name:
+            if proc.hosts(name):
                 return proc
         raise KeyError(name)
 
-    def dead(self) -> list[NodeProcess]:
-        """Processes that exited, newest process per node only."""
+    def latest(self) -> list[NodeProcess]:
+        """The newest process of every group (older ones were restarted)."""
         latest = {p.name: p for p in self.nodes}
-        return [p for p in latest.values() if not p.alive()]
+        return list(latest.values())
+
+    def dead(self) -> list[NodeProcess]:
+        """Processes that exited, newest process per group only."""
+        return [p for p in self.latest() if not p.alive()]
 
     def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
-        """Send ``sig`` to node ``name`` by its pid and reap it."""
+        """Send ``sig`` to the process hosting node ``name`` (every node in it) by its pid
+        and reap it."""
         proc = self.node(name)
         if proc.alive():
             os.kill(proc.pid, sig)
@@ -195,9 +222,7 @@ def wait_for_graph(probe, namespace: str, nodes: Sequence[str], timeout_s: float
     if spin is None:
         def spin(timeout_sec):
             rclpy.spin_once(probe, timeout_sec=timeout_sec)
-    topics = list(topics if topics is not None else (
-        interfaces.JOINT_STATES, interfaces.ENCODER_STATES, interfaces.REFERENCE,
-        *interfaces.PWM, *interfaces.VOLTAGE))
+    topics = list(topics if topics is not None else interfaces.LOOP_TOPICS)
     ns = namespace.rstrip('/')
     deadline = time.monotonic() + timeout_s
     missing: list[str] = []

@@ -17,7 +17,6 @@ from typing import Any, Callable, Sequence
 
 import rclpy
 from rclpy.context import Context
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -32,8 +31,15 @@ from std_srvs.srv import Trigger
 from twolink_cli.graph import Graph
 from twolink_cli.graph import wait_for_graph
 from twolink_core import interfaces
+from twolink_core.arrangement import default_arrangement
+from twolink_core.arrangement import parse_arrangement
+from twolink_core.parameter_file import load_parameter_file
+from twolink_core.parameter_file import node_parameters
+from twolink_core.parameter_file import parse_override
+from twolink_core.timing import LoopTiming
 from twolink_ros import qos
 from twolink_ros.messages import stamp_to_ns
+from twolink_ros.rclpy_compat import RCLError
 
 
 PROBE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100_000,
@@ -74,11 +80,17 @@ class Recorded:
         return header_stamp_ns(self.raw[-1]) if self.raw else -1
 
 
-def _yaml(text: str):
-    """A -p value as rcl would read it (YAML scalar or list)."""
-    import yaml
-    value = yaml.safe_load(text)
-    return tuple(value) if isinstance(value, list) else value
+def loop_mode(params_file: str | None, overrides: Sequence[str]) -> str:
+    """``timing.mode`` of a run: the last override, else the file's, else the default."""
+    for item in reversed(list(overrides)):
+        name, sep, value = str(item).partition(':=')
+        if sep and name == 'timing.mode':
+            return value.strip()
+    if params_file:
+        data = load_parameter_file(params_file)
+        return str(node_parameters(data, interfaces.PLANT_NODE).get('timing.mode',
+                                                                     LoopTiming().mode))
+    return LoopTiming().mode
 
 
 class GraphSession:
@@ -90,8 +102,12 @@ class GraphSession:
                  skip_nodes: Sequence[str] = (), autostart: bool = False,
                  localhost: bool = True, watch_clock: bool = False,
                  record_to: str | None = None,
-                 recorder_args: Sequence[str] = ()) -> None:
+                 recorder_args: Sequence[str] = (),
+                 arrangement: str | None = None) -> None:
         self.namespace = namespace
+        self.mode = loop_mode(params_file, overrides)
+        #: how the nodes are spread over processes (default: the mode's fastest)
+        self.arrangement = arrangement or default_arrangement(self.mode)
         self.domain_id = domain_id if domain_id is not None else int(
             os.environ.get('ROS_DOMAIN_ID', '0'))
         extra = [] if autostart else ['plant.autostart:=false']
@@ -185,27 +201,30 @@ class GraphSession:
                     f'{p.name} (status {p.popen.returncode})' for p in dead))
             self._spin_once(0.05)
 
-    def start_recorder(self) -> None:
-        """Start the recorder node (before the graph, so it sees every message)."""
-        extra = [f'recorder.output:={self.record_to}'] + self.recorder_args
-        self.graph.start_node('twolink_bag', 'recorder', 'recorder', extra=extra)
+    def processes(self) -> tuple[tuple[str, ...], ...]:
+        """The process groups this session starts (recorder first: it must see every
+        message), as the arrangement spreads them."""
+        nodes = ([interfaces.RECORDER_NODE] if self.record_to else []) + \
+            [n for n in interfaces.LOOP_NODES if n not in self.skip_nodes]
+        return parse_arrangement(self.arrangement, nodes)
+
+    def recorder_overrides(self) -> list[str]:
+        """The recorder's own -p arguments."""
+        return [f'recorder.output:={self.record_to}'] + self.recorder_args
 
     def wait_for_recorder(self, timeout_s: float) -> None:
         """Until the recorder subscribes every loop topic and /clock."""
-        topics = [self.topic(t) for t in (interfaces.JOINT_STATES, interfaces.ENCODER_STATES,
-                                          interfaces.REFERENCE, *interfaces.PWM,
-                                          *interfaces.VOLTAGE, interfaces.CONTROLLER_TERMS)]
-        topics.append(interfaces.CLOCK)
+        topics = [self.topic(t) for t in interfaces.RECORDED_TOPICS]
         if interfaces.CONTROLLER_NODE in self.skip_nodes:     # nobody publishes the terms
             topics.remove(self.topic(interfaces.CONTROLLER_TERMS))
-        from twolink_bag.bagio import RecorderConfig
-        from twolink_bag.bagio import selects
-        given = dict(arg.split(':=', 1) for arg in self.recorder_args)
-        cfg = RecorderConfig.from_dict({k.split('.', 1)[1]: _yaml(v) for k, v in given.items()})
+        from twolink_core.recording import RecorderConfig
+        from twolink_core.recording import selects
+        given = dict(parse_override(arg) for arg in self.recorder_args)
+        cfg = RecorderConfig.from_dict({k.split('.', 1)[1]: v for k, v in given.items()})
         topics = [t for t in topics if selects(cfg, t, '/')]
 
         def subscribed(topic: str) -> bool:
-            return any(i.node_name == 'recorder'
+            return any(i.node_name == interfaces.RECORDER_NODE
                        for i in self.probe.get_subscriptions_info_by_topic(topic))
         for topic in topics:
             self.spin_until(lambda t=topic: subscribed(t), timeout_s,
@@ -213,12 +232,12 @@ class GraphSession:
 
     def start(self, timeout_s: float = 60.0, start_simulation: bool = True) -> None:
         """Start the nodes, wait until all is matched, then release the plant."""
-        if self.record_to:
-            self.start_recorder()
-        self.graph.start(skip=self.skip_nodes)
+        for group in self.processes():
+            extra = self.recorder_overrides() if interfaces.RECORDER_NODE in group else []
+            self.graph.start_process(group, extra)
         if self.record_to:
             self.wait_for_recorder(timeout_s)
-        nodes = [n for _, _, n in interfaces.GRAPH if n not in self.skip_nodes]
+        nodes = [n for n in interfaces.LOOP_NODES if n not in self.skip_nodes]
         if not self.skip_nodes:
             wait_for_graph(self.probe, self.namespace, nodes, timeout_s,
                            spin=self._spin_once)
@@ -288,8 +307,8 @@ class GraphSession:
             return {f'{p.name}[{p.pid}]': p.popen.returncode for p in self.graph.nodes}
         self._closed = True
         atexit.unregister(self.close)
-        recorders = [p for p in self.graph.nodes if p.name == 'recorder']
-        others = [p for p in self.graph.nodes if p.name != 'recorder']
+        recorders = [p for p in self.graph.nodes if p.nodes == (interfaces.RECORDER_NODE,)]
+        others = [p for p in self.graph.nodes if p not in recorders]
         self.graph.nodes = others
         codes = self.graph.stop()
         if recorders:
