@@ -30,8 +30,7 @@ from twolink_core import dynamics as dyn
 from twolink_core import interfaces
 from twolink_core.control import MODES
 from twolink_core.params import PwmFrictionTable
-from twolink_core.parameter_file import load_parameter_file
-from twolink_core.parameter_file import load_scenario
+from twolink_core.parameter_file import build_scenario
 from twolink_core.torque_profile import torque_profile
 from twolink_core.trajectory import PAPER_MOVES_DEG
 from twolink_core.trajectory import paper_move
@@ -52,10 +51,11 @@ class Context:
     params: str | None = None
     domain_id: int | None = None
     set: list = field(default_factory=list)
+    arrangement: str | None = None
     started: float = field(default_factory=time.monotonic)
 
     def scenario(self):
-        return load_scenario(load_parameter_file(self.params) if self.params else None)
+        return build_scenario(self.params, self.set)
 
 
 def _progress(case: str, total: float, started: float) -> Callable[[float], None]:
@@ -78,7 +78,8 @@ def run_case(ctx: Context, case: str, overrides: list[str], seconds: float,
     overrides = overrides + [f'plant.stop_after_s:={seconds}']
     with GraphSession(params_file=ctx.params, overrides=list(ctx.set) + overrides,
                       domain_id=ctx.domain_id, log_dir=os.path.join(case_dir, 'logs'),
-                      record_to=bag, skip_nodes=skip) as session:
+                      record_to=bag, skip_nodes=skip,
+                      arrangement=ctx.arrangement) as session:
         session.record(interfaces.JOINT_STATES, JointState)
         if driver is not None:
             driver(session)

@@ -212,6 +212,53 @@ class Graph:
         self.stop()
 
 
+@dataclass
+class ProcessEvent:
+    """Something the supervisor saw: a process exited, or was started again."""
+
+    kind: str                  #: 'exited' or 'respawned'
+    process: NodeProcess
+    text: str
+
+
+class Supervisor:
+    """Watches a graph's processes the way ``launch`` does: a process that exits is
+    reported once and the others keep running (the bridge's watchdog then holds the
+    motors at 0 V); with ``respawn`` it is started again ``respawn_delay_s`` after it
+    exited (launch's ``respawn`` / ``respawn_delay``), its nodes afresh (a new controller
+    starts from a clean state: bumpless). ``poll`` is called from the runner's loop."""
+
+    def __init__(self, graph: Graph, respawn: bool = False, respawn_delay_s: float = 1.0,
+                 clock=time.monotonic) -> None:
+        self.graph = graph
+        self.respawn = respawn
+        self.respawn_delay_s = respawn_delay_s
+        self._clock = clock
+        self._exited: dict[str, float] = {}         # group -> when it was seen dead
+        self.deaths = 0
+        self.respawns = 0
+
+    def poll(self) -> list[ProcessEvent]:
+        """Report new deaths; start again the dead groups whose delay has passed."""
+        events = []
+        now = self._clock()
+        for proc in self.graph.dead():
+            if proc.name not in self._exited:
+                self._exited[proc.name] = now
+                self.deaths += 1
+                then = (f'; respawning in {self.respawn_delay_s:g} s' if self.respawn
+                        else '; the other nodes keep running')
+                events.append(ProcessEvent('exited', proc, f'{proc.name} (pid {proc.pid}) '
+                                           f'exited with status {proc.popen.returncode}{then}'))
+            elif self.respawn and now - self._exited[proc.name] >= self.respawn_delay_s:
+                del self._exited[proc.name]
+                new = self.graph.restart(proc.nodes[0])
+                self.respawns += 1
+                events.append(ProcessEvent('respawned', new, f'{new.name} respawned '
+                                           f'(pid {new.pid})'))
+        return events
+
+
 def wait_for_graph(probe, namespace: str, nodes: Sequence[str], timeout_s: float,
                    topics: Sequence[str] | None = None, spin=None) -> None:
     """Spin ``probe`` until every node is up and every loop topic has both ends.

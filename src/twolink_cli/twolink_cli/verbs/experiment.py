@@ -8,7 +8,10 @@ import time
 
 from twolink_cli.common import CliError
 from twolink_cli.graph import eprint
+from twolink_cli.verbs.up import arrangement_of
 from twolink_cli.verbs.up import check_params_file
+from twolink_core.errors import ParameterError
+from twolink_core.parameter_file import build_scenario
 
 NAMES = ('setpoint', 'tracking', 'friction-id', 'inverse-dynamics', 'paper')
 
@@ -22,6 +25,11 @@ def add_parsers(subparsers) -> None:
     e.add_argument('--set', action='append', default=[], metavar='NAME:=VALUE',
                    help='parameter override for every run (repeatable)')
     e.add_argument('--domain-id', type=int, default=None)
+    where = e.add_mutually_exclusive_group()
+    where.add_argument('--isolated', action='store_true',
+                       help='one process per node (default: the mode\'s fastest)')
+    where.add_argument('--arrangement', metavar='GROUPS', default=None,
+                       help='processes as groups, as for twolink up')
     e.add_argument('--json', action='store_true', help='print the summary as JSON')
     e.set_defaults(func=run_experiment)
 
@@ -32,9 +40,13 @@ def run_experiment(args: argparse.Namespace) -> int:
     for item in args.set:
         if ':=' not in item:
             raise CliError(f'--set takes NAME:=VALUE, got {item!r}')
+    try:
+        build_scenario(args.params, args.set)          # every override checked at once
+    except ParameterError as err:
+        raise CliError(str(err)) from None
     out = args.out or os.path.join('results', args.name)
     ctx = experiments.Context(out=out, params=args.params, domain_id=args.domain_id,
-                              set=list(args.set))
+                              set=list(args.set), arrangement=arrangement_of(args))
     started = time.monotonic()
     eprint(f'twolink experiment {args.name}: results in {out}')
     try:

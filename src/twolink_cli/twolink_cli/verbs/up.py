@@ -9,8 +9,12 @@ import time
 from twolink_cli.common import CliError
 from twolink_cli.common import finite_float
 from twolink_cli.graph import eprint
+from twolink_cli.graph import Supervisor
 from twolink_cli.session import GraphSession
 from twolink_core import interfaces
+from twolink_core.arrangement import ISOLATED
+from twolink_core.arrangement import parse_arrangement
+from twolink_core.errors import ParameterError
 from twolink_core.parameter_file import load_parameter_file
 from twolink_core.parameter_file import load_scenario
 from twolink_core.timing import LOOP_MODES
@@ -22,6 +26,11 @@ def add_parsers(subparsers) -> None:
     add_graph_options(up)
     up.add_argument('--duration', type=finite_float, default=None,
                     help='simulated seconds to run, then stop (default: until Ctrl-C)')
+    up.add_argument('--respawn', action='store_true',
+                    help='start a process that exited again (launch\'s respawn); default: '
+                    'report it and keep the others running')
+    up.add_argument('--respawn-delay', type=finite_float, default=1.0, metavar='S',
+                    help='seconds between an exit and the respawn (default 1)')
     up.set_defaults(func=run_up)
 
 
@@ -39,6 +48,15 @@ def add_graph_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--log-dir', default=None, help='write each node\'s output here')
     parser.add_argument('--network', action='store_true',
                         help='discover beyond localhost (default: localhost only)')
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument('--isolated', action='store_true',
+                       help='one process per node (for fault isolation); default: the '
+                       'fastest arrangement for the mode (lockstep: every node in one '
+                       'process; realtime: the plant alone, the rest in one)')
+    where.add_argument('--arrangement', metavar='GROUPS', default=None,
+                       help='processes as groups: "," separates processes, "+" joins the '
+                       'nodes of one, e.g. plant,driver_bridge+controller+'
+                       'trajectory_generator; or composed, isolated')
 
 
 def graph_overrides(args: argparse.Namespace) -> list[str]:
@@ -53,6 +71,19 @@ def graph_overrides(args: argparse.Namespace) -> list[str]:
     return out
 
 
+def arrangement_of(args: argparse.Namespace) -> str | None:
+    """The --isolated / --arrangement choice, checked (None: the mode's default)."""
+    if getattr(args, 'isolated', False):
+        return ISOLATED
+    text = getattr(args, 'arrangement', None)
+    if text is not None:
+        try:
+            parse_arrangement(text, (interfaces.RECORDER_NODE, *interfaces.LOOP_NODES))
+        except ParameterError as err:
+            raise CliError(f'--arrangement: {err}') from None
+    return text
+
+
 def check_params_file(path: str | None) -> None:
     """Fail early, in one line, on a missing or invalid parameter file."""
     if path is None:
@@ -65,34 +96,56 @@ def check_params_file(path: str | None) -> None:
 def run_up(args: argparse.Namespace) -> int:
     check_params_file(args.params)
     overrides = graph_overrides(args)
+    if args.respawn_delay < 0.0:
+        raise CliError(f'--respawn-delay must be >= 0, got {args.respawn_delay:g}')
     if args.duration is not None:
         overrides.append(f'plant.stop_after_s:={args.duration}')
     session = GraphSession(params_file=args.params, overrides=overrides,
                            namespace=args.namespace, domain_id=args.domain_id,
                            log_dir=args.log_dir, localhost=not args.network,
-                           watch_clock=True)
+                           watch_clock=True, arrangement=arrangement_of(args))
+    supervisor = Supervisor(session.graph, respawn=args.respawn,
+                            respawn_delay_s=args.respawn_delay)
     started = time.monotonic()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, session.request_stop)
+
+    def supervise() -> None:
+        """Report exits, respawn, and release a respawned plant (it waits for ~/start)."""
+        for event in supervisor.poll():
+            eprint(f'twolink up: {event.text}')
+            if event.kind == 'respawned' and event.process.hosts(interfaces.PLANT_NODE):
+                session.start_simulation()
+        plant = session.graph.node(interfaces.PLANT_NODE)
+        if not plant.alive() and not args.respawn and args.duration is not None:
+            raise CliError(f'the plant exited (status {plant.popen.returncode}): simulated '
+                           f'time cannot reach {args.duration:g} s')
     try:
-        eprint(f'twolink up: starting {len(interfaces.GRAPH)} nodes in {args.namespace} '
-               f'(domain {session.domain_id})')
+        eprint(f'twolink up: starting {len(interfaces.LOOP_NODES)} nodes in '
+               f'{len(session.processes())} process(es) ({session.arrangement}) in '
+               f'{args.namespace} (domain {session.domain_id})')
         session.start(timeout_s=60.0)
         pids = ', '.join(f'{p.name}={p.pid}' for p in session.graph.nodes)
         eprint(f'twolink up: graph matched and running ({pids}); Ctrl-C stops it')
+        last_report = [0.0]
 
-        def progress(sim_s: float) -> None:
-            wall = time.monotonic() - started
-            eprint(f'  sim {sim_s:8.3f} s   wall {wall:7.1f} s')
-        if args.duration is None:
-            session.spin_until(lambda: False, float('inf'), 'Ctrl-C')
-        else:
-            session.run_until_sim_time(args.duration, timeout_s=max(60.0, 100 * args.duration),
-                                       progress=progress, clock_topic=None)
+        def done() -> bool:
+            supervise()
+            if args.duration is None:
+                return False
+            sim_s = max(session.now_ns(None), 0) / 1e9
+            if time.monotonic() - last_report[0] > 1.0:
+                last_report[0] = time.monotonic()
+                eprint(f'  sim {sim_s:8.3f} s   wall {time.monotonic() - started:7.1f} s')
+            return sim_s >= args.duration - 1e-9
+        timeout = float('inf') if args.duration is None else max(60.0, 100 * args.duration)
+        session.spin_until(done, timeout, 'simulated time' if args.duration else 'Ctrl-C',
+                           allow_dead=True)
+        if args.duration is not None:
             eprint(f'twolink up: reached {args.duration:g} s of simulated time')
     except KeyboardInterrupt:
         eprint('twolink up: interrupted')
-    except (TimeoutError, RuntimeError) as err:
+    except TimeoutError as err:
         raise CliError(str(err)) from None
     finally:
         codes = session.close()

@@ -1,0 +1,96 @@
+"""Every parameter a node lets a user change while it runs is accepted and reaches the
+core object it configures; every read-only one is refused. In-process: the nodes are
+built in this test's own rclpy context from the installed parameter file."""
+import math
+
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+
+from twolink_core.config import field_meta
+from twolink_core.config import flatten
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture
+def ros(domain_id):
+    from twolink_cli.graph import default_params_file
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id,
+               args=['--ros-args', '--params-file', default_params_file()])
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+def changed_value(value, field):
+    """A valid value different from ``value`` for this field (the first try)."""
+    meta = field_meta(field)
+    if meta.get('choices'):
+        return next(c for c in meta['choices'] if c != value)
+    if isinstance(value, bool):
+        return not value
+    if isinstance(value, int):
+        hi = meta.get('hi')
+        return value + 1 if hi is None or value + 1 <= hi else value - 1
+    if isinstance(value, float):
+        candidate = value * 1.05 if value != 0.0 else 0.01
+        hi = meta.get('hi')
+        if hi is not None and candidate > hi:
+            candidate = value * 0.95
+        return candidate
+    raise AssertionError(f'{field.name}: no rule for {value!r}')
+
+
+def core_values(node, section):
+    """What the node's core object now holds for ``section`` (flat name -> value)."""
+    if section == 'controller':
+        cfg = node.controller.config
+        for j, pid in enumerate(node.controller._pids):
+            assert pid.gains == cfg.gains(j)       # the PID objects got the gains too
+    elif section == 'trajectory':
+        cfg = node.trajectory.config
+    else:
+        raise AssertionError(section)
+    return {name: value for name, (value, _) in flatten(cfg, section + '.').items()}
+
+
+@pytest.mark.parametrize('node_name', ['controller', 'trajectory_generator'])
+def test_every_runtime_parameter_is_accepted_and_takes_effect(ros, node_name):
+    from twolink_bringup.container import node_class
+    from twolink_core.parameter_file import NODE_SECTIONS
+    original_init = rclpy.node.Node.__init__
+
+    def in_context(self, name, **kwargs):
+        kwargs.setdefault('context', ros)
+        original_init(self, name, **kwargs)
+    rclpy.node.Node.__init__ = in_context
+    try:
+        node = node_class(node_name)()
+    finally:
+        rclpy.node.Node.__init__ = original_init
+    try:
+        section = {'controller': 'controller', 'trajectory_generator': 'trajectory'}[node_name]
+        default = NODE_SECTIONS[node_name][section]
+        tried = 0
+        for name, (_, field) in flatten(default, section + '.').items():
+            current = node.get_parameter(name).value
+            current = tuple(current) if isinstance(current, list) else current
+            new = changed_value(current, field)
+            result = node.set_parameters([Parameter(name, value=new)])[0]
+            if not result.successful and isinstance(new, float):
+                new = current * 0.95 if current != 0.0 else -0.01   # a coupled limit
+                result = node.set_parameters([Parameter(name, value=new)])[0]
+            assert result.successful, (name, new, result.reason)
+            held = core_values(node, section)[name]
+            assert held == new or (isinstance(new, float) and math.isclose(held, new)), \
+                (name, new, held)
+            assert node.set_parameters([Parameter(name, value=current)])[0].successful
+            tried += 1
+        assert tried >= 10
+        for read_only in ('timing.control_rate_hz', 'robot.arm.link1_length_m'):
+            if node.has_parameter(read_only):
+                result = node.set_parameters([Parameter(read_only, value=123.0)])[0]
+                assert not result.successful and 'read-only' in result.reason
+    finally:
+        node.destroy_node()

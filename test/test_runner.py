@@ -1,0 +1,188 @@
+"""Arrangements, the container and the supervisor: composition changes nothing but
+speed, a node's death does not end the graph, and --respawn brings it back."""
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+from sensor_msgs.msg import JointState
+
+from graph_helpers import joint_state_arrays
+from graph_helpers import offline
+from twolink_cli.graph import executable_path
+from twolink_cli.graph import graph_env
+from twolink_cli.graph import Supervisor
+from twolink_core import interfaces
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.mark.parametrize('arrangement', [
+    'isolated', 'plant,driver_bridge+controller+trajectory_generator',
+    'driver_bridge+plant,controller+trajectory_generator'])
+def test_every_arrangement_equals_the_offline_simulation(make_session, arrangement):
+    """Lockstep is bit-identical to the offline loop whichever nodes share a process
+    (the default, everything composed, is tested in test_graph_lockstep)."""
+    session = make_session(arrangement=arrangement)
+    states = session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    assert len(session.graph.nodes) == len(session.processes())
+    session.run_until_sim_time(1.0, timeout_s=120)
+    session.close()
+    stamps, pos, vel = joint_state_arrays(states.messages)
+    n = len(stamps)
+    assert n >= 1000 and np.array_equal(stamps, np.arange(n) * 1_000_000)
+    ref = offline(n / 1000.0)
+    assert np.array_equal(pos, ref.position[:n]) and np.array_equal(vel, ref.velocity[:n])
+
+
+def test_container_refuses_a_bad_node_list(domain_id):
+    exe = executable_path(*interfaces.CONTAINER)
+    for nodes, needle in (('plant,planet', "unknown node 'planet'"),
+                          ('plant,plant', 'named twice'), ('', 'no node')):
+        res = subprocess.run([exe, '--nodes', nodes, '--ros-args'], capture_output=True,
+                             text=True, timeout=60, env=graph_env(domain_id))
+        assert res.returncode == 2, res
+        assert needle in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
+RAISING_NODES = textwrap.dedent('''
+    import sys
+    from rclpy.node import Node
+    from twolink_ros.node_support import run_nodes
+
+    class Fine(Node):
+        def __init__(self):
+            super().__init__('fine')
+
+    class Raises(Node):
+        def __init__(self):
+            super().__init__('raises')
+            self.create_timer(0.05, self.tick)
+
+        def tick(self):
+            raise ValueError('a bug in a callback')
+
+    factories = [Raises] if sys.argv[1] == 'alone' else [Fine, Raises]
+    sys.exit(run_nodes(factories, ['x']))
+''')
+
+
+@pytest.mark.parametrize('arrangement', ['alone', 'composed'])
+def test_an_error_in_a_callback_ends_the_process_in_every_arrangement(domain_id, tmp_path,
+                                                                        arrangement):
+    script = tmp_path / 'raising.py'
+    script.write_text(RAISING_NODES)
+    res = subprocess.run([sys.executable, str(script), arrangement], capture_output=True,
+                         text=True, timeout=60, env=graph_env(domain_id))
+    assert res.returncode == 1
+    assert 'ValueError: a bug in a callback' in res.stderr and 'Traceback' in res.stderr
+
+
+class FakeProcess:
+    def __init__(self, nodes, pid):
+        self.nodes, self.pid, self.dead = tuple(nodes), pid, False
+        self.popen = type('P', (), {'returncode': None})()
+
+    @property
+    def name(self):
+        return '+'.join(self.nodes)
+
+    def alive(self):
+        return not self.dead
+
+
+class FakeGraph:
+    def __init__(self):
+        self.nodes = [FakeProcess(['plant'], 1), FakeProcess(['controller'], 2)]
+
+    def dead(self):
+        latest = {p.name: p for p in self.nodes}
+        return [p for p in latest.values() if not p.alive()]
+
+    def restart(self, name):
+        old = next(p for p in reversed(self.nodes) if name in p.nodes)
+        new = FakeProcess(old.nodes, old.pid + 10)
+        self.nodes.append(new)
+        return new
+
+
+def test_supervisor_reports_once_and_respawns_after_the_delay():
+    now = [0.0]
+    graph = FakeGraph()
+    quiet = Supervisor(graph, respawn=False, clock=lambda: now[0])
+    graph.nodes[1].dead, graph.nodes[1].popen.returncode = True, -9
+    events = quiet.poll()
+    assert [e.kind for e in events] == ['exited'] and 'status -9' in events[0].text
+    assert quiet.poll() == [] and quiet.deaths == 1                  # reported once
+    graph = FakeGraph()
+    sup = Supervisor(graph, respawn=True, respawn_delay_s=1.0, clock=lambda: now[0])
+    graph.nodes[1].dead = True
+    assert [e.kind for e in sup.poll()] == ['exited']
+    now[0] = 0.5
+    assert sup.poll() == []                                           # not yet
+    now[0] = 1.0
+    events = sup.poll()
+    assert [e.kind for e in events] == ['respawned'] and events[0].process.pid == 12
+    assert sup.poll() == [] and sup.respawns == 1
+
+
+def _start_up(args, log_dir, env):
+    proc = subprocess.Popen(['twolink', 'up', '--isolated', '--log-dir', str(log_dir), *args],
+                            stderr=subprocess.PIPE, text=True, env=env)
+    line = ''
+    deadline = time.monotonic() + 90
+    while 'running' not in line and time.monotonic() < deadline:
+        line = proc.stderr.readline()
+    pids = dict(x.split('=') for x in line.split('(')[1].split(')')[0].split(', '))
+    return proc, {k: int(v) for k, v in pids.items()}
+
+
+def _wait_for(path, needle, timeout_s=30.0, count=1):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if os.path.exists(path) and open(path).read().count(needle) >= count:
+            return True
+        time.sleep(0.2)
+    return False
+
+
+def test_a_dead_node_does_not_end_the_graph_and_respawn_brings_it_back(domain_id, tmp_path):
+    """kill -9 of the controller: `twolink up` reports it, the bridge holds 0 V and the
+    others run on to the end of the run; with --respawn a new controller takes over from
+    a clean state."""
+    env = graph_env(domain_id)
+    children = []
+    proc = None
+    try:
+        proc, pids = _start_up(['--duration', '8', '--set', 'timing.lockstep_timeout_s:=0.3'],
+                               tmp_path / 'a', env)
+        children += pids.values()
+        os.kill(pids['controller'], signal.SIGKILL)
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, err
+        assert 'controller (pid' in err and 'exited with status -9' in err
+        assert 'the other nodes keep running' in err and 'reached 8 s' in err
+        assert 'output 0 V' in open(tmp_path / 'a' / 'driver_bridge.log').read()
+        proc, pids = _start_up(['--respawn', '--respawn-delay', '0.5'], tmp_path / 'b', env)
+        children += pids.values()
+        log = tmp_path / 'b' / 'controller.log'
+        assert _wait_for(log, 'first control sample')
+        os.kill(pids['controller'], signal.SIGKILL)
+        assert _wait_for(log, 'first control sample', count=2), 'no respawned controller'
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=90)
+        assert proc.returncode == 0 and 'controller respawned (pid' in err, err
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for pid in children:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
