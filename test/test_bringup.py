@@ -23,18 +23,27 @@ def test_parameter_file_equals_the_dataclass_defaults():
 
 
 def test_launch_xml_starts_every_graph_node_with_the_parameter_file():
+    """Composed (the container with every loop node) or isolated (each node's own
+    executable), the recorder optional; every node gets the parameter file."""
     root = ET.parse(os.path.join(SHARE, 'launch', 'twolink.launch.xml')).getroot()
     assert root.tag == 'launch'
     args = {a.get('name'): a.get('default') for a in root.findall('arg')}
     assert args['namespace'] == interfaces.DEFAULT_NAMESPACE.strip('/')
     assert args['params_file'].endswith('/config/twolink.yaml')
-    nodes = {(n.get('pkg'), n.get('exec'), n.get('name')) for n in root.findall('node')}
-    assert nodes == set(interfaces.GRAPH) | {('twolink_bag', 'recorder', 'recorder')}
+    assert args['isolated'] == 'false' and args['record'] == 'false'
+    composed = [g for g in root.findall('group')
+                if g.get('unless') == '$(var isolated)'][0].findall('node')
+    assert [(n.get('pkg'), n.get('exec')) for n in composed] == [interfaces.CONTAINER]
+    assert composed[0].get('name') is None          # a __node remap would rename them all
+    listed = composed[0].get('args').split('--nodes ')[1].split(',')
+    assert tuple(listed) == interfaces.LOOP_NODES
+    isolated = {(n.get('pkg'), n.get('exec'), n.get('name')) for n in
+                [g for g in root.findall('group')
+                 if g.get('if') == '$(var isolated)'][0].findall('node')}
+    assert isolated == set(interfaces.GRAPH)
     recorder = [n for n in root.findall('node') if n.get('name') == 'recorder'][0]
-    assert recorder.get('if') == '$(var record)' and args['record'] == 'false'
-    for node in root.findall('node'):
-        if node.get('name') == 'recorder':
-            continue
+    assert recorder.get('if') == '$(var record)'
+    for node in root.iter('node'):
         assert node.get('namespace') == '$(var namespace)'
         assert any(p.get('from') == '$(var params_file)' for p in node.findall('param'))
         assert os.access(executable_path(node.get('pkg'), node.get('exec')), os.X_OK)

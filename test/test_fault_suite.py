@@ -185,7 +185,10 @@ def fuzz_joint_states(rng, now_ns):
             _stamp(msg, max(1, now_ns - int(rng.integers(2, 500))) // 1_000_000
                    * 1_000_000 or 1_000_000)                              # older
         elif choice == 2:
-            _stamp(msg, now_ns + int(rng.integers(3, 5000)) * 1_000_000)  # skips ahead
+            # skips ahead, and far: the probe's view of now can lag the nodes by many
+            # steps in a fast loop, and a stamp that happened to be some node's next one
+            # would be exactly what no gate can tell from the plant's (README)
+            _stamp(msg, now_ns + int(rng.integers(10_000, 100_000)) * 1_000_000)
         else:
             msg.header.stamp.sec = -int(rng.integers(1, 10))              # negative
     return msg
@@ -197,7 +200,7 @@ def fuzz_clock(rng, now_ns):
     if choice == 0:
         ns = now_ns + int(rng.integers(1, 999_999))
     elif choice == 1:
-        ns = now_ns + int(rng.integers(3, 100_000)) * 1_000_000
+        ns = now_ns + int(rng.integers(10_000, 100_000)) * 1_000_000     # far ahead
     else:
         ns = max(2_000_000, now_ns - int(rng.integers(2, 300)) * 1_000_000)
     msg.clock.sec, msg.clock.nanosec = divmod(ns, 10 ** 9)

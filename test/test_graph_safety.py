@@ -24,8 +24,11 @@ INJECTED_SEC = 999_999
 def test_killing_the_controller_ends_in_zero_volts_within_the_timeout(make_session, mode,
                                                                       timeout_s):
     name = 'command_timeout_s' if mode == 'realtime' else 'lockstep_timeout_s'
-    session = make_session(overrides=[f'timing.mode:={mode}', f'timing.{name}:={timeout_s}'],
-                           arrangement='isolated')       # the controller alone is killed
+    # isolated, so the controller alone is killed; four processes at realtime priority
+    # would leave this test's probe nothing of two cores, so normal scheduling
+    session = make_session(overrides=[f'timing.mode:={mode}', f'timing.{name}:={timeout_s}',
+                                      'timing.realtime_priority:=0'],
+                           arrangement='isolated')
     volts = [session.record(t, Float64) for t in interfaces.VOLTAGE]
     states = session.record(interfaces.JOINT_STATES, JointState)
     session.start()

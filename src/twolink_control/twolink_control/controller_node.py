@@ -77,18 +77,19 @@ class ControllerNode(CountingNode):
         self._reference_wait_s = self.timing.lockstep_timeout_s
         self._pending = None            # (stamp, q, qd, since)
         self._fresh = True              # the next sample is the first from a clean state
-        self._encoder = StampedInput(self, interfaces.ENCODER_STATES, self._warn,
-                                     self.timing.plant_period_ns, allow_gaps=realtime)
-        self._reference = StampedInput(self, interfaces.REFERENCE, self._warn,
-                                       self.timing.plant_period_ns
-                                       * self.timing.trajectory_divisor, allow_gaps=realtime)
+        period = self.timing.plant_period_ns
+        ref_period = period * self.timing.trajectory_divisor
+        self._encoder = StampedInput(self, interfaces.ENCODER_STATES, self._warn, period,
+                                     max_gap_steps=self.timing.max_gap_steps(period))
+        self._reference = StampedInput(self, interfaces.REFERENCE, self._warn, ref_period,
+                                       max_gap_steps=self.timing.max_gap_steps(ref_period))
         names = interfaces.CONTROLLER_TERM_NAMES
         self._terms = Float64MultiArrayEncoder(
             [('term:' + ','.join(names), len(names), 2 * len(names)),
              ('joint:' + ','.join(interfaces.JOINT_NAMES), 2, 2)], 2 * len(names))
         self.create_timer(min(0.01, self._reference_wait_s), self._check_reference_timeout,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
-        if self.timing.mode == 'realtime':        # the control path: just below the plant
+        if self.timing.mode == 'realtime':        # the control path, just below the plant
             raise_process_priority(self, self.timing.realtime_priority - 10)
         self.get_logger().info(f'controller mode {cfg["controller"].mode}, '
                                f'{self.timing.control_rate_hz:g} Hz')

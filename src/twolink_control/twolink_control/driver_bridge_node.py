@@ -67,7 +67,8 @@ class DriverBridgeNode(CountingNode):
                                      qos.LOOP, raw=True)
         self._states = StampedInput(self, interfaces.JOINT_STATES, self._warn,
                                     self.timing.plant_period_ns,
-                                    allow_gaps=not self._lockstep)
+                                    max_gap_steps=self.timing.max_gap_steps(
+                                        self.timing.plant_period_ns))
         self._awaiting = [False, False]
         self._awaiting_since = 0.0
         #: realtime watchdog: armed by a joint's first command (before it, the output is
@@ -75,7 +76,7 @@ class DriverBridgeNode(CountingNode):
         self._last_command: list[float | None] = [None, None]
         self._tripped = [False, False]
         self._answers = SampleAnswers()     # realtime: encoder sample -> command latency
-        if self.timing.mode == 'realtime':        # the control path: just below the plant
+        if self.timing.mode == 'realtime':        # the control path, just below the plant
             raise_process_priority(self, self.timing.realtime_priority - 10)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.005, self._check_watchdog, clock=steady)

@@ -82,3 +82,11 @@ def test_encoder_velocity_over_the_real_span_when_samples_are_missing():
     q_new = 100 * 49 * rpc + rpc / 2
     _, vel = enc.measure(q_new, 0.0, step=49)
     assert vel[0] == pytest.approx(100 * rpc / 0.001)
+
+
+def test_realtime_streams_may_skip_up_to_the_watchdog_timeout():
+    lockstep = LoopTiming()
+    realtime = LoopTiming(mode='realtime', command_timeout_s=0.25)
+    assert lockstep.max_gap_steps(1_000_000) == 0
+    assert realtime.max_gap_steps(1_000_000) == 250
+    assert realtime.max_gap_steps(4_000_000) == 62

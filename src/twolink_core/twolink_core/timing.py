@@ -38,9 +38,10 @@ class LoopTiming(Config):
     realtime_priority: int = spec(50, 'realtime mode: SCHED_FIFO priority (1-99) of the '
                                   'process running the plant, the stand-in for the device '
                                   '(its 1 kHz timer then keeps time as a bare loop does); the '
-                                  'controller\'s process runs 10 lower. 0: normal scheduling. '
-                                  'Without the right to it (CAP_SYS_NICE or an rtprio limit) '
-                                  'the node warns and runs normally', lo=0, hi=99)
+                                  'processes of the controller and the bridge run 10 lower. 0: '
+                                  'normal scheduling. Without the right to it (CAP_SYS_NICE or '
+                                  'an rtprio limit) a node warns and runs normally',
+                                  lo=0, hi=99)
     lockstep_timeout_s: float = spec(2.0, 'lockstep watchdog: a step whose command has not '
                                      'arrived after this long (wall clock) gets 0 V. Large, '
                                      'so that a stalled process on a loaded machine never '
@@ -82,6 +83,14 @@ class LoopTiming(Config):
     def control_period_s(self) -> float:
         """Controller sample period in seconds."""
         return self.control_divisor * self.plant_period_ns / NS_PER_S
+
+    def max_gap_steps(self, period_ns: int) -> int:
+        """Samples of a stream with this period that may be missing before the next one is
+        still taken as its successor: none in lockstep (every step arrives), up to the
+        realtime watchdog's timeout in realtime."""
+        if self.mode == 'lockstep':
+            return 0
+        return int(round(self.command_timeout_s * NS_PER_S)) // period_ns
 
     def stamp_ns(self, step: int) -> int:
         """Time of plant step ``step`` in nanoseconds."""

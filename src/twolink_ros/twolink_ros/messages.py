@@ -145,12 +145,14 @@ class StampGate:
     a loop topic has more publishers than expected).
     """
 
-    def __init__(self, period_ns: int, resync_after: int = 3, allow_gaps: bool = False) -> None:
+    def __init__(self, period_ns: int, resync_after: int = 3, max_gap_steps: int = 0) -> None:
         self.period_ns = period_ns
         self.resync_after = resync_after
-        #: realtime: a stamp that skips ahead is the next sample after lost ones (counted
-        #: in :attr:`skipped`), not an error; lockstep sees every step, so it is one there
-        self.allow_gaps = allow_gaps
+        #: realtime: a stamp that skips at most this many samples is the next sample after
+        #: lost ones (counted in :attr:`skipped`), not an error; lockstep sees every step,
+        #: so 0 there. A longer jump is rejected (a rogue far-future stamp cannot take
+        #: over) until the resync rule sees the stream continue from there.
+        self.max_gap_steps = max_gap_steps
         self.skipped = 0
         self.last_ns = -1
         self._candidate_ns = -1
@@ -167,8 +169,9 @@ class StampGate:
             return 'duplicate'
         if stamp_ns == 0:
             return self._accept(stamp_ns, 'restart')
-        if self.allow_gaps and stamp_ns > last:
-            self.skipped += (stamp_ns - last) // self.period_ns - 1
+        gap = (stamp_ns - last) // self.period_ns - 1
+        if 0 < gap <= self.max_gap_steps:
+            self.skipped += gap
             return self._accept(stamp_ns, 'new')
         if stamp_ns == self._candidate_ns + self.period_ns:
             self._candidate_run += 1

@@ -291,9 +291,9 @@ class StampedInput:
     (:class:`InputWatch`) and throttled rejection in one place, for every node."""
 
     def __init__(self, node: Node, topic: str, warn: Throttled, period_ns: int,
-                 field: str = 'header.stamp', allow_gaps: bool = False) -> None:
+                 field: str = 'header.stamp', max_gap_steps: int = 0) -> None:
         self.topic = topic
-        self.gate = StampGate(period_ns, allow_gaps=allow_gaps)
+        self.gate = StampGate(period_ns, max_gap_steps=max_gap_steps)
         self._watch = InputWatch(node, topic, warn)
         self._warn = warn
         self._field = field

@@ -41,7 +41,8 @@ class TrajectoryNode(CountingNode):
         self._warn = Throttled(self)
         self._clock_input = StampedInput(self, interfaces.CLOCK, self._warn,
                                          self.timing.plant_period_ns, field='clock',
-                                         allow_gaps=self.timing.mode == 'realtime')
+                                         max_gap_steps=self.timing.max_gap_steps(
+                                             self.timing.plant_period_ns))
         self.get_logger().info(f'trajectory {cfg["trajectory"].kind}, '
                                f'{self.timing.trajectory_rate_hz:g} Hz')
 
