@@ -65,3 +65,29 @@ def test_setpoint_60_degrees_reached_on_both_joints(make_session):
     stamps, pos, _ = run_graph(make_session, 5.0)
     err = steady_error_deg(stamps, pos, TARGET)
     assert np.all(err < 0.2), err
+
+
+def test_analyze_computes_the_batch_metrics_of_the_same_run(make_session, tmp_path):
+    """One definition of the tracking figures: `twolink analyze` on a recorded graph run
+    gives exactly (bit for bit) the batch simulator's RMSE, maximum error and PWM
+    saturation share for the same settings."""
+    from twolink_analysis.analysis import analyze
+    from twolink_core.batch import simulate_batch
+    from twolink_core.parameter_file import build_scenario
+    overrides = ['trajectory.kind:=sinusoid', 'controller.mode:=pid']
+    session = make_session(overrides=overrides + ['plant.stop_after_s:=1.5'],
+                           record_to=str(tmp_path / 'bag'))
+    session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    session.run_until_sim_time(1.5, timeout_s=120)
+    session.spin(0.5)
+    session.close()
+    result = analyze(str(tmp_path / 'bag'), str(tmp_path / 'analysis'))
+    n = len(result.signals.time)
+    batch = simulate_batch([build_scenario(None, overrides, n / 1000.0)])
+    for j, joint in enumerate(interfaces.JOINT_NAMES):
+        m = result.metrics[joint]
+        assert m['rmse_deg'] == np.degrees(batch.rmse_rad[0, j])
+        assert m['max_error_deg'] == np.degrees(batch.max_error_rad[0, j])
+        assert m['pwm_saturated_share'] == batch.saturation_fraction[0, j]
+    assert batch.saturation_fraction[0, 0] > 0.05          # the figure is not trivially 0

@@ -15,9 +15,8 @@ from twolink_analysis.bagread import BagData
 from twolink_analysis.bagread import TopicData
 from twolink_bag.bagio import BagError
 from twolink_core import interfaces
+from twolink_core.metrics import series_figures
 from twolink_core.params import RobotParams
-
-PWM_SATURATION_COUNTS = 254.5
 
 
 @dataclass
@@ -35,6 +34,8 @@ class Signals:
     pwm: NDArray | None = None
     voltage: NDArray | None = None
     terms: dict[str, NDArray] = field(default_factory=dict)
+    #: every PWM command as sent (one row per control sample, not held on the time axis)
+    pwm_commands: NDArray | None = None
 
     def columns(self) -> dict[str, NDArray]:
         """Flat name -> 1-D column mapping (for the CSV)."""
@@ -99,6 +100,9 @@ def align(bag: BagData) -> Signals:
         if all(f is not None and len(f) for f in found):
             setattr(sig, attr, np.stack([_hold(f.log_time, f.fields['data'], t_ns)
                                          for f in found], axis=1))
+            if attr == 'pwm':
+                n = min(len(f) for f in found)
+                sig.pwm_commands = np.stack([f.fields['data'][:n] for f in found], axis=1)
     terms = bag.find(interfaces.CONTROLLER_TERMS)
     if terms is not None and len(terms):
         data = terms.fields['data']
@@ -159,13 +163,19 @@ def compute_metrics(sig: Signals, robot: RobotParams | None = None) -> dict[str,
     robot = robot or RobotParams()
     out = {}
     dt = np.diff(sig.time, prepend=sig.time[0])
+    # rmse, maximum error and PWM saturation: the definitions the batch and the studies
+    # use (twolink_core.metrics), the limit from the bridge's parameters
+    reference = sig.reference_position if sig.reference_position is not None else \
+        np.full_like(sig.position, np.nan)
+    commands = sig.pwm_commands if sig.pwm_commands is not None else np.zeros((0, 2))
+    figures = series_figures(reference, sig.position, commands,
+                             robot.driver.pwm_max_counts, 0)
     for j, joint in enumerate(interfaces.JOINT_NAMES):
         m = JointMetrics(kind='none')
         if sig.reference_position is not None:
             ref = sig.reference_position[:, j]
             valid = np.isfinite(ref)
             levels = np.unique(np.round(ref[valid], 9))
-            err = ref[valid] - sig.position[valid, j]
             if len(levels) <= 2:
                 m.kind = 'step'
                 start = np.nonzero(valid)[0][0]
@@ -177,10 +187,10 @@ def compute_metrics(sig: Signals, robot: RobotParams | None = None) -> dict[str,
                     setattr(m, key, _f(value))
             else:
                 m.kind = 'tracking'
-            m.rmse_deg = _f(np.degrees(np.sqrt(np.mean(err ** 2))))
-            m.max_error_deg = _f(np.degrees(np.max(np.abs(err))))
-        if sig.pwm is not None:
-            m.pwm_saturated_share = _f(np.mean(np.abs(sig.pwm[:, j]) >= PWM_SATURATION_COUNTS))
+            m.rmse_deg = _f(np.degrees(figures['rmse'][j]))
+            m.max_error_deg = _f(np.degrees(figures['max_error'][j]))
+        if sig.pwm_commands is not None and len(sig.pwm_commands):
+            m.pwm_saturated_share = _f(figures['saturation_fraction'][j])
         if sig.terms:
             parts = [np.abs(sig.terms[k][:, j]) for k in ('p', 'i', 'd', 'friction',
                                                           'feedforward') if k in sig.terms]

@@ -65,8 +65,8 @@ def test_scalar_metric_path_matches_the_compiled_one():
     scen = Scenario(duration_s=1.0, trajectory=TrajectoryConfig(kind='sinusoid'))
     compiled = study.run_study([study.StudyArm({}, scen)])
     metrics, *_ = study.scalar_metrics(scen, 10, 0.5)
-    for name, values in metrics.items():
-        assert np.allclose(compiled.metrics[name][0], values, rtol=1e-9, atol=1e-12), name
+    for name, values in metrics.items():                 # one definition: equal bits
+        assert np.array_equal(compiled.metrics[name][0], values), name
 
 
 def test_without_numba_the_same_functions_run_as_python():
@@ -81,7 +81,8 @@ def test_without_numba_the_same_functions_run_as_python():
             's = Scenario(duration_s=0.1, trajectory=TrajectoryConfig(kind="sinusoid"))\n'
             'assert np.array_equal(batch.simulate_batch([s]).position[0], '
             'simulate(s).position)\n'
-            'print(batch.numba.config.DISABLE_JIT)\n')
+            'from twolink_core import kernel\n'
+            'print(kernel.numba.config.DISABLE_JIT)\n')
     res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          timeout=120, env=dict(os.environ, NUMBA_DISABLE_JIT='1'))
     assert res.returncode == 0, res.stderr

@@ -163,21 +163,26 @@ def test_frictionless_plant_matches_rigid_body_rk4():
 
 @pytest.mark.parametrize('model', ['stribeck', 'none'])
 def test_compiled_plant_step_equals_scalar_plant(model):
-    """The batch kernel's plant sub-step against Plant, random poses and voltages."""
-    from twolink_core import batch
+    """The kernel's plant sub-step compiled by numba (as the batch runs it) against the
+    same function as plain Python (as Plant runs it), random poses and voltages."""
+    from twolink_core import kernel
+    numba = pytest.importorskip('numba')
+    @numba.njit
+    def compiled(p, fr1, fr2, on, h, v1, v2, q1, q2, qd1, qd2):
+        return kernel.plant_substep(p, fr1, fr2, on, h, v1, v2, q1, q2, qd1, qd2)[:4]
     rng = np.random.default_rng(3)
     robot = RobotParams(friction=FrictionParams(model=model))
-    p = np.array(batch._plant_row(robot))
-    fr1 = np.array(batch._curve_row(robot.friction.joint1))
-    fr2 = np.array(batch._curve_row(robot.friction.joint2))
+    p = np.array(kernel.plant_row(robot))
+    fr1 = np.array(kernel.stribeck_row(robot.friction.joint1))
+    fr2 = np.array(kernel.stribeck_row(robot.friction.joint2))
     for q0 in rng.uniform(-1.5, 1.5, (6, 2)):
         plant = Plant(robot, 1e-3, position=q0)
         state = (float(q0[0]), float(q0[1]), 0.0, 0.0)
         for k in range(1500):
             volts = 12.0 * np.sin(0.004 * k + np.array([0.0, 1.0]) + q0[0])
             plant.step(*volts)
-            state = batch._plant_substep(p, fr1, fr2, model == 'stribeck', 1e-3,
-                                         float(volts[0]), float(volts[1]), *state)
+            state = compiled(p, fr1, fr2, model == 'stribeck', 1e-3,
+                             float(volts[0]), float(volts[1]), *state)
         assert state == plant.position + plant.velocity
 
 

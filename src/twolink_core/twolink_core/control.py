@@ -19,32 +19,35 @@ Which velocity drives it (the paper: "the velocity estimated from encoder") is a
 
 * ``measured``: the encoder velocity; zero inside the dead zone.
 * ``desired``: the reference velocity; zero inside the dead zone.
-* ``hybrid`` (default): the measured velocity when outside the dead zone, else the desired
-  velocity when outside it, else - at standstill - a Coulomb-level push in the direction
-  of the position error, ramped linearly over ``standstill_error_band_rad`` so the arm
-  does not hunt around the set point. This is what lets the compensator remove the
-  steady-state error the paper saw with PID alone (at rest the measured velocity is zero
-  and eq. 42 alone would output nothing).
+* ``hybrid`` (default): the reference velocity when it is outside the dead zone, else - at
+  standstill - a Coulomb-level push in the direction of the position error, ramped
+  linearly over ``standstill_error_band_rad`` so the arm does not hunt around the set
+  point. This is what lets the compensator remove the steady-state error the paper saw
+  with PID alone (at rest the velocity is zero and eq. 42 alone would output nothing).
+  The measured velocity is not used: Table 2's viscous slope contains the back-EMF, so
+  feeding it back cancels the loop's only damping (README).
+
+The arithmetic of the compensator, the PID and the command is the kernel's
+(:func:`twolink_core.kernel.control_joint`), as is the feedforward's inverse dynamics.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
+from twolink_core import kernel
 from twolink_core.config import Config
 from twolink_core.config import spec
 from twolink_core.dynamics import ArmModel
-from twolink_core.dynamics import inverse_dynamics
 from twolink_core.errors import ParameterError
-from twolink_core.friction import stribeck_scalar
 from twolink_core.params import DriverParams
 from twolink_core.params import PwmFrictionTable
 from twolink_core.params import RobotParams
 from twolink_core.params import StribeckParams
 from twolink_core.pid import Pid
 from twolink_core.pid import PidGains
+from twolink_core.pid import PidTerms
 from twolink_core.units import RAD_PER_DEG
-from twolink_core.units import voltage_to_pwm
 
 MODES = ('pid', 'pid_friction', 'pid_friction_feedforward')
 VELOCITY_SOURCES = ('measured', 'desired', 'hybrid')
@@ -85,18 +88,12 @@ class CompensatorConfig(Config):
 
     def voltage(self, index: int, v_measured: float, v_desired: float,
                 error: float) -> float:
-        """Compensation voltage for joint ``index`` (0 or 1)."""
+        """Compensation voltage for joint ``index`` (0 or 1)
+        (:func:`twolink_core.kernel.compensator`)."""
         curve = (self.joint1, self.joint2)[index]
-        dz = self.dead_zone_rad_s
-        src = self.velocity_source
-        if src == 'measured' and abs(v_measured) > dz:
-            return stribeck_scalar(v_measured, curve)
-        if src in ('desired', 'hybrid') and abs(v_desired) > dz:
-            return stribeck_scalar(v_desired, curve)
-        if src == 'hybrid' and error != 0.0:
-            ramp = max(-1.0, min(1.0, error / self.standstill_error_band_rad))
-            return ramp * (curve.fc_pos if ramp > 0.0 else curve.fc_neg)
-        return 0.0
+        return kernel.compensator(curve.row, VELOCITY_SOURCES.index(self.velocity_source),
+                                  self.dead_zone_rad_s, self.standstill_error_band_rad,
+                                  v_measured, v_desired, error)
 
 
 @dataclass(frozen=True)
@@ -142,8 +139,9 @@ class ArmController:
         self.dt_s = dt_s
         self.robot = robot
         self.model = ArmModel.from_params(robot.arm, robot.motor)
+        self._model_row = kernel.plant_row(robot)
         self._pids = (Pid(config.joint1), Pid(config.joint2))
-        self.config = config
+        self.set_config(config)
         self.last: ControlOutput | None = None
 
     def set_config(self, config: ControllerConfig) -> None:
@@ -151,6 +149,8 @@ class ArmController:
         for pid, gains in zip(self._pids, (config.joint1, config.joint2)):
             pid.set_gains(gains)
         self.config = config
+        self._ctrl_row = kernel.control_row(config, self.robot)
+        self._comp_rows = (config.compensator.joint1.row, config.compensator.joint2.row)
 
     def reset(self) -> None:
         """Forget integral and derivative history (e.g. after a restart or a fault)."""
@@ -159,9 +159,10 @@ class ArmController:
         self.last = None
 
     def feedforward_torque(self, q_d, qd_d, qdd_d) -> tuple[float, float]:
-        """Inverse-dynamics torque of the reference, eq. (15)-(16) with rotor inertia."""
-        tau = inverse_dynamics(self.model, q_d, qd_d, qdd_d)
-        return float(tau[0]), float(tau[1])
+        """Inverse-dynamics torque of the reference, eq. (15)-(16) with rotor inertia
+        (:func:`twolink_core.kernel.inverse_dynamics`)."""
+        return kernel.inverse_dynamics(self._model_row, q_d[0], q_d[1], qd_d[0], qd_d[1],
+                                       qdd_d[0], qdd_d[1])
 
     def update(self, q_d, qd_d, qdd_d, q_meas, qd_meas,
                dt_s: float | None = None) -> ControlOutput:
@@ -169,31 +170,27 @@ class ArmController:
 
         ``dt_s`` is the interval since the previous sample when it is not the nominal
         period (realtime, after a missed sample: :class:`~twolink_core.sampling.SampleClock`).
+        Non-finite inputs hold the previous command.
         """
-        cfg = self.config
         dt = self.dt_s if dt_s is None else dt_s
-        drv = self.robot.driver
-        use_fric = cfg.mode in ('pid_friction', 'pid_friction_feedforward')
-        ff_v = (0.0, 0.0)
-        if cfg.mode == 'pid_friction_feedforward' and cfg.feedforward_gain > 0.0:
-            tau = self.feedforward_torque(q_d, qd_d, qdd_d)
-            k = cfg.feedforward_gain / self.robot.motor.torque_per_volt
-            ff_v = (k * tau[0], k * tau[1])
-        out = {name: [0.0, 0.0] for name in ('pwm', 'voltage', 'p', 'i', 'd', 'friction',
-                                             'error')}
-        for j in (0, 1):
-            error = q_d[j] - q_meas[j]
-            fric = cfg.compensator.voltage(j, qd_meas[j], qd_d[j], error) if use_fric else 0.0
-            offset = fric + ff_v[j]
-            pid = self._pids[j]
-            u_pid = pid.update(error, dt, error_dot=qd_d[j] - qd_meas[j], offset=offset)
-            gains = cfg.gains(j)
-            volts = min(gains.u_clamp_max, max(gains.u_clamp_min, u_pid + offset))
-            out['voltage'][j] = volts
-            out['pwm'][j] = voltage_to_pwm(volts, drv.supply_voltage_v, drv.pwm_max_counts)
-            out['p'][j], out['i'][j], out['d'][j] = pid.last.p, pid.last.i, pid.last.d
-            out['friction'][j] = fric
-            out['error'][j] = error
-        self.last = ControlOutput(feedforward=ff_v,
-                                  **{k: (v[0], v[1]) for k, v in out.items()})
+        values = (*q_d, *qd_d, *qdd_d, *q_meas, *qd_meas, dt)
+        if not all(math.isfinite(v) for v in values) or dt <= 0.0:
+            if self.last is None:
+                zero = (0.0, 0.0)
+                self.last = ControlOutput(zero, zero, zero, zero, zero, zero, zero, zero)
+            return self.last
+        ff = kernel.feedforward_volts(self._ctrl_row, self._model_row, q_d[0], q_d[1],
+                                      qd_d[0], qd_d[1], qdd_d[0], qdd_d[1])
+        out = [kernel.control_joint(self._ctrl_row, pid._row, comp, pid.i_term, dt, q_d[j],
+                                    qd_d[j], q_meas[j], qd_meas[j], ff[j])
+               for j, (pid, comp) in enumerate(zip(self._pids, self._comp_rows))]
+        for j, pid in enumerate(self._pids):
+            _, _, p, i_term, d, _, error, u_pid, unsat = out[j]
+            pid.i_term = i_term
+            pid._last_error = error
+            pid.last = PidTerms(p, i_term, d, unsat, u_pid)
+        self.last = ControlOutput(pwm=(out[0][0], out[1][0]), voltage=(out[0][1], out[1][1]),
+                                  p=(out[0][2], out[1][2]), i=(out[0][3], out[1][3]),
+                                  d=(out[0][4], out[1][4]), friction=(out[0][5], out[1][5]),
+                                  feedforward=ff, error=(out[0][6], out[1][6]))
         return self.last

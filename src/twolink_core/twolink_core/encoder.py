@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections import deque
 
+from twolink_core import kernel
 from twolink_core.errors import ParameterError
 from twolink_core.params import EncoderParams
 
@@ -35,8 +36,8 @@ class Encoder:
         self._step = -1
 
     def counts(self, q: float) -> int:
-        """Counter value for a true angle."""
-        return math.floor(q / self.params.rad_per_count)
+        """Counter value for a true angle (:func:`twolink_core.kernel.encoder_counts`)."""
+        return kernel.encoder_counts(q, self.params.rad_per_count)
 
     def measure(self, q1: float, q2: float, step: int | None = None
                 ) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -56,8 +57,6 @@ class Encoder:
         oldest = self._history[0]
         span = (step - oldest[2]) * self.sample_period_s
         rpc = self.params.rad_per_count
-        if span > 0.0:
-            vel = ((c[0] - oldest[0]) * rpc / span, (c[1] - oldest[1]) * rpc / span)
-        else:
-            vel = (0.0, 0.0)
+        vel = (kernel.encoder_velocity(c[0], oldest[0], span, rpc),
+               kernel.encoder_velocity(c[1], oldest[1], span, rpc))
         return (c[0] * rpc, c[1] * rpc), vel

@@ -10,36 +10,28 @@ eq. (42) (``exp(-|v|/vs)``).
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from twolink_core import kernel
 from twolink_core.params import StribeckParams
 
 
 def stribeck(v: ArrayLike, p: StribeckParams) -> NDArray:
-    """Eq. (42): ``(Fc + (Fs - Fc) exp(-|v|/vs)) sign(v) + Fv v``, per-direction sets."""
+    """Eq. (42) over an array of velocities (:func:`twolink_core.kernel.stribeck` at each)."""
+    row = kernel.stribeck_row(p)
     v = np.asarray(v, dtype=float)
-    pos = (p.fc_pos + (p.fs_pos - p.fc_pos) * np.exp(-v / p.vs_pos)) + p.fv_pos * v
-    neg = -(p.fc_neg + (p.fs_neg - p.fc_neg) * np.exp(v / p.vs_neg)) + p.fv_neg * v
-    return np.where(v > 0.0, pos, np.where(v < 0.0, neg, 0.0))
+    return np.vectorize(lambda x: kernel.stribeck(x, row), otypes=[float])(v)
 
 
 def stribeck_scalar(v: float, p: StribeckParams) -> float:
-    """Scalar :func:`stribeck` (no numpy overhead; used on the plant's hot path)."""
-    if v > 0.0:
-        return p.fc_pos + (p.fs_pos - p.fc_pos) * math.exp(-v / p.vs_pos) + p.fv_pos * v
-    if v < 0.0:
-        return -(p.fc_neg + (p.fs_neg - p.fc_neg) * math.exp(v / p.vs_neg)) + p.fv_neg * v
-    return 0.0
+    """Eq. (42) at one velocity (:func:`twolink_core.kernel.stribeck`)."""
+    return kernel.stribeck(v, p.row)
 
 
 def stribeck_curve_magnitude(v: float, p: StribeckParams) -> float:
     """``g(v) = Fc + (Fs - Fc) exp(-|v|/vs)`` for the side of v (v = 0 gives the + side)."""
-    if v >= 0.0:
-        return p.fc_pos + (p.fs_pos - p.fc_pos) * math.exp(-v / p.vs_pos)
-    return p.fc_neg + (p.fs_neg - p.fc_neg) * math.exp(v / p.vs_neg)
+    return kernel.stribeck_magnitude(v, p.row)
 
 
 def lugre_rates(v: float, z: float, p: StribeckParams, sigma0: float,

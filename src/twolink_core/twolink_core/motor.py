@@ -8,20 +8,20 @@ from __future__ import annotations
 
 import math
 
+from twolink_core import kernel
 from twolink_core.params import DriverParams
 from twolink_core.params import MotorParams
 
 
 def pwm_to_duty(pwm_counts: float, driver: DriverParams) -> int:
-    """Signed integer duty the timer can produce: clamp, then round half away from zero."""
-    limit = driver.pwm_max_counts
-    clamped = min(float(limit), max(-float(limit), pwm_counts))
-    return int(math.copysign(math.floor(abs(clamped) + 0.5), clamped))
+    """Signed integer duty the timer can produce: clamp, then round half away from zero
+    (:func:`twolink_core.kernel.pwm_duty`)."""
+    return int(kernel.pwm_duty(pwm_counts, float(driver.pwm_max_counts)))
 
 
 def duty_to_voltage(duty: int, driver: DriverParams) -> float:
     """Average bridge output voltage for a signed integer duty."""
-    return duty * driver.supply_voltage_v / driver.pwm_max_counts
+    return kernel.duty_voltage(duty, driver.supply_voltage_v, float(driver.pwm_max_counts))
 
 
 def pwm_to_voltage(pwm_counts: float, driver: DriverParams) -> float:

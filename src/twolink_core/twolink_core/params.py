@@ -20,6 +20,8 @@ constant of about 15 ms with the data-sheet line, typical of this motor class. T
 """
 from __future__ import annotations
 
+import functools
+
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -179,6 +181,12 @@ class StribeckParams(Config):
     fc_neg: float = spec(0.0, 'Coulomb friction magnitude, v < 0', lo=0.0)
     fv_neg: float = spec(0.0, 'Viscous coefficient, v < 0', lo=0.0)
     vs_neg: float = spec(1.0, 'Stribeck velocity, v < 0', lo=0.0, lo_open=True)
+
+    @functools.cached_property
+    def row(self) -> tuple:
+        """The eq. (42) row the kernel takes (:func:`twolink_core.kernel.stribeck_row`)."""
+        from twolink_core.kernel import stribeck_row
+        return stribeck_row(self)
 
     def validate(self) -> None:
         for side in ('pos', 'neg'):

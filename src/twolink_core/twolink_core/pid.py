@@ -1,9 +1,10 @@
 """Discrete PID controller (eq. 41) with saturation and explicit anti-windup.
 
 Modelled on control_toolbox's ``Pid``: the gains are one immutable value object swapped as
-a whole (:meth:`Pid.set_gains`), the integral is stored already multiplied by Ki (so a gain
-change causes no bump), the caller may supply the error rate (derivative on the measured
-velocity: no derivative kick on reference steps), and the anti-windup strategy is explicit.
+a whole (:meth:`Pid.set_gains`), the integral is stored already multiplied by Ki (so a
+change of Ki causes no bump), the caller may supply the error rate (derivative on the
+measured velocity: no derivative kick on reference steps), and the anti-windup strategy
+is explicit. The arithmetic is the kernel's (:func:`twolink_core.kernel.pid_update`).
 
 Units: SI inside (error in rad, output in volts at the motor terminals). The paper's
 Table 3 gains are in its own units - error in degrees, output in PWM counts, the integral
@@ -15,6 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from twolink_core import kernel
 from twolink_core.config import Config
 from twolink_core.config import spec
 from twolink_core.errors import ParameterError
@@ -110,15 +112,16 @@ class PidTerms:
 
 
 class Pid:
-    """Discrete PID: ``u = Kp e + i + Kd e_dot``, clamped, with anti-windup.
+    """Discrete PID (eq. 41): ``u = Kp e + i + Kd e_dot``, clamped, with anti-windup.
 
-    ``i`` is integrated by forward Euler after the output is computed, so the update at
-    sample k uses the integral of samples 0..k-1 plus the current error (the paper's
-    per-sample sum includes e[k]: we add ``Ki e[k] dt`` before the output to match it).
+    The arithmetic is :func:`twolink_core.kernel.pid_update`: the integral is stored
+    already multiplied by Ki, and this sample's ``Ki e[k] dt`` is added *before* the output
+    is formed (the paper's per-sample sum includes e[k]); anti-windup then corrects it.
+    Non-finite inputs are refused here (the last output is held, the state kept).
     """
 
     def __init__(self, gains: PidGains) -> None:
-        self._gains = gains
+        self.set_gains(gains)
         self.reset()
 
     @property
@@ -127,9 +130,14 @@ class Pid:
         return self._gains
 
     def set_gains(self, gains: PidGains) -> None:
-        """Swap the whole gain set; the stored integral term is kept (no bump)."""
+        """Swap the whole gain set. The stored integral term is kept as it is (it already
+        holds Ki, so the output does not jump), only limited to the new span the integral
+        may take, ``[u_min - u_max, u_max - u_min]``, as every update limits it."""
         self._gains = gains
-        self.i_term = min(gains.u_clamp_max, max(gains.u_clamp_min, self.i_term))
+        self._row = kernel.gain_row(gains)
+        if hasattr(self, 'i_term'):
+            self.i_term = kernel.clamp(self.i_term, gains.u_clamp_min - gains.u_clamp_max,
+                                       gains.u_clamp_max - gains.u_clamp_min)
 
     def reset(self, keep_integral: bool = False) -> None:
         """Clear the state; optionally keep the integral term."""
@@ -147,7 +155,6 @@ class Pid:
         feedforward): the limits apply to ``pid + offset``, so anti-windup sees the real
         actuator saturation; the returned value is the PID part alone.
         """
-        g = self._gains
         if not (math.isfinite(error) and math.isfinite(dt_s)) or dt_s <= 0.0:
             return self.last.output          # reject: hold the last command, keep state
         if error_dot is None:
@@ -155,22 +162,7 @@ class Pid:
         elif not math.isfinite(error_dot):
             return self.last.output
         self._last_error = error
-        i_candidate = self.i_term + g.i * error * dt_s
-        p = g.p * error
-        d = g.d * error_dot
-        lo, hi = g.u_clamp_min - offset, g.u_clamp_max - offset
-        unsat = p + i_candidate + d
-        out = min(hi, max(lo, unsat))
-        if g.antiwindup_strategy == 'conditional_integration':
-            if out != unsat and error * unsat > 0.0:
-                i_candidate = self.i_term          # saturated and pushing further: freeze
-                unsat = p + i_candidate + d
-                out = min(hi, max(lo, unsat))
-        elif g.antiwindup_strategy == 'back_calculation':
-            tt = g.tracking_time_s
-            if math.isfinite(tt):
-                i_candidate += dt_s * (out - unsat) / tt
-        self.i_term = min(g.u_clamp_max - g.u_clamp_min,
-                          max(g.u_clamp_min - g.u_clamp_max, i_candidate))
+        out, self.i_term, p, d, unsat = kernel.pid_update(self._row, self.i_term, error, dt_s,
+                                                          error_dot, offset)
         self.last = PidTerms(p, self.i_term, d, unsat, out)
         return out

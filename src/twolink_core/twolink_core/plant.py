@@ -16,9 +16,10 @@ without chattering. At the start of every sub-step:
 4. the sliding direction of each moving joint is frozen for the sub-step, and a joint
    whose velocity crosses zero during it ends the sub-step at rest, to be re-examined.
 
-:class:`Plant` is the scalar implementation (one arm, plain floats: fast enough for the
-1 kHz node loop). :mod:`twolink_core.batch` is the same algorithm compiled for many arms,
-for studies; the tests hold the two equal bit for bit.
+:class:`Plant` steps one arm with the kernel's :func:`~twolink_core.kernel.plant_substep`
+as plain Python (fast enough for the 1 kHz node loop); :mod:`twolink_core.batch` runs the
+same function compiled, for many arms. LuGre (not compiled) is integrated here, with the
+kernel's dynamics terms.
 """
 from __future__ import annotations
 
@@ -28,11 +29,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from twolink_core import kernel
 from twolink_core.dynamics import ArmModel
 from twolink_core.errors import ParameterError
 from twolink_core.friction import lugre_rates
 from twolink_core.params import RobotParams
-from twolink_core.params import StribeckParams
 
 
 @dataclass(frozen=True)
@@ -45,13 +46,6 @@ class PlantState:
     motor_torque: tuple[float, float]
     friction_torque: tuple[float, float]
     stuck: tuple[bool, bool]
-
-
-def _side_params(p: StribeckParams, side: float) -> tuple[float, float, float, float]:
-    """(Fs, Fc, Fv, vs) of the side given by sign ``side``."""
-    if side > 0.0:
-        return p.fs_pos, p.fc_pos, p.fv_pos, p.vs_pos
-    return p.fs_neg, p.fc_neg, p.fv_neg, p.vs_neg
 
 
 class Plant:
@@ -72,17 +66,8 @@ class Plant:
         self._fric = (fr.joint1, fr.joint2)
         self._sigma0 = fr.lugre.sigma0_nm_rad
         self._sigma1 = fr.lugre.sigma1_nm_s_rad
-        self._v_stick = fr.stick_velocity_rad_s
-        m = robot.motor
-        self._k_tau = m.torque_per_volt
-        self._k_emf = m.back_emf_v_s_rad
-        mdl = self.model
-        self._a = mdl.m1 * mdl.lg1 ** 2 + mdl.I1 + mdl.m2 * (mdl.l1 ** 2 + mdl.lg2 ** 2) \
-            + mdl.I2 + mdl.armature1
-        self._b = mdl.m2 * mdl.l1 * mdl.lg2
-        self._d = mdl.m2 * mdl.lg2 ** 2 + mdl.I2
-        self._g1 = (mdl.m1 * mdl.lg1 + mdl.m2 * mdl.l1) * mdl.g
-        self._g2 = mdl.m2 * mdl.lg2 * mdl.g
+        self._row = kernel.plant_row(robot)
+        self._fric_rows = (kernel.stribeck_row(fr.joint1), kernel.stribeck_row(fr.joint2))
         self.reset(position, velocity)
 
     def reset(self, position: ArrayLike = (0.0, 0.0), velocity: ArrayLike = (0.0, 0.0),
@@ -103,149 +88,41 @@ class Plant:
         self._tau_f = [0.0, 0.0]
 
     # -- dynamics -------------------------------------------------------------------
-    def _accel(self, q2: float, qd1: float, qd2: float, rhs1: float,
-               rhs2: float) -> tuple[float, float]:
-        """Solve M(q) qdd = rhs for both joints free."""
-        c2 = math.cos(q2)
-        m11 = self._a + 2.0 * self._b * c2
-        m12 = self._d + self._b * c2
-        m22 = self._d + self.model.armature2
-        det = m11 * m22 - m12 * m12
-        return (m22 * rhs1 - m12 * rhs2) / det, (m11 * rhs2 - m12 * rhs1) / det
-
-    def _bias(self, q1: float, q2: float, qd1: float, qd2: float, v1: float,
-              v2: float) -> tuple[float, float, float, float]:
-        """Motor torques and rhs = tau_motor - h - G (friction not included)."""
-        s2 = math.sin(q2)
-        h = -self._b * s2
-        cor1 = h * qd2 * qd2 + 2.0 * h * qd1 * qd2
-        cor2 = -h * qd1 * qd1
-        g12 = self._g2 * math.cos(q1 + q2)
-        tm1 = self._k_tau * (v1 - self._k_emf * qd1)
-        tm2 = self._k_tau * (v2 - self._k_emf * qd2)
-        return tm1, tm2, tm1 - cor1 - self._g1 * math.cos(q1) - g12, tm2 - cor2 - g12
-
-    def _sliding(self, index: int, v: float, side: float) -> float:
-        """Eq. (42) on the frozen side ``side`` (continuous through v = 0)."""
-        fs, fc, fv, vs = _side_params(self._fric[index], side)
-        return side * (fc + (fs - fc) * math.exp(-max(side * v, 0.0) / vs)) + fv * v
-
-    def _locked_accel(self, q2: float, rhs1: float, rhs2: float, f1: float, f2: float,
-                      lock1: bool, lock2: bool) -> tuple[float, float, float, float]:
-        """Accelerations with some joints locked, and the friction that locks them."""
-        c2 = math.cos(q2)
-        if lock1 and lock2:
-            return 0.0, 0.0, rhs1, rhs2
-        if lock1:
-            qdd2 = (rhs2 - f2) / (self._d + self.model.armature2)
-            return 0.0, qdd2, rhs1 - (self._d + self._b * c2) * qdd2, f2
-        if lock2:
-            qdd1 = (rhs1 - f1) / (self._a + 2.0 * self._b * c2)
-            return qdd1, 0.0, f1, rhs2 - (self._d + self._b * c2) * qdd1
-        qdd1, qdd2 = self._accel(q2, 0.0, 0.0, rhs1 - f1, rhs2 - f2)
-        return qdd1, qdd2, f1, f2
-
     def step(self, voltage1: float, voltage2: float) -> None:
         """Advance one ``dt_s`` with the terminal voltages held constant."""
         self.voltage = (voltage1, voltage2)
         h = self.dt_s / self.substeps
-        for _ in range(self.substeps):
-            if self._friction_model == 'stribeck':
-                self._substep_stribeck(h, voltage1, voltage2)
-            elif self._friction_model == 'lugre':
+        if self._friction_model == 'lugre':
+            for _ in range(self.substeps):
                 self._substep_lugre(h, voltage1, voltage2)
-            else:
-                self._substep_free(h, voltage1, voltage2)
+        else:
+            p, (fr1, fr2) = self._row, self._fric_rows
+            stribeck_on = self._friction_model == 'stribeck'
+            q1, q2, qd1, qd2 = self.q1, self.q2, self.qd1, self.qd2
+            for _ in range(self.substeps):
+                q1, q2, w1, w2, lock1, lock2, side1, side2, req1, req2 = \
+                    kernel.plant_substep_detail(p, fr1, fr2, stribeck_on, h, voltage1,
+                                                voltage2, q1, q2, qd1, qd2)
+                qd1 = kernel.end_of_substep(w1, lock1, side1)
+                qd2 = kernel.end_of_substep(w2, lock2, side2)
+            self.q1, self.q2, self.qd1, self.qd2 = q1, q2, qd1, qd2
+            self._tau_f = [kernel.friction_torque(fr1, stribeck_on, w1, lock1, side1, req1),
+                           kernel.friction_torque(fr2, stribeck_on, w2, lock2, side2, req2)]
+            self._stuck = [lock1, lock2]
         self.steps += 1
         self.time_s = self.steps * self.dt_s
 
-    def _rk4(self, h: float, deriv, lock1: bool = False, lock2: bool = False) -> None:
-        """Classical RK4 on (q1, q2, qd1, qd2); locked joints keep qd = 0."""
-        q1, q2, w1, w2 = self.q1, self.q2, self.qd1, self.qd2
-        a1, a2 = deriv(q1, q2, w1, w2)
-        k1 = (w1, w2, a1, a2)
-        b1, b2 = deriv(q1 + 0.5 * h * k1[0], q2 + 0.5 * h * k1[1],
-                       w1 + 0.5 * h * k1[2], w2 + 0.5 * h * k1[3])
-        k2 = (w1 + 0.5 * h * a1, w2 + 0.5 * h * a2, b1, b2)
-        c1, c2 = deriv(q1 + 0.5 * h * k2[0], q2 + 0.5 * h * k2[1],
-                       w1 + 0.5 * h * k2[2], w2 + 0.5 * h * k2[3])
-        k3 = (w1 + 0.5 * h * b1, w2 + 0.5 * h * b2, c1, c2)
-        d1, d2 = deriv(q1 + h * k3[0], q2 + h * k3[1], w1 + h * k3[2], w2 + h * k3[3])
-        k4 = (w1 + h * c1, w2 + h * c2, d1, d2)
-        s = h / 6.0
-        self.q1 = q1 + s * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-        self.q2 = q2 + s * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-        self.qd1 = 0.0 if lock1 else w1 + s * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
-        self.qd2 = 0.0 if lock2 else w2 + s * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
-
-    def _substep_free(self, h: float, v1: float, v2: float) -> None:
-        def deriv(q1, q2, w1, w2):
-            _, _, r1, r2 = self._bias(q1, q2, w1, w2, v1, v2)
-            return self._accel(q2, w1, w2, r1, r2)
-        self._rk4(h, deriv)
-        self._tau_f = [0.0, 0.0]
-
-    def _substep_stribeck(self, h: float, v1: float, v2: float) -> None:
-        w = (self.qd1, self.qd2)
-        cand = [abs(w[i]) < self._v_stick for i in (0, 1)]
-        side = [1.0 if w[i] > 0.0 else -1.0 for i in (0, 1)]
-        qw = (0.0 if cand[0] else w[0], 0.0 if cand[1] else w[1])
-        _, _, r1, r2 = self._bias(self.q1, self.q2, qw[0], qw[1], v1, v2)
-        lock = list(cand)
-        for _ in range(2):                    # at most one break-away changes the other
-            f = [0.0 if lock[i] else self._sliding(i, qw[i], side[i]) for i in (0, 1)]
-            _, _, req1, req2 = self._locked_accel(self.q2, r1, r2, f[0], f[1], *lock)
-            req = (req1, req2)
-            changed = False
-            for i in (0, 1):
-                if lock[i]:
-                    direction = 1.0 if req[i] > 0.0 else -1.0
-                    fs = _side_params(self._fric[i], direction)[0]
-                    if abs(req[i]) > fs:
-                        lock[i] = False
-                        side[i] = direction
-                        changed = True
-            if not changed:
-                break
-        lock1, lock2 = lock
-        if lock1 and lock2:           # both stuck: RK4 would add exactly zero, skip it
-            self.qd1 = self.qd2 = 0.0
-            self._stuck = [True, True]
-            self._tau_f = [req[0], req[1]]
-            return
-
-        def deriv(q1, q2, w1, w2):
-            w1 = 0.0 if lock1 else w1
-            w2 = 0.0 if lock2 else w2
-            _, _, b1, b2 = self._bias(q1, q2, w1, w2, v1, v2)
-            f1 = 0.0 if lock1 else self._sliding(0, w1, side[0])
-            f2 = 0.0 if lock2 else self._sliding(1, w2, side[1])
-            a1, a2, _, _ = self._locked_accel(q2, b1, b2, f1, f2, lock1, lock2)
-            return a1, a2
-        if lock1:
-            self.qd1 = 0.0
-        if lock2:
-            self.qd2 = 0.0
-        self._rk4(h, deriv, lock1, lock2)
-        self._stuck = [lock1, lock2]
-        self._tau_f = [req[0] if lock1 else self._sliding(0, self.qd1, side[0]),
-                       req[1] if lock2 else self._sliding(1, self.qd2, side[1])]
-        # a joint that reversed inside the sub-step ends it at rest (re-examined next time)
-        if not lock1 and self.qd1 * side[0] < 0.0:
-            self.qd1 = 0.0
-        if not lock2 and self.qd2 * side[1] < 0.0:
-            self.qd2 = 0.0
-
     def _substep_lugre(self, h: float, v1: float, v2: float) -> None:
         p1, p2 = self._fric
+        p = self._row
         s0, s1 = self._sigma0, self._sigma1
 
         def deriv6(x):
             q1, q2, w1, w2, z1, z2 = x
             zd1, f1 = lugre_rates(w1, z1, p1, s0, s1)
             zd2, f2 = lugre_rates(w2, z2, p2, s0, s1)
-            _, _, b1, b2 = self._bias(q1, q2, w1, w2, v1, v2)
-            a1, a2 = self._accel(q2, w1, w2, b1 - f1, b2 - f2)
+            b1, b2 = kernel.bias(p, q1, q2, w1, w2, v1, v2)
+            a1, a2 = kernel.accel(p, math.cos(q2), b1 - f1, b2 - f2)
             return (w1, w2, a1, a2, zd1, zd2)
         x = (self.q1, self.q2, self.qd1, self.qd2, self.z1, self.z2)
         k1 = deriv6(x)
@@ -271,8 +148,8 @@ class Plant:
 
     def motor_torque(self) -> tuple[float, float]:
         """Motor output torque at the current speed with the last voltages [N*m]."""
-        return (self._k_tau * (self.voltage[0] - self._k_emf * self.qd1),
-                self._k_tau * (self.voltage[1] - self._k_emf * self.qd2))
+        return (kernel.motor_torque(self._row, self.voltage[0], self.qd1),
+                kernel.motor_torque(self._row, self.voltage[1], self.qd2))
 
     def snapshot(self) -> PlantState:
         """The current state as an immutable :class:`PlantState`."""

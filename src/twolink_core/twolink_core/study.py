@@ -40,6 +40,8 @@ from twolink_core.config import spec
 from twolink_core.errors import ParameterError
 from twolink_core.params import RobotParams
 from twolink_core.simulation import Scenario
+from twolink_core.metrics import series_figures
+from twolink_core.metrics import series_figures
 from twolink_core.simulation import simulate
 from twolink_core.units import DEG_PER_RAD
 
@@ -259,20 +261,18 @@ def _metrics_deg(batch: BatchResult) -> dict[str, NDArray]:
 
 def scalar_metrics(scenario: Scenario, record_every: int,
                    final_window_s: float) -> tuple[dict[str, NDArray], NDArray, NDArray, NDArray]:
-    """The batch's metrics for one arm from :func:`simulate` (the LuGre path)."""
+    """The batch's metrics for one arm from :func:`simulate` (the LuGre path), by the same
+    definitions (:func:`twolink_core.metrics.series_figures`)."""
     res = simulate(scenario)
-    err = np.abs(res.reference_position - res.position)
-    n = err.shape[0]
-    final_from = max(0, n - int(round(final_window_s * scenario.timing.plant_rate_hz)))
-    drv = scenario.robot.driver
-    control = np.arange(n) % scenario.timing.control_divisor == 0
-    saturated = np.abs(np.round(res.voltage / drv.supply_voltage_v * drv.pwm_max_counts)) \
-        >= drv.pwm_max_counts
-    metrics = {'rmse_deg': np.sqrt(np.mean(err ** 2, axis=0)) * DEG_PER_RAD,
-               'max_error_deg': err.max(axis=0) * DEG_PER_RAD,
-               'final_error_deg': err[final_from:].mean(axis=0) * DEG_PER_RAD,
-               'saturation_fraction': saturated[control].mean(axis=0),
-               'final_position_deg': res.position[-1] * DEG_PER_RAD}
+    control = np.arange(len(res.time)) % scenario.timing.control_divisor == 0
+    figures = series_figures(res.reference_position, res.position, res.pwm[control],
+                             scenario.robot.driver.pwm_max_counts,
+                             int(round(final_window_s * scenario.timing.plant_rate_hz)))
+    metrics = {'rmse_deg': figures['rmse'] * DEG_PER_RAD,
+               'max_error_deg': figures['max_error'] * DEG_PER_RAD,
+               'final_error_deg': figures['final_error'] * DEG_PER_RAD,
+               'saturation_fraction': figures['saturation_fraction'],
+               'final_position_deg': figures['final_position'] * DEG_PER_RAD}
     return (metrics, res.position[::record_every], res.reference_position[::record_every],
             res.voltage[::record_every])
 
@@ -319,7 +319,6 @@ def run_study(arms: Sequence[StudyArm], record_period_s: float = 0.01,
     compiled = [i for i, a in enumerate(arms) if compatible(a.scenario)]
     scalar = [i for i, a in enumerate(arms) if not compatible(a.scenario)]
     compile_s = warm_up() if compiled else 0.0
-    tables: dict = {}
     start = time.perf_counter()
     done = 0
 
@@ -340,8 +339,7 @@ def run_study(arms: Sequence[StudyArm], record_period_s: float = 0.01,
         for lo in range(0, len(members), size):
             idx = members[lo:lo + size]
             res = simulate_batch([arms[i].scenario for i in idx], record_period_s=every * dt,
-                                 final_window_s=final_window_s, threads=threads,
-                                 tables=tables)
+                                 final_window_s=final_window_s, threads=threads)
             for name, values in _metrics_deg(res).items():
                 metrics[name][idx] = values
             for target, source in zip(signals, (res.position, res.reference, res.voltage)):

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from twolink_core import kernel
 from twolink_core.config import Config
 from twolink_core.config import spec
 from twolink_core.errors import ParameterError
@@ -94,14 +95,7 @@ def paper_move(name: str, duration_s: float = MOVE_DURATION_S) -> TrajectoryConf
 
 def quintic(tau: float) -> tuple[float, float, float]:
     """Rest-to-rest quintic s, ds/dtau, d2s/dtau2 on tau in [0, 1] (clamped outside)."""
-    if tau <= 0.0:
-        return 0.0, 0.0, 0.0
-    if tau >= 1.0:
-        return 1.0, 0.0, 0.0
-    t2 = tau * tau
-    return (t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2),
-            30.0 * t2 * (1.0 - 2.0 * tau + t2),
-            60.0 * tau * (1.0 - 3.0 * tau + 2.0 * t2))
+    return kernel.quintic(tau)
 
 
 @dataclass(frozen=True)
@@ -119,26 +113,12 @@ class Trajectory:
 
     def __init__(self, config: TrajectoryConfig) -> None:
         self.config = config
-
-    def _joint(self, j: JointTrajectoryConfig, t: float) -> tuple[float, float, float]:
-        cfg = self.config
-        if cfg.kind == 'step':
-            return (j.target_rad if t >= cfg.start_time_s else j.initial_rad), 0.0, 0.0
-        if cfg.kind == 'sinusoid':
-            w = 2.0 * math.pi * j.frequency_hz
-            arg = w * t + j.phase_rad
-            return (j.offset_rad + j.amplitude_rad * math.sin(arg),
-                    j.amplitude_rad * w * math.cos(arg),
-                    -j.amplitude_rad * w * w * math.sin(arg))
-        span = j.target_rad - j.initial_rad
-        s, ds, dds = quintic((t - cfg.start_time_s) / cfg.duration_s)
-        return (j.initial_rad + span * s, span * ds / cfg.duration_s,
-                span * dds / cfg.duration_s ** 2)
+        self._row = kernel.trajectory_row(config)
 
     def sample(self, t: float) -> ReferenceSample:
-        """The reference at time ``t`` [s]."""
-        a = self._joint(self.config.joint1, t)
-        b = self._joint(self.config.joint2, t)
+        """The reference at time ``t`` [s] (:func:`twolink_core.kernel.reference`)."""
+        a = kernel.reference(self._row, 0, t)
+        b = kernel.reference(self._row, 1, t)
         return ReferenceSample(t, (a[0], b[0]), (a[1], b[1]), (a[2], b[2]))
 
     def initial_position(self) -> tuple[float, float]:
