@@ -94,3 +94,32 @@ def test_every_runtime_parameter_is_accepted_and_takes_effect(ros, node_name):
                 assert not result.successful and 'read-only' in result.reason
     finally:
         node.destroy_node()
+
+
+@pytest.mark.parametrize('node_name', ['plant', 'driver_bridge', 'controller',
+                                       'trajectory_generator', 'recorder'])
+def test_no_node_overwrites_an_attribute_of_rclpy_node(ros, node_name, tmp_path):
+    """A node attribute named like one of rclpy's own (the trajectory node once set
+    ``self._clock``, breaking every parameter change) is replaced silently: none may."""
+    from rclpy.node import Node
+    from twolink_bringup.container import node_class
+    plain = Node('plain', context=ros)
+    original_init = rclpy.node.Node.__init__
+
+    def in_context(self, name, **kwargs):
+        kwargs.setdefault('context', ros)
+        kwargs.setdefault('cli_args', ['--ros-args', '-p',
+                                       f'recorder.output:={tmp_path / "bag"}'])
+        original_init(self, name, **kwargs)
+    rclpy.node.Node.__init__ = in_context
+    try:
+        node = node_class(node_name)()
+    finally:
+        rclpy.node.Node.__init__ = original_init
+    try:
+        clashes = [name for name, value in vars(plain).items()
+                   if type(vars(node).get(name)) is not type(value)]
+        assert not clashes, clashes
+    finally:
+        node.destroy_node()
+        plain.destroy_node()

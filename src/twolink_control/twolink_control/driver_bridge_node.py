@@ -11,6 +11,7 @@ Watchdog (wall clock): no command within ``timing.command_timeout_s`` (realtime)
 a control step's encoder sample, within ``timing.lockstep_timeout_s`` (lockstep) -> 0 V and
 a warning; while tripped, lockstep steps are answered with 0 V at once until commands
 return.
+The watchdog is :class:`twolink_core.pacing.CommandWatchdog`.
 Parameters: ``robot.driver.*``, ``robot.encoder.*``, ``timing.*`` (read-only).
 """
 from __future__ import annotations
@@ -26,6 +27,7 @@ from twolink_core import interfaces
 from twolink_core.cdr import encode_float64
 from twolink_core.encoder import Encoder
 from twolink_core.loopstats import SampleAnswers
+from twolink_core.pacing import CommandWatchdog
 from twolink_core.motor import pwm_to_voltage
 from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_ros import qos
@@ -69,12 +71,8 @@ class DriverBridgeNode(CountingNode):
                                     self.timing.plant_period_ns,
                                     max_gap_steps=self.timing.max_gap_steps(
                                         self.timing.plant_period_ns))
-        self._awaiting = [False, False]
-        self._awaiting_since = 0.0
-        #: realtime watchdog: armed by a joint's first command (before it, the output is
-        #: 0 V anyway, and a graph that is still starting is no fault)
-        self._last_command: list[float | None] = [None, None]
-        self._tripped = [False, False]
+        self._watchdog = CommandWatchdog(self._lockstep, self.timing.lockstep_timeout_s
+                                         if self._lockstep else self.timing.command_timeout_s)
         self._answers = SampleAnswers()     # realtime: encoder sample -> command latency
         if self.timing.mode == 'realtime':        # the control path, just below the plant
             raise_process_priority(self, self.timing.realtime_priority - 10)
@@ -101,12 +99,8 @@ class DriverBridgeNode(CountingNode):
         if control_step and not self._lockstep:
             self._answers.sample_sent(time.monotonic())
         if self._lockstep and control_step:
-            for j in (0, 1):
-                if self._tripped[j]:
-                    self._publish_voltage(j, 0.0)       # answer at once while tripped
-                else:
-                    self._awaiting[j] = True
-            self._awaiting_since = time.monotonic()
+            for j in self._watchdog.control_step(time.monotonic()):
+                self._publish_voltage(j, 0.0)           # answer at once while tripped
 
     def _on_pwm(self, joint: int, msg: bytes) -> None:
         try:
@@ -114,38 +108,25 @@ class DriverBridgeNode(CountingNode):
         except MessageError as err:
             self._warn.reject(interfaces.PWM[joint], err)
             return
-        self._last_command[joint] = time.monotonic()
+        now = time.monotonic()
         if not self._lockstep:
-            self._answers.command(joint, self._last_command[joint])
-        if self._tripped[joint]:
-            self._tripped[joint] = False
+            self._answers.command(joint, now)
+        verdict = self._watchdog.command(joint, now)
+        if verdict == 'resumed':
             self.get_logger().info(f'{interfaces.PWM[joint]}: commands resumed')
             if self._lockstep:
                 return              # that step was already answered with 0 V
-        if self._lockstep and not self._awaiting[joint]:
+        elif verdict == 'unsolicited':
             self._warn.warn(f'unsolicited{joint}', f'{interfaces.PWM[joint]}: command '
                             'outside a control step ignored (lockstep)')
             return
-        self._awaiting[joint] = False
         self._publish_voltage(joint, pwm_to_voltage(pwm, self.driver))
 
     def _check_watchdog(self) -> None:
-        now = time.monotonic()
-        timeout = (self.timing.lockstep_timeout_s if self._lockstep
-                   else self.timing.command_timeout_s)
-        for j in (0, 1):
-            if self._lockstep:
-                late = self._awaiting[j] and now - self._awaiting_since > timeout
-            else:
-                last = self._last_command[j]
-                late = not self._tripped[j] and last is not None and now - last > timeout
-            if late:
-                self._awaiting[j] = False
-                self._tripped[j] = True
-                self._publish_voltage(j, 0.0)
-                self._warn.warn(f'watchdog{j}', f'watchdog: no command on '
-                                f'{interfaces.PWM[j]} for {timeout:g} s, output 0 V')
-
+        for j in self._watchdog.check(time.monotonic()):
+            self._publish_voltage(j, 0.0)
+            self._warn.warn(f'watchdog{j}', f'watchdog: no command on {interfaces.PWM[j]} '
+                            f'for {self._watchdog.timeout_s:g} s, output 0 V')
 
     def destroy_node(self) -> None:
         if not self._lockstep and self._answers.stats.count:

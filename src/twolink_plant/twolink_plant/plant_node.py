@@ -17,7 +17,7 @@ Watchdog: realtime, a joint whose voltage is older than ``timing.command_timeout
 bridge's own watchdog acts first) the step is taken with 0 V. A recorder that reports
 progress paces the lockstep plant (zero loss); one that makes no progress for
 ``timing.lockstep_timeout_s`` (killed, stalled) stops pacing it until it reports again.
-Each with a warning.
+Each with a warning. The state machines are :mod:`twolink_core.pacing`'s.
 Parameters: ``robot.*`` and ``timing.*`` (read-only), ``plant.*``.
 """
 from __future__ import annotations
@@ -33,6 +33,11 @@ from std_srvs.srv import Trigger
 
 from twolink_core import interfaces
 from twolink_core.cdr import encode_clock
+from twolink_core.pacing import InputHold
+from twolink_core.pacing import LockstepStep
+from twolink_core.pacing import RealtimeClock
+from twolink_core.pacing import RecorderPacing
+from twolink_core.pacing import StartGate
 from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_core.plant import Plant
 from twolink_ros import qos
@@ -46,12 +51,9 @@ from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
 
-#: realtime: most plant steps taken in one timer callback to catch up with the wall clock.
-MAX_CATCH_UP = 20
-
-
 class PlantNode(CountingNode):
-    """Thin ROS wrapper around :class:`twolink_core.plant.Plant`."""
+    """Thin ROS wrapper around :class:`twolink_core.plant.Plant` and the pacing state
+    machines of :mod:`twolink_core.pacing`."""
 
     def __init__(self) -> None:
         super().__init__(interfaces.PLANT_NODE)
@@ -59,23 +61,23 @@ class PlantNode(CountingNode):
                                         read_only=('robot', 'timing', 'plant'),
                                         node_kind=interfaces.PLANT_NODE)
         cfg = self._params.configs
-        self.timing = cfg['timing']
+        self.timing = timing = cfg['timing']
         self.plant_cfg = cfg['plant']
-        self.plant = Plant(cfg['robot'], self.timing.plant_period_s, self.plant_cfg.substeps,
+        self.plant = Plant(cfg['robot'], timing.plant_period_s, self.plant_cfg.substeps,
                            self.plant_cfg.initial_position_rad)
+        self._lockstep = timing.mode == 'lockstep'
         self._v_limit = cfg['robot'].driver.supply_voltage_v * (1.0 + 1e-9)
         self._warn = Throttled(self)
         self._state_pub = self.create_counted_publisher(JointState, interfaces.JOINT_STATES,
                                                         qos.LOOP)
         self._clock_pub = self.create_counted_publisher(ClockMsg, interfaces.CLOCK, qos.CLOCK)
         self._voltage = [0.0, 0.0]
-        self._fresh = [False, False]
-        self._received_at = [time.monotonic()] * 2
-        self._awaiting_since: float | None = None
-        self._recorder_ns: int | None = None      # newest stamp a recorder wrote
-        self._held = False                          # an advance waits for the recorder
-        self._held_since = 0.0
-        self._recorder_ignored = False              # it stalled: stepping on without it
+        self._start = StartGate(self.plant_cfg.autostart, self.plant_cfg.startup_settle_s)
+        self._step = LockstepStep()
+        self._pacing = RecorderPacing(timing.max_recorder_lag_steps * timing.plant_period_ns,
+                                      timing.lockstep_timeout_s)
+        self._hold = InputHold(timing.command_timeout_s)
+        self._rt_clock: RealtimeClock | None = None
         self._stop_logged = False
         self.create_subscription(ClockMsg, interfaces.RECORDER_PROGRESS, self._on_progress,
                                  qos.LOOP, raw=True)
@@ -83,20 +85,14 @@ class PlantNode(CountingNode):
             self.create_subscription(Float64, topic, lambda m, j=j: self._on_voltage(j, m),
                                      qos.LOOP, raw=True)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._started = False
-        self._ready_since: float | None = None
-        self._start_requested = self.plant_cfg.autostart
         self.create_service(Trigger, '~/start', self._on_start_request)
         self._start_timer = self.create_timer(0.02, self._try_start, clock=self._steady)
-        self._watchdog = self.create_timer(0.01, self._check_watchdog, clock=self._steady)
-        self._step_timer = None
-        self.rt_stats = {'steps': 0, 'late': 0, 'dropped': 0, 'max_lateness_s': 0.0}
+        self.create_timer(0.01, self._check_watchdog, clock=self._steady)
         self.get_logger().info(
-            f'plant ready to start: {self.timing.mode}, {self.timing.plant_rate_hz:g} Hz, '
+            f'plant ready to start: {timing.mode}, {timing.plant_rate_hz:g} Hz, '
             f'friction {cfg["robot"].friction.model}, q0 = {self.plant_cfg.initial_position_rad}')
 
     # -- start-up -------------------------------------------------------------------
-
     def _graph_ready(self) -> bool:
         """Every loop topic has both ends, and this node's writers have matched every
         subscription the graph knows of (so recorders and probes get step 0)."""
@@ -111,31 +107,21 @@ class PlantNode(CountingNode):
 
     def _on_start_request(self, request: Trigger.Request,
                           response: Trigger.Response) -> Trigger.Response:
-        response.success = not self._started
-        response.message = 'already running' if self._started else 'starting'
-        self._start_requested = True
+        response.success = self._start.request()
+        response.message = 'starting' if response.success else 'already running'
         return response
 
     def _try_start(self) -> None:
-        if self._started or not self._start_requested:
+        if not self._start.poll(self._start.requested and not self._start.started
+                                and self._graph_ready(), time.monotonic()):
             return
-        if not self._graph_ready():
-            self._ready_since = None
-            return
-        now = time.monotonic()
-        if self._ready_since is None:
-            self._ready_since = now
-        if now - self._ready_since < self.plant_cfg.startup_settle_s:
-            return
-        self._started = True
         self._start_timer.cancel()
         self.get_logger().info('graph matched: starting the simulation')
         self._publish_state()
-        if self.timing.mode == 'realtime':
+        if not self._lockstep:
             raise_process_priority(self, self.timing.realtime_priority)
-            self._rt_origin = time.monotonic()
-            self._step_timer = self.create_timer(self.timing.plant_period_s, self._on_tick,
-                                                 clock=self._steady)
+            self._rt_clock = RealtimeClock(time.monotonic(), self.timing.plant_period_s)
+            self.create_timer(self.timing.plant_period_s, self._on_tick, clock=self._steady)
 
     # -- loop -----------------------------------------------------------------------
     def _publish_state(self) -> None:
@@ -146,13 +132,10 @@ class PlantNode(CountingNode):
             self._clock_pub.publish(encode_clock(stamp_ns))
             self._state_pub.publish(joint_state_bytes(stamp_ns, state.position, state.velocity,
                                                       state.motor_torque))
-            if self.timing.mode != 'lockstep':
-                return
-            if self._stopped():
+            if not self._lockstep or self._stopped():
                 return
             if self.timing.is_control_step(self.plant.steps):
-                self._fresh = [False, False]
-                self._awaiting_since = time.monotonic()
+                self._step.begin(time.monotonic())
                 return
             self.plant.step(*self._voltage)          # zero-order hold between commands
 
@@ -163,34 +146,28 @@ class PlantNode(CountingNode):
             self._warn.reject(interfaces.VOLTAGE[joint], err)
             return
         self._voltage[joint] = value
-        self._received_at[joint] = time.monotonic()
-        if self.timing.mode == 'lockstep' and self._awaiting_since is not None:
-            self._fresh[joint] = True
-            if all(self._fresh):
-                self._advance()
+        self._hold.received(joint, time.monotonic())
+        if self._lockstep and self._step.arrived(joint):
+            self._advance()
 
     def _on_progress(self, msg: bytes) -> None:
         try:
-            self._recorder_ns = parse_clock(msg, interfaces.RECORDER_PROGRESS)
+            stamp = parse_clock(msg, interfaces.RECORDER_PROGRESS)
         except MessageError as err:
             self._warn.reject(interfaces.RECORDER_PROGRESS, err)
             return
-        if self._recorder_ignored:
-            self._recorder_ignored = False
+        if self._pacing.progress(stamp):
             self.get_logger().info('recorder progressing again: pacing on it')
-        if self._held and not self._recorder_behind():
-            self._held = False
+        if self._pacing.held and not self._recorder_behind():
+            self._pacing.release()
             self._advance()
 
     def _recorder_behind(self) -> bool:
         """Whether a recorder that reports progress is too far behind to step on."""
-        if self._recorder_ns is None or self._recorder_ignored:
-            return False
-        if self.count_publishers(interfaces.RECORDER_PROGRESS) == 0:
-            self._recorder_ns = None                # the recorder is gone: stop pacing
-            return False
-        lag = self.timing.stamp_ns(self.plant.steps) - self._recorder_ns
-        return lag > self.timing.max_recorder_lag_steps * self.timing.plant_period_ns
+        if self._pacing.written_ns is not None and \
+                self.count_publishers(interfaces.RECORDER_PROGRESS) == 0:
+            self._pacing.gone()                     # the recorder left the graph
+        return self._pacing.behind(self.timing.stamp_ns(self.plant.steps))
 
     def _stopped(self) -> bool:
         """Whether ``plant.stop_after_s`` has been reached (the plant then idles)."""
@@ -203,79 +180,61 @@ class PlantNode(CountingNode):
         return False
 
     def _advance(self) -> None:
+        """Take the lockstep step whose voltages are in, unless the recorder holds it."""
         if self._stopped():
-            self._awaiting_since = None
+            self._step.done()
             return
         if self._recorder_behind():
-            if not self._held:
-                self._held_since = time.monotonic()
-            self._held = True                       # _on_progress resumes
+            self._pacing.hold(time.monotonic())     # _on_progress resumes
             return
-        self._awaiting_since = None
+        self._step.done()
         self.plant.step(*self._voltage)
         self._publish_state()
 
     def _on_tick(self) -> None:
-        """realtime: take every step that is due by the wall clock (catching up after a
-        late timer, at most ``MAX_CATCH_UP`` at once) so simulated time tracks wall time."""
-        period = self.timing.plant_period_s
-        # rounded, not floored: a tick a little early still finds its step due (floored,
-        # jitter around the due time would take 0 steps, then 2)
-        due = int((time.monotonic() - self._rt_origin) / period + 0.5)
-        behind = due - self.plant.steps
+        """realtime: take every step that is due by the wall clock."""
         if self._stopped():
             return
-        for _ in range(min(max(behind, 0), MAX_CATCH_UP)):
-            lateness = time.monotonic() - (self._rt_origin + (self.plant.steps + 1) * period)
-            self.rt_stats['steps'] += 1
-            self.rt_stats['max_lateness_s'] = max(self.rt_stats['max_lateness_s'], lateness)
-            if lateness > period:
-                self.rt_stats['late'] += 1
+        for _ in range(self._rt_clock.due(self.plant.steps, time.monotonic())):
+            self._rt_clock.taken(self.plant.steps + 1, time.monotonic())
             self.plant.step(*self._voltage)
             self._publish_state()
-        if behind > MAX_CATCH_UP:
-            self.rt_stats['dropped'] += behind - MAX_CATCH_UP
-            self._rt_origin += (behind - MAX_CATCH_UP) * period     # give up on those
 
     def destroy_node(self) -> None:
-        if self.timing.mode == 'realtime' and self.rt_stats['steps']:
-            st = self.rt_stats
+        if self._rt_clock is not None and self._rt_clock.stats.steps:
+            st = self._rt_clock.stats
             self.get_logger().info(
-                f'realtime stats: steps={st["steps"]} late={st["late"]} '
-                f'dropped={st["dropped"]} max_lateness_ms={1e3 * st["max_lateness_s"]:.3f}')
+                f'realtime stats: steps={st.steps} late={st.late} dropped={st.dropped} '
+                f'max_lateness_ms={1e3 * st.max_lateness_s:.3f}')
         super().destroy_node()
 
     def _check_watchdog(self) -> None:
-        if not self._started:
+        if not self._start.started:
             return
         now = time.monotonic()
-        if self.timing.mode == 'lockstep':
-            limit = 2.0 * self.timing.lockstep_timeout_s
-            if self._held:
-                self._awaiting_since = now          # waiting on the recorder, not a command
-                if now - self._held_since > self.timing.lockstep_timeout_s:
-                    # a killed recorder is seen as gone only after the DDS lease expires
-                    self._warn.warn('recorder', 'recorder made no progress for '
-                                    f'{self.timing.lockstep_timeout_s:g} s: stepping on '
-                                    'without waiting for it')
-                    self._recorder_ignored = True
-                    self._held = False
-                    self._advance()
-            if self._awaiting_since is not None and now - self._awaiting_since > limit:
-                missing = [interfaces.VOLTAGE[j] for j in (0, 1) if not self._fresh[j]]
-                self._warn.warn('lockstep', f'no command on {", ".join(missing)} for '
-                                f'{limit:g} s: stepping with 0 V')
-                for j in (0, 1):
-                    if not self._fresh[j]:
-                        self._voltage[j] = 0.0
-                self._advance()
-            return
-        for j in (0, 1):
-            if self._voltage[j] != 0.0 and now - self._received_at[j] > \
-                    self.timing.command_timeout_s:
+        if not self._lockstep:
+            for j in self._hold.expired(now, self._voltage):
                 self._voltage[j] = 0.0
                 self._warn.warn(f'stale{j}', f'no command on {interfaces.VOLTAGE[j]} for '
                                 f'{self.timing.command_timeout_s:g} s: 0 V')
+            return
+        if self._pacing.held:
+            if self._pacing.stalled(now):
+                # a killed recorder is seen as gone only after the DDS lease expires
+                self._warn.warn('recorder', 'recorder made no progress for '
+                                f'{self.timing.lockstep_timeout_s:g} s: stepping on '
+                                'without waiting for it')
+                self._advance()
+            return
+        limit = 2.0 * self.timing.lockstep_timeout_s
+        if self._step.overdue(now, limit):
+            missing = self._step.missing()
+            self._warn.warn('lockstep', 'no command on ' + ', '.join(
+                interfaces.VOLTAGE[j] for j in missing) + f' for {limit:g} s: stepping '
+                'with 0 V')
+            for j in missing:
+                self._voltage[j] = 0.0
+            self._advance()
 
 
 def main(args=None) -> int:

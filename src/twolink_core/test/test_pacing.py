@@ -1,0 +1,73 @@
+"""The plant's and the bridge's state machines (twolink_core.pacing), without ROS."""
+from twolink_core.pacing import CommandWatchdog
+from twolink_core.pacing import InputHold
+from twolink_core.pacing import LockstepStep
+from twolink_core.pacing import RealtimeClock
+from twolink_core.pacing import RecorderPacing
+from twolink_core.pacing import StartGate
+
+
+def test_start_gate_waits_for_request_and_settle():
+    gate = StartGate(requested=False, settle_s=0.5)
+    assert not gate.poll(True, 0.0)                       # not asked yet
+    assert gate.request()
+    assert not gate.poll(True, 1.0) and not gate.poll(True, 1.4)
+    assert not gate.poll(False, 1.6)                      # matching lost: settle again
+    assert not gate.poll(True, 2.0) and gate.poll(True, 2.6)
+    assert gate.started and not gate.poll(True, 3.0) and not gate.request()
+
+
+def test_lockstep_step_needs_every_joint_and_times_out():
+    step = LockstepStep()
+    assert not step.arrived(0)                            # no step waiting: ignored
+    step.begin(10.0)
+    assert not step.arrived(1) and step.missing() == [0]
+    assert not step.overdue(13.9, 4.0) and step.overdue(14.1, 4.0)
+    assert step.arrived(0)
+    step.done()
+    assert not step.waiting
+
+
+def test_recorder_pacing_holds_then_ignores_a_stalled_recorder():
+    pacing = RecorderPacing(max_lag_ns=200, timeout_s=2.0)
+    assert not pacing.behind(10_000)                      # no recorder reports: free
+    pacing.progress(1000)
+    assert not pacing.behind(1200) and pacing.behind(1201)
+    pacing.hold(5.0)
+    pacing.hold(6.0)                                      # already held: keeps 5.0
+    assert pacing.held and not pacing.stalled(6.9) and pacing.stalled(7.1)
+    assert pacing.ignored and not pacing.held and not pacing.behind(10 ** 9)
+    assert pacing.progress(5000) and not pacing.ignored   # back: pacing again
+    pacing.gone()
+    assert not pacing.behind(10 ** 9)
+
+
+def test_realtime_clock_rounds_due_steps_and_drops_beyond_the_catch_up():
+    clock = RealtimeClock(origin=0.0, period_s=0.001, max_catch_up=20)
+    assert clock.due(0, 0.00097) == 1                     # a tick a little early
+    assert clock.due(1, 0.00203) == 1
+    clock.taken(2, 0.0041)                                # 2.1 ms late
+    assert clock.stats.late == 1 and abs(clock.stats.max_lateness_s - 0.0021) < 1e-12
+    assert clock.due(2, 0.1) == 20 and clock.stats.dropped == 78
+    assert clock.due(22, 0.1) == 0                        # the origin moved on
+
+
+def test_input_hold_zeroes_stale_nonzero_voltages():
+    hold = InputHold(0.25)
+    assert hold.expired(10.0, [3.0, 0.0]) == []           # nothing received yet
+    hold.received(0, 1.0)
+    hold.received(1, 1.0)
+    assert hold.expired(1.2, [3.0, 1.0]) == [] and hold.expired(1.3, [3.0, 0.0]) == [0]
+
+
+def test_command_watchdog_lockstep_and_realtime():
+    dog = CommandWatchdog(lockstep=True, timeout_s=2.0)
+    assert dog.command(0, 0.0) == 'unsolicited'
+    assert dog.control_step(1.0) == []
+    assert dog.command(0, 1.1) == 'forward' and dog.check(3.1) == [1]
+    assert dog.control_step(4.0) == [1]                   # tripped: answered at once
+    assert dog.command(1, 4.1) == 'resumed'
+    rt = CommandWatchdog(lockstep=False, timeout_s=0.25)
+    assert rt.check(100.0) == []                          # not armed before a command
+    assert rt.command(0, 1.0) == 'forward' and rt.check(1.2) == [] and rt.check(1.3) == [0]
+    assert rt.check(1.4) == [] and rt.command(0, 1.5) == 'resumed'
