@@ -23,6 +23,24 @@ def ros(domain_id):
     rclpy.try_shutdown(context=context)
 
 
+def build_node(context, node_name, cli_args=None):
+    """A twolink node of ``node_name`` created in ``context`` (the classes take no
+    arguments: they are executables first), with optional node-local ROS arguments."""
+    from twolink_bringup.container import node_class
+    original_init = rclpy.node.Node.__init__
+
+    def in_context(self, name, **kwargs):
+        kwargs.setdefault('context', context)
+        if cli_args:
+            kwargs.setdefault('cli_args', cli_args)
+        original_init(self, name, **kwargs)
+    rclpy.node.Node.__init__ = in_context
+    try:
+        return node_class(node_name)()
+    finally:
+        rclpy.node.Node.__init__ = original_init
+
+
 def changed_value(value, field):
     """A valid value different from ``value`` for this field (the first try)."""
     meta = field_meta(field)
@@ -57,18 +75,8 @@ def core_values(node, section):
 
 @pytest.mark.parametrize('node_name', ['controller', 'trajectory_generator'])
 def test_every_runtime_parameter_is_accepted_and_takes_effect(ros, node_name):
-    from twolink_bringup.container import node_class
     from twolink_core.parameter_file import NODE_SECTIONS
-    original_init = rclpy.node.Node.__init__
-
-    def in_context(self, name, **kwargs):
-        kwargs.setdefault('context', ros)
-        original_init(self, name, **kwargs)
-    rclpy.node.Node.__init__ = in_context
-    try:
-        node = node_class(node_name)()
-    finally:
-        rclpy.node.Node.__init__ = original_init
+    node = build_node(ros, node_name)
     try:
         section = {'controller': 'controller', 'trajectory_generator': 'trajectory'}[node_name]
         default = NODE_SECTIONS[node_name][section]
@@ -102,20 +110,9 @@ def test_no_node_overwrites_an_attribute_of_rclpy_node(ros, node_name, tmp_path)
     """A node attribute named like one of rclpy's own (the trajectory node once set
     ``self._clock``, breaking every parameter change) is replaced silently: none may."""
     from rclpy.node import Node
-    from twolink_bringup.container import node_class
     plain = Node('plain', context=ros)
-    original_init = rclpy.node.Node.__init__
-
-    def in_context(self, name, **kwargs):
-        kwargs.setdefault('context', ros)
-        kwargs.setdefault('cli_args', ['--ros-args', '-p',
-                                       f'recorder.output:={tmp_path / "bag"}'])
-        original_init(self, name, **kwargs)
-    rclpy.node.Node.__init__ = in_context
-    try:
-        node = node_class(node_name)()
-    finally:
-        rclpy.node.Node.__init__ = original_init
+    node = build_node(ros, node_name,
+                      ['--ros-args', '-p', f'recorder.output:={tmp_path / "bag"}'])
     try:
         clashes = [name for name, value in vars(plain).items()
                    if type(vars(node).get(name)) is not type(value)]
