@@ -46,8 +46,8 @@ def make_bag(path: Path, minutes: float) -> int:
         writer.add_topic(t, JS, [make_qos(True, depth=1000)])
     for t in f_topics:
         writer.add_topic(t, F64, [make_qos(True, depth=1000)])
-    from twolink_analysis.bagread import _joint_state_layout
-    _, arrays, _ = _joint_state_layout(bytes(template))
+    from twolink_core.cdr import joint_state_layout
+    _, arrays = joint_state_layout(bytes(template))
     for k in range(n):
         stamp = k * 1_000_000
         template[4:12] = int(stamp // 10 ** 9).to_bytes(4, 'little') + \

@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import os
 import re
-import struct
 import sys
 import tempfile
 import time
@@ -35,6 +34,7 @@ from twolink_analysis.analysis import analyze
 from twolink_analysis.bagread import read_bag
 from twolink_cli.session import GraphSession
 from twolink_core import interfaces
+from twolink_core.cdr import header_stamp_ns
 from twolink_core.timing import LoopTiming
 
 DOMAIN = 97
@@ -77,8 +77,7 @@ def show_bare(label: str, figures: dict) -> None:
 
 
 def progress_seconds(raw: bytes) -> float:
-    sec, nsec = struct.unpack_from('<iI', raw, 4)
-    return sec + nsec * 1e-9
+    return header_stamp_ns(raw) / 1e9
 
 
 def lockstep(seconds: float, tmp: str, arrangement: str | None, executor: str = 'events'
@@ -129,8 +128,7 @@ def realtime_timing(seconds: float, control_hz: float, tmp: str, probe: bool = F
            'bridge_p99_ms': float(b[4]), 'bridge_max_ms': float(b[5])}
     if probe:
         enc_t = np.array(enc.received_ns)
-        stamps = np.array([struct.unpack_from('<iI', r, 4) for r in enc.raw], dtype=np.int64)
-        stamps = stamps[:, 0] * 1_000_000_000 + stamps[:, 1]
+        stamps = np.array([header_stamp_ns(r) for r in enc.raw], dtype=np.int64)
         period_ns = int(round(1e9 / control_hz))
         ctl_t = enc_t[stamps % period_ns == 0]
         volt_t = np.array(volt.received_ns)

@@ -25,6 +25,8 @@ from graph_helpers import offline
 from graph_helpers import set_parameters
 from twolink_cli.graph import graph_env
 from twolink_core import interfaces
+from twolink_core.cdr import header_stamp_ns
+from twolink_ros.messages import JOINT_STATE_CODEC
 
 pytestmark = pytest.mark.ros
 TERMS = interfaces.CONTROLLER_TERM_NAMES
@@ -215,12 +217,20 @@ def fuzz_float(rng):
     return Float64(data=value)
 
 
+def genuine(raw):
+    """Whether a recorded joint_states came from the plant (the probe also hears its own
+    fuzz: those carry frame_id 'fuzz')."""
+    from twolink_core.cdr import CdrError
+    try:
+        return JOINT_STATE_CODEC.decode(raw).frame_id == ''
+    except CdrError:
+        return False
+
+
 def genuine_now_ns(rec):
-    """Stamp of the newest joint_states the plant sent (the probe also hears its own fuzz:
-    those carry frame_id 'fuzz'; the plant's is empty, a CDR string of length 1)."""
-    from twolink_cli.session import header_stamp_ns
+    """Stamp of the newest joint_states the plant sent."""
     for raw in reversed(rec.raw[-2000:]):
-        if raw[12:16] == b'\x01\x00\x00\x00':
+        if genuine(raw):
             return header_stamp_ns(raw)
     return 0
 
@@ -228,7 +238,7 @@ def genuine_now_ns(rec):
 def genuine_rate(rec, start_ns, end_ns):
     """Plant steps per second received by the probe between two monotonic times."""
     n = sum(1 for raw, t in zip(rec.raw, rec.received_ns)
-            if start_ns <= t < end_ns and raw[12:16] == b'\x01\x00\x00\x00')
+            if start_ns <= t < end_ns and genuine(raw))
     return n / ((end_ns - start_ns) / 1e9)
 
 

@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twolink_bag.bagio import BagError
+from twolink_core import cdr
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 FLOAT64 = 'std_msgs/msg/Float64'
@@ -60,37 +61,6 @@ class BagData:
         return min(hits, key=lambda t: len(t.name)) if hits else None
 
 
-def _align(off: int, n: int) -> int:
-    rel = off - 4
-    return off + (-rel) % n
-
-
-def _joint_state_layout(raw: bytes):
-    """Offsets of the arrays in one JointState record, and its names."""
-    off = 12
-    (flen,) = struct.unpack_from('<I', raw, off)
-    off += 4 + flen
-    off = _align(off, 4)
-    (count,) = struct.unpack_from('<I', raw, off)
-    off += 4
-    names = []
-    for _ in range(count):
-        off = _align(off, 4)
-        (slen,) = struct.unpack_from('<I', raw, off)
-        names.append(raw[off + 4:off + 3 + slen].decode())
-        off += 4 + slen
-    arrays = {}
-    for name in ('position', 'velocity', 'effort'):
-        off = _align(off, 4)
-        (n,) = struct.unpack_from('<I', raw, off)
-        off += 4
-        if n:
-            off = _align(off, 8)
-        arrays[name] = (off, n)
-        off += 8 * n
-    return tuple(names), arrays, off
-
-
 def _stack(raws: list[bytes]) -> NDArray:
     return np.frombuffer(b''.join(raws), dtype=np.uint8).reshape(len(raws), len(raws[0]))
 
@@ -100,10 +70,11 @@ def _decode_group(msgtype: str, raws: list[bytes]) -> dict:
     block = _stack(raws)
     out: dict = {}
     if msgtype in (JOINT_STATE, CLOCK):
-        out['stamp'] = (block[:, 4:8].copy().view('<i4')[:, 0].astype(np.int64) * 10 ** 9
-                        + block[:, 8:12].copy().view('<u4')[:, 0])
+        at = cdr.STAMP_OFFSET
+        out['stamp'] = (block[:, at:at + 4].copy().view('<i4')[:, 0].astype(np.int64)
+                        * 10 ** 9 + block[:, at + 4:at + 8].copy().view('<u4')[:, 0])
     if msgtype == JOINT_STATE:
-        names, arrays, _ = _joint_state_layout(raws[0])
+        names, arrays = cdr.joint_state_layout(raws[0])
         first_array = min(o for o, _ in arrays.values())
         if not (block[:, 12:first_array] == block[0, 12:first_array]).all():
             raise ValueError('layout differs')
@@ -111,18 +82,11 @@ def _decode_group(msgtype: str, raws: list[bytes]) -> dict:
         for name, (off, n) in arrays.items():
             out[name] = block[:, off:off + 8 * n].copy().view('<f8').reshape(len(raws), n)
     elif msgtype == FLOAT64:
-        out['data'] = block[:, 8:16].copy().view('<f8')[:, 0]
+        at = cdr.FLOAT64_OFFSET
+        out['data'] = block[:, at:at + 8].copy().view('<f8')[:, 0]
     elif msgtype == FLOAT64_ARRAY:
         # layout (dims, data_offset) is identical when the header bytes match
-        (ndims,) = struct.unpack_from('<I', raws[0], 4)
-        off = 8
-        for _ in range(ndims):
-            (slen,) = struct.unpack_from('<I', raws[0], off)
-            off = _align(off + 4 + slen, 4) + 8
-        off += 4                                             # data_offset
-        off = _align(off, 4)
-        (n,) = struct.unpack_from('<I', raws[0], off)
-        start = _align(off + 4, 8)
+        start, n = cdr.float64_multiarray_layout(raws[0])
         if not (block[:, :start] == block[0, :start]).all():
             raise ValueError('layout differs')
         out['data'] = block[:, start:start + 8 * n].copy().view('<f8').reshape(len(raws), n)
@@ -162,7 +126,7 @@ def _decode(msgtype: str, raws: list[bytes]) -> dict:
         subset = [raws[i] for i in idx]
         try:
             parts.append((idx, _decode_group(msgtype, subset)))
-        except (ValueError, struct.error, IndexError):
+        except (ValueError, struct.error, IndexError):       # CdrError is a ValueError
             parts.append((idx, _decode_slow(msgtype, subset)))
     if len(parts) == 1:
         return parts[0][1]
@@ -205,7 +169,7 @@ def _mcap_files(p: Path) -> list[Path] | None:
 
 def _read_mcap(files: list[Path], topics) -> tuple[dict, dict, dict]:
     """Raw messages per topic from MCAP files (a record walk, no per-message objects)."""
-    from twolink_bag.bagio import _scan_mcap
+    from twolink_bag.bagio import scan_mcap
     raws: dict[str, list] = defaultdict(list)
     times: dict[str, list] = defaultdict(list)
     types: dict[str, str] = {}
@@ -213,7 +177,7 @@ def _read_mcap(files: list[Path], topics) -> tuple[dict, dict, dict]:
         schemas: dict = {}
         channels: dict = {}
         messages: list = []
-        _, _, complete = _scan_mcap(path.read_bytes(), schemas, channels, messages)
+        _, _, complete = scan_mcap(path.read_bytes(), schemas, channels, messages)
         if not complete:
             raise BagError(f'{path}: truncated MCAP file (no footer); '
                            'rebuild it with `twolink bag recover`')

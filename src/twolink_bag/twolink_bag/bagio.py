@@ -215,7 +215,7 @@ def _records(buf: memoryview, off: int, end: int) -> Iterable[tuple[int, memoryv
         off = body_end
 
 
-def _scan_mcap(data: bytes, schemas: dict, channels: dict,
+def scan_mcap(data: bytes, schemas: dict, channels: dict,
                messages: list) -> tuple[int, int, bool]:
     """Collect schema, channel and message records from a possibly truncated MCAP file.
 
@@ -302,7 +302,7 @@ def recover(bag: str, output: str | None = None) -> RecoveryReport:
     for path in files:
         channels: dict = {}
         file_msgs: list = []
-        c, t, _ = _scan_mcap(path.read_bytes(), schemas, channels, file_msgs)
+        c, t, _ = scan_mcap(path.read_bytes(), schemas, channels, file_msgs)
         chunks += c
         truncated += t
         per_file_channels.append(channels)

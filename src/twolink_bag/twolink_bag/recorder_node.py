@@ -10,7 +10,6 @@ Parameters: ``recorder.*``.
 """
 from __future__ import annotations
 
-import struct
 import time
 
 from rclpy.clock import Clock
@@ -27,6 +26,8 @@ from twolink_bag.bagio import BagWriter
 from twolink_bag.bagio import make_qos
 from twolink_bag.bagio import TYPESTORE
 from twolink_core import interfaces
+from twolink_core.cdr import encode_clock
+from twolink_core.cdr import header_stamp_ns
 from twolink_core.recording import RecorderConfig
 from twolink_core.recording import selects
 from twolink_ros import qos as ros_qos
@@ -67,7 +68,6 @@ class RecorderNode(Node):
         self._states_written = 0
         self._progress_pub = self.create_publisher(ClockMsg, interfaces.RECORDER_PROGRESS,
                                                    ros_qos.LOOP)
-        self._progress_msg = ClockMsg()
         self.create_timer(cfg.discovery_period_s, self._discover,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._discover()
@@ -117,17 +117,14 @@ class RecorderNode(Node):
 
     def _on_message(self, topic: str, data: bytes, is_clock: bool) -> None:
         if is_clock:
-            sec, nsec = struct.unpack_from('<iI', data, 4)
-            self._clock_ns = sec * 1_000_000_000 + nsec
+            self._clock_ns = header_stamp_ns(data)
         stamp = self._clock_ns if self._clock_ns >= 0 else self.get_clock().now().nanoseconds
         self._writer.write(topic, stamp, data)
         self.received += 1
         if topic == self._states_topic:
             self._states_written += 1
             if self._states_written % PROGRESS_EVERY == 0:
-                sec, nsec = struct.unpack_from('<iI', data, 4)
-                self._progress_msg.clock.sec, self._progress_msg.clock.nanosec = sec, nsec
-                self._progress_pub.publish(self._progress_msg)
+                self._progress_pub.publish(encode_clock(header_stamp_ns(data)))
 
     def destroy_node(self) -> None:
         path = self._writer.close()

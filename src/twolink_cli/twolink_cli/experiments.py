@@ -11,7 +11,6 @@ import html
 import json
 import math
 import os
-import struct
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -28,6 +27,8 @@ from twolink_cli.graph import eprint
 from twolink_cli.session import GraphSession
 from twolink_core import dynamics as dyn
 from twolink_core import interfaces
+from twolink_core.cdr import header_stamp_ns
+from twolink_core.timing import NS_PER_S
 from twolink_core.control import MODES
 from twolink_core.params import PwmFrictionTable
 from twolink_core.parameter_file import build_scenario
@@ -189,8 +190,7 @@ def _pwm_driver(amplitude: float, hz: float):
         msg = Float64()
 
         def on_encoder(raw: bytes) -> None:
-            sec, nsec = struct.unpack_from('<iI', raw, 4)
-            t = sec + nsec * 1e-9
+            t = header_stamp_ns(raw) / NS_PER_S
             msg.data = float(np.clip(amplitude * math.sin(2 * math.pi * hz * t), -255, 255))
             pubs[0].publish(msg)
             msg.data = 0.0

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import atexit
 import os
-import struct
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
@@ -31,6 +30,7 @@ from std_srvs.srv import Trigger
 from twolink_cli.graph import Graph
 from twolink_cli.graph import wait_for_graph
 from twolink_core import interfaces
+from twolink_core.cdr import header_stamp_ns
 from twolink_core.arrangement import default_arrangement
 from twolink_core.arrangement import parse_arrangement
 from twolink_core.parameter_file import load_parameter_file
@@ -44,12 +44,6 @@ from twolink_ros.rclpy_compat import RCLError
 
 PROBE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100_000,
                        reliability=ReliabilityPolicy.RELIABLE)
-
-
-def header_stamp_ns(cdr: bytes) -> int:
-    """Header stamp of a serialized message that starts with std_msgs/Header (CDR LE)."""
-    sec, nanosec = struct.unpack_from('<iI', cdr, 4)
-    return sec * 1_000_000_000 + nanosec
 
 
 @dataclass

@@ -166,6 +166,47 @@ def decode_joint_state(raw: bytes) -> JointStateData:
     return JointStateData(stamp, frame_id, names, r.doubles(), r.doubles(), r.doubles())
 
 
+#: Byte offset of the stamp in a message that begins with a Header or a Time.
+STAMP_OFFSET = _ORIGIN
+#: Byte offset of the value of a std_msgs/Float64.
+FLOAT64_OFFSET = _ORIGIN
+
+
+def joint_state_layout(raw: bytes) -> tuple[tuple[str, ...], dict[str, tuple[int, int]]]:
+    """Names and, per array field, (byte offset, count) of one JointState: every message
+    of a topic with the same bytes up to the first array shares them (the bag reader
+    slices whole topics this way)."""
+    r = _Reader(raw)
+    r.stamp_ns()
+    r.string()
+    names = tuple(r.string() for _ in range(r.count(5)))
+    arrays = {}
+    for name in ('position', 'velocity', 'effort'):
+        n = r.count(8)
+        if n:
+            r.align(8)
+        arrays[name] = (r.off, n)
+        r.need(8 * n)
+        r.off += 8 * n
+    return names, arrays
+
+
+def float64_multiarray_layout(raw: bytes) -> tuple[int, int]:
+    """(byte offset, count) of the data of one std_msgs/Float64MultiArray; messages with
+    the same bytes before the data share them."""
+    r = _Reader(raw)
+    for _ in range(r.count(12)):
+        r.string()
+        r.u32()
+        r.u32()
+    r.u32()
+    n = r.count(8)
+    if n:
+        r.align(8)
+    r.need(8 * n)
+    return r.off, n
+
+
 def encode_joint_state(stamp_ns: int, name: Sequence[str], position: Sequence[float],
                        velocity: Sequence[float] = (), effort: Sequence[float] = (),
                        frame_id: str = '') -> bytes:
