@@ -88,8 +88,8 @@ def ours_rate(path: Path) -> tuple[float, int]:
 
 def recorder_rate(rates, seconds: float, domain: int) -> list[tuple[float, int, int]]:
     """(rate, sent, recorded) per rate, with the recorder in its own process."""
-    from twolink_cli.graph import executable_path
-    from twolink_cli.graph import graph_env
+    from twolink_runner.processes import executable_path
+    from twolink_runner.processes import graph_env
     out = []
     env = graph_env(domain)
     for rate in rates:

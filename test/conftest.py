@@ -45,7 +45,7 @@ def domain_id():
 @pytest.fixture
 def make_session(domain_id, tmp_path):
     """Factory of GraphSessions on this test's domain; all are closed at the end."""
-    from twolink_cli.session import GraphSession
+    from twolink_runner.session import GraphSession
     sessions = []
 
     def factory(**kwargs):

@@ -5,7 +5,7 @@ import xml.etree.ElementTree as ET
 import yaml
 from ament_index_python.packages import get_package_share_directory
 
-from twolink_cli.graph import executable_path
+from twolink_runner.processes import executable_path
 from twolink_core import interfaces
 from twolink_core.parameter_file import default_parameter_file
 from twolink_core.parameter_file import load_parameter_file

@@ -23,7 +23,7 @@ from graph_helpers import get_parameters
 from graph_helpers import joint_state_arrays
 from graph_helpers import offline
 from graph_helpers import set_parameters
-from twolink_cli.graph import graph_env
+from twolink_runner.processes import graph_env
 from twolink_core import interfaces
 from twolink_core.cdr import header_stamp_ns
 from twolink_ros.messages import JOINT_STATE_CODEC
@@ -438,7 +438,7 @@ def test_parameter_file_fuzz_is_refused_naming_the_parameter(tmp_path, cli, doma
     res = cli('simulate', '--params', str(missing), '--duration', '0.1', '--out',
               str(tmp_path / 'ok'), '--no-plots', '--json')
     assert res.returncode == 0, res.stderr
-    from twolink_cli.graph import executable_path
+    from twolink_runner.processes import executable_path
     for label in ('unknown key', 'wrong type', 'out of range'):
         path = tmp_path / (label.replace(' ', '_') + '.yaml')
         cmd = [executable_path('twolink_control', 'controller'), '--ros-args',

@@ -36,12 +36,32 @@ def test_friction_compensation_leaves_less_steady_state_error_than_pid(make_sess
     assert np.all(err_comp < err_pid), (err_comp, err_pid)
 
 
+def offline_with_switch(n_steps, switch_step, before, after):
+    """Offline positions of the default scenario, controller ``before`` until the control
+    step ``switch_step``, ``after`` from it on (what a parameter change does in the graph)."""
+    from twolink_core.parameter_file import load_scenario
+    from twolink_core.simulation import LoopStep
+    scenario = load_scenario(duration_s=n_steps / 1000.0)
+    loop = LoopStep(scenario.replace(controller=before))
+    position = np.zeros((n_steps, 2))
+    for k in range(n_steps):
+        if k == switch_step:
+            loop.controller.set_config(after)
+        position[k] = loop.plant.position
+        loop.advance()
+    return position
+
+
 def test_runtime_mode_switch_and_refused_values(make_session):
     """5 s under PID alone, then switch the running controller to PID + friction
-    compensation through the parameter service: joint 1's error shrinks at once.
-    Invalid values are refused with a reason and change nothing."""
+    compensation through the parameter service: joint 1's error shrinks at once, and the
+    run equals the offline simulation switched at the same control step. Invalid values
+    are refused with a reason and change nothing."""
+    from std_msgs.msg import Float64MultiArray
+    from twolink_core.control import ControllerConfig
     session = make_session(overrides=['controller.mode:=pid'])
     states = session.record(interfaces.JOINT_STATES, JointState)
+    terms = session.record(interfaces.CONTROLLER_TERMS, Float64MultiArray)
     session.start()
     session.run_until_sim_time(5.0, timeout_s=120)
     stamps, pos, _ = joint_state_arrays(states.messages)
@@ -64,9 +84,19 @@ def test_runtime_mode_switch_and_refused_values(make_session):
     stamps, pos, _ = joint_state_arrays(states.messages)
     err_comp = steady_error_deg(stamps, pos, TARGET)
     assert err_comp[0] < 0.5 * err_pid[0], (err_comp, err_pid)
-    # where the arm sticks after a switch depends on the state at the switch: offline,
-    # switching at any time between 5.0 and 6.5 s leaves 0.01-0.29 deg 3 s later (joint 1)
-    assert np.all(err_comp < 0.3), err_comp
+
+    # one terms message per control step from step 0; the compensator's term is exactly 0
+    # under PID alone, so its first non-zero value marks the step the switch took effect
+    rows = interfaces.CONTROLLER_TERM_NAMES
+    table = np.array([list(m.data) for m in terms.messages]).reshape(-1, len(rows), 2)
+    friction = table[:, rows.index('friction'), :]
+    switch_step = int(np.flatnonzero(np.any(friction != 0.0, axis=1))[0])
+    assert switch_step >= 5000
+    n = len(stamps)
+    assert np.array_equal(stamps, np.arange(n) * 1_000_000)
+    reference = offline_with_switch(n, switch_step, ControllerConfig(mode='pid'),
+                                    ControllerConfig(mode='pid_friction'))
+    assert np.max(np.abs(pos - reference)) <= 1e-9
 
 
 def test_runtime_gain_change_takes_effect(make_session):

@@ -12,8 +12,8 @@ from std_msgs.msg import Float64
 
 from graph_helpers import joint_state_arrays
 from graph_helpers import offline
-from twolink_cli.graph import executable_path
-from twolink_cli.graph import graph_env
+from twolink_runner.processes import executable_path
+from twolink_runner.processes import graph_env
 from twolink_core import interfaces
 
 pytestmark = pytest.mark.ros
@@ -134,9 +134,12 @@ def test_two_graphs_in_different_namespaces_do_not_cross_talk(make_session):
     b = make_session(namespace='/arm_b')
     rec_a = a.record(interfaces.JOINT_STATES, JointState)
     rec_b = b.record(interfaces.JOINT_STATES, JointState)
-    a.graph.start()
-    b.start()
-    a.start(start_simulation=True) if False else a.start_simulation()
+    # both graphs up and every probe matched before either plant is released, so the
+    # two loops run side by side from their first step
+    a.start(start_simulation=False)
+    b.start(start_simulation=False)
+    a.start_simulation()
+    b.start_simulation()
     for s in (a, b):
         s.run_until_sim_time(1.0, timeout_s=120)
     a.close()
@@ -165,7 +168,7 @@ def test_two_graphs_in_different_namespaces_do_not_cross_talk(make_session):
 ])
 def test_invalid_startup_parameter_stops_the_node_naming_it(domain_id, package, exe, arg,
                                                             needle):
-    from twolink_cli.graph import default_params_file
+    from twolink_runner.processes import default_params_file
     cmd = [executable_path(package, exe), '--ros-args', '--params-file',
            default_params_file(), '-p', arg]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=60,

@@ -15,7 +15,7 @@ pytestmark = pytest.mark.ros
 
 @pytest.fixture
 def ros(domain_id):
-    from twolink_cli.graph import default_params_file
+    from twolink_runner.processes import default_params_file
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id,
                args=['--ros-args', '--params-file', default_params_file()])

@@ -13,9 +13,9 @@ from sensor_msgs.msg import JointState
 
 from graph_helpers import joint_state_arrays
 from graph_helpers import offline
-from twolink_cli.graph import executable_path
-from twolink_cli.graph import graph_env
-from twolink_cli.graph import Supervisor
+from twolink_runner.processes import executable_path
+from twolink_runner.processes import graph_env
+from twolink_runner.processes import Supervisor
 from twolink_core import interfaces
 
 pytestmark = pytest.mark.ros

@@ -3,7 +3,7 @@
 <package format="3">
   <name>twolink_cli</name>
   <version>0.1.0</version>
-  <description>The twolink command-line tool: kinematics and dynamics queries, the graph runner, experiments, bag analysis and the offline simulator.</description>
+  <description>The twolink command-line tool: kinematics and dynamics queries, running the graph and the experiments (through twolink_runner), bag analysis and the offline simulator.</description>
   <maintainer email="twolink-dev@example.org">twolink developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -11,6 +11,7 @@
   <exec_depend>twolink_bag</exec_depend>
   <exec_depend>twolink_analysis</exec_depend>
   <exec_depend>twolink_bringup</exec_depend>
+  <exec_depend>twolink_runner</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>twolink_ros</exec_depend>

@@ -17,6 +17,8 @@ import struct
 from dataclasses import dataclass
 from typing import Sequence
 
+from twolink_core.errors import InputError
+
 #: CDR, little endian, no options: what every rmw_fastrtps message starts with.
 ENCAPSULATION = b'\x00\x01\x00\x00'
 _ORIGIN = 4                          # alignment is relative to the byte after the header
@@ -26,7 +28,7 @@ _STAMP = struct.Struct('<iI')
 _F64 = struct.Struct('<d')
 
 
-class CdrError(ValueError):
+class CdrError(InputError):
     """Bytes that are not a well-formed message of the expected type."""
 
 

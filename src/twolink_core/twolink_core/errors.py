@@ -13,3 +13,7 @@ class ParameterError(ValueError):
 
 class UnreachableError(ValueError):
     """A Cartesian target is outside the arm's annular workspace."""
+
+
+class InputError(ValueError):
+    """An inbound message or sample failed validation; the text names the field."""

@@ -23,7 +23,7 @@ from rclpy.task import Future
 
 from twolink_core.errors import ParameterError
 from twolink_ros.messages import MessageError
-from twolink_ros.messages import StampGate
+from twolink_core.streams import StampGate
 from twolink_ros.rclpy_compat import raised_in_take
 from twolink_ros.rclpy_compat import RCLError
 from twolink_ros.rclpy_compat import take_waiting

@@ -7,7 +7,7 @@ import os
 import time
 
 from twolink_cli.common import CliError
-from twolink_cli.graph import eprint
+from twolink_runner.processes import eprint
 from twolink_cli.verbs.up import arrangement_of
 from twolink_cli.verbs.up import check_params_file
 from twolink_core.errors import ParameterError
@@ -35,7 +35,7 @@ def add_parsers(subparsers) -> None:
 
 
 def run_experiment(args: argparse.Namespace) -> int:
-    from twolink_cli import experiments
+    from twolink_runner import experiments
     check_params_file(args.params)
     for item in args.set:
         if ':=' not in item:

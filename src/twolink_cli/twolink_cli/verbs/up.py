@@ -8,9 +8,9 @@ import time
 
 from twolink_cli.common import CliError
 from twolink_cli.common import finite_float
-from twolink_cli.graph import eprint
-from twolink_cli.graph import Supervisor
-from twolink_cli.session import GraphSession
+from twolink_runner.processes import eprint
+from twolink_runner.processes import Supervisor
+from twolink_runner.session import GraphSession
 from twolink_core import interfaces
 from twolink_core.arrangement import ISOLATED
 from twolink_core.arrangement import parse_arrangement

@@ -3,11 +3,11 @@
 Every case writes ``<out>/<case>/bag`` (rosbag2, MCAP), ``<out>/<case>/analysis``
 (metrics, CSV, plots, report) and node logs; each experiment writes a ``summary.json``
 and the ``paper`` experiment one ``report.html`` that puts the paper's claims beside
-what we measured.
+what we measured. This module runs the graphs and the fits; the claims, their verdicts,
+the plots and the report are :mod:`twolink_analysis.paper`'s.
 """
 from __future__ import annotations
 
-import html
 import json
 import math
 import os
@@ -18,13 +18,14 @@ from typing import Callable
 import numpy as np
 
 from twolink_analysis.analysis import analyze
-from twolink_analysis.analysis import embed_png
-from twolink_analysis.analysis import STYLE
+from twolink_analysis import paper
+from twolink_analysis import plots
+from twolink_analysis.paper import table_curve
 from twolink_analysis.friction_fit import as_table
 from twolink_analysis.friction_fit import fit_eq42
 from twolink_analysis.friction_fit import side_dicts
-from twolink_cli.graph import eprint
-from twolink_cli.session import GraphSession
+from twolink_runner.processes import eprint
+from twolink_runner.session import GraphSession
 from twolink_core import dynamics as dyn
 from twolink_core import interfaces
 from twolink_core.cdr import header_stamp_ns
@@ -97,33 +98,13 @@ def _joint_summary(result, keys) -> dict:
     return {joint: {k: m[k] for k in keys} for joint, m in result.metrics.items()}
 
 
-def _mode_plot(results: dict, path: str, title: str) -> None:
-    from twolink_analysis.plots import plt
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    for j, ax in enumerate(axes):
-        first = next(iter(results.values())).signals
-        if first.reference_position is not None:
-            ax.plot(first.time, np.degrees(first.reference_position[:, j]), 'k--',
-                    label='desired')
-        for mode, res in results.items():
-            ax.plot(res.signals.time, np.degrees(res.signals.position[:, j]), label=mode)
-        ax.set_ylabel(f'{interfaces.JOINT_NAMES[j]} [deg]')
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    axes[-1].set_xlabel('t [s]')
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
 def setpoint(ctx: Context) -> dict:
     """Fig. 14-15: the 60 degree step with the three controllers."""
     results = {m: run_case(ctx, f'setpoint_{m}', [f'controller.mode:={m}',
                                                   'trajectory.kind:=step'], SETPOINT_SECONDS)
                for m in MODES}
     plot = os.path.join(ctx.out, 'setpoint.png')
-    _mode_plot(results, plot, '60 deg set point (Fig. 14-15)')
+    paper.mode_plot(results, plot, '60 deg set point (Fig. 14-15)')
     keys = ('steady_state_error_deg', 'overshoot_percent', 'rise_time_s', 'settling_time_s',
             'pwm_saturated_share', 'friction_share', 'feedforward_share',
             'electrical_energy_j')
@@ -136,7 +117,7 @@ def tracking(ctx: Context) -> dict:
                                                   'trajectory.kind:=sinusoid'],
                            TRACKING_SECONDS) for m in MODES}
     plot = os.path.join(ctx.out, 'tracking.png')
-    _mode_plot(results, plot, '0.5 Hz tracking (Fig. 16-19)')
+    paper.mode_plot(results, plot, '0.5 Hz tracking (Fig. 16-19)')
     keys = ('rmse_deg', 'max_error_deg', 'pwm_saturated_share', 'friction_share',
             'feedforward_share', 'electrical_energy_j')
     return {'modes': {m: _joint_summary(r, keys) for m, r in results.items()}, 'plot': plot}
@@ -218,29 +199,18 @@ def friction_id(ctx: Context) -> dict:
     fitted = as_table(fit)
     robot = scenario.robot
     truth = PwmFrictionTable.from_torque(robot.friction.joint1, robot.motor, robot.driver)
-    paper = PwmFrictionTable()
+    table2 = PwmFrictionTable()
     rows = {}
     for name, value in fitted.items():
         true_value = getattr(truth, name)
-        rows[name] = {'fitted': value, 'plant': true_value, 'table2': getattr(paper, name),
+        rows[name] = {'fitted': value, 'plant': true_value, 'table2': getattr(table2, name),
                       'error_percent': (100.0 * (value - true_value) / true_value
                                         if true_value and math.isfinite(value) else None),
                       'identifiable': math.isfinite(value)}
     plot = os.path.join(ctx.out, 'friction_id.png')
-    from twolink_analysis import plots
-
-    def curve(table):
-        def f(vel):
-            vel = np.asarray(vel, float)
-            pos = table['fc_pos'] + (table['fs_pos'] - table['fc_pos']) * np.exp(
-                -np.abs(vel) / table['vs_pos']) + table['fv_pos'] * np.abs(vel)
-            neg = table['fc_neg'] + (table['fs_neg'] - table['fc_neg']) * np.exp(
-                -np.abs(vel) / table['vs_neg']) + table['fv_neg'] * np.abs(vel)
-            return np.where(vel > 0, pos, -neg)
-        return f
     safe = {k: (v if math.isfinite(v) else truth.to_dict()[k]) for k, v in fitted.items()}
-    plots.friction_curve(v[ok], pwm[ok], curve(safe), curve(truth.to_dict()),
-                         curve(paper.to_dict()), plot)
+    plots.friction_curve(v[ok], pwm[ok], table_curve(PwmFrictionTable(**safe)),
+                         table_curve(truth), table_curve(table2), plot)
     return {'parameters': rows, 'fit': side_dicts(fit), 'plot': plot,
             'note': 'vs is not identifiable from an open-loop PWM sweep: the Stribeck branch '
                     'has a negative slope (unstable) and lies below the encoder velocity '
@@ -251,99 +221,13 @@ EXPERIMENTS = {'setpoint': setpoint, 'tracking': tracking,
                'inverse-dynamics': inverse_dynamics, 'friction-id': friction_id}
 
 
-def claims(summary: dict) -> list[dict]:
-    """The paper's claims beside our numbers (with a plain verdict)."""
-    out = []
-    sp = summary.get('setpoint', {}).get('modes')
-    if sp:
-        e_pid = [sp['pid'][j]['steady_state_error_deg'] for j in interfaces.JOINT_NAMES]
-        e_fr = [sp['pid_friction'][j]['steady_state_error_deg'] for j in interfaces.JOINT_NAMES]
-        e_ff = [sp['pid_friction_feedforward'][j]['steady_state_error_deg']
-                for j in interfaces.JOINT_NAMES]
-        out.append({'claim': 'PID alone leaves a steady-state error (Fig. 14-15)',
-                    'measured': f'PID: {e_pid[0]:.3f} / {e_pid[1]:.3f} deg (joint 1 / 2)',
-                    'verdict': 'agrees' if max(e_pid) > 0.1 else 'disagrees'})
-        out.append({'claim': 'The friction compensator reduces the steady-state error',
-                    'measured': f'PID + friction: {e_fr[0]:.3f} / {e_fr[1]:.3f} deg; '
-                                f'+ feedforward: {e_ff[0]:.3f} / {e_ff[1]:.3f} deg',
-                    'verdict': 'agrees' if all(a < b for a, b in zip(e_fr, e_pid))
-                    else 'partly' if any(a < b for a, b in zip(e_fr, e_pid)) else 'disagrees'})
-    tr = summary.get('tracking', {}).get('modes')
-    if tr:
-        text = '; '.join(f'{m}: RMSE {tr[m]["joint1"]["rmse_deg"]:.2f} deg, max '
-                         f'{tr[m]["joint1"]["max_error_deg"]:.2f} deg, PWM saturated '
-                         f'{100 * tr[m]["joint1"]["pwm_saturated_share"]:.0f} %' for m in tr)
-        paper_modes = [m for m in ('pid', 'pid_friction') if m in tr]
-        fails = [m for m in paper_modes if tr[m]['joint1']['max_error_deg'] > 2.0]
-        verdict = ('agrees' if fails == paper_modes else 'partly' if fails else 'disagrees')
-        verdict += f' for {", ".join(paper_modes)} (max error above 2 deg: {fails or "none"})'
-        if 'pid_friction_feedforward' in tr:
-            ff = tr['pid_friction_feedforward']['joint1']
-            verdict += (f'; with the model feedforward joint 1 follows: RMSE '
-                        f'{ff["rmse_deg"]:.2f} deg, max {ff["max_error_deg"]:.2f} deg')
-        out.append({'claim': 'Joint 1 does not follow the 0.5 Hz trajectory, with or '
-                             'without the compensator (Fig. 16, 18)',
-                    'measured': text, 'verdict': verdict})
-    inv = summary.get('inverse-dynamics')
-    if inv:
-        init = ', '.join(f'{m}: {v["initial_torque_nm"][0]:.3f} / '
-                         f'{v["initial_torque_nm"][1]:.3f}' for m, v in inv.items())
-        peak = ', '.join(f'{m}: {v["peak_torque_nm"][0]:.3f}' for m, v in inv.items())
-        out.append({'claim': 'Initial torque near 1.4 N·m at joint 1 and about -0.225 / '
-                             '0.22 N·m at joint 2 (Fig. 6-8)',
-                    'measured': f'initial tau1 / tau2 [N·m]: {init}',
-                    'verdict': 'partly (joint 1 of Fig. 6 agrees; Fig. 7-8 start with link 2 '
-                               'vertical: 1.25 N·m; joint 2 sign differs)'})
-        out.append({'claim': 'Peak torque about 1.55-1.6 N·m, motor 1.5 N·m "suitable"',
-                    'measured': f'peak tau1 [N·m] with 1 s quintics: {peak}',
-                    'verdict': 'agrees on the numbers; the peaks exceed the 1.5 N·m stall '
-                               'torque, which is why joint 1 saturates'})
-    fid = summary.get('friction-id')
-    if fid:
-        rows = fid['parameters']
-        text = ', '.join(f'{k} {v["fitted"]:.4g} (plant {v["plant"]:.4g}, '
-                         f'{v["error_percent"]:+.1f} %)' if v['error_percent'] is not None
-                         else f'{k} n/a' for k, v in rows.items())
-        within = [k for k, v in rows.items()
-                  if v['error_percent'] is not None and abs(v['error_percent']) <= 5.0]
-        out.append({'claim': 'Table 2 friction parameters from the PWM-velocity curve',
-                    'measured': text,
-                    'verdict': f'{len(within)} of {len(rows)} within 5 %: '
-                               + ', '.join(sorted(within))})
-    return out
-
-
-def write_report(ctx: Context, summary: dict) -> str:
-    """One HTML report with the claims table and each experiment's figures."""
-    rows = ''.join(f'<tr><td style="text-align:left">{html.escape(c["claim"])}</td>'
-                   f'<td style="text-align:left">{html.escape(c["measured"])}</td>'
-                   f'<td style="text-align:left">{html.escape(c["verdict"])}</td></tr>'
-                   for c in claims(summary))
-    body = ['<h1>twolink: the paper\'s experiments on the simulated arm</h1>',
-            '<table><tr><th>paper</th><th>measured here</th><th>verdict</th></tr>'
-            f'{rows}</table>']
-    for name in ('setpoint', 'tracking', 'friction-id'):
-        if name in summary and os.path.exists(summary[name].get('plot', '')):
-            body.append(f'<h2>{name}</h2>' + embed_png(summary[name]['plot']))
-    if 'inverse-dynamics' in summary:
-        body.append('<h2>inverse-dynamics</h2><pre>' + html.escape(json.dumps(
-            {m: {k: v for k, v in d.items() if k != 'plot'}
-             for m, d in summary['inverse-dynamics'].items()}, indent=1)) + '</pre>')
-    path = os.path.join(ctx.out, 'report.html')
-    with open(path, 'w') as stream:
-        stream.write('<!doctype html><html><head><meta charset="utf-8"><title>twolink '
-                     f'paper report</title>{STYLE}</head><body>' + '\n'.join(body)
-                     + '</body></html>')
-    return path
-
-
 def run(name: str, ctx: Context) -> dict:
     """Run experiment ``name`` (or 'paper': all of them) and write its summary."""
     os.makedirs(ctx.out, exist_ok=True)
     names = list(EXPERIMENTS) if name == 'paper' else [name]
     summary = {n: EXPERIMENTS[n](ctx) for n in names}
-    summary['claims'] = claims(summary)
+    summary['claims'] = paper.claims(summary)
     with open(os.path.join(ctx.out, 'summary.json'), 'w') as stream:
         json.dump(summary, stream, indent=2, default=float)
-    summary['report'] = write_report(ctx, summary)
+    summary['report'] = paper.write_report(ctx.out, summary)
     return summary

@@ -27,8 +27,8 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
-from twolink_cli.graph import Graph
-from twolink_cli.graph import wait_for_graph
+from twolink_runner.processes import Graph
+from twolink_runner.processes import wait_for_graph
 from twolink_core import interfaces
 from twolink_core.cdr import header_stamp_ns
 from twolink_core.arrangement import default_arrangement

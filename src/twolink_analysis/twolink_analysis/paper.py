@@ -1,0 +1,184 @@
+"""The paper's claims beside our numbers: verdicts, plots and the report of
+``twolink experiment paper``.
+
+Every verdict is computed from the measured numbers against a stated criterion (the
+:data:`CRITERIA`), never written in advance; the report shows the criterion beside it.
+"""
+from __future__ import annotations
+
+import html
+import json
+import os
+
+import numpy as np
+
+from twolink_analysis.analysis import embed_png
+from twolink_analysis.analysis import STYLE
+from twolink_core import interfaces
+from twolink_core.friction import stribeck
+from twolink_core.params import PwmFrictionTable
+
+#: What each claim is judged by (in the paper's units where it gives them).
+CRITERIA = {
+    'pid_error_deg': 0.1,           # "PID leaves an error": above this on some joint
+    'tracking_fail_deg': 2.0,       # "does not follow": a maximum error above this
+    'initial_tau1_nm': (1.4, 0.1),  # "near 1.4 N·m": within this of 1.4
+    'initial_tau2_nm': (-0.225, 0.22),
+    'peak_tau1_nm': (1.55, 1.6),
+    'table2_percent': 5.0,          # a fitted parameter within this of the plant's
+}
+
+
+def table_curve(table: PwmFrictionTable):
+    """Eq. (42) of a Table-2 style table (counts, deg/s) as a function of velocity."""
+    curve = table.as_stribeck()
+    return lambda v: stribeck(v, curve)
+
+
+def mode_plot(results: dict, path: str, title: str) -> None:
+    """Joint angles of several controllers on one run against the reference."""
+    from twolink_analysis.plots import plt
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for j, ax in enumerate(axes):
+        first = next(iter(results.values())).signals
+        if first.reference_position is not None:
+            ax.plot(first.time, np.degrees(first.reference_position[:, j]), 'k--',
+                    label='desired')
+        for mode, res in results.items():
+            ax.plot(res.signals.time, np.degrees(res.signals.position[:, j]), label=mode)
+        ax.set_ylabel(f'{interfaces.JOINT_NAMES[j]} [deg]')
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel('t [s]')
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _agreement(hits: int, total: int) -> str:
+    return 'agrees' if hits == total else 'partly' if hits else 'disagrees'
+
+
+def _setpoint_claims(sp: dict) -> list[dict]:
+    joints = interfaces.JOINT_NAMES
+    e_pid = [sp['pid'][j]['steady_state_error_deg'] for j in joints]
+    e_fr = [sp['pid_friction'][j]['steady_state_error_deg'] for j in joints]
+    e_ff = [sp['pid_friction_feedforward'][j]['steady_state_error_deg'] for j in joints]
+    limit = CRITERIA['pid_error_deg']
+    better = sum(a < b for a, b in zip(e_fr, e_pid))
+    return [{'claim': 'PID alone leaves a steady-state error (Fig. 14-15)',
+             'measured': f'PID: {e_pid[0]:.3f} / {e_pid[1]:.3f} deg (joint 1 / 2)',
+             'criterion': f'some joint above {limit} deg',
+             'verdict': 'agrees' if max(e_pid) > limit else 'disagrees'},
+            {'claim': 'The friction compensator reduces the steady-state error',
+             'measured': f'PID + friction: {e_fr[0]:.3f} / {e_fr[1]:.3f} deg; '
+                         f'+ feedforward: {e_ff[0]:.3f} / {e_ff[1]:.3f} deg',
+             'criterion': 'smaller than PID alone on each joint',
+             'verdict': _agreement(better, len(joints))}]
+
+
+def _tracking_claim(tr: dict) -> dict:
+    text = '; '.join(f'{m}: RMSE {tr[m]["joint1"]["rmse_deg"]:.2f} deg, max '
+                     f'{tr[m]["joint1"]["max_error_deg"]:.2f} deg, PWM saturated '
+                     f'{100 * tr[m]["joint1"]["pwm_saturated_share"]:.0f} %' for m in tr)
+    limit = CRITERIA['tracking_fail_deg']
+    paper_modes = [m for m in ('pid', 'pid_friction') if m in tr]
+    fails = [m for m in paper_modes if tr[m]['joint1']['max_error_deg'] > limit]
+    verdict = _agreement(len(fails), len(paper_modes))
+    verdict += f' for {", ".join(paper_modes)} (max error above {limit:g} deg: ' \
+               f'{fails or "none"})'
+    if 'pid_friction_feedforward' in tr:
+        ff = tr['pid_friction_feedforward']['joint1']
+        follows = ff['max_error_deg'] <= limit
+        verdict += (f'; with the model feedforward joint 1 {"follows" if follows else "does not follow either"}: '
+                    f'RMSE {ff["rmse_deg"]:.2f} deg, max {ff["max_error_deg"]:.2f} deg')
+    return {'claim': 'Joint 1 does not follow the 0.5 Hz trajectory, with or without the '
+                     'compensator (Fig. 16, 18)',
+            'measured': text, 'criterion': f'joint 1 max error above {limit:g} deg',
+            'verdict': verdict}
+
+
+def _torque_claims(inv: dict) -> list[dict]:
+    tau1_ref, tau1_tol = CRITERIA['initial_tau1_nm']
+    tau2_signs = np.sign(CRITERIA['initial_tau2_nm'])
+    init = ', '.join(f'{m}: {v["initial_torque_nm"][0]:.3f} / {v["initial_torque_nm"][1]:.3f}'
+                     for m, v in inv.items())
+    near = [m for m, v in inv.items() if abs(v['initial_torque_nm'][0] - tau1_ref) <= tau1_tol]
+    sign_ok = [m for m, v in inv.items()
+               if np.sign(round(v['initial_torque_nm'][1], 6)) in tau2_signs]
+    lo, hi = CRITERIA['peak_tau1_nm']
+    peak = ', '.join(f'{m}: {v["peak_torque_nm"][0]:.3f}' for m, v in inv.items())
+    in_band = [m for m, v in inv.items() if lo - 0.05 <= v['peak_torque_nm'][0] <= hi + 0.05]
+    above = [m for m, v in inv.items() if v['peak_torque_nm'][0] > v['motor_limit_nm']]
+    limit = next(iter(inv.values()))['motor_limit_nm']
+    return [{'claim': 'Initial torque near 1.4 N·m at joint 1 and about -0.225 / 0.22 N·m at '
+                      'joint 2 (Fig. 6-8)',
+             'measured': f'initial tau1 / tau2 [N·m]: {init}',
+             'criterion': f'tau1 within {tau1_tol} N·m of {tau1_ref}; tau2 of the paper\'s '
+                          'sign',
+             'verdict': f'{_agreement(len(near), len(inv))} for joint 1 '
+                        f'(near 1.4: {near or "none"}); '
+                        f'{_agreement(len(sign_ok), len(inv))} for joint 2\'s sign '
+                        f'(matching: {sign_ok or "none"})'},
+            {'claim': 'Peak torque about 1.55-1.6 N·m, motor 1.5 N·m "suitable"',
+             'measured': f'peak tau1 [N·m] with 1 s quintics: {peak}',
+             'criterion': f'peaks within 0.05 of {lo}-{hi} N·m; "suitable" if no peak exceeds '
+                          f'the {limit:g} N·m stall torque',
+             'verdict': f'{_agreement(len(in_band), len(inv))} on the numbers; the motor is '
+                        + ('suitable' if not above else
+                           f'not suitable: {", ".join(above)} exceed the stall torque, '
+                           'which is why joint 1 saturates')}]
+
+
+def _table2_claim(fid: dict) -> dict:
+    rows = fid['parameters']
+    text = ', '.join(f'{k} {v["fitted"]:.4g} (plant {v["plant"]:.4g}, '
+                     f'{v["error_percent"]:+.1f} %)' if v['error_percent'] is not None
+                     else f'{k} n/a' for k, v in rows.items())
+    limit = CRITERIA['table2_percent']
+    within = [k for k, v in rows.items()
+              if v['error_percent'] is not None and abs(v['error_percent']) <= limit]
+    return {'claim': 'Table 2 friction parameters from the PWM-velocity curve',
+            'measured': text, 'criterion': f'within {limit:g} % of the plant\'s value',
+            'verdict': f'{_agreement(len(within), len(rows))}: {len(within)} of {len(rows)} '
+                       'within: ' + ', '.join(sorted(within))}
+
+
+def claims(summary: dict) -> list[dict]:
+    """The paper's claims beside our numbers, each with its criterion and verdict."""
+    out = []
+    if summary.get('setpoint', {}).get('modes'):
+        out += _setpoint_claims(summary['setpoint']['modes'])
+    if summary.get('tracking', {}).get('modes'):
+        out.append(_tracking_claim(summary['tracking']['modes']))
+    if summary.get('inverse-dynamics'):
+        out += _torque_claims(summary['inverse-dynamics'])
+    if summary.get('friction-id'):
+        out.append(_table2_claim(summary['friction-id']))
+    return out
+
+
+def write_report(out_dir: str, summary: dict) -> str:
+    """One self-contained HTML report: the claims table and each experiment's figures."""
+    rows = ''.join(f'<tr><td style="text-align:left">{html.escape(c["claim"])}</td>'
+                   f'<td style="text-align:left">{html.escape(c["measured"])}</td>'
+                   f'<td style="text-align:left">{html.escape(c["criterion"])}</td>'
+                   f'<td style="text-align:left">{html.escape(c["verdict"])}</td></tr>'
+                   for c in claims(summary))
+    body = ['<h1>twolink: the paper\'s experiments on the simulated arm</h1>',
+            '<table><tr><th>paper</th><th>measured here</th><th>criterion</th>'
+            f'<th>verdict</th></tr>{rows}</table>']
+    for name in ('setpoint', 'tracking', 'friction-id'):
+        if name in summary and os.path.exists(summary[name].get('plot', '')):
+            body.append(f'<h2>{name}</h2>' + embed_png(summary[name]['plot']))
+    if 'inverse-dynamics' in summary:
+        body.append('<h2>inverse-dynamics</h2><pre>' + html.escape(json.dumps(
+            {m: {k: v for k, v in d.items() if k != 'plot'}
+             for m, d in summary['inverse-dynamics'].items()}, indent=1)) + '</pre>')
+    path = os.path.join(out_dir, 'report.html')
+    with open(path, 'w') as stream:
+        stream.write('<!doctype html><html><head><meta charset="utf-8"><title>twolink '
+                     f'paper report</title>{STYLE}</head><body>' + '\n'.join(body)
+                     + '</body></html>')
+    return path

@@ -1,0 +1,1 @@
+"""twolink_runner: the graph harness (processes, supervisor, probe sessions, experiments)."""
