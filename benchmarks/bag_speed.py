@@ -11,19 +11,19 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import shutil
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
 from twolink_analysis.bagread import read_bag
+from twolink_bag.bagio import TYPESTORE
 from twolink_bag.bagio import BagWriter
 from twolink_bag.bagio import make_qos
-from twolink_bag.bagio import TYPESTORE
 
 JS = 'sensor_msgs/msg/JointState'
 F64 = 'std_msgs/msg/Float64'

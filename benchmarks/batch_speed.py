@@ -154,12 +154,14 @@ def main() -> None:
     batch.warm_up()
     for threads in (1, os.cpu_count() or 1):
         figures[f'twolink compiled closed loop, 1 arm, {threads} thread(s)'] = rate(
-            lambda: batch.simulate_batch([base], record_period_s=0.01, threads=threads),
+            lambda threads=threads: batch.simulate_batch([base], record_period_s=0.01,
+                                                         threads=threads),
             args.seconds, args.repeats)
     arms = [base] * args.arms
     for threads in sorted({1, os.cpu_count() or 1}):
         figures[f'twolink compiled closed loop, {args.arms} arms, {threads} thread(s)'] = \
-            rate(lambda: batch.simulate_batch(arms, record_period_s=0.01, threads=threads),
+            rate(lambda threads=threads: batch.simulate_batch(arms, record_period_s=0.01,
+                                                                threads=threads),
                  args.arms * args.seconds, args.repeats)
     # the 60 deg set point: the arms settle and stick, and stuck steps skip the RK4
     step = [Scenario(duration_s=args.seconds)] * args.arms

@@ -1,9 +1,16 @@
 #!/usr/bin/env bash
-# Set up twolink on a fresh machine: .venv/ with the pinned wheels, then the colcon build.
+# Set up twolink on a fresh machine: .venv/ with the pinned wheels of one role, then the
+# colcon build. Usage: setup.sh [runtime|test|bench] (default runtime): runtime is what the
+# nodes and the main job need, test adds the test suite's tools, bench adds the benchmarks'.
 # Idempotent: re-running only installs what changed and rebuilds the workspace.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
+role="${1:-runtime}"
+case "$role" in
+  runtime|test|bench) ;;
+  *) echo "setup: unknown role '$role' (runtime, test or bench)" >&2; exit 2 ;;
+esac
 
 python_bin="${TWOLINK_PYTHON:-}"
 if [ -z "$python_bin" ]; then
@@ -24,11 +31,15 @@ if [ ! -x .venv/bin/python ]; then
   "$python_bin" -m venv .venv
 fi
 
-stamp=.venv/.twolink-requirements.sha256
-want="$(sha256sum requirements.txt | cut -d' ' -f1)"
+# one stamp per role: the hash of the role's files and the constraints it installs under
+stamp=".venv/.twolink-$role.sha256"
+want="$(cat requirements/constraints.txt requirements/runtime.txt \
+  $( [ "$role" != runtime ] && echo requirements/test.txt ) \
+  $( [ "$role" = bench ] && echo requirements/bench.txt ) | sha256sum | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
-  echo "setup: installing pinned requirements"
-  .venv/bin/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
+  echo "setup: installing the pinned $role requirements"
+  .venv/bin/python -m pip install --quiet --disable-pip-version-check \
+    -r "requirements/$role.txt"
   echo "$want" > "$stamp"
 fi
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from twolink_analysis.bagread import read_bag
+from twolink_bag.bagio import TYPESTORE
 from twolink_bag.bagio import BagWriter
 from twolink_bag.bagio import make_qos
-from twolink_bag.bagio import TYPESTORE
 
 JS = 'sensor_msgs/msg/JointState'
 

@@ -1,13 +1,13 @@
 """Corrupt bags against `twolink analyze` and `twolink bag recover`: truncated at random
 offsets, random bytes, wrong metadata. Each gives either a complete result (exit 0) or
 one clear line and exit status 2 - never a traceback, never a partial output folder."""
-import shutil
 from pathlib import Path
+import shutil
 
 import numpy as np
+from test_analysis import write_bag
 import yaml
 
-from test_analysis import write_bag
 from twolink_cli.main import main
 
 

@@ -2,14 +2,14 @@
 import os
 import xml.etree.ElementTree as ET
 
-import yaml
 from ament_index_python.packages import get_package_share_directory
+import yaml
 
-from twolink_runner.processes import executable_path
 from twolink_core import interfaces
 from twolink_core.parameter_file import default_parameter_file
 from twolink_core.parameter_file import load_parameter_file
 from twolink_core.parameter_file import load_scenario
+from twolink_runner.processes import executable_path
 
 SHARE = get_package_share_directory('twolink_bringup')
 

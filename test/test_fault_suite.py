@@ -23,10 +23,10 @@ from graph_helpers import get_parameters
 from graph_helpers import joint_state_arrays
 from graph_helpers import offline
 from graph_helpers import set_parameters
-from twolink_runner.processes import graph_env
 from twolink_core import interfaces
 from twolink_core.cdr import header_stamp_ns
 from twolink_ros.messages import JOINT_STATE_CODEC
+from twolink_runner.processes import graph_env
 
 pytestmark = pytest.mark.ros
 TERMS = interfaces.CONTROLLER_TERM_NAMES

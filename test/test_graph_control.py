@@ -58,6 +58,7 @@ def test_runtime_mode_switch_and_refused_values(make_session):
     run equals the offline simulation switched at the same control step. Invalid values
     are refused with a reason and change nothing."""
     from std_msgs.msg import Float64MultiArray
+
     from twolink_core.control import ControllerConfig
     session = make_session(overrides=['controller.mode:=pid'])
     states = session.record(interfaces.JOINT_STATES, JointState)

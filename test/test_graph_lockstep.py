@@ -44,8 +44,8 @@ OVERRIDES = ('trajectory.kind:=sinusoid', 'controller.mode:=pid_friction_feedfor
 
 def test_graph_equals_the_batch_simulator_on_the_same_settings(make_session):
     """`twolink simulate`'s compiled loop, fed the graph's overrides, is the graph's run."""
-    from twolink_core.parameter_file import build_scenario
     from twolink_core.batch import simulate_batch
+    from twolink_core.parameter_file import build_scenario
     stamps, pos, _ = run_graph(make_session, 1.2, OVERRIDES)
     n = len(stamps)
     assert n >= 1200

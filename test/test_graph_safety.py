@@ -12,9 +12,9 @@ from std_msgs.msg import Float64
 
 from graph_helpers import joint_state_arrays
 from graph_helpers import offline
+from twolink_core import interfaces
 from twolink_runner.processes import executable_path
 from twolink_runner.processes import graph_env
-from twolink_core import interfaces
 
 pytestmark = pytest.mark.ros
 INJECTED_SEC = 999_999
@@ -134,20 +134,23 @@ def test_two_graphs_in_different_namespaces_do_not_cross_talk(make_session):
     b = make_session(namespace='/arm_b')
     rec_a = a.record(interfaces.JOINT_STATES, JointState)
     rec_b = b.record(interfaces.JOINT_STATES, JointState)
-    # both graphs up and every probe matched before either plant is released, so the
-    # two loops run side by side from their first step
+    # both graphs up and every probe matched before either plant is released; each
+    # loop's first second is recorded while its probe spins (a probe left unspun while its
+    # loop runs on loses samples), with the other graph's nodes up (b's during a's second,
+    # a's still running during b's)
     a.start(start_simulation=False)
     b.start(start_simulation=False)
     a.start_simulation()
+    a.run_until_sim_time(1.0, timeout_s=120)
     b.start_simulation()
-    for s in (a, b):
-        s.run_until_sim_time(1.0, timeout_s=120)
+    b.run_until_sim_time(1.0, timeout_s=120)
     a.close()
     b.close()
+    n = 1001                                               # steps 0 .. 1 s
     sa, pa, _ = joint_state_arrays(rec_a.messages)
     sb, pb, _ = joint_state_arrays(rec_b.messages)
-    n = min(len(sa), len(sb))
-    assert n >= 1000
+    for stamps in (sa, sb):
+        assert np.array_equal(stamps[:n], np.arange(n) * 1_000_000), stamps[:5]
     ref_a = offline(n / 1000.0, controller=ControllerConfig(mode='pid'))
     ref_b = offline(n / 1000.0)
     assert np.max(np.abs(pa[:n] - ref_a.position[:n])) <= 1e-9

@@ -3,10 +3,10 @@ import configparser
 import os
 import pathlib
 
-import pytest
 from ament_index_python.packages import get_package_prefix
 from ament_index_python.packages import get_package_share_directory
 from catkin_pkg.package import parse_package
+import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PACKAGES = sorted(p.name for p in (ROOT / 'src').iterdir() if (p / 'package.xml').exists())

@@ -1,11 +1,11 @@
 """The recorder: real rosbag2 bags, zero loss at the full rate, options, and recovery."""
-import signal
 from collections import Counter
 from pathlib import Path
+import signal
 
 import pytest
-import yaml
 from sensor_msgs.msg import JointState
+import yaml
 
 from twolink_core import interfaces
 

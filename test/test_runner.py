@@ -13,10 +13,10 @@ from sensor_msgs.msg import JointState
 
 from graph_helpers import joint_state_arrays
 from graph_helpers import offline
+from twolink_core import interfaces
+from twolink_runner.processes import Supervisor
 from twolink_runner.processes import executable_path
 from twolink_runner.processes import graph_env
-from twolink_runner.processes import Supervisor
-from twolink_core import interfaces
 
 pytestmark = pytest.mark.ros
 

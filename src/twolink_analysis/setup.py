@@ -16,7 +16,9 @@ setup(
     zip_safe=True,
     maintainer='twolink developers',
     maintainer_email='twolink-dev@example.org',
-    description='Analysis of twolink runs: fast bag reading into numpy, metrics, friction identification fit, plots and reports.',
+    description=(
+        'Analysis of twolink runs: fast bag reading into numpy, metrics, friction '
+        'identification fit, plots and reports.'),
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
     entry_points={

@@ -15,7 +15,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
-  <!-- rosbags, mcap and mcap-ros2-support come from PyPI (requirements.txt) -->
+  <!-- rosbags comes from PyPI (requirements/runtime.txt) -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -16,7 +16,9 @@ setup(
     zip_safe=True,
     maintainer='twolink developers',
     maintainer_email='twolink-dev@example.org',
-    description='Recorder node writing rosbag2 (MCAP) bags with rosbags, bag reading for analysis, and recovery of killed bags.',
+    description=(
+        'Recorder node writing rosbag2 (MCAP) bags with rosbags, bag reading for '
+        'analysis, and recovery of killed bags.'),
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
     entry_points={

@@ -16,7 +16,9 @@ setup(
     zip_safe=True,
     maintainer='twolink developers',
     maintainer_email='twolink-dev@example.org',
-    description='Encoder/PWM driver bridge node and the PID + friction compensator controller node.',
+    description=(
+        'Encoder/PWM driver bridge node and the PID + friction compensator controller '
+        'node.'),
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
     entry_points={

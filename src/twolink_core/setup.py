@@ -16,7 +16,9 @@ setup(
     zip_safe=True,
     maintainer='twolink developers',
     maintainer_email='twolink-dev@example.org',
-    description='ROS-free model core of the two-link arm: kinematics, Lagrange and Newton-Euler dynamics, Stribeck/LuGre friction, motor, PID, trajectories, offline simulator.',
+    description=(
+        'ROS-free model core of the two-link arm: kinematics, Lagrange and Newton-Euler '
+        'dynamics, Stribeck/LuGre friction, motor, PID, trajectories, offline simulator.'),
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
     entry_points={

@@ -16,7 +16,9 @@ setup(
     zip_safe=True,
     maintainer='twolink developers',
     maintainer_email='twolink-dev@example.org',
-    description='Plant simulator node: two DC gearmotors, gearbox friction and the two-link dynamics; owns the simulated clock.',
+    description=(
+        'Plant simulator node: two DC gearmotors, gearbox friction and the two-link '
+        'dynamics; owns the simulated clock.'),
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
     entry_points={

@@ -16,7 +16,9 @@ setup(
     zip_safe=True,
     maintainer='twolink developers',
     maintainer_email='twolink-dev@example.org',
-    description='ROS 2 glue shared by the twolink nodes: QoS profiles, message conversion, parameter declaration from the core configuration objects.',
+    description=(
+        'ROS 2 glue shared by the twolink nodes: QoS profiles, message conversion, '
+        'parameter declaration from the core configuration objects.'),
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
     entry_points={

@@ -16,7 +16,9 @@ setup(
     zip_safe=True,
     maintainer='twolink developers',
     maintainer_email='twolink-dev@example.org',
-    description='Trajectory generator node: set point, sinusoid and the paper Fig. 6-8 joint-space moves.',
+    description=(
+        'Trajectory generator node: set point, sinusoid and the paper Fig. 6-8 joint-'
+        'space moves.'),
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
     entry_points={

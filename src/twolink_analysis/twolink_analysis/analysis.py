@@ -2,24 +2,24 @@
 from __future__ import annotations
 
 import base64
+from collections.abc import Iterator
+from contextlib import contextmanager
 import csv
+from dataclasses import dataclass
 import html
 import json
 import os
 import shutil
-from contextlib import contextmanager
-from dataclasses import dataclass
-from typing import Iterator
 
 import numpy as np
 
 from twolink_analysis import plots
 from twolink_analysis.bagread import BagData
 from twolink_analysis.bagread import read_bag
+from twolink_analysis.metrics import Signals
 from twolink_analysis.metrics import align
 from twolink_analysis.metrics import compute_metrics
 from twolink_analysis.metrics import metrics_dict
-from twolink_analysis.metrics import Signals
 from twolink_core.params import RobotParams
 
 

@@ -7,10 +7,11 @@ records with an irregular layout fall back to the rosbags deserializer.
 """
 from __future__ import annotations
 
-import struct
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from dataclasses import field
 from pathlib import Path
+import struct
 
 import numpy as np
 from numpy.typing import NDArray

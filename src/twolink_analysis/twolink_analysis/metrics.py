@@ -6,7 +6,9 @@ time, both as a zero-order hold. :func:`compute_metrics` derives per-joint figur
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
+from dataclasses import dataclass
+from dataclasses import field
 
 import numpy as np
 from numpy.typing import NDArray

@@ -12,8 +12,8 @@ import os
 
 import numpy as np
 
-from twolink_analysis.analysis import embed_png
 from twolink_analysis.analysis import STYLE
+from twolink_analysis.analysis import embed_png
 from twolink_core import interfaces
 from twolink_core.friction import stribeck
 from twolink_core.params import PwmFrictionTable
@@ -91,7 +91,8 @@ def _tracking_claim(tr: dict) -> dict:
     if 'pid_friction_feedforward' in tr:
         ff = tr['pid_friction_feedforward']['joint1']
         follows = ff['max_error_deg'] <= limit
-        verdict += (f'; with the model feedforward joint 1 {"follows" if follows else "does not follow either"}: '
+        how = 'follows' if follows else 'does not follow either'
+        verdict += (f'; with the model feedforward joint 1 {how}: '
                     f'RMSE {ff["rmse_deg"]:.2f} deg, max {ff["max_error_deg"]:.2f} deg')
     return {'claim': 'Joint 1 does not follow the 0.5 Hz trajectory, with or without the '
                      'compensator (Fig. 16, 18)',

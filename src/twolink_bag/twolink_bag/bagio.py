@@ -6,12 +6,14 @@ No rclpy here: the recorder node wraps :class:`BagWriter`; the analysis uses
 """
 from __future__ import annotations
 
-import shutil
-import struct
 from collections import defaultdict
+from collections.abc import Iterable
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+import shutil
+import struct
+from typing import Any
 
 from rosbags.interfaces import Qos
 from rosbags.interfaces import QosDurability
@@ -23,8 +25,8 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer
 from rosbags.rosbag2.enums import CompressionFormat
 from rosbags.rosbag2.enums import CompressionMode
-from rosbags.typesys import get_typestore
 from rosbags.typesys import Stores
+from rosbags.typesys import get_typestore
 
 from twolink_core.recording import COMPRESSIONS
 

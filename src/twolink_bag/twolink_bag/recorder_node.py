@@ -21,18 +21,18 @@ from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
+from twolink_bag.bagio import TYPESTORE
 from twolink_bag.bagio import BagError
 from twolink_bag.bagio import BagWriter
 from twolink_bag.bagio import make_qos
-from twolink_bag.bagio import TYPESTORE
 from twolink_core import interfaces
 from twolink_core.cdr import encode_clock
 from twolink_core.cdr import header_stamp_ns
 from twolink_core.recording import RecorderConfig
 from twolink_core.recording import selects
 from twolink_ros import qos as ros_qos
-from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled
+from twolink_ros.node_support import run_node
 from twolink_ros.parameters import ConfigParameters
 
 RECORDER_NODE = 'recorder'

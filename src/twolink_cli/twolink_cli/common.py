@@ -5,7 +5,8 @@ import argparse
 import json
 import math
 import sys
-from typing import Any, NoReturn
+from typing import Any
+from typing import NoReturn
 
 import numpy as np
 

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import sys
 
-from twolink_cli.common import CliError
 from twolink_cli.common import EXIT_USAGE
+from twolink_cli.common import CliError
 from twolink_cli.common import OneLineParser
 from twolink_cli.verbs import bags
 from twolink_cli.verbs import dynamics

@@ -27,8 +27,8 @@ from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
 
 from twolink_core import interfaces
-from twolink_core.cdr import encode_float64
 from twolink_core.cdr import Float64MultiArrayEncoder
+from twolink_core.cdr import encode_float64
 from twolink_core.control import ArmController
 from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_core.sampling import ReferenceBuffer
@@ -39,9 +39,9 @@ from twolink_ros import qos
 from twolink_ros.messages import parse_joint_state
 from twolink_ros.node_support import CountingNode
 from twolink_ros.node_support import StampedInput
+from twolink_ros.node_support import Throttled
 from twolink_ros.node_support import raise_process_priority
 from twolink_ros.node_support import run_node
-from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
 
 

@@ -27,19 +27,19 @@ from twolink_core import interfaces
 from twolink_core.cdr import encode_float64
 from twolink_core.encoder import Encoder
 from twolink_core.loopstats import SampleAnswers
-from twolink_core.pacing import CommandWatchdog
 from twolink_core.motor import pwm_to_voltage
+from twolink_core.pacing import CommandWatchdog
 from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_ros import qos
-from twolink_ros.messages import joint_state_bytes
 from twolink_ros.messages import MessageError
+from twolink_ros.messages import joint_state_bytes
 from twolink_ros.messages import parse_float64
 from twolink_ros.messages import parse_joint_state
 from twolink_ros.node_support import CountingNode
 from twolink_ros.node_support import StampedInput
+from twolink_ros.node_support import Throttled
 from twolink_ros.node_support import raise_process_priority
 from twolink_ros.node_support import run_node
-from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
 
 

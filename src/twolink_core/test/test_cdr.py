@@ -1,10 +1,10 @@
 """The CDR codec of the loop's messages: round trips, rclpy agreement, garbage refused."""
 import math
 
-import pytest
 from hypothesis import given
 from hypothesis import settings
 from hypothesis import strategies as st
+import pytest
 
 from twolink_core import cdr
 

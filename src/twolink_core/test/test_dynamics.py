@@ -25,7 +25,7 @@ def test_lagrange_and_newton_euler_agree(with_motor):
 
 def test_newton_euler_reduces_to_paper_eq_39_40_for_equal_uniform_links():
     # equal uniform thin links: l1 = l2 = l, centre of mass at l/2, I = m l^2 / 12
-    m1, m2, l, g = 0.3, 0.2, 0.25, 9.8062
+    m1, m2, l, g = 0.3, 0.2, 0.25, 9.8062      # noqa: E741 (the paper's symbol l)
     model = dyn.ArmModel(l1=l, l2=l, m1=m1, lg1=l / 2, I1=m1 * l * l / 12,
                          m2=m2, lg2=l / 2, I2=m2 * l * l / 12, g=g)
     q, qd, qdd = random_states(200)

@@ -193,6 +193,7 @@ def test_plant_stays_bounded_under_random_switching_voltages():
     exp(|v| / vs) and the plant blew up within a few hundred steps (found by the
     realtime fuzz test)."""
     import random
+
     from twolink_core.params import RobotParams
     for seed in range(5):
         rng = random.Random(seed)

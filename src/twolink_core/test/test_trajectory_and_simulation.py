@@ -9,11 +9,11 @@ from twolink_core.control import ControllerConfig
 from twolink_core.errors import ParameterError
 from twolink_core.simulation import Scenario
 from twolink_core.simulation import simulate
-from twolink_core.trajectory import JointTrajectoryConfig
 from twolink_core.trajectory import PAPER_MOVES_DEG
-from twolink_core.trajectory import paper_move
+from twolink_core.trajectory import JointTrajectoryConfig
 from twolink_core.trajectory import Trajectory
 from twolink_core.trajectory import TrajectoryConfig
+from twolink_core.trajectory import paper_move
 
 
 def numeric_derivative(f, t, h=1e-6):

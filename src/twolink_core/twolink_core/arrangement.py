@@ -13,7 +13,7 @@ A node the text does not name runs alone in its own process, so ``plant`` alone 
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 from twolink_core import interfaces
 from twolink_core.errors import ParameterError

@@ -14,10 +14,10 @@ The LuGre plant is not compiled: :func:`simulate_batch` refuses it, and the stud
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
 import math
 import time
-from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from numpy.typing import NDArray

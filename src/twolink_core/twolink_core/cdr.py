@@ -13,9 +13,9 @@ not a well-formed message of the type (a foreign writer can publish raw bytes).
 """
 from __future__ import annotations
 
-import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
+import struct
 
 from twolink_core.errors import InputError
 

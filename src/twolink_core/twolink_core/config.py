@@ -7,11 +7,13 @@ with it, and the ROS nodes build their ``ParameterDescriptor`` (description, ran
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 import dataclasses
 import math
 import types
 import typing
-from typing import Any, Mapping, TypeVar
+from typing import Any
+from typing import TypeVar
 
 from twolink_core.errors import ParameterError
 

@@ -32,8 +32,8 @@ The arithmetic of the compensator, the PID and the command is the kernel's
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 from twolink_core import kernel
 from twolink_core.config import Config

@@ -15,11 +15,12 @@ both formulations when the model is built with a motor.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
+from numpy.typing import NDArray
 
 from twolink_core.params import ArmParams
 from twolink_core.params import MotorParams
@@ -47,7 +48,7 @@ class ArmModel:
     armature2: float = 0.0
 
     @classmethod
-    def from_params(cls, arm: ArmParams, motor: MotorParams | None = None) -> 'ArmModel':
+    def from_params(cls, arm: ArmParams, motor: MotorParams | None = None) -> ArmModel:
         """Build from :class:`ArmParams`; with a motor, add its reflected rotor inertia."""
         link1, link2 = arm.links()
         armature = motor.reflected_inertia_kg_m2 if motor is not None else 0.0

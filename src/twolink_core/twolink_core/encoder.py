@@ -7,8 +7,8 @@ zeroed at q = 0). Velocity is the count difference over a moving window of
 """
 from __future__ import annotations
 
-import math
 from collections import deque
+import math
 
 from twolink_core import kernel
 from twolink_core.errors import ParameterError

@@ -17,3 +17,4 @@ class UnreachableError(ValueError):
 
 class InputError(ValueError):
     """An inbound message or sample failed validation; the text names the field."""
+

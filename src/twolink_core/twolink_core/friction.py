@@ -11,7 +11,8 @@ eq. (42) (``exp(-|v|/vs)``).
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
+from numpy.typing import NDArray
 
 from twolink_core import kernel
 from twolink_core.params import StribeckParams

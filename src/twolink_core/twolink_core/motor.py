@@ -6,8 +6,6 @@ back-EMF, ``tau = k_t (V - k_e w) / R`` (:class:`~twolink_core.params.MotorParam
 """
 from __future__ import annotations
 
-import math
-
 from twolink_core import kernel
 from twolink_core.params import DriverParams
 from twolink_core.params import MotorParams

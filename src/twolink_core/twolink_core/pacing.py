@@ -17,7 +17,8 @@ them times and messages and act on what they answer). All times are monotonic se
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from dataclasses import field
 
 
 class StartGate:

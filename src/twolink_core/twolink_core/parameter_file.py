@@ -11,8 +11,10 @@ simulator and the runner.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
+from collections.abc import Sequence
 import fnmatch
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import yaml
 

@@ -20,11 +20,10 @@ constant of about 15 ms with the data-sheet line, typical of this motor class. T
 """
 from __future__ import annotations
 
-import functools
-
 import dataclasses
-import math
 from dataclasses import dataclass
+import functools
+import math
 
 from twolink_core.config import Config
 from twolink_core.config import spec
@@ -250,7 +249,7 @@ class PwmFrictionTable(Config):
 
     @classmethod
     def from_torque(cls, friction: StribeckParams, motor: MotorParams,
-                    driver: DriverParams) -> 'PwmFrictionTable':
+                    driver: DriverParams) -> PwmFrictionTable:
         """Inverse of :meth:`to_torque`: what a PWM-vs-velocity identification would see."""
         v_per_count = driver.supply_voltage_v / driver.pwm_max_counts
         nm_per_count = v_per_count * motor.torque_per_volt

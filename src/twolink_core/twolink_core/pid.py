@@ -13,8 +13,8 @@ converts them to :class:`PidGains` for a given sample period and bridge.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 from twolink_core import kernel
 from twolink_core.config import Config

@@ -23,8 +23,8 @@ kernel's dynamics terms.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
 from numpy.typing import ArrayLike

@@ -2,8 +2,8 @@
 which topics it records: ROS-free, shared by the recorder node and the graph runner."""
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
+import re
 
 from twolink_core.config import Config
 from twolink_core.config import spec

@@ -13,7 +13,8 @@ this simulation to the last bit:
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from dataclasses import field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,8 +28,8 @@ from twolink_core.errors import ParameterError
 from twolink_core.motor import pwm_to_voltage
 from twolink_core.params import RobotParams
 from twolink_core.plant import Plant
-from twolink_core.timing import LoopTiming
 from twolink_core.timing import NS_PER_S
+from twolink_core.timing import LoopTiming
 from twolink_core.trajectory import REST_POSE_RAD
 from twolink_core.trajectory import Trajectory
 from twolink_core.trajectory import TrajectoryConfig

@@ -19,13 +19,15 @@ row per arm: the study's inputs, then the metrics.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+from collections.abc import Sequence
 import concurrent.futures
+from dataclasses import dataclass
+from itertools import product
 import math
 import os
 import time
-from dataclasses import dataclass
-from itertools import product
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,10 +40,9 @@ from twolink_core.config import Config
 from twolink_core.config import flatten
 from twolink_core.config import spec
 from twolink_core.errors import ParameterError
+from twolink_core.metrics import series_figures
 from twolink_core.params import RobotParams
 from twolink_core.simulation import Scenario
-from twolink_core.metrics import series_figures
-from twolink_core.metrics import series_figures
 from twolink_core.simulation import simulate
 from twolink_core.units import DEG_PER_RAD
 

@@ -12,8 +12,8 @@ Angles are radians (the paper's degrees are converted where the presets are defi
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 from twolink_core import kernel
 from twolink_core.config import Config
@@ -61,7 +61,7 @@ class JointTrajectoryConfig(Config):
                             'at rest)', lo=-100.0, hi=100.0, unit='rad')
 
 
-def _joint_defaults(rest_rad: float) -> 'JointTrajectoryConfig':
+def _joint_defaults(rest_rad: float) -> JointTrajectoryConfig:
     return JointTrajectoryConfig(initial_rad=rest_rad, target_rad=rest_rad + SETPOINT_STEP_RAD,
                                  offset_rad=rest_rad + SETPOINT_STEP_RAD / 2.0)
 

@@ -41,15 +41,16 @@ from twolink_core.pacing import StartGate
 from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_core.plant import Plant
 from twolink_ros import qos
-from twolink_ros.messages import joint_state_bytes
 from twolink_ros.messages import MessageError
+from twolink_ros.messages import joint_state_bytes
 from twolink_ros.messages import parse_clock
 from twolink_ros.messages import parse_float64
 from twolink_ros.node_support import CountingNode
+from twolink_ros.node_support import Throttled
 from twolink_ros.node_support import raise_process_priority
 from twolink_ros.node_support import run_node
-from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
+
 
 class PlantNode(CountingNode):
     """Thin ROS wrapper around :class:`twolink_core.plant.Plant` and the pacing state

@@ -8,18 +8,18 @@ and range. A bad message raises :class:`MessageError` naming the field; nodes lo
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 import math
-from typing import Sequence
 
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
 
 from twolink_core.cdr import CdrError
-from twolink_core.errors import InputError
-from twolink_core.cdr import decode_clock
-from twolink_core.cdr import decode_float64
 from twolink_core.cdr import JointStateCodec
 from twolink_core.cdr import JointStateData
+from twolink_core.cdr import decode_clock
+from twolink_core.cdr import decode_float64
+from twolink_core.errors import InputError
 from twolink_core.interfaces import JOINT_NAMES
 from twolink_core.timing import NS_PER_S
 

@@ -3,29 +3,30 @@ process), the executor, start-up errors, throttled warnings, publisher counting 
 input-stall watching."""
 from __future__ import annotations
 
+from collections.abc import Callable
+from collections.abc import Sequence
 import os
 import re
 import signal
 import sys
 import time
-from typing import Callable, Sequence
 
 import rclpy
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
-from rclpy.clock import Clock
-from rclpy.clock import ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
 
 from twolink_core.errors import ParameterError
-from twolink_ros.messages import MessageError
 from twolink_core.streams import StampGate
-from twolink_ros.rclpy_compat import raised_in_take
+from twolink_ros.messages import MessageError
 from twolink_ros.rclpy_compat import RCLError
+from twolink_ros.rclpy_compat import raised_in_take
 from twolink_ros.rclpy_compat import take_waiting
 
 EXIT_BAD_PARAMETER = 2

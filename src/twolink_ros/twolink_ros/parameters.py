@@ -8,8 +8,10 @@ swaps the new configs in. Nothing is accepted and then ignored.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+from collections.abc import Mapping
 import math
-from typing import Any, Callable, Mapping
+from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import IntegerRange
@@ -23,8 +25,8 @@ from twolink_core.config import describe
 from twolink_core.config import field_meta
 from twolink_core.config import flatten
 from twolink_core.errors import ParameterError
-from twolink_core.parameter_file import build_sections
 from twolink_core.parameter_file import SHARED_EXTRA
+from twolink_core.parameter_file import build_sections
 from twolink_core.parameter_file import unknown_parameters
 from twolink_ros.rclpy_compat import parameter_overrides
 

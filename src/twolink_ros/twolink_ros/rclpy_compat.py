@@ -18,8 +18,9 @@ rclpy release changes it (``test/test_rclpy_compat.py``).
 """
 from __future__ import annotations
 
+from collections.abc import Iterator
 from types import TracebackType
-from typing import Any, Iterator
+from typing import Any
 
 from rclpy._rclpy_pybind11 import RCLError  # noqa: F401  (re-exported)
 

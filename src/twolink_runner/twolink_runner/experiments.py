@@ -8,34 +8,35 @@ the plots and the report are :mod:`twolink_analysis.paper`'s.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+from dataclasses import field
 import json
 import math
 import os
 import time
-from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
-from twolink_analysis.analysis import analyze
 from twolink_analysis import paper
 from twolink_analysis import plots
-from twolink_analysis.paper import table_curve
+from twolink_analysis.analysis import analyze
 from twolink_analysis.friction_fit import as_table
 from twolink_analysis.friction_fit import fit_eq42
 from twolink_analysis.friction_fit import side_dicts
-from twolink_runner.processes import eprint
-from twolink_runner.session import GraphSession
+from twolink_analysis.paper import table_curve
 from twolink_core import dynamics as dyn
 from twolink_core import interfaces
 from twolink_core.cdr import header_stamp_ns
-from twolink_core.timing import NS_PER_S
 from twolink_core.control import MODES
-from twolink_core.params import PwmFrictionTable
 from twolink_core.parameter_file import build_scenario
+from twolink_core.params import PwmFrictionTable
+from twolink_core.timing import NS_PER_S
 from twolink_core.torque_profile import torque_profile
 from twolink_core.trajectory import PAPER_MOVES_DEG
 from twolink_core.trajectory import paper_move
+from twolink_runner.processes import eprint
+from twolink_runner.session import GraphSession
 
 SETPOINT_SECONDS = 5.0
 TRACKING_SECONDS = 4.0
@@ -176,7 +177,8 @@ def _pwm_driver(amplitude: float, hz: float):
             pubs[0].publish(msg)
             msg.data = 0.0
             pubs[1].publish(msg)
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rclpy.qos import QoSProfile
+        from rclpy.qos import ReliabilityPolicy
         session.probe.create_subscription(
             JointState, session.topic(interfaces.ENCODER_STATES), on_encoder,
             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE), raw=True)

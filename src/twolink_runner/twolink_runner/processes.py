@@ -9,13 +9,15 @@ SIGTERM, then SIGKILL).
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
+from dataclasses import field
 import os
 import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
-from typing import IO, Sequence
+from typing import IO
 
 from twolink_core import interfaces
 from twolink_core.arrangement import parse_arrangement
@@ -34,8 +36,8 @@ def _die_with_parent() -> None:
 
 def executable_path(package: str, executable: str) -> str:
     """``<prefix>/lib/<package>/<executable>`` from the ament index, as ``ros2 run`` does."""
-    from ament_index_python.packages import get_package_prefix
     from ament_index_python.packages import PackageNotFoundError
+    from ament_index_python.packages import get_package_prefix
     try:
         prefix = get_package_prefix(package)
     except PackageNotFoundError:
@@ -107,7 +109,8 @@ class Graph:
     log_dir: str | None = None
     nodes: list[NodeProcess] = field(default_factory=list)
 
-    def command(self, nodes: Sequence[str], extra: Sequence[str] = ()) -> tuple[str, str, list[str]]:
+    def command(self, nodes: Sequence[str],
+                extra: Sequence[str] = ()) -> tuple[str, str, list[str]]:
         """(package, executable, argv) of a process running ``nodes``: a node alone runs
         its own executable, as ``ros2 run`` would start it; several run in the container."""
         if len(nodes) == 1:
@@ -205,7 +208,7 @@ class Graph:
                     pass
         return {f'{p.name}[{p.pid}]': p.popen.returncode for p in self.nodes}
 
-    def __enter__(self) -> 'Graph':
+    def __enter__(self) -> Graph:
         return self
 
     def __exit__(self, *exc) -> None:

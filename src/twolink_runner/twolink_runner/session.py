@@ -9,10 +9,13 @@ nothing the caller wants to see is missed, from step 0 on.
 from __future__ import annotations
 
 import atexit
+from collections.abc import Callable
+from collections.abc import Sequence
+from dataclasses import dataclass
+from dataclasses import field
 import os
 import time
-from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import rclpy
 from rclpy.context import Context
@@ -27,12 +30,10 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
-from twolink_runner.processes import Graph
-from twolink_runner.processes import wait_for_graph
 from twolink_core import interfaces
-from twolink_core.cdr import header_stamp_ns
 from twolink_core.arrangement import default_arrangement
 from twolink_core.arrangement import parse_arrangement
+from twolink_core.cdr import header_stamp_ns
 from twolink_core.parameter_file import load_parameter_file
 from twolink_core.parameter_file import node_parameters
 from twolink_core.parameter_file import parse_override
@@ -40,7 +41,8 @@ from twolink_core.timing import LoopTiming
 from twolink_ros import qos
 from twolink_ros.messages import stamp_to_ns
 from twolink_ros.rclpy_compat import RCLError
-
+from twolink_runner.processes import Graph
+from twolink_runner.processes import wait_for_graph
 
 PROBE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100_000,
                        reliability=ReliabilityPolicy.RELIABLE)
@@ -256,7 +258,7 @@ class GraphSession:
             client = self.probe.create_client(Trigger, name)
             try:
                 left = max(0.1, deadline - time.monotonic())
-                self.spin_until(lambda: client.service_is_ready(), left,
+                self.spin_until(client.service_is_ready, left,
                                 'the plant start service')
                 future = client.call_async(Trigger.Request())
                 try:
@@ -317,7 +319,7 @@ class GraphSession:
             rclpy.try_shutdown(context=self.context)
         return codes
 
-    def __enter__(self) -> 'GraphSession':
+    def __enter__(self) -> GraphSession:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -19,8 +19,8 @@ from twolink_ros.messages import joint_state_bytes
 from twolink_ros.messages import parse_clock
 from twolink_ros.node_support import CountingNode
 from twolink_ros.node_support import StampedInput
-from twolink_ros.node_support import run_node
 from twolink_ros.node_support import Throttled
+from twolink_ros.node_support import run_node
 from twolink_ros.parameters import ConfigParameters
 
 

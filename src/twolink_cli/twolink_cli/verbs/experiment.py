@@ -7,11 +7,11 @@ import os
 import time
 
 from twolink_cli.common import CliError
-from twolink_runner.processes import eprint
 from twolink_cli.verbs.up import arrangement_of
 from twolink_cli.verbs.up import check_params_file
 from twolink_core.errors import ParameterError
 from twolink_core.parameter_file import build_scenario
+from twolink_runner.processes import eprint
 
 NAMES = ('setpoint', 'tracking', 'friction-id', 'inverse-dynamics', 'paper')
 
