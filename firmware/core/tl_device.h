@@ -1,0 +1,82 @@
+/* The firmware's portable core: protocol handling, command watchdog, e-stop latch,
+ * quadrature decoding and the PWM/direction mapping. A board port feeds it received
+ * bytes, encoder pin levels, the e-stop input and the time, calls tl_device_tick from a
+ * timer, sends what tl_device_take_tx returns and writes tl_device_bridge outputs to its
+ * pins. The virtual MCU (twolink mcu-sim) loads this same code as a shared library. */
+#ifndef TL_DEVICE_H
+#define TL_DEVICE_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "tl_protocol.h"
+
+#define TL_TX_CAPACITY 512u
+
+/* quadrature decoder of one encoder: 4 counts per line, overflow-safe 32-bit count */
+typedef struct {
+    uint8_t last_ab;       /* A in bit 1, B in bit 0 */
+    uint32_t count;        /* wraps modulo 2^32; read as int32 */
+    uint32_t invalid;      /* transitions that skipped a state (both pins changed) */
+} tl_quadrature;
+
+void tl_quadrature_init(tl_quadrature *q, uint8_t ab);
+void tl_quadrature_update(tl_quadrature *q, uint8_t ab);
+
+/* one L298N channel: ENA duty 0..255, IN1/IN2 direction (both low: coast) */
+typedef struct {
+    uint8_t duty;
+    uint8_t in1;
+    uint8_t in2;
+} tl_bridge;
+
+tl_bridge tl_pwm_to_bridge(int16_t pwm);
+
+typedef struct {
+    uint16_t stream_rate_hz;
+    uint16_t watchdog_ms;
+    uint8_t protocol_version;       /* what this device claims (tests set a wrong one) */
+    char firmware_id[TL_FIRMWARE_ID_SIZE];
+} tl_device_config;
+
+typedef struct {
+    tl_device_config config;
+    uint32_t boot_id;
+    bool streaming;                 /* after a matching HELLO; the device never speaks first */
+    bool armed;
+    bool estop_input;
+    uint16_t status;                /* TL_STATUS_* latches */
+    int16_t pwm[2];                 /* applied */
+    uint16_t last_cmd_sequence;
+    uint32_t last_cmd_us;
+    uint32_t next_state_us;
+    uint16_t tx_sequence;
+    uint16_t rx_errors;
+    uint32_t frames_ok;
+    tl_quadrature encoder[2];
+    uint8_t rx[TL_MAX_FRAME];
+    uint16_t rx_len;
+    bool rx_overflow;
+    uint8_t tx[TL_TX_CAPACITY];
+    uint16_t tx_head;
+    uint16_t tx_len;
+} tl_device;
+
+void tl_device_default_config(tl_device_config *config);
+void tl_device_init(tl_device *d, const tl_device_config *config, uint32_t boot_id,
+                    uint32_t now_us);
+void tl_device_rx_byte(tl_device *d, uint8_t byte, uint32_t now_us);
+void tl_device_set_encoder(tl_device *d, int joint, uint8_t ab);
+void tl_device_set_estop(tl_device *d, bool pressed);
+/* watchdog, e-stop, and STATE when due; call at least at the stream rate */
+void tl_device_tick(tl_device *d, uint32_t now_us);
+/* copies up to cap queued bytes out; returns how many */
+uint16_t tl_device_take_tx(tl_device *d, uint8_t *out, uint16_t cap);
+tl_bridge tl_device_bridge(const tl_device *d, int joint);
+int32_t tl_device_count(const tl_device *d, int joint);
+uint16_t tl_device_status(const tl_device *d);
+int16_t tl_device_pwm(const tl_device *d, int joint);
+uint32_t tl_device_frames_ok(const tl_device *d);
+size_t tl_device_size(void);
+
+#endif

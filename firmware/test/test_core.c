@@ -1,0 +1,224 @@
+/* Host unit tests of the firmware core (make -C firmware test; run by the test command). */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "tl_device.h"
+#include "tl_protocol.h"
+
+static int failures;
+#define CHECK(cond)                                                                  \
+    do {                                                                             \
+        if (!(cond)) {                                                               \
+            fprintf(stderr, "%s:%d: CHECK(%s) failed\n", __FILE__, __LINE__, #cond); \
+            failures++;                                                              \
+        }                                                                            \
+    } while (0)
+
+static void test_crc_check_value(void)
+{
+    CHECK(tl_crc16((const uint8_t *)"123456789", 9) == 0x29B1u);   /* CCITT-FALSE check */
+}
+
+static void test_cobs_round_trip(void)
+{
+    uint8_t in[600], enc[620], dec[600];
+    for (size_t len = 0; len < sizeof in; len += 37) {
+        for (int pattern = 0; pattern < 3; ++pattern) {
+            for (size_t i = 0; i < len; ++i)
+                in[i] = pattern == 0 ? 0 : (pattern == 1 ? (uint8_t)(i + 1) : (uint8_t)(i * 7));
+            size_t n = tl_cobs_encode(in, len, enc, sizeof enc);
+            CHECK(n > 0);
+            CHECK(memchr(enc, 0, n) == NULL);
+            CHECK(tl_cobs_decode(enc, n, dec, sizeof dec) == len);
+            CHECK(memcmp(in, dec, len) == 0);
+        }
+    }
+}
+
+static size_t frame_state(uint8_t *out, size_t cap)
+{
+    tl_state s = {123456u, 7u, {-1, 100000}, {-255, 255}, TL_STATUS_DISARMED, 3u};
+    uint8_t p[TL_STATE_SIZE];
+    tl_pack_state(&s, p);
+    return tl_frame_encode(TL_PROTOCOL_VERSION, TL_MSG_STATE, 42u, p, out, cap);
+}
+
+static void test_frame_round_trip_and_every_bit_flip_rejected(void)
+{
+    uint8_t frame[TL_MAX_FRAME], payload[TL_MAX_PAYLOAD];
+    tl_header h;
+    size_t n = frame_state(frame, sizeof frame);
+    CHECK(n > 0 && frame[n - 1] == 0);
+    CHECK(tl_frame_decode(frame, n - 1, &h, payload) == 0);
+    CHECK(h.type == TL_MSG_STATE && h.sequence == 42u && h.version == TL_PROTOCOL_VERSION);
+    tl_state s;
+    tl_unpack_state(payload, &s);
+    CHECK(s.counts[0] == -1 && s.counts[1] == 100000 && s.pwm[0] == -255 && s.rx_errors == 3);
+    for (size_t byte = 0; byte + 1 < n; ++byte)
+        for (int bit = 0; bit < 8; ++bit) {
+            uint8_t bad[TL_MAX_FRAME];
+            memcpy(bad, frame, n);
+            bad[byte] ^= (uint8_t)(1u << bit);
+            CHECK(tl_frame_decode(bad, n - 1, &h, payload) != 0);
+        }
+}
+
+static void test_quadrature_counts_both_ways_and_wraps(void)
+{
+    static const uint8_t GRAY[4] = {0, 1, 3, 2};
+    tl_quadrature q;
+    tl_quadrature_init(&q, 0);
+    for (int i = 1; i <= 400; ++i)
+        tl_quadrature_update(&q, GRAY[i % 4]);
+    CHECK((int32_t)q.count == 400);
+    for (int i = 399; i >= -10; --i)
+        tl_quadrature_update(&q, GRAY[((i % 4) + 4) % 4]);
+    CHECK((int32_t)q.count == -10);
+    tl_quadrature_update(&q, (uint8_t)(q.last_ab ^ 3u));        /* both pins at once */
+    CHECK(q.invalid == 1 && (int32_t)q.count == -10);
+    tl_quadrature_init(&q, 0);
+    q.count = 0x7FFFFFFFu;                                       /* int32 max, then +1 */
+    tl_quadrature_update(&q, 1);
+    CHECK((int32_t)q.count == INT32_MIN);       /* wraps; the host unwraps differences */
+    tl_quadrature_update(&q, 0);
+    CHECK((int32_t)q.count == INT32_MAX);
+}
+
+static void test_bridge_mapping(void)
+{
+    tl_bridge b = tl_pwm_to_bridge(-300);
+    CHECK(b.duty == 255 && b.in1 == 0 && b.in2 == 1);
+    b = tl_pwm_to_bridge(17);
+    CHECK(b.duty == 17 && b.in1 == 1 && b.in2 == 0);
+    b = tl_pwm_to_bridge(0);
+    CHECK(b.duty == 0 && b.in1 == 0 && b.in2 == 0);
+}
+
+static void send(tl_device *d, uint8_t version, uint8_t type, const uint8_t *payload,
+                 uint32_t now)
+{
+    uint8_t frame[TL_MAX_FRAME];
+    size_t n = tl_frame_encode(version, type, 9u, payload, frame, sizeof frame);
+    for (size_t i = 0; i < n; ++i)
+        tl_device_rx_byte(d, frame[i], now);
+}
+
+static void hello(tl_device *d, uint8_t version, uint32_t hash, uint32_t now)
+{
+    tl_hello m = {hash};
+    uint8_t p[TL_HELLO_SIZE];
+    tl_pack_hello(&m, p);
+    send(d, version, TL_MSG_HELLO, p, now);
+}
+
+static void cmd(tl_device *d, int16_t a, int16_t b, uint32_t now)
+{
+    tl_cmd c = {now, {a, b}, TL_ENABLE_JOINT1 | TL_ENABLE_JOINT2};
+    uint8_t p[TL_CMD_SIZE];
+    tl_pack_cmd(&c, p);
+    send(d, TL_PROTOCOL_VERSION, TL_MSG_CMD, p, now);
+}
+
+static void test_device_silent_until_hello_then_streams(void)
+{
+    tl_device d;
+    tl_device_config cfg;
+    uint8_t out[TL_TX_CAPACITY];
+    tl_device_default_config(&cfg);
+    tl_device_init(&d, &cfg, 0xB007u, 0);
+    for (uint32_t t = 0; t < 5000; t += 1000)
+        tl_device_tick(&d, t);
+    CHECK(tl_device_take_tx(&d, out, sizeof out) == 0);
+    hello(&d, 2, tl_schema_hash(), 5000);                   /* wrong version: ACK only */
+    tl_device_tick(&d, 5000);
+    CHECK(tl_device_take_tx(&d, out, sizeof out) > 0 && !d.streaming);
+    hello(&d, TL_PROTOCOL_VERSION, tl_schema_hash() ^ 1u, 6000);   /* wrong schema */
+    CHECK(!d.streaming);
+    hello(&d, TL_PROTOCOL_VERSION, tl_schema_hash(), 7000);
+    CHECK(d.streaming);
+    tl_device_take_tx(&d, out, sizeof out);
+    for (uint32_t t = 7000; t < 17000; t += 1000)
+        tl_device_tick(&d, t);
+    CHECK(tl_device_take_tx(&d, out, sizeof out) > 0);
+}
+
+static void test_watchdog_latches_until_clear_fault_and_enable(void)
+{
+    tl_device d;
+    tl_device_config cfg;
+    tl_device_default_config(&cfg);
+    tl_device_init(&d, &cfg, 1u, 0);
+    hello(&d, TL_PROTOCOL_VERSION, tl_schema_hash(), 0);
+    cmd(&d, 100, 100, 0);
+    CHECK(d.pwm[0] == 0);                                   /* boots disarmed */
+    send(&d, TL_PROTOCOL_VERSION, TL_MSG_ENABLE, NULL, 0);
+    cmd(&d, 100, -100, 1000);
+    CHECK(d.pwm[0] == 100 && d.pwm[1] == -100);
+    tl_device_tick(&d, 50000);                              /* 49 ms: still armed */
+    CHECK(d.armed);
+    tl_device_tick(&d, 51000);                              /* 50 ms without CMD */
+    CHECK(!d.armed && d.pwm[0] == 0 && (d.status & TL_STATUS_WATCHDOG));
+    send(&d, TL_PROTOCOL_VERSION, TL_MSG_ENABLE, NULL, 52000);
+    CHECK(!d.armed);                                        /* latched */
+    send(&d, TL_PROTOCOL_VERSION, TL_MSG_CLEAR_FAULT, NULL, 52000);
+    cmd(&d, 100, 100, 52000);
+    CHECK(!d.armed && d.pwm[0] == 0);                       /* cleared, still disarmed */
+    send(&d, TL_PROTOCOL_VERSION, TL_MSG_ENABLE, NULL, 52000);
+    cmd(&d, 100, 100, 52500);
+    CHECK(d.armed && d.pwm[0] == 100);
+}
+
+static void test_estop_latches(void)
+{
+    tl_device d;
+    tl_device_config cfg;
+    tl_device_default_config(&cfg);
+    tl_device_init(&d, &cfg, 1u, 0);
+    hello(&d, TL_PROTOCOL_VERSION, tl_schema_hash(), 0);
+    send(&d, TL_PROTOCOL_VERSION, TL_MSG_ENABLE, NULL, 0);
+    cmd(&d, 200, 200, 0);
+    tl_device_set_estop(&d, true);
+    CHECK(d.pwm[0] == 0 && (d.status & TL_STATUS_ESTOP));
+    send(&d, TL_PROTOCOL_VERSION, TL_MSG_CLEAR_FAULT, NULL, 100);
+    CHECK(d.status & TL_STATUS_ESTOP);                      /* input still pressed */
+    tl_device_set_estop(&d, false);
+    send(&d, TL_PROTOCOL_VERSION, TL_MSG_ENABLE, NULL, 100);
+    CHECK(!d.armed);                                        /* latched until cleared */
+    send(&d, TL_PROTOCOL_VERSION, TL_MSG_CLEAR_FAULT, NULL, 100);
+    send(&d, TL_PROTOCOL_VERSION, TL_MSG_ENABLE, NULL, 100);
+    CHECK(d.armed);
+}
+
+static void test_garbage_resynchronises(void)
+{
+    tl_device d;
+    tl_device_config cfg;
+    tl_device_default_config(&cfg);
+    tl_device_init(&d, &cfg, 1u, 0);
+    for (int i = 0; i < 300; ++i)
+        tl_device_rx_byte(&d, (uint8_t)(i % 255 + 1), 0);  /* no delimiter, overflows */
+    tl_device_rx_byte(&d, 0, 0);
+    CHECK(d.rx_errors == 1);
+    hello(&d, TL_PROTOCOL_VERSION, tl_schema_hash(), 0);
+    CHECK(d.streaming);
+}
+
+int main(void)
+{
+    test_crc_check_value();
+    test_cobs_round_trip();
+    test_frame_round_trip_and_every_bit_flip_rejected();
+    test_quadrature_counts_both_ways_and_wraps();
+    test_bridge_mapping();
+    test_device_silent_until_hello_then_streams();
+    test_watchdog_latches_until_clear_fault_and_enable();
+    test_estop_latches();
+    test_garbage_resynchronises();
+    if (failures) {
+        fprintf(stderr, "%d check(s) failed\n", failures);
+        return 1;
+    }
+    printf("firmware core: all checks passed\n");
+    return 0;
+}
