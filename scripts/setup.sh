@@ -43,6 +43,24 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   echo "$want" > "$stamp"
 fi
 
+# the tests build the firmware core for the host (gcc, make) and cross-compile the LPC1768
+# port (gcc-arm-none-eabi with newlib): Debian packages, installed here when missing
+if [ "$role" != runtime ]; then
+  missing=()
+  command -v make >/dev/null 2>&1 || missing+=(make)
+  command -v gcc >/dev/null 2>&1 || missing+=(gcc libc6-dev)
+  command -v arm-none-eabi-gcc >/dev/null 2>&1 ||
+    missing+=(gcc-arm-none-eabi libnewlib-arm-none-eabi)
+  if [ "${#missing[@]}" -gt 0 ]; then
+    echo "setup: installing ${missing[*]} (apt)"
+    sudo_cmd=()
+    [ "$(id -u)" -eq 0 ] || sudo_cmd=(sudo)
+    "${sudo_cmd[@]}" apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive "${sudo_cmd[@]}" apt-get install -y -qq \
+      --no-install-recommends "${missing[@]}" >/dev/null
+  fi
+fi
+
 echo "setup: building ros2_ws"
 # colcon must run with the venv's interpreter so the node executables use it.
 # shellcheck disable=SC1091

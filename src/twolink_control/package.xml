@@ -13,6 +13,9 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>twolink_core</exec_depend>
   <exec_depend>twolink_ros</exec_depend>
+  <exec_depend>twolink_hardware</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -12,6 +12,7 @@
   <exec_depend>twolink_bag</exec_depend>
   <exec_depend>twolink_analysis</exec_depend>
   <exec_depend>twolink_bringup</exec_depend>
+  <exec_depend>twolink_hardware</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

@@ -68,6 +68,15 @@
       stop_after_s: 0.0
       autostart: true
       startup_settle_s: 0.5
+    driver:
+      backend: sim
+      port: ''
+      baudrate: 921600
+      home_position_rad:
+      - -1.5707963267948966
+      - 0.0
+      autostart: true
+      reconnect_max_s: 1.0
     controller:
       mode: pid_friction
       joint1:

@@ -7,6 +7,7 @@ from twolink_cli.common import EXIT_USAGE
 from twolink_cli.common import CliError
 from twolink_cli.common import OneLineParser
 from twolink_cli.verbs import bags
+from twolink_cli.verbs import device
 from twolink_cli.verbs import dynamics
 from twolink_cli.verbs import experiment
 from twolink_cli.verbs import kinematics
@@ -16,7 +17,7 @@ from twolink_cli.verbs import up
 from twolink_core.errors import ParameterError
 from twolink_core.errors import UnreachableError
 
-VERB_MODULES = (kinematics, dynamics, params, up, bags, experiment, simulate)
+VERB_MODULES = (kinematics, dynamics, params, up, bags, experiment, simulate, device)
 
 
 def build_parser() -> OneLineParser:

@@ -12,7 +12,11 @@ a control step's encoder sample, within ``timing.lockstep_timeout_s`` (lockstep)
 a warning; while tripped, lockstep steps are answered with 0 V at once until commands
 return.
 The watchdog is :class:`twolink_core.pacing.CommandWatchdog`.
-Parameters: ``robot.driver.*``, ``robot.encoder.*``, ``timing.*`` (read-only).
+``driver.backend: serial`` replaces the plant by the device on ``driver.port``
+(:mod:`twolink_control.serial_backend`; realtime only): the device's watchdog and e-stop
+act there, and this node publishes what it measures.
+Parameters: ``robot.driver.*``, ``robot.encoder.*``, ``timing.*``, ``driver.*``
+(read-only).
 """
 from __future__ import annotations
 
@@ -23,9 +27,11 @@ from rclpy.clock import ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+from twolink_control.serial_backend import SerialBackend
 from twolink_core import interfaces
 from twolink_core.cdr import encode_float64
 from twolink_core.encoder import Encoder
+from twolink_core.errors import ParameterError
 from twolink_core.loopstats import SampleAnswers
 from twolink_core.motor import pwm_to_voltage
 from twolink_core.pacing import CommandWatchdog
@@ -49,7 +55,7 @@ class DriverBridgeNode(CountingNode):
     def __init__(self) -> None:
         super().__init__(interfaces.BRIDGE_NODE)
         self._params = ConfigParameters(self, NODE_SECTIONS[interfaces.BRIDGE_NODE],
-                                        read_only=('robot', 'timing'),
+                                        read_only=('robot', 'timing', 'driver'),
                                         node_kind=interfaces.BRIDGE_NODE)
         cfg = self._params.configs
         self.timing = cfg['timing']
@@ -62,20 +68,28 @@ class DriverBridgeNode(CountingNode):
                                                       qos.LOOP)
         self._volt_pubs = [self.create_counted_publisher(Float64, t, qos.LOOP)
                            for t in interfaces.VOLTAGE]
-        self.create_subscription(JointState, interfaces.JOINT_STATES, self._on_state, qos.LOOP,
-                                 raw=True)
         for j, topic in enumerate(interfaces.PWM):
             self.create_subscription(Float64, topic, lambda m, j=j: self._on_pwm(j, m),
                                      qos.LOOP, raw=True)
+        self._answers = SampleAnswers()     # realtime: encoder sample -> command latency
+        if self.timing.mode == 'realtime':        # the control path, just below the plant
+            raise_process_priority(self, self.timing.realtime_priority - 10)
+        self._serial: SerialBackend | None = None
+        if cfg['driver'].backend == 'serial':
+            if self._lockstep:
+                raise ParameterError('driver.backend', 'serial',
+                                     'needs timing.mode realtime (a device has its own clock)')
+            self._serial = SerialBackend(self, cfg['driver'], self.encoder, self.driver,
+                                         self.timing, self._publish_voltage, self._answers)
+            return
+        self.create_subscription(JointState, interfaces.JOINT_STATES, self._on_state, qos.LOOP,
+                                 raw=True)
         self._states = StampedInput(self, interfaces.JOINT_STATES, self._warn,
                                     self.timing.plant_period_ns,
                                     max_gap_steps=self.timing.max_gap_steps(
                                         self.timing.plant_period_ns))
         self._watchdog = CommandWatchdog(self._lockstep, self.timing.lockstep_timeout_s
                                          if self._lockstep else self.timing.command_timeout_s)
-        self._answers = SampleAnswers()     # realtime: encoder sample -> command latency
-        if self.timing.mode == 'realtime':        # the control path, just below the plant
-            raise_process_priority(self, self.timing.realtime_priority - 10)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.005, self._check_watchdog, clock=steady)
 
@@ -108,6 +122,9 @@ class DriverBridgeNode(CountingNode):
         except MessageError as err:
             self._warn.reject(interfaces.PWM[joint], err)
             return
+        if self._serial is not None:
+            self._serial.command(joint, pwm)
+            return
         now = time.monotonic()
         if not self._lockstep:
             self._answers.command(joint, now)
@@ -129,6 +146,8 @@ class DriverBridgeNode(CountingNode):
                             f'for {self._watchdog.timeout_s:g} s, output 0 V')
 
     def destroy_node(self) -> None:
+        if self._serial is not None:
+            self._serial.close()
         if not self._lockstep and self._answers.stats.count:
             st = self._answers.stats.summary()
             self.get_logger().info(

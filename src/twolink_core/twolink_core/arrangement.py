@@ -74,9 +74,17 @@ def parse_arrangement(text: str, nodes: Sequence[str]) -> Arrangement:
     return in_start_order(groups)
 
 
-def default_arrangement(mode: str) -> str:
-    """The default arrangement text for a ``timing.mode``."""
-    return DEFAULTS[mode]
+#: against a device (no plant): the control path alone in its process, with the serial
+#: I/O thread; the recorder beside it (in one process it took the GIL from the control
+#: path long enough to trip the device's 50 ms watchdog)
+HARDWARE_DEFAULT = (f'{interfaces.RECORDER_NODE},{interfaces.BRIDGE_NODE}+'
+                    f'{interfaces.CONTROLLER_NODE}+{interfaces.TRAJECTORY_NODE}')
+
+
+def default_arrangement(mode: str, hardware: bool = False) -> str:
+    """The default arrangement text for a ``timing.mode`` (and a device instead of the
+    plant)."""
+    return HARDWARE_DEFAULT if hardware else DEFAULTS[mode]
 
 
 def describe(arrangement: Arrangement) -> str:

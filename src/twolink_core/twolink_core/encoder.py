@@ -46,9 +46,14 @@ class Encoder:
         ``step`` is the sample's plant step; by default the next one. Given, a sample after
         missing ones (realtime) still gets its velocity over the window's real span.
         """
+        return self.measure_counts(self.counts(q1), self.counts(q2), step)
+
+    def measure_counts(self, c1: int, c2: int, step: int | None = None
+                       ) -> tuple[tuple[float, float], tuple[float, float]]:
+        """:meth:`measure` from counter values (a real encoder's, through the device)."""
         step = self._step + 1 if step is None else step
         self._step = step
-        c = (self.counts(q1), self.counts(q2))
+        c = (c1, c2)
         while self._history and step - self._history[0][2] >= self.window_steps:
             if len(self._history) == 1 or step - self._history[1][2] < self.window_steps:
                 break                          # keep the newest sample a window back

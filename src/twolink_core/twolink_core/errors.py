@@ -18,3 +18,7 @@ class UnreachableError(ValueError):
 class InputError(ValueError):
     """An inbound message or sample failed validation; the text names the field."""
 
+
+class StartupError(InputError):
+    """A node cannot start (a device refused the handshake, a port cannot be opened):
+    one line and exit status 2, like a bad parameter."""

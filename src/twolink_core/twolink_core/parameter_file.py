@@ -23,6 +23,7 @@ from twolink_core.config import Config
 from twolink_core.config import flatten
 from twolink_core.config import unflatten
 from twolink_core.control import ControllerConfig
+from twolink_core.device_link import DeviceBackendConfig
 from twolink_core.errors import ParameterError
 from twolink_core.params import DriverParams
 from twolink_core.params import EncoderParams
@@ -38,7 +39,7 @@ NODE_SECTIONS: dict[str, dict[str, Config]] = {
     interfaces.PLANT_NODE: {'robot': RobotParams(), 'timing': LoopTiming(),
                             'plant': PlantConfig()},
     interfaces.BRIDGE_NODE: {'robot.driver': DriverParams(), 'robot.encoder': EncoderParams(),
-                             'timing': LoopTiming()},
+                             'timing': LoopTiming(), 'driver': DeviceBackendConfig()},
     interfaces.CONTROLLER_NODE: {'robot': RobotParams(), 'timing': LoopTiming(),
                                  'controller': ControllerConfig()},
     interfaces.TRAJECTORY_NODE: {'timing': LoopTiming(), 'trajectory': TrajectoryConfig()},

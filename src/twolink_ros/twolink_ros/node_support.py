@@ -23,6 +23,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from twolink_core.errors import ParameterError
+from twolink_core.errors import StartupError
 from twolink_core.streams import StampGate
 from twolink_ros.messages import MessageError
 from twolink_ros.rclpy_compat import RCLError
@@ -161,6 +162,10 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     except (ParameterError, InvalidParameterValueException, InvalidParameterTypeException,
             ParameterException) as err:
         sys.stderr.write(f'[FATAL] invalid parameter: {err}\n')
+        sys.stderr.flush()
+        return EXIT_BAD_PARAMETER
+    except StartupError as err:
+        sys.stderr.write(f'[FATAL] {err}\n')
         sys.stderr.flush()
         return EXIT_BAD_PARAMETER
     finally:

@@ -55,6 +55,8 @@ class Context:
     domain_id: int | None = None
     set: list = field(default_factory=list)
     arrangement: str | None = None
+    #: a device path / pyserial URL, or 'sim' (a virtual MCU per run); None: the plant
+    hardware: str | None = None
     started: float = field(default_factory=time.monotonic)
 
     def scenario(self):
@@ -82,7 +84,7 @@ def run_case(ctx: Context, case: str, overrides: list[str], seconds: float,
     with GraphSession(params_file=ctx.params, overrides=list(ctx.set) + overrides,
                       domain_id=ctx.domain_id, log_dir=os.path.join(case_dir, 'logs'),
                       record_to=bag, skip_nodes=skip,
-                      arrangement=ctx.arrangement) as session:
+                      arrangement=ctx.arrangement, hardware=ctx.hardware) as session:
         session.record(interfaces.JOINT_STATES, JointState)
         if driver is not None:
             driver(session)

@@ -41,6 +41,7 @@ from twolink_core.timing import LoopTiming
 from twolink_ros import qos
 from twolink_ros.messages import stamp_to_ns
 from twolink_ros.rclpy_compat import RCLError
+from twolink_runner.device import VirtualMcuProcess
 from twolink_runner.processes import Graph
 from twolink_runner.processes import wait_for_graph
 
@@ -99,11 +100,27 @@ class GraphSession:
                  localhost: bool = True, watch_clock: bool = False,
                  record_to: str | None = None,
                  recorder_args: Sequence[str] = (),
-                 arrangement: str | None = None) -> None:
+                 arrangement: str | None = None,
+                 hardware: str | None = None) -> None:
+        # hardware: the device on a port (a path or pyserial URL) replaces the plant node,
+        # in realtime; 'sim' starts a virtual MCU for it (ended by close())
+        self.mcu: VirtualMcuProcess | None = None
+        if hardware is not None:
+            port = hardware
+            if hardware == 'sim':
+                self.mcu = VirtualMcuProcess(params_file, overrides, log_dir)
+                port = self.mcu.start()
+            overrides = [*overrides, 'timing.mode:=realtime', 'driver.backend:=serial',
+                         f'driver.port:={port}'] + ([] if autostart else
+                                                    ['driver.autostart:=false'])
+            skip_nodes = (*skip_nodes, interfaces.PLANT_NODE)
+        self.hardware = hardware
+        self.hardware_port = port if hardware is not None else None
         self.namespace = namespace
         self.mode = loop_mode(params_file, overrides)
         #: how the nodes are spread over processes (default: the mode's fastest)
-        self.arrangement = arrangement or default_arrangement(self.mode)
+        self.arrangement = arrangement or default_arrangement(self.mode,
+                                                              hardware is not None)
         self.domain_id = domain_id if domain_id is not None else int(
             os.environ.get('ROS_DOMAIN_ID', '0'))
         extra = [] if autostart else ['plant.autostart:=false']
@@ -238,7 +255,8 @@ class GraphSession:
             wait_for_graph(self.probe, self.namespace, nodes, timeout_s,
                            spin=self._spin_once)
         self.wait_for_probe_matches(timeout_s)
-        if start_simulation and not self.autostart:
+        if start_simulation and not self.autostart and (
+                self.hardware is not None or interfaces.PLANT_NODE not in self.skip_nodes):
             self.start_simulation(timeout_s)
 
     def wait_for_probe_matches(self, timeout_s: float) -> None:
@@ -249,11 +267,13 @@ class GraphSession:
                             timeout_s, f'a matched publisher on {rec.topic}')
 
     def start_simulation(self, timeout_s: float = 30.0, attempt_s: float = 5.0) -> None:
-        """Call the plant's ``~/start`` service, again if a request goes unanswered (a
-        request sent before the server matched, or to a plant that died and was
-        restarted, is lost: services do not queue for late joiners)."""
+        """Call the plant's ``~/start`` service (the serial bridge's, against a device),
+        again if a request goes unanswered (a request sent before the server matched, or
+        to a plant that died and was restarted, is lost: services do not queue for late
+        joiners)."""
         deadline = time.monotonic() + timeout_s
-        name = self.topic(f'{interfaces.PLANT_NODE}/start')
+        node = interfaces.BRIDGE_NODE if self.hardware is not None else interfaces.PLANT_NODE
+        name = self.topic(f'{node}/start')
         while True:
             client = self.probe.create_client(Trigger, name)
             try:
@@ -312,6 +332,8 @@ class GraphSession:
             self.graph.nodes = recorders
             codes.update(self.graph.stop(timeout_s=30.0))
             self.graph.nodes = others + recorders
+        if self.mcu is not None:
+            codes[f'mcu_sim[{self.mcu.pid}]'] = self.mcu.stop()
         try:
             self.executor.shutdown(timeout_sec=1.0)
             self.probe.destroy_node()

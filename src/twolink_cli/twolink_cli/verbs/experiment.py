@@ -30,6 +30,9 @@ def add_parsers(subparsers) -> None:
                        help='one process per node (default: the mode\'s fastest)')
     where.add_argument('--arrangement', metavar='GROUPS', default=None,
                        help='processes as groups, as for twolink up')
+    e.add_argument('--hardware', metavar='PORT', default=None,
+                   help='run against the device on PORT (a path or pyserial URL) instead '
+                   'of the plant node, in realtime; "sim": a virtual MCU (twolink mcu-sim)')
     e.add_argument('--json', action='store_true', help='print the summary as JSON')
     e.set_defaults(func=run_experiment)
 
@@ -46,7 +49,8 @@ def run_experiment(args: argparse.Namespace) -> int:
         raise CliError(str(err)) from None
     out = args.out or os.path.join('results', args.name)
     ctx = experiments.Context(out=out, params=args.params, domain_id=args.domain_id,
-                              set=list(args.set), arrangement=arrangement_of(args))
+                              set=list(args.set), arrangement=arrangement_of(args),
+                              hardware=args.hardware)
     started = time.monotonic()
     eprint(f'twolink experiment {args.name}: results in {out}')
     try:

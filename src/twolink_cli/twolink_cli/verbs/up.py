@@ -48,6 +48,9 @@ def add_graph_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--log-dir', default=None, help='write each node\'s output here')
     parser.add_argument('--network', action='store_true',
                         help='discover beyond localhost (default: localhost only)')
+    parser.add_argument('--hardware', metavar='PORT', default=None,
+                        help='drive the device on PORT (a path or pyserial URL) instead of '
+                        'the plant node, in realtime; "sim": start a virtual MCU for it')
     where = parser.add_mutually_exclusive_group()
     where.add_argument('--isolated', action='store_true',
                        help='one process per node (for fault isolation); default: the '
@@ -103,7 +106,8 @@ def run_up(args: argparse.Namespace) -> int:
     session = GraphSession(params_file=args.params, overrides=overrides,
                            namespace=args.namespace, domain_id=args.domain_id,
                            log_dir=args.log_dir, localhost=not args.network,
-                           watch_clock=True, arrangement=arrangement_of(args))
+                           watch_clock=True, arrangement=arrangement_of(args),
+                           hardware=args.hardware)
     supervisor = Supervisor(session.graph, respawn=args.respawn,
                             respawn_delay_s=args.respawn_delay)
     started = time.monotonic()
@@ -116,11 +120,16 @@ def run_up(args: argparse.Namespace) -> int:
             eprint(f'twolink up: {event.text}')
             if event.kind == 'respawned' and event.process.hosts(interfaces.PLANT_NODE):
                 session.start_simulation()
+        if args.hardware is not None:
+            return                                   # no plant: the device keeps time
         plant = session.graph.node(interfaces.PLANT_NODE)
         if not plant.alive() and not args.respawn and args.duration is not None:
             raise CliError(f'the plant exited (status {plant.popen.returncode}): simulated '
                            f'time cannot reach {args.duration:g} s')
     try:
+        if session.hardware is not None:
+            eprint(f'twolink up: the device on {session.hardware_port} replaces the plant '
+                   '(realtime)')
         eprint(f'twolink up: starting {len(interfaces.LOOP_NODES)} nodes in '
                f'{len(session.processes())} process(es) ({session.arrangement}) in '
                f'{args.namespace} (domain {session.domain_id})')

@@ -1,0 +1,175 @@
+"""The driver bridge's serial backend (``driver.backend: serial``): the real arm's
+microcontroller, or ``twolink mcu-sim``, instead of the plant node.
+
+From each STATE it publishes ``encoder/joint_states`` (the counts as angles and windowed
+velocity, exactly as sim mode computes them), ``joint_states`` (the same measured state:
+with hardware there is no other truth, as a joint_state_broadcaster publishes it),
+``/clock`` (the device's time on the plant-step grid, so trajectory, recorder and
+analysis run unchanged) and ``joint{1,2}/voltage`` (the bridge voltage of the PWM the
+device applied). The controller's PWM goes out as CMD once both joints' commands of a
+sample are in. Services: ``~/start`` (with ``driver.autostart`` false: publish from now on,
+the graph's time starting at 0), ``~/enable`` (clear a latched fault and arm) and
+``~/rehome`` (the arm is at ``driver.home_position_rad`` now). ``/diagnostics`` at 1 Hz.
+"""
+from __future__ import annotations
+
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import KeyValue
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from twolink_core import interfaces
+from twolink_core.cdr import encode_clock
+from twolink_core.device_link import DeviceTimeline
+from twolink_core.device_link import LinkState
+from twolink_core.motor import duty_to_voltage
+from twolink_core.motor import pwm_to_duty
+from twolink_hardware.serial_device import SerialDevice
+from twolink_ros import qos
+from twolink_ros.messages import joint_state_bytes
+
+
+class SerialBackend:
+    """Publishers, services and the :class:`SerialDevice` of a serial driver bridge."""
+
+    def __init__(self, node, config, encoder, driver, timing, publish_voltage,
+                 answers) -> None:
+        self.node = node
+        self.config = config
+        self.driver = driver
+        self.timing = timing
+        self._publish_voltage = publish_voltage
+        self._answers = answers
+        self.timeline = DeviceTimeline(encoder, config.home_position_rad,
+                                       timing.plant_period_ns)
+        self._state_pub = node.create_counted_publisher(JointState, interfaces.JOINT_STATES,
+                                                        qos.LOOP)
+        self._enc_pub = node._enc_pub
+        self._clock_pub = node.create_counted_publisher(ClockMsg, interfaces.CLOCK, qos.CLOCK)
+        self._diag_pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._pending: dict[int, int] = {}
+        self._last_counts = (0, 0)
+        self._last_sample = None
+        self._fatal = ''
+        self._started = config.autostart
+        self.device = SerialDevice(config, timing.plant_rate_hz, timing.command_timeout_s,
+                                   self._on_sample,
+                                   self._on_event, self._on_fatal, self._on_link_lost,
+                                   alive=node.context.ok)
+        node.create_service(Trigger, '~/start', self._srv_start)
+        node.create_service(Trigger, '~/enable', self._srv_enable)
+        node.create_service(Trigger, '~/rehome', self._srv_rehome)
+        node.create_timer(1.0, self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.device.configure()
+        # Ctrl-C shuts the context down before the node is destroyed: stop the device
+        # thread first, so it never publishes through a dead context
+        node.context.on_shutdown(self.device.stop)
+        self.device.start()
+
+    # -- device thread --------------------------------------------------------------
+    def _on_sample(self, sample, boot_id) -> None:
+        if not self._started:
+            return                    # configured, waiting at the start gate
+        placed = self.timeline.place(sample, boot_id, time.monotonic())
+        if placed is None or not self.node.context.ok():
+            return                    # not newer, or shutting down (publishers are gone)
+        stamp, q, qd = placed
+        self._last_counts, self._last_sample = sample.counts, sample
+        self._clock_pub.publish(encode_clock(stamp))
+        state = joint_state_bytes(stamp, q, qd)
+        self._state_pub.publish(state)
+        self._enc_pub.publish(state)
+        if self.timing.is_control_step(stamp // self.timing.plant_period_ns):
+            self._answers.sample_sent(time.monotonic())
+        for j in (0, 1):
+            self._publish_voltage(j, duty_to_voltage(sample.pwm[j], self.driver))
+
+    def _on_event(self, level: str, text: str) -> None:
+        log = self.node.get_logger()       # one call site per severity (rclpy's rule)
+        if level == 'error':
+            log.error(f'device: {text}')
+        elif level == 'warn':
+            log.warning(f'device: {text}')
+        else:
+            log.info(f'device: {text}')
+
+    def _on_fatal(self, text: str) -> None:
+        self._fatal = text
+        self.node.get_logger().error(f'device: {text}; not driving (restart to retry)')
+
+    def _on_link_lost(self) -> None:
+        for j in (0, 1):
+            self._publish_voltage(j, 0.0)     # the device's watchdog zeroes its PWM
+
+    # -- executor thread --------------------------------------------------------------
+    def command(self, joint: int, pwm_counts: float) -> None:
+        """One joint's PWM; the CMD goes out when both joints have one."""
+        self._pending[joint] = pwm_to_duty(pwm_counts, self.driver)
+        self._answers.command(joint, time.monotonic())
+        if len(self._pending) == 2:
+            self.device.command(self._pending[0], self._pending[1])
+            self._pending.clear()
+
+    def _srv_start(self, request, response):
+        if not self._started:
+            self.timeline.restart()
+            self._started = True
+        response.success = True
+        response.message = 'started'
+        return response
+
+    def _srv_enable(self, request, response):
+        message = self.device.enable()
+        response.success = message == 'enable sent'
+        response.message = message
+        return response
+
+    def _srv_rehome(self, request, response):
+        self.timeline.rehome(self._last_counts, self.config.home_position_rad)
+        self.device.rehome()
+        response.success = True
+        response.message = (f'counts {self._last_counts} are now '
+                            f'{self.config.home_position_rad} rad; call ~/enable to drive')
+        return response
+
+    def _publish_diagnostics(self) -> None:
+        link = self.device.link
+        sample = self._last_sample
+        if self._fatal or link.reference_lost:
+            level, text = DiagnosticStatus.ERROR, self._fatal or 'encoder reference lost'
+        elif link.state is LinkState.ACTIVE:
+            level, text = DiagnosticStatus.OK, 'active'
+        elif sample is not None and sample.status:
+            level, text = DiagnosticStatus.ERROR, f'latched: {sample.status!r}'
+        else:
+            level, text = DiagnosticStatus.WARN, link.state.value
+        values = {'state': link.state.value,
+                  'boot_id': f'{link.boot_id:08x}' if link.boot_id is not None else '',
+                  'firmware': link.info.firmware_id if link.info else '',
+                  'frames_rejected': str(link.reader.rejected),
+                  'frames_accepted': str(link.reader.accepted),
+                  'device_rx_errors': str(sample.rx_errors if sample else 0),
+                  'reconnects': str(self.device.reconnects),
+                  'cycles_resent': str(self.device.resent),
+                  'status_bits': str(int(sample.status) if sample else 0)}
+        msg = DiagnosticArray()
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.status = [DiagnosticStatus(level=level, name=f'{self.node.get_name()}: device',
+                                       message=text, hardware_id=self.config.port,
+                                       values=[KeyValue(key=k, value=v)
+                                               for k, v in values.items()])]
+        self._diag_pub.publish(msg)
+
+    def close(self) -> None:
+        self.device.stop()
+        self.node.get_logger().info(
+            f'device stats: frames_accepted={self.device.link.reader.accepted} '
+            f'frames_rejected={self.device.link.reader.rejected} '
+            f'cycles_resent={self.device.resent} reconnects={self.device.reconnects}')

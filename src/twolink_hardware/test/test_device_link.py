@@ -1,0 +1,205 @@
+"""The host's protocol state machine against the firmware core, on a simulated clock (no
+pty, no threads), and the virtual MCU's pty behaviour."""
+import math
+import threading
+import time
+
+import pytest
+
+from twolink_core import device_protocol as proto
+from twolink_core import kernel
+from twolink_core.device_link import Backoff
+from twolink_core.device_link import DeviceLink
+from twolink_core.device_link import DeviceTimeline
+from twolink_core.device_link import HandshakeError
+from twolink_core.device_link import LinkState
+from twolink_core.device_link import Unwrap
+from twolink_core.encoder import Encoder
+from twolink_core.params import EncoderParams
+from twolink_hardware.firmware import FirmwareDevice
+
+
+class Bench:
+    """A firmware core and a host link wired back to back, 1 ms per tick."""
+
+    def __init__(self, **device) -> None:
+        self.now_us = 0
+        self.device = FirmwareDevice(0x1234, 0, **device)
+        self.link = DeviceLink()
+        self.samples = []
+        self.to_device(self.link.connected(0.0))
+
+    def to_device(self, data: bytes) -> None:
+        self.device.receive(data, self.now_us)
+
+    def run(self, ms: int, command=None) -> None:
+        for _ in range(ms):
+            self.now_us += 1000
+            self.device.tick(self.now_us)
+            self.samples += self.link.receive(self.device.take_tx())
+            if command is not None and self.link.may_drive:
+                self.to_device(self.link.command(*command, self.now_us))
+
+
+def test_unwrap_and_backoff():
+    unwrap = Unwrap(32)
+    assert unwrap(2 ** 31 - 2) == 2 ** 31 - 2
+    assert unwrap(-2 ** 31 + 1) == 2 ** 31 + 1          # int32 wrapped: keeps counting
+    assert unwrap(2 ** 31 - 2) == 2 ** 31 - 2
+    backoff = Backoff(0.05, 0.3)
+    assert [backoff.next_delay() for _ in range(4)] == [0.05, 0.1, 0.2, 0.3]
+    backoff.reset()
+    assert backoff.next_delay() == 0.05
+
+
+def test_handshake_activate_drive_and_watchdog_latch():
+    bench = Bench()
+    bench.run(5)
+    assert bench.link.state is LinkState.INACTIVE and bench.link.boot_id == 0x1234
+    assert bench.link.info.watchdog_ms == 50 and bench.link.info.stream_rate_hz == 1000
+    bench.to_device(bench.link.activate())
+    bench.run(20, command=(120, -80))
+    assert bench.link.state is LinkState.ACTIVE
+    assert bench.samples[-1].pwm == (120, -80)
+    bench.run(51)                                          # the host stops sending
+    assert bench.samples[-1].pwm == (0, 0)
+    assert bench.samples[-1].status & proto.Status.WATCHDOG
+    assert bench.link.state is LinkState.INACTIVE
+    assert any('watchdog' in e for e in bench.link.take_events())
+    bench.to_device(bench.link.activate())                 # latched: ENABLE alone fails
+    bench.run(5, command=(50, 50))
+    assert bench.samples[-1].pwm == (0, 0)
+    bench.to_device(bench.link.clear_fault())
+    bench.run(5, command=(50, 50))
+    assert bench.samples[-1].pwm == (50, 50) and bench.link.may_drive
+
+
+def test_watchdog_zeroes_the_pwm_within_50_ms():
+    bench = Bench()
+    bench.run(3)
+    bench.to_device(bench.link.activate())
+    bench.run(10, command=(200, 200))
+    last_cmd = bench.now_us
+    bench.run(60)
+    zero_at = next(s.mcu_time_us for s in bench.samples if s.mcu_time_us > last_cmd
+                   and s.pwm == (0, 0))
+    assert zero_at - last_cmd <= 50_000
+
+
+@pytest.mark.parametrize('device,needle', [
+    ({'protocol_version': 2}, 'device protocol version 2, host speaks 1'),
+])
+def test_mismatch_is_refused_naming_both_sides(device, needle):
+    bench = Bench(**device)
+    with pytest.raises(HandshakeError, match=needle):
+        bench.run(5)
+
+
+def test_schema_mismatch_names_both_hashes():
+    link = DeviceLink()
+    link.connected(0.0)
+    ack = proto.encode(proto.MsgType.HELLO_ACK, 1, schema_hash=0xABCDEF01, boot_id=1,
+                       stream_rate_hz=1000, watchdog_ms=50, firmware_id=b'x' * 16)
+    with pytest.raises(HandshakeError, match=f'0xabcdef01, host 0x{proto.SCHEMA_HASH:08x}'):
+        link.receive(ack)
+
+
+def test_reset_device_latches_reference_lost_until_rehomed():
+    bench = Bench()
+    bench.run(3)
+    bench.to_device(bench.link.activate())
+    bench.run(5, command=(10, 10))
+    bench.device = FirmwareDevice(0x9999, bench.now_us)      # power cycle: new boot id
+    bench.to_device(bench.link.connected(0.1))
+    bench.run(5)
+    assert bench.link.reference_lost and not bench.link.may_drive
+    assert bench.link.activate() == b''                    # refuses to arm
+    assert any('encoder reference lost' in e for e in bench.link.take_events())
+    bench.link.rehome()
+    bench.to_device(bench.link.activate())
+    bench.run(5, command=(10, 10))
+    assert bench.link.may_drive and bench.samples[-1].pwm == (10, 10)
+
+
+def test_corrupted_bytes_rejected_and_counted_never_acted_on():
+    import random
+    rng = random.Random(7)
+    bench = Bench()
+    bench.run(3)
+    bench.to_device(bench.link.activate())
+    flips = 0
+    for _ in range(2000):
+        bench.now_us += 1000
+        bench.device.tick(bench.now_us)
+        data = bytearray(bench.device.take_tx())
+        for i in range(len(data)):
+            if rng.random() < 0.01:
+                data[i] ^= 1 << rng.randrange(8)
+                flips += 1
+        bench.samples += bench.link.receive(bytes(data))
+        if bench.link.may_drive:
+            bench.to_device(bench.link.command(77, -77, bench.now_us))
+    assert flips > 100 and bench.link.reader.rejected > 100
+    # every accepted sample is one the device sent: the PWM it reports is 0 or 77
+    assert {s.pwm for s in bench.samples} <= {(0, 0), (77, -77)}
+    assert len(bench.samples) > 1000
+
+
+def test_timeline_matches_sim_mode_encoder_and_never_goes_back():
+    params = EncoderParams()
+    timeline = DeviceTimeline(Encoder(params, 1e-3), (-math.pi / 2, 0.0), 1_000_000)
+    sim = Encoder(params, 1e-3)
+    rpc = params.rad_per_count
+    q0 = (-math.pi / 2, 0.0)
+    c0 = [kernel.encoder_counts(q, rpc) for q in q0]
+    from twolink_core.device_link import DeviceSample
+    for k in range(30):
+        q = (q0[0] + 0.002 * k, q0[1] - 0.001 * k)
+        counts = tuple(kernel.encoder_counts(v, rpc) - c for v, c in zip(q, c0))
+        sample = DeviceSample(5_000_000 + 1000 * k, counts, (0, 0), proto.Status(0), 0, 0)
+        stamp, pos, vel = timeline.place(sample, 1, 0.0)
+        assert stamp == k * 1_000_000
+        assert (pos, vel) == sim.measure(*q, step=k)
+    # reboot: the MCU clock restarts; the graph's time keeps going forward
+    sample = DeviceSample(0, (0, 0), (0, 0), proto.Status(0), 0, 0)
+    stamp, _, _ = timeline.place(sample, 2, 0.5)
+    assert stamp > 29 * 1_000_000
+
+
+def test_virtual_mcu_unplug_replug_under_the_same_path():
+    from twolink_core.parameter_file import build_scenario
+    from twolink_hardware.mcu_sim import PtyLink
+    from twolink_hardware.mcu_sim import VirtualMcu
+    from twolink_hardware.serial_port import SerialPort
+    from twolink_hardware.serial_port import Unplugged
+    link = PtyLink()
+    mcu = VirtualMcu(build_scenario(None), link, seed=3, log=lambda text: None)
+    stop = threading.Event()
+    thread = threading.Thread(target=mcu.serve, args=(stop,))
+    thread.start()
+    try:
+        port = SerialPort(link.link_path)
+        host = DeviceLink()
+        port.write(host.connected(time.monotonic()))
+        deadline = time.monotonic() + 5
+        while host.state is not LinkState.INACTIVE and time.monotonic() < deadline:
+            host.receive(port.read(0.01))
+        assert host.state is LinkState.INACTIVE
+        mcu.command('unplug')
+        with pytest.raises(Unplugged):
+            for _ in range(500):
+                port.read(0.01)
+        port.close()
+        mcu.command('replug')
+        port = SerialPort(link.link_path)              # the same name again
+        host = DeviceLink()
+        port.write(host.connected(time.monotonic()))
+        deadline = time.monotonic() + 5
+        while host.state is not LinkState.INACTIVE and time.monotonic() < deadline:
+            host.receive(port.read(0.01))
+        assert host.state is LinkState.INACTIVE and host.boot_id == mcu.device.boot_id
+        port.close()
+    finally:
+        stop.set()
+        thread.join()
+        link.close()

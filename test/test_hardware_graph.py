@@ -1,0 +1,201 @@
+"""The graph against the virtual microcontroller (``--hardware sim``): the plant node is
+replaced by the serial driver bridge and ``twolink mcu-sim`` running the firmware core.
+Each test bounds its time and ends every process it started (GraphSession.close)."""
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
+import pytest
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from graph_helpers import joint_state_arrays
+from graph_helpers import steady_error_deg
+from twolink_core import interfaces
+from twolink_core.trajectory import TrajectoryConfig
+
+pytestmark = pytest.mark.ros
+
+TARGET = (TrajectoryConfig().joint1.target_rad, TrajectoryConfig().joint2.target_rad)
+BRIDGE = interfaces.BRIDGE_NODE
+
+
+def trigger(session, service, timeout_s=10.0):
+    from std_srvs.srv import Trigger
+    client = session.probe.create_client(Trigger, session.topic(f'{BRIDGE}/{service}'))
+    session.spin_until(client.service_is_ready, timeout_s, service)
+    future = client.call_async(Trigger.Request())
+    session.spin_until(future.done, timeout_s, f'{service} answer')
+    return future.result()
+
+
+def volts(rec, since=0):
+    return np.array([m.data for m in rec.messages[since:]])
+
+
+def bridge_log(session):
+    return open(session.graph.node(BRIDGE).log_path).read()
+
+
+def mcu_log(session):
+    return open(session.mcu.log_path).read()
+
+
+def hardware_session(make_session, tmp_path, overrides=(), record_to=None):
+    session = make_session(hardware='sim', overrides=list(overrides),
+                           log_dir=str(tmp_path / 'logs'), record_to=record_to)
+    states = session.record(interfaces.JOINT_STATES, JointState)
+    voltage = session.record(interfaces.VOLTAGE[0], Float64)
+    return session, states, voltage
+
+
+def test_setpoint_and_tracking_through_the_virtual_mcu_recorded_and_analysed(
+        make_session, tmp_path):
+    """60 deg set point and 0.5 Hz tracking, realtime through the device, recorded, then
+    `twolink analyze`'s code on the bag. Figures printed beside lockstep's."""
+    from twolink_analysis.analysis import analyze
+    figures = {}
+    for kind, seconds in (('step', 5.0), ('sinusoid', 4.0)):
+        bag = str(tmp_path / f'bag_{kind}')
+        session, states, _ = hardware_session(make_session, tmp_path / kind,
+                                              [f'trajectory.kind:={kind}'], record_to=bag)
+        session.start(timeout_s=60)
+        session.run_until_sim_time(seconds, timeout_s=60)
+        session.spin(0.3)
+        session.close()
+        result = analyze(bag, str(tmp_path / f'analysis_{kind}'), title=kind)
+        figures[kind] = result.metrics
+        if kind == 'step':
+            stamps, pos, _ = joint_state_arrays(states.messages)
+            err = steady_error_deg(stamps, pos, TARGET)
+            print(f'realtime via the virtual MCU, set point error {err[0]:.3f} / '
+                  f'{err[1]:.3f} deg (lockstep 0.10 / 0.07)')
+            assert np.all(err < 0.5), err
+            assert len(stamps) > 0.9 * seconds * 1000     # the device's 1 kHz stream
+        else:
+            rmse = [figures[kind][j]['rmse_deg'] for j in interfaces.JOINT_NAMES]
+            print(f'realtime via the virtual MCU, 0.5 Hz tracking RMSE {rmse[0]:.2f} / '
+                  f'{rmse[1]:.2f} deg')
+            assert all(np.isfinite(rmse)) and max(rmse) < 10.0, (rmse, mcu_log(session))
+
+
+def test_unplug_mid_run_zero_volts_reconnect_and_drive_again(make_session, tmp_path):
+    session, states, voltage = hardware_session(make_session, tmp_path)
+    session.start(timeout_s=60)
+    session.run_until_sim_time(1.5, timeout_s=30)
+    n_before = len(states)
+    session.mcu.send('unplug 600')
+    session.spin(0.3)
+    mark = len(voltage)
+    session.spin(1.5)                              # 0.3 s more unplugged, then replugged
+    assert n_before > 1000
+    log = bridge_log(session)
+    assert 'device lost' in log and log.count('handshake:') >= 2, log[-2000:]
+    assert 'watchdog tripped' in mcu_log(session)  # the MCU zeroed its PWM meanwhile
+    assert np.any(volts(voltage, mark - 5) == 0.0)   # the bridge published 0 V
+    session.run_until_sim_time(states.last_stamp_ns() / 1e9 + 1.0, timeout_s=30)
+    assert np.any(np.abs(volts(voltage, len(voltage) - 200)) > 0.0)   # driving again
+
+
+def test_mcu_reset_latches_reference_lost_until_rehome(make_session, tmp_path):
+    session, states, voltage = hardware_session(make_session, tmp_path)
+    session.start(timeout_s=60)
+    session.run_until_sim_time(1.0, timeout_s=30)
+    session.mcu.send('reset')
+    session.spin(1.5)
+    assert 'encoder reference lost' in bridge_log(session)
+    mark = len(voltage)
+    session.spin(1.0)
+    assert len(voltage) - mark > 500 and np.all(volts(voltage, mark) == 0.0)  # refuses
+    assert not trigger(session, 'enable').success                 # not before re-homing
+    assert trigger(session, 'rehome').success
+    assert trigger(session, 'enable').success
+    session.spin(1.0)
+    assert np.any(np.abs(volts(voltage, len(voltage) - 200)) > 0.0)
+
+
+def test_host_stall_mcu_zeroes_pwm_within_50_ms_and_waits_for_enable(make_session,
+                                                                     tmp_path):
+    session, states, voltage = hardware_session(make_session, tmp_path)
+    session.start(timeout_s=60)
+    session.run_until_sim_time(1.0, timeout_s=30)
+    pid = session.graph.node(BRIDGE).pid
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(0.5)
+    os.kill(pid, signal.SIGCONT)
+    session.spin(0.5)
+    match = re.search(r'watchdog tripped: PWM 0 ([0-9.]+) ms', mcu_log(session))
+    assert match, mcu_log(session)
+    print(f'host stalled 0.5 s: MCU PWM 0 after {match.group(1)} ms without a byte')
+    assert float(match.group(1)) <= 50.0
+    assert 'fault: device disarmed (watchdog)' in bridge_log(session)
+    mark = len(voltage)
+    session.spin(1.0)
+    assert len(voltage) - mark > 500 and np.all(volts(voltage, mark) == 0.0)
+    assert trigger(session, 'enable').success
+    session.spin(1.0)
+    assert np.any(np.abs(volts(voltage, len(voltage) - 200)) > 0.0)
+
+
+def test_one_percent_corrupted_bytes_rejected_counted_loop_keeps_running(make_session,
+                                                                         tmp_path):
+    session, states, voltage = hardware_session(make_session, tmp_path)
+    diagnostics = session.record('/diagnostics', DiagnosticArray)
+    session.start(timeout_s=60)
+    session.run_until_sim_time(1.0, timeout_s=30)
+    session.mcu.send('corrupt 0.01')
+    t0 = states.last_stamp_ns() / 1e9
+    session.run_until_sim_time(t0 + 3.0, timeout_s=30)
+    session.spin(1.1)
+    values = {kv.key: kv.value for kv in diagnostics.messages[-1].status[0].values}
+    rejected, rx_errors = int(values['frames_rejected']), int(values['device_rx_errors'])
+    print(f'1 % corrupted bytes for 3 s: host rejected {rejected} frames, device '
+          f'{rx_errors}; accepted {values["frames_accepted"]}')
+    assert rejected > 50 and rx_errors > 50, (values, mcu_log(session))
+    stamps, pos, _ = joint_state_arrays(states.messages)
+    assert np.all(np.diff(stamps) > 0)
+    assert np.all(np.isfinite(pos))
+    assert 'Traceback' not in bridge_log(session)
+
+
+def test_wrong_protocol_version_refused_at_start_exit_2(tmp_path):
+    from twolink_runner.device import VirtualMcuProcess
+    mcu = VirtualMcuProcess(log_dir=str(tmp_path), extra_args=['--protocol-version', '2'])
+    port = mcu.start()
+    try:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(90 + os.getpid() % 10))
+        done = subprocess.run(
+            [sys.executable, '-m', 'twolink_control.driver_bridge_node', '--ros-args',
+             '-p', 'timing.mode:=realtime', '-p', 'driver.backend:=serial',
+             '-p', f'driver.port:={port}'], capture_output=True, text=True, timeout=60,
+            env=env, check=False)
+    finally:
+        mcu.stop()
+    fatal = [line for line in done.stderr.splitlines() if '[FATAL]' in line]
+    assert done.returncode == 2, done.stderr
+    assert len(fatal) == 1 and 'device protocol version 2, host speaks 1' in fatal[0], fatal
+
+
+def test_estop_zero_at_once_reported_and_latched(make_session, tmp_path):
+    session, states, voltage = hardware_session(make_session, tmp_path)
+    diagnostics = session.record('/diagnostics', DiagnosticArray)
+    session.start(timeout_s=60)
+    session.run_until_sim_time(1.0, timeout_s=30)
+    session.mcu.send('estop on')
+    session.spin(0.5)
+    mark = len(voltage)
+    session.mcu.send('estop off')                   # released, but the latch holds
+    session.spin(1.2)
+    assert 'e-stop: PWM 0, latched' in mcu_log(session)
+    assert 'estop' in bridge_log(session)
+    assert np.all(volts(voltage, mark) == 0.0)
+    status = diagnostics.messages[-1].status[0]
+    assert status.level == status.ERROR and 'ESTOP' in status.message, status
+    assert trigger(session, 'enable').success
+    session.spin(1.0)
+    assert np.any(np.abs(volts(voltage, len(voltage) - 200)) > 0.0)
