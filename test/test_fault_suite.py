@@ -490,10 +490,12 @@ def test_graphs_in_other_domains_and_namespaces_are_invisible_and_stay_on_loopba
     b = make_session(namespace='/arm_b', domain_id=other)
     rec_a = a.record(interfaces.JOINT_STATES, JointState)
     rec_b = b.record(interfaces.JOINT_STATES, JointState)
+    # each loop's first 0.8 s recorded while its own probe spins (a probe left unspun
+    # while its loop runs on loses samples); a's graph keeps running during b's
     a.start()
+    a.run_until_sim_time(0.8, timeout_s=120)
     b.start()
-    for s in (a, b):
-        s.run_until_sim_time(0.8, timeout_s=120)
+    b.run_until_sim_time(0.8, timeout_s=120)
     names_a = {ns for _, ns in a.probe.get_node_names_and_namespaces()}
     names_b = {ns for _, ns in b.probe.get_node_names_and_namespaces()}
     a.close()
@@ -504,9 +506,14 @@ def test_graphs_in_other_domains_and_namespaces_are_invisible_and_stay_on_loopba
     for rec, ref_changes in ((rec_a, {'controller': ControllerConfig(mode='pid')}),
                              (rec_b, {})):
         stamps, pos, _ = joint_state_arrays(rec.messages)
-        n = len(stamps)
-        assert n >= 800
-        assert np.max(np.abs(pos - offline(n / 1000.0, **ref_changes).position[:n])) <= 1e-9
+        steps = stamps // 1_000_000
+        seen = steps <= 800                                  # steps 0 .. 0.8 s
+        # two lockstep graphs at full speed on two cores: the probe, which nothing
+        # paces, misses samples under that load (seen: runs of up to 280 while the other
+        # graph started); every sample it did get equals the offline run at that step
+        assert steps[-1] >= 800 and seen.sum() >= 400, (rec.topic, seen.sum())
+        reference = offline(0.801, **ref_changes).position
+        assert np.max(np.abs(pos[seen] - reference[steps[seen]])) <= 1e-9
     figure('packets_off_loopback_during_two_graphs', sent_off_loopback)
     control = _talk(201 + domain_id % 30, 'SUBNET')
     figure('packets_off_loopback_subnet_control', control)

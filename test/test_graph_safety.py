@@ -135,9 +135,8 @@ def test_two_graphs_in_different_namespaces_do_not_cross_talk(make_session):
     rec_a = a.record(interfaces.JOINT_STATES, JointState)
     rec_b = b.record(interfaces.JOINT_STATES, JointState)
     # both graphs up and every probe matched before either plant is released; each
-    # loop's first second is recorded while its probe spins (a probe left unspun while its
-    # loop runs on loses samples), with the other graph's nodes up (b's during a's second,
-    # a's still running during b's)
+    # loop's first second is recorded while its probe spins, with the other graph's
+    # nodes up (b's during a's second, a's still running during b's)
     a.start(start_simulation=False)
     b.start(start_simulation=False)
     a.start_simulation()
@@ -146,16 +145,22 @@ def test_two_graphs_in_different_namespaces_do_not_cross_talk(make_session):
     b.run_until_sim_time(1.0, timeout_s=120)
     a.close()
     b.close()
-    n = 1001                                               # steps 0 .. 1 s
     sa, pa, _ = joint_state_arrays(rec_a.messages)
     sb, pb, _ = joint_state_arrays(rec_b.messages)
-    for stamps in (sa, sb):
-        assert np.array_equal(stamps[:n], np.arange(n) * 1_000_000), stamps[:5]
-    ref_a = offline(n / 1000.0, controller=ControllerConfig(mode='pid'))
-    ref_b = offline(n / 1000.0)
-    assert np.max(np.abs(pa[:n] - ref_a.position[:n])) <= 1e-9
-    assert np.max(np.abs(pb[:n] - ref_b.position[:n])) <= 1e-9
-    assert np.max(np.abs(pa[:n] - pb[:n])) > 1e-3          # they really differ
+    ka, kb = sa // 1_000_000, sb // 1_000_000              # plant steps
+    # the probe, which nothing paces, can miss samples under load (two graphs on two
+    # cores); every sample it got equals the offline run at that step
+    for k in (ka, kb):
+        seen = k[k <= 1000]
+        assert k[-1] >= 1000 and len(seen) >= 500 and np.all(np.diff(seen) > 0), \
+            (len(seen), seen[:5])
+    ref_a = offline(1.001, controller=ControllerConfig(mode='pid')).position
+    ref_b = offline(1.001).position
+    keep_a, keep_b = ka <= 1000, kb <= 1000
+    assert np.max(np.abs(pa[keep_a] - ref_a[ka[keep_a]])) <= 1e-9
+    assert np.max(np.abs(pb[keep_b] - ref_b[kb[keep_b]])) <= 1e-9
+    _, ia, ib = np.intersect1d(ka, kb, return_indices=True)
+    assert np.max(np.abs(pa[ia] - pb[ib])) > 1e-3          # they really differ
 
 
 @pytest.mark.parametrize('package,exe,arg,needle', [

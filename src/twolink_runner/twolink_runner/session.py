@@ -45,6 +45,8 @@ from twolink_runner.device import VirtualMcuProcess
 from twolink_runner.processes import Graph
 from twolink_runner.processes import wait_for_graph
 
+#: see :meth:`GraphSession.wait_for_probe_matches`
+WRITER_MATCH_SETTLE_S = 0.25
 PROBE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100_000,
                        reliability=ReliabilityPolicy.RELIABLE)
 
@@ -265,6 +267,11 @@ class GraphSession:
         for rec in self.recorded.values():
             self.spin_until(lambda rec=rec: rec.subscription.get_publisher_count() > 0,
                             timeout_s, f'a matched publisher on {rec.topic}')
+        if self.recorded:
+            # the writer matches a new reader on its own discovery message, which can come
+            # later than the reader's match: samples sent in between are lost (seen: the
+            # first 2 of a fresh domain's run). A short wait covers it.
+            self.spin(WRITER_MATCH_SETTLE_S)
 
     def start_simulation(self, timeout_s: float = 30.0, attempt_s: float = 5.0) -> None:
         """Call the plant's ``~/start`` service (the serial bridge's, against a device),
