@@ -25,17 +25,21 @@ from twolink_bag.bagio import TYPESTORE
 from twolink_bag.bagio import BagError
 from twolink_bag.bagio import BagWriter
 from twolink_bag.bagio import make_qos
+from twolink_bag.transforms import DESCRIPTION_TOPIC
+from twolink_bag.transforms import TF_TOPIC
+from twolink_bag.transforms import BagTransforms
 from twolink_core import interfaces
+from twolink_core.cdr import CdrError
 from twolink_core.cdr import encode_clock
 from twolink_core.cdr import header_stamp_ns
-from twolink_core.recording import RecorderConfig
+from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_core.recording import selects
 from twolink_ros import qos as ros_qos
 from twolink_ros.node_support import Throttled
 from twolink_ros.node_support import run_node
 from twolink_ros.parameters import ConfigParameters
 
-RECORDER_NODE = 'recorder'
+RECORDER_NODE = interfaces.RECORDER_NODE
 #: Progress is reported every this many joint_states messages written.
 PROGRESS_EVERY = 20
 READER_DEPTH = 100_000          # the reader never drops what the writer delivered
@@ -53,14 +57,22 @@ class RecorderNode(Node):
 
     def __init__(self) -> None:
         super().__init__(RECORDER_NODE)
-        self._params = ConfigParameters(self, {'recorder': RecorderConfig()},
-                                        read_only=('recorder',))
+        self._params = ConfigParameters(self, NODE_SECTIONS[RECORDER_NODE],
+                                        read_only=('recorder', 'robot'))
         cfg = self._params.configs['recorder']
         self.cfg = cfg
         output = cfg.output or time.strftime('bags/twolink_%Y%m%d_%H%M%S')
         self._writer = BagWriter(output, cfg.compression,
                                  int(cfg.max_bag_duration_s * 1e9), cfg.max_bag_size_bytes)
+        # /tf and /robot_description: on by default, subject to the topic selection
+        tf, described = (self._selected(t) for t in (TF_TOPIC, DESCRIPTION_TOPIC))
+        self._transforms = (BagTransforms(self._writer, self._params.configs['robot'],
+                                          cfg.tf_rate_hz, tf, described)
+                            if cfg.transforms and (tf or described) else None)
         self._subs: dict[str, object] = {}
+        for topic, ours in ((TF_TOPIC, tf), (DESCRIPTION_TOPIC, described)):
+            if self._transforms is not None and ours:
+                self._subs[topic] = None           # written here, never subscribed
         self._clock_ns = -1
         self._warn = Throttled(self)
         self.received = 0
@@ -118,10 +130,18 @@ class RecorderNode(Node):
     def _on_message(self, topic: str, data: bytes, is_clock: bool) -> None:
         if is_clock:
             self._clock_ns = header_stamp_ns(data)
-        stamp = self._clock_ns if self._clock_ns >= 0 else self.get_clock().now().nanoseconds
+        # the graph's time (/clock) as log time; messages before the first /clock (topic
+        # discovery, parameter events) at 0, where that time starts: one time base, in
+        # order (a wall-clock stamp there would put them decades after the run)
+        stamp = self._clock_ns if self._clock_ns >= 0 else 0
         self._writer.write(topic, stamp, data)
         self.received += 1
         if topic == self._states_topic:
+            if self._transforms is not None:
+                try:
+                    self._transforms.joint_states(stamp, data)
+                except (CdrError, ValueError) as err:
+                    self._warn.warn('tf', f'{topic}: no /tf for a bad message ({err})')
             self._states_written += 1
             if self._states_written % PROGRESS_EVERY == 0:
                 self._progress_pub.publish(encode_clock(header_stamp_ns(data)))

@@ -144,4 +144,6 @@
       max_bag_duration_s: 0.0
       max_bag_size_bytes: 0
       compression: none
+      transforms: true
+      tf_rate_hz: 100.0
       discovery_period_s: 0.1

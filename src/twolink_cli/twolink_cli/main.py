@@ -14,10 +14,12 @@ from twolink_cli.verbs import kinematics
 from twolink_cli.verbs import params
 from twolink_cli.verbs import simulate
 from twolink_cli.verbs import up
+from twolink_cli.verbs import urdf
 from twolink_core.errors import ParameterError
 from twolink_core.errors import UnreachableError
 
-VERB_MODULES = (kinematics, dynamics, params, up, bags, experiment, simulate, device)
+VERB_MODULES = (kinematics, dynamics, params, up, bags, experiment, simulate, device,
+                urdf)
 
 
 def build_parser() -> OneLineParser:

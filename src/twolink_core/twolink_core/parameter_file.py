@@ -43,7 +43,7 @@ NODE_SECTIONS: dict[str, dict[str, Config]] = {
     interfaces.CONTROLLER_NODE: {'robot': RobotParams(), 'timing': LoopTiming(),
                                  'controller': ControllerConfig()},
     interfaces.TRAJECTORY_NODE: {'timing': LoopTiming(), 'trajectory': TrajectoryConfig()},
-    interfaces.RECORDER_NODE: {'recorder': RecorderConfig()},
+    interfaces.RECORDER_NODE: {'recorder': RecorderConfig(), 'robot': RobotParams()},
 }
 #: Sections shared by all nodes, written under ``/**``.
 SHARED_SECTIONS = ('robot', 'timing')

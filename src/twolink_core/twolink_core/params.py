@@ -46,6 +46,16 @@ class RigidLink:
 
 
 @dataclass(frozen=True)
+class RigidBody3D:
+    """A link in 3-D (for the URDF): mass, centre of mass on the link's x axis, principal
+    inertias (ixx, iyy, izz) about it; the link frame's axes are principal."""
+
+    mass_kg: float
+    com_m: float
+    principal_kg_m2: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
 class ArmParams(Config):
     """Geometry and mass of the two links (Table 1) and gravity."""
 
@@ -86,6 +96,22 @@ class ArmParams(Config):
             inertia = (bar * (length ** 2 + self.link_width_m ** 2) / 12.0
                        + bar * (length / 2.0 - com) ** 2 + point_mass * (length - com) ** 2)
             out.append(RigidLink(mass, com, inertia, length))
+        return out[0], out[1]
+
+    def inertia_tensors(self) -> tuple[RigidBody3D, RigidBody3D]:
+        """:meth:`links` in 3-D: each bar a box L x w x t (w in the plane of motion, t
+        along the joint axis) plus its point mass on the x axis. ``izz`` is exactly
+        :meth:`links`' planar inertia; about x a point mass on the axis adds nothing."""
+        w, t = self.link_width_m, self.link_thickness_m
+        out = []
+        for link, point_mass in zip(self.links(), (self.elbow_motor_mass_kg,
+                                                   self.payload_mass_kg)):
+            length = link.length_m
+            bar = self.bar_mass_kg(length)
+            ixx = bar * (w ** 2 + t ** 2) / 12.0
+            iyy = (bar * (length ** 2 + t ** 2) / 12.0 + bar * (length / 2.0 - link.com_m) ** 2
+                   + point_mass * (length - link.com_m) ** 2)
+            out.append(RigidBody3D(link.mass_kg, link.com_m, (ixx, iyy, link.inertia_kg_m2)))
         return out[0], out[1]
 
 

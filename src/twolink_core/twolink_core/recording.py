@@ -24,6 +24,11 @@ class RecorderConfig(Config):
     max_bag_size_bytes: int = spec(0, 'Split the bag at this file size (0: never)', lo=0,
                                    hi=2 ** 62, unit='B')
     compression: str = spec('none', 'MCAP chunk compression', choices=COMPRESSIONS)
+    transforms: bool = spec(True, 'Also write /tf (the arm\'s frames from joint_states, as '
+                            'robot_state_publisher computes them) and /robot_description '
+                            '(the URDF, latched), so Foxglove or RViz show the arm')
+    tf_rate_hz: float = spec(100.0, 'Rate of the /tf written (joint_states decimated)',
+                             lo=0.0, lo_open=True, hi=10000.0, unit='Hz')
     discovery_period_s: float = spec(0.1, 'How often new topics are looked for', lo=0.01,
                                      hi=60.0, unit='s')
 

@@ -1,4 +1,4 @@
-"""``twolink analyze BAG`` and ``twolink bag recover BAG``."""
+"""``twolink analyze BAG``, ``twolink bag info BAG`` and ``twolink bag recover BAG``."""
 from __future__ import annotations
 
 import argparse
@@ -17,6 +17,11 @@ def add_parsers(subparsers) -> None:
     a.set_defaults(func=run_analyze)
     b = subparsers.add_parser('bag', help='bag utilities')
     verbs = b.add_subparsers(dest='bag_verb', required=True, parser_class=type(b))
+    i = verbs.add_parser('info', help='what ros2 bag info prints: storage, duration, '
+                         'start, end, messages, per-topic type, count and QoS')
+    i.add_argument('bag')
+    i.add_argument('--json', action='store_true')
+    i.set_defaults(func=run_info)
     r = verbs.add_parser('recover', help='rebuild a readable bag from a truncated MCAP '
                          '(a recorder killed mid-write)')
     r.add_argument('bag')
@@ -40,6 +45,17 @@ def run_analyze(args: argparse.Namespace) -> int:
         lines.append(f'{joint}: ' + ', '.join(
             f'{k} {v:.4g}' if isinstance(v, float) else f'{k} {v}' for k, v in shown.items()))
     emit({'metrics': result.metrics, 'files': result.files}, args.json, '\n'.join(lines))
+    return 0
+
+
+def run_info(args: argparse.Namespace) -> int:
+    from twolink_bag.bagio import BagError
+    from twolink_bag.info import bag_info
+    try:
+        info = bag_info(args.bag)
+    except BagError as err:
+        raise CliError(str(err)) from None
+    emit(info.as_dict(), args.json, info.text())
     return 0
 
 

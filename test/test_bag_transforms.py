@@ -1,0 +1,98 @@
+"""The recorder writes the arm's /tf (from joint_states, as robot_state_publisher would)
+and a latched /robot_description, so a bag shows the arm in Foxglove or RViz as is."""
+import math
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores
+from rosbags.typesys import get_typestore
+from sensor_msgs.msg import JointState
+
+from twolink_core import interfaces
+from twolink_core import kinematics
+from twolink_core.params import ArmParams
+
+pytestmark = pytest.mark.ros
+
+
+def quat_angle(q):
+    return 2.0 * math.atan2(q.z, q.w)
+
+
+def test_bag_has_tf_at_100_hz_and_the_urdf_latched(make_session, tmp_path):
+    bag = tmp_path / 'bag'
+    session = make_session(record_to=str(bag))
+    states_rec = session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    session.run_until_sim_time(1.0, timeout_s=60)
+    session.close()
+    assert len(states_rec) > 900
+    arm = ArmParams()
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with AnyReader([bag], default_typestore=store) as reader:
+        topics = {c.topic: c for c in reader.connections}
+        assert topics['/tf'].msgtype == 'tf2_msgs/msg/TFMessage'
+        described = [c for c in reader.connections if c.topic == '/robot_description']
+        assert described and 'transient_local' in str(described[0].ext.offered_qos_profiles
+                                                      ).lower()
+        states, tfs, urdf = {}, [], []
+        wanted = [c for c in reader.connections if c.topic in (
+            '/tf', '/robot_description',
+            f'{interfaces.DEFAULT_NAMESPACE}/{interfaces.JOINT_STATES}')]
+        for conn, _, raw in reader.messages(connections=wanted):
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.topic == '/tf':
+                tfs.append(msg)
+            elif conn.topic == '/robot_description':
+                urdf.append(msg.data)
+            elif conn.topic == f'{interfaces.DEFAULT_NAMESPACE}/{interfaces.JOINT_STATES}':
+                stamp = msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec
+                states[stamp] = tuple(msg.position)
+    assert len(urdf) == 1 and '<robot name="twolink">' in urdf[0]
+    assert len(tfs) > 10
+    stamps = [t.transforms[0].header.stamp.sec * 10 ** 9 + t.transforms[0].header.stamp.nanosec
+              for t in tfs]
+    assert np.all(np.diff(stamps) == 10_000_000)                 # 100 Hz of sim time
+    for msg, stamp in zip(tfs, stamps):
+        q1, q2 = states[stamp]
+        base, elbow, tip = msg.transforms
+        assert [(t.header.frame_id, t.child_frame_id) for t in msg.transforms] == [
+            ('base_link', 'link1'), ('link1', 'link2'), ('link2', 'tip')]
+        assert abs(quat_angle(base.transform.rotation) - q1) < 1e-12
+        assert abs(quat_angle(elbow.transform.rotation) - q2) < 1e-12
+        assert elbow.transform.translation.x == arm.link1_length_m
+        assert tip.transform.translation.x == arm.link2_length_m
+        # chaining the transforms gives the core's forward kinematics
+        x, y = kinematics.forward(q1, q2, arm.link1_length_m, arm.link2_length_m)
+        ex = arm.link1_length_m * math.cos(q1)
+        ey = arm.link1_length_m * math.sin(q1)
+        assert abs(ex + arm.link2_length_m * math.cos(q1 + q2) - x) < 1e-12
+        assert abs(ey + arm.link2_length_m * math.sin(q1 + q2) - y) < 1e-12
+
+
+def test_bag_info_reads_what_ros2_bag_info_prints(make_session, tmp_path, cli):
+    import json
+    bag = tmp_path / 'bag'
+    session = make_session(record_to=str(bag))
+    session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    session.run_until_sim_time(0.5, timeout_s=60)
+    session.close()
+    res = cli('bag', 'info', str(bag), '--json')
+    assert res.returncode == 0, res.stderr
+    info = json.loads(res.stdout)
+    topics = {t['name']: t for t in info['topics']}
+    assert info['storage'] == 'mcap' and info['start_ns'] == 0
+    assert 0.5 <= info['duration_s'] < 0.6               # one time base: the graph's
+    states = topics[f'{interfaces.DEFAULT_NAMESPACE}/{interfaces.JOINT_STATES}']
+    assert states['type'] == 'sensor_msgs/msg/JointState' and states['count'] >= 500
+    assert states['offered_qos_profiles'][0]['reliability'] == 'reliable'
+    assert topics['/robot_description']['offered_qos_profiles'][0]['durability'] == \
+        'transient_local'
+    assert info['messages'] == sum(t['count'] for t in info['topics'])
+    text = cli('bag', 'info', str(bag))
+    assert text.returncode == 0 and 'Topic: /tf | Type: tf2_msgs/msg/TFMessage' in text.stdout
+    for bad in (tmp_path / 'none', tmp_path):
+        res = cli('bag', 'info', str(bad))
+        assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
