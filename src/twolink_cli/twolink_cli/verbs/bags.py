@@ -22,6 +22,18 @@ def add_parsers(subparsers) -> None:
     i.add_argument('bag')
     i.add_argument('--json', action='store_true')
     i.set_defaults(func=run_info)
+    p = verbs.add_parser('play', help='republish a bag\'s messages on their topics with '
+                         'their recorded QoS (and a /clock), as ros2 bag play does')
+    p.add_argument('bag')
+    p.add_argument('--rate', type=float, default=1.0, help='playback speed (default 1)')
+    p.add_argument('--topics', nargs='+', default=[], metavar='TOPIC',
+                   help='only these topics (default: all)')
+    p.add_argument('--loop', action='store_true', help='start again at the end')
+    p.add_argument('--clock', type=float, default=0.0, metavar='HZ', nargs='?', const=100.0,
+                   help='publish /clock with the bag\'s time at HZ (default 100 if given)')
+    p.add_argument('--start-offset', type=float, default=0.0, metavar='S',
+                   help='skip the first S seconds of the bag')
+    p.set_defaults(func=run_play)
     r = verbs.add_parser('recover', help='rebuild a readable bag from a truncated MCAP '
                          '(a recorder killed mid-write)')
     r.add_argument('bag')
@@ -56,6 +68,23 @@ def run_info(args: argparse.Namespace) -> int:
     except BagError as err:
         raise CliError(str(err)) from None
     emit(info.as_dict(), args.json, info.text())
+    return 0
+
+
+def run_play(args: argparse.Namespace) -> int:
+    import sys
+
+    from twolink_bag.bagio import BagError
+    from twolink_bag.play import PlayOptions
+    from twolink_bag.player import play
+    options = PlayOptions(rate=args.rate, topics=tuple(args.topics), loop=args.loop,
+                          clock_hz=args.clock or 0.0, start_offset_s=args.start_offset)
+    try:
+        sent = play(args.bag, options, report=lambda text: print(
+            f'twolink bag play: {text}', file=sys.stderr))
+    except BagError as err:
+        raise CliError(str(err)) from None
+    print(f'twolink bag play: published {sent} messages', file=sys.stderr)
     return 0
 
 
