@@ -96,3 +96,30 @@ def test_bag_info_reads_what_ros2_bag_info_prints(make_session, tmp_path, cli):
     for bad in (tmp_path / 'none', tmp_path):
         res = cli('bag', 'info', str(bad))
         assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
+def test_replay_controller_identical_unchanged_and_reports_a_change(make_session, tmp_path,
+                                                                    cli):
+    """The regression check: the recorded run replayed through an unchanged controller
+    gives the recorded PWM bit for bit; other gains depart, and where is reported."""
+    import json
+    bag = tmp_path / 'bag'
+    session = make_session(record_to=str(bag))
+    session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    session.run_until_sim_time(1.0, timeout_s=60)
+    session.close()
+    same = cli('bag', 'replay-controller', str(bag), '--json')
+    assert same.returncode == 0, same.stderr
+    out = json.loads(same.stdout)
+    assert out['identical'] and out['samples'] >= 1000
+    changed = cli('bag', 'replay-controller', str(bag), '--json',
+                  '--set', 'controller.joint1.p:=30.0')
+    out = json.loads(changed.stdout)
+    j1, j2 = out['joints']['joint1'], out['joints']['joint2']
+    assert not out['identical'] and j1['differing_samples'] > 0 and j1['max_abs_diff_counts'] > 1
+    # saturated at 255 counts at first, the two gains agree until the command leaves the
+    # limit; joint 2's controller is unchanged (the recorded samples are fed, not re-run)
+    assert j1['first_difference_s'] is not None and j2['differing_samples'] == 0
+    missing = cli('bag', 'replay-controller', str(tmp_path / 'none'))
+    assert missing.returncode == 2 and len(missing.stderr.strip().splitlines()) == 1

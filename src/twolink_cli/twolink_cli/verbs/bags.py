@@ -34,6 +34,18 @@ def add_parsers(subparsers) -> None:
     p.add_argument('--start-offset', type=float, default=0.0, metavar='S',
                    help='skip the first S seconds of the bag')
     p.set_defaults(func=run_play)
+    rc = verbs.add_parser('replay-controller', help='feed a recorded run\'s encoder samples '
+                          'and references to a fresh controller and compare its PWM with '
+                          'the recorded PWM, sample by sample (exact for lockstep bags)')
+    rc.add_argument('bag')
+    rc.add_argument('--params', metavar='FILE', help='the controller to try (default: the '
+                    'defaults)')
+    rc.add_argument('--set', action='append', default=[], metavar='NAME:=VALUE',
+                    help='parameter override, e.g. controller.joint1.p:=30 (repeatable)')
+    rc.add_argument('--tolerance', type=float, default=0.0, metavar='COUNTS',
+                    help='a difference above this counts (default 0: bit for bit)')
+    rc.add_argument('--json', action='store_true')
+    rc.set_defaults(func=run_replay_controller)
     r = verbs.add_parser('recover', help='rebuild a readable bag from a truncated MCAP '
                          '(a recorder killed mid-write)')
     r.add_argument('bag')
@@ -85,6 +97,34 @@ def run_play(args: argparse.Namespace) -> int:
     except BagError as err:
         raise CliError(str(err)) from None
     print(f'twolink bag play: published {sent} messages', file=sys.stderr)
+    return 0
+
+
+def run_replay_controller(args: argparse.Namespace) -> int:
+    from twolink_analysis.replay import replay_controller
+    from twolink_bag.bagio import BagError
+    from twolink_core.parameter_file import build_scenario
+    if args.params and not os.path.isfile(args.params):
+        raise CliError(f'no such parameter file: {args.params}')
+    if not args.tolerance >= 0.0:
+        raise CliError(f'--tolerance must be >= 0, got {args.tolerance:g}')
+    scenario = build_scenario(args.params, args.set)
+    try:
+        result = replay_controller(args.bag, scenario, args.tolerance)
+    except BagError as err:
+        raise CliError(str(err)) from None
+    summary = result.summary()
+    if result.identical:
+        text = (f'identical: {result.samples} control samples, the replayed PWM equals '
+                'the recorded PWM' + (f' within {args.tolerance:g}' if args.tolerance
+                                      else ' bit for bit'))
+    else:
+        text = '\n'.join(
+            [f'differs: {result.samples} control samples'] +
+            [f'  {name}: {j["differing_samples"]} samples beyond {args.tolerance:g} counts, '
+             f'max |diff| {j["max_abs_diff_counts"]:.4g} counts, first at '
+             f'{j["first_difference_s"]} s' for name, j in summary['joints'].items()])
+    emit(summary, args.json, text)
     return 0
 
 
