@@ -16,6 +16,17 @@ from twolink_core.params import ArmParams
 pytestmark = pytest.mark.ros
 
 
+def record_run(make_session, tmp_path, seconds):
+    """A lockstep run of ``seconds`` recorded to ``tmp_path/bag``; returns the bag path."""
+    bag = tmp_path / 'bag'
+    session = make_session(record_to=str(bag))
+    session.record(interfaces.JOINT_STATES, JointState)
+    session.start()
+    session.run_until_sim_time(seconds, timeout_s=60)
+    session.close()
+    return bag
+
+
 def quat_angle(q):
     return 2.0 * math.atan2(q.z, q.w)
 
@@ -73,12 +84,7 @@ def test_bag_has_tf_at_100_hz_and_the_urdf_latched(make_session, tmp_path):
 
 def test_bag_info_reads_what_ros2_bag_info_prints(make_session, tmp_path, cli):
     import json
-    bag = tmp_path / 'bag'
-    session = make_session(record_to=str(bag))
-    session.record(interfaces.JOINT_STATES, JointState)
-    session.start()
-    session.run_until_sim_time(0.5, timeout_s=60)
-    session.close()
+    bag = record_run(make_session, tmp_path, 0.5)
     res = cli('bag', 'info', str(bag), '--json')
     assert res.returncode == 0, res.stderr
     info = json.loads(res.stdout)
@@ -103,12 +109,7 @@ def test_replay_controller_identical_unchanged_and_reports_a_change(make_session
     """The regression check: the recorded run replayed through an unchanged controller
     gives the recorded PWM bit for bit; other gains depart, and where is reported."""
     import json
-    bag = tmp_path / 'bag'
-    session = make_session(record_to=str(bag))
-    session.record(interfaces.JOINT_STATES, JointState)
-    session.start()
-    session.run_until_sim_time(1.0, timeout_s=60)
-    session.close()
+    bag = record_run(make_session, tmp_path, 1.0)
     same = cli('bag', 'replay-controller', str(bag), '--json')
     assert same.returncode == 0, same.stderr
     out = json.loads(same.stdout)
