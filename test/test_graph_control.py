@@ -80,18 +80,24 @@ def test_runtime_mode_switch_and_refused_values(make_session):
         ['pid', pytest.approx(10 * 12 / 255 * 180 / math.pi)]
 
     assert set_parameters(session, CTRL, {'controller.mode': 'pid_friction'})[0].successful
-    switched_s = session.now_ns(interfaces.JOINT_STATES) / 1e9    # the loop ran on meanwhile
-    session.run_until_sim_time(switched_s + 3.0, timeout_s=120)
-    stamps, pos, _ = joint_state_arrays(states.messages)
-    err_comp = steady_error_deg(stamps, pos, TARGET)
-    assert err_comp[0] < 0.5 * err_pid[0], (err_comp, err_pid)
-
     # one terms message per control step from step 0; the compensator's term is exactly 0
     # under PID alone, so its first non-zero value marks the step the switch took effect
+    # (the probe's latest stamp would not: it can lag the loop by seconds under load)
     rows = interfaces.CONTROLLER_TERM_NAMES
-    table = np.array([list(m.data) for m in terms.messages]).reshape(-1, len(rows), 2)
-    friction = table[:, rows.index('friction'), :]
-    switch_step = int(np.flatnonzero(np.any(friction != 0.0, axis=1))[0])
+    friction_row = rows.index('friction')
+
+    def switch_step_seen():
+        for k, m in enumerate(terms.messages):
+            if m.data[2 * friction_row] != 0.0 or m.data[2 * friction_row + 1] != 0.0:
+                return k
+        return None
+    session.spin_until(lambda: switch_step_seen() is not None, 60, 'the switch in the terms')
+    switch_step = switch_step_seen()
+    session.run_until_sim_time(switch_step / 1000.0 + 3.0, timeout_s=120)
+    stamps, pos, _ = joint_state_arrays(states.messages)
+    err_comp = steady_error_deg(stamps, pos, TARGET)
+    assert err_comp[0] < 0.5 * err_pid[0], (err_comp, err_pid, switch_step)
+
     assert switch_step >= 5000
     n = len(stamps)
     assert np.array_equal(stamps, np.arange(n) * 1_000_000)
