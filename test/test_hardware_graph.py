@@ -46,9 +46,18 @@ def mcu_log(session):
     return open(session.mcu.log_path).read()
 
 
-def hardware_session(make_session, tmp_path, overrides=(), record_to=None):
+#: The firmware's 50 ms command watchdog trips on host stalls of that length, and under
+#: the full suite's load this VM stalls the control process for 50-140 ms now and then
+#: (a safe, latched stop, but not what these tests are about). The tests run the virtual
+#: MCU with a 250 ms watchdog, except the host-stall test, which checks the 50 ms one.
+TOLERANT_WATCHDOG = ('--watchdog-ms', '250')
+
+
+def hardware_session(make_session, tmp_path, overrides=(), record_to=None,
+                     mcu_args=TOLERANT_WATCHDOG):
     session = make_session(hardware='sim', overrides=list(overrides),
-                           log_dir=str(tmp_path / 'logs'), record_to=record_to)
+                           log_dir=str(tmp_path / 'logs'), record_to=record_to,
+                           mcu_args=mcu_args)
     states = session.record(interfaces.JOINT_STATES, JointState)
     voltage = session.record(interfaces.VOLTAGE[0], Float64)
     return session, states, voltage
@@ -124,7 +133,7 @@ def test_mcu_reset_latches_reference_lost_until_rehome(make_session, tmp_path):
 
 def test_host_stall_mcu_zeroes_pwm_within_50_ms_and_waits_for_enable(make_session,
                                                                      tmp_path):
-    session, states, voltage = hardware_session(make_session, tmp_path)
+    session, states, voltage = hardware_session(make_session, tmp_path, mcu_args=())
     session.start(timeout_s=60)
     session.run_until_sim_time(1.0, timeout_s=30)
     pid = session.graph.node(BRIDGE).pid
@@ -136,6 +145,7 @@ def test_host_stall_mcu_zeroes_pwm_within_50_ms_and_waits_for_enable(make_sessio
     assert match, mcu_log(session)
     print(f'host stalled 0.5 s: MCU PWM 0 after {match.group(1)} ms without a byte')
     assert float(match.group(1)) <= 50.0
+    assert 'watchdog 50 ms' in bridge_log(session)                # the firmware's default
     assert 'fault: device disarmed (watchdog)' in bridge_log(session)
     mark = len(voltage)
     session.spin(1.0)

@@ -103,14 +103,15 @@ class GraphSession:
                  record_to: str | None = None,
                  recorder_args: Sequence[str] = (),
                  arrangement: str | None = None,
-                 hardware: str | None = None) -> None:
+                 hardware: str | None = None,
+                 mcu_args: Sequence[str] = ()) -> None:
         # hardware: the device on a port (a path or pyserial URL) replaces the plant node,
-        # in realtime; 'sim' starts a virtual MCU for it (ended by close())
+        # in realtime; 'sim' starts a virtual MCU for it (with mcu_args; ended by close())
         self.mcu: VirtualMcuProcess | None = None
         if hardware is not None:
             port = hardware
             if hardware == 'sim':
-                self.mcu = VirtualMcuProcess(params_file, overrides, log_dir)
+                self.mcu = VirtualMcuProcess(params_file, overrides, log_dir, mcu_args)
                 port = self.mcu.start()
             overrides = [*overrides, 'timing.mode:=realtime', 'driver.backend:=serial',
                          f'driver.port:={port}'] + ([] if autostart else
