@@ -80,7 +80,8 @@ class DriverBridgeNode(CountingNode):
                 raise ParameterError('driver.backend', 'serial',
                                      'needs timing.mode realtime (a device has its own clock)')
             self._serial = SerialBackend(self, cfg['driver'], self.encoder, self.driver,
-                                         self.timing, self._publish_voltage, self._answers)
+                                         self.timing, self._enc_pub, self._publish_voltage,
+                                         self._answers)
             return
         self.create_subscription(JointState, interfaces.JOINT_STATES, self._on_state, qos.LOOP,
                                  raw=True)

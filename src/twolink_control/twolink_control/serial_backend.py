@@ -38,7 +38,7 @@ from twolink_ros.messages import joint_state_bytes
 class SerialBackend:
     """Publishers, services and the :class:`SerialDevice` of a serial driver bridge."""
 
-    def __init__(self, node, config, encoder, driver, timing, publish_voltage,
+    def __init__(self, node, config, encoder, driver, timing, encoder_pub, publish_voltage,
                  answers) -> None:
         self.node = node
         self.config = config
@@ -50,7 +50,7 @@ class SerialBackend:
                                        timing.plant_period_ns)
         self._state_pub = node.create_counted_publisher(JointState, interfaces.JOINT_STATES,
                                                         qos.LOOP)
-        self._enc_pub = node._enc_pub
+        self._enc_pub = encoder_pub
         self._clock_pub = node.create_counted_publisher(ClockMsg, interfaces.CLOCK, qos.CLOCK)
         self._diag_pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._pending: dict[int, int] = {}

@@ -16,6 +16,7 @@ import enum
 import math
 
 from twolink_core import device_protocol as proto
+from twolink_core import kernel
 from twolink_core.config import Config
 from twolink_core.config import spec
 from twolink_core.errors import InputError
@@ -270,7 +271,6 @@ class DeviceTimeline:
 
     def __init__(self, encoder, home_position_rad: tuple[float, float],
                  plant_period_ns: int) -> None:
-        from twolink_core import kernel
         self.encoder = encoder
         self.period_ns = plant_period_ns
         rpc = encoder.params.rad_per_count
@@ -290,7 +290,6 @@ class DeviceTimeline:
 
     def rehome(self, counts: tuple[int, int], home_position_rad) -> None:
         """The arm is at ``home_position_rad`` now: offset the counts to it."""
-        from twolink_core import kernel
         rpc = self.encoder.params.rad_per_count
         self.home_counts = tuple(kernel.encoder_counts(q, rpc) - c
                                  for q, c in zip(home_position_rad, counts))

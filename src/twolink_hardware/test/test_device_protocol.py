@@ -1,6 +1,5 @@
 """The device protocol: Python codec properties, the C codec byte for byte on golden
 frames, the firmware core's own unit tests, and the schema both sides hash."""
-from pathlib import Path
 import re
 import subprocess
 
@@ -144,10 +143,6 @@ def test_payload_of_zeros_and_wrong_sizes():
     with pytest.raises(proto.FrameError, match='payload of 5 bytes'):
         proto.decode(bad)
     assert firmware.c_frame_decode(bad)[0] == -5           # TL_ERR_SIZE
-
-
-def test_golden_file_is_where_the_firmware_is():
-    assert Path(firmware.firmware_dir(), 'test', 'golden_frames.txt').is_file()
 
 
 def test_lpc1768_port_cross_compiles_and_reports_its_size():

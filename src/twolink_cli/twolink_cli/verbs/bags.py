@@ -6,6 +6,7 @@ import os
 
 from twolink_cli.common import CliError
 from twolink_cli.common import emit
+from twolink_cli.verbs.up import check_params_file
 
 
 def add_parsers(subparsers) -> None:
@@ -104,8 +105,7 @@ def run_replay_controller(args: argparse.Namespace) -> int:
     from twolink_analysis.replay import replay_controller
     from twolink_bag.bagio import BagError
     from twolink_core.parameter_file import build_scenario
-    if args.params and not os.path.isfile(args.params):
-        raise CliError(f'no such parameter file: {args.params}')
+    check_params_file(args.params)
     if not args.tolerance >= 0.0:
         raise CliError(f'--tolerance must be >= 0, got {args.tolerance:g}')
     scenario = build_scenario(args.params, args.set)

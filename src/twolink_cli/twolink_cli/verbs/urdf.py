@@ -5,6 +5,7 @@ import argparse
 import os
 
 from twolink_cli.common import CliError
+from twolink_cli.verbs.up import check_params_file
 from twolink_core.parameter_file import build_scenario
 from twolink_core.urdf import urdf_text
 
@@ -20,8 +21,7 @@ def add_parsers(subparsers) -> None:
 
 
 def run_urdf(args: argparse.Namespace) -> int:
-    if args.params and not os.path.isfile(args.params):
-        raise CliError(f'no such parameter file: {args.params}')
+    check_params_file(args.params)
     text = urdf_text(build_scenario(args.params, args.set).robot)   # validates first
     if args.out is None:
         print(text, end='')
