@@ -41,6 +41,8 @@ def test_bad_input_is_one_line_status_2_and_leaves_nothing(cli, tmp_path):
                          (['--set', 'controller.mode:=fast'], 'controller.mode'),
                          (['--monte-carlo', '3', '--mass-sd', '90'], 'mass_sd_pct'),
                          (['--duration', '0'], '--duration'),
+                         (['--cluster', 'local:0'], '--cluster'),
+                         (['--cluster', 'somewhere'], '--cluster'),
                          (['--params', str(tmp_path / 'missing.yaml')], 'missing.yaml')):
         res = cli('simulate', '--out', str(out), *args)
         assert res.returncode == 2, (args, res.stderr)
@@ -55,3 +57,16 @@ def test_list_parameters_names_the_mismatch_knobs(cli):
     assert res.returncode == 0
     assert 'controller.joint1.p = ' in res.stdout
     assert 'plant_friction_error_pct:' in res.stdout
+
+
+def test_cluster_run_writes_the_local_table(cli, tmp_path):
+    """--cluster local:2: the same results.csv as the run here, progress per chunk."""
+    study = ['--duration', '0.4', '--sweep', 'controller.joint2.p=10:30:3', '--monte-carlo',
+             '6', '--no-plots', '--chunk-arms', '3']
+    here = cli('simulate', *study, '--out', str(tmp_path / 'here'))
+    there = cli('simulate', *study, '--out', str(tmp_path / 'there'), '--cluster', 'local:2')
+    assert here.returncode == 0 and there.returncode == 0, there.stderr
+    assert (tmp_path / 'here' / 'results.csv').read_bytes() == \
+        (tmp_path / 'there' / 'results.csv').read_bytes()
+    assert 'cluster tcp://127.0.0.1:' in there.stderr and '6 chunks' in there.stdout
+    assert there.stderr.count('arms (') >= 1

@@ -41,7 +41,8 @@ def summary(result: StudyResult, settings: dict[str, Any]) -> dict[str, Any]:
                                                                -np.inf)))}
     return {'settings': settings, 'arms': result.n_arms,
             'compiled_arms': result.compiled_arms, 'scalar_arms': result.scalar_arms,
-            'threads': result.threads, 'duration_s': result.duration_s,
+            'threads': result.threads, 'runner': result.runner, 'chunks': result.chunks,
+            'duration_s': result.duration_s,
             'wall_s': result.wall_s, 'compile_or_cache_load_s': result.compile_s,
             'arm_seconds_per_s': result.arm_seconds_per_s,
             'inputs': result.input_names, 'metrics': stats}

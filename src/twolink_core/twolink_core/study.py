@@ -20,6 +20,7 @@ row per arm: the study's inputs, then the metrics.
 from __future__ import annotations
 
 from collections.abc import Callable
+from collections.abc import Iterator
 from collections.abc import Sequence
 import concurrent.futures
 from dataclasses import dataclass
@@ -231,6 +232,8 @@ class StudyResult:
     scalar_arms: int
     threads: int
     compile_s: float = 0.0
+    runner: str = 'local'       #: where the chunks ran (local, or the cluster's address)
+    chunks: int = 0             #: chunks (tasks) the study was cut into
 
     @property
     def n_arms(self) -> int:
@@ -282,6 +285,48 @@ def _scalar_job(args: tuple) -> tuple:
     return scalar_metrics(*args)
 
 
+def batch_chunk(scenarios: Sequence[Scenario], record_period_s: float, final_window_s: float,
+                threads: int | None) -> tuple:
+    """One chunk of compiled arms: (metrics in degrees, position, reference, voltage), the
+    same tuple :func:`scalar_metrics` gives for one arm, with a leading arm axis. A pure
+    function of its arguments (every arm is computed on its own), so where a chunk runs -
+    this process, a pool, a cluster worker - never changes a row."""
+    res = simulate_batch(scenarios, record_period_s=record_period_s,
+                         final_window_s=final_window_s, threads=threads)
+    return _metrics_deg(res), res.position, res.reference, res.voltage
+
+
+class LocalChunks:
+    """Runs a study's chunks on this machine: compiled chunks one after the other (each
+    on every core), LuGre arms in a process pool. :mod:`twolink_core.cluster` has the
+    same two methods for a Dask cluster."""
+
+    name = 'local'
+
+    def __init__(self, threads: int) -> None:
+        self.threads = threads
+
+    def warm_up(self) -> float:
+        """Compile the kernel (or load numba's cache); seconds taken."""
+        return warm_up()
+
+    def batch(self, chunks: Sequence[Sequence[Scenario]], record_period_s: float,
+              final_window_s: float) -> Iterator[tuple[int, tuple]]:
+        """(chunk index, :func:`batch_chunk` output), as each finishes."""
+        for k, scenarios in enumerate(chunks):
+            yield k, batch_chunk(scenarios, record_period_s, final_window_s, self.threads)
+
+    def scalar(self, jobs: Sequence[tuple]) -> Iterator[tuple[int, tuple]]:
+        """(job index, :func:`scalar_metrics` output), as each finishes."""
+        workers = min(self.threads, len(jobs))
+        if workers <= 1:
+            for k, job in enumerate(jobs):
+                yield k, _scalar_job(job)
+            return
+        with concurrent.futures.ProcessPoolExecutor(workers) as pool:
+            yield from enumerate(pool.map(_scalar_job, jobs))
+
+
 @dataclass
 class Progress:
     """What :func:`run_study` reports after every chunk."""
@@ -295,11 +340,19 @@ class Progress:
 def run_study(arms: Sequence[StudyArm], record_period_s: float = 0.01,
               final_window_s: float = 0.5, threads: int | None = None,
               chunk_arms: int | None = None,
-              progress: Callable[[Progress], None] | None = None) -> StudyResult:
-    """Simulate every arm; returns the table and the recorded signals of every arm."""
+              progress: Callable[[Progress], None] | None = None,
+              runner=None) -> StudyResult:
+    """Simulate every arm; returns the table and the recorded signals of every arm.
+
+    ``runner`` decides where the chunks run (default :class:`LocalChunks`; a
+    :class:`twolink_core.cluster.DaskChunks` sends them to a cluster). Rows are stored by
+    arm index as chunks complete, in any order; a row filled twice or left empty is an
+    error, never a silent duplicate or gap.
+    """
     if not arms:
         raise ParameterError('study', 0, 'has no arms')
     threads = threads or os.cpu_count() or 1
+    runner = runner or LocalChunks(threads)
     durations = {a.scenario.duration_s for a in arms}
     rates = {a.scenario.timing.plant_rate_hz for a in arms}
     if len(durations) != 1 or len(rates) != 1:
@@ -317,65 +370,58 @@ def run_study(arms: Sequence[StudyArm], record_period_s: float = 0.01,
                       dtype=float).reshape(n, len(input_names))
     metrics = {name: np.zeros((n, 2)) for name in METRIC_COLUMNS}
     signals = [np.zeros((n, n_rec, 2)) for _ in range(3)]
+    filled = np.zeros(n, dtype=bool)
     compiled = [i for i, a in enumerate(arms) if compatible(a.scenario)]
     scalar = [i for i, a in enumerate(arms) if not compatible(a.scenario)]
-    compile_s = warm_up() if compiled else 0.0
+    compile_s = runner.warm_up() if compiled else 0.0
     start = time.perf_counter()
     done = 0
 
-    def report() -> None:
+    def store(idx: list[int], out: tuple) -> None:
+        nonlocal done
+        if filled[idx].any():
+            raise RuntimeError(f'study rows {np.flatnonzero(filled[idx])[:5]} '
+                               'came back twice')
+        values, *series = out
+        for name, v in values.items():
+            metrics[name][idx] = v
+        for target, source in zip(signals, series):
+            target[idx] = source
+        filled[idx] = True
+        done += len(idx)
         if progress is not None:
             elapsed = time.perf_counter() - start
             rate = done * first.duration_s / elapsed if elapsed > 0 else 0.0
             progress(Progress(done, n, elapsed, rate))
 
-    # group compiled arms by what a batch must share, then run each group in chunks
+    # group compiled arms by what a batch must share, then cut each group into chunks
     groups: dict[tuple, list[int]] = {}
     for i in compiled:
         s = arms[i].scenario
         key = (s.timing.control_divisor, s.plant.substeps, s.robot.friction.model)
         groups.setdefault(key, []).append(i)
     size = chunk_arms or max(8 * threads, min(1024, math.ceil(n / 20)))
-    for members in groups.values():
-        for lo in range(0, len(members), size):
-            idx = members[lo:lo + size]
-            res = simulate_batch([arms[i].scenario for i in idx], record_period_s=every * dt,
-                                 final_window_s=final_window_s, threads=threads)
-            for name, values in _metrics_deg(res).items():
-                metrics[name][idx] = values
-            for target, source in zip(signals, (res.position, res.reference, res.voltage)):
-                target[idx] = source
-            done += len(idx)
-            report()
+    chunks = [members[lo:lo + size] for members in groups.values()
+              for lo in range(0, len(members), size)]
+    if chunks:
+        for k, out in runner.batch([[arms[i].scenario for i in idx] for idx in chunks],
+                                   every * dt, final_window_s):
+            store(chunks[k], out)
     if scalar:
         jobs = [(arms[i].scenario, every, final_window_s) for i in scalar]
-        workers = min(threads, len(jobs))
-        if workers > 1:
-            with concurrent.futures.ProcessPoolExecutor(workers) as pool:
-                outputs = pool.map(_scalar_job, jobs)
-                for i, out in zip(scalar, outputs):
-                    _store(metrics, signals, i, out)
-                    done += 1
-                    report()
-        else:
-            for i, job in zip(scalar, jobs):
-                _store(metrics, signals, i, _scalar_job(job))
-                done += 1
-                report()
+        for k, (values, *series) in runner.scalar(jobs):
+            store([scalar[k]], ({name: np.asarray(v)[None] for name, v in values.items()},
+                                *(np.asarray(s)[None] for s in series)))
+    if not filled.all():
+        raise RuntimeError(f'{int((~filled).sum())} study rows never came back')
     wall = time.perf_counter() - start
     return StudyResult(input_names=input_names, inputs=inputs, metrics=metrics,
                        time=np.arange(n_rec) * every * dt, position=signals[0],
                        reference=signals[1], voltage=signals[2], duration_s=n_steps * dt,
                        wall_s=wall, compiled_arms=len(compiled), scalar_arms=len(scalar),
-                       threads=threads, compile_s=compile_s)
-
-
-def _store(metrics: dict, signals: list, i: int, out: tuple) -> None:
-    values, q, ref, volts = out
-    for name, v in values.items():
-        metrics[name][i] = v
-    for target, source in zip(signals, (q, ref, volts)):
-        target[i] = source
+                       threads=getattr(runner, 'threads', threads), compile_s=compile_s,
+                       runner=runner.name,
+                       chunks=len(chunks) + len(scalar))
 
 
 def describe_parameters(base: Scenario) -> list[str]:

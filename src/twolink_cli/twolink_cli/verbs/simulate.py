@@ -14,6 +14,7 @@ import time
 
 from twolink_cli.common import CliError
 from twolink_cli.common import finite_float
+from twolink_core.errors import ParameterError
 
 DEFAULT_OUT = os.path.join('results', 'simulate')
 
@@ -43,6 +44,12 @@ def add_parsers(subparsers) -> None:
     s.add_argument('--seed', type=int, default=1, help='Monte Carlo seed (default 1)')
     s.add_argument('--threads', type=int, default=None,
                    help='worker threads (default: every core)')
+    s.add_argument('--cluster', metavar='ADDRESS', default=None,
+                   help='run the chunks on a Dask cluster: a scheduler tcp://HOST:PORT, or '
+                   'local:N for N worker processes here (same rows as a local run)')
+    s.add_argument('--chunk-arms', type=int, default=None, metavar='N',
+                   help='arms per chunk (a task on a cluster; default: about 1/20 of the '
+                   'study, at most 1024)')
     s.add_argument('--record-period', type=finite_float, default=0.01, metavar='S',
                    help='sample period of the recorded signals (default 0.01 s)')
     s.add_argument('--out', default=DEFAULT_OUT, help=f'results folder (default {DEFAULT_OUT})')
@@ -57,7 +64,6 @@ def add_parsers(subparsers) -> None:
 def build_scenario(params: str | None, overrides: list[str], duration_s: float):
     """The scenario the graph would run with this file and these overrides; a bad file or
     override is a one-line :class:`CliError`."""
-    from twolink_core.errors import ParameterError
     from twolink_core.parameter_file import build_scenario as build
     try:
         return build(params, overrides, duration_s)
@@ -80,12 +86,38 @@ def _progress_printer(quiet: bool):
     return show
 
 
+def _run(study, arms, args: argparse.Namespace):
+    """The study, here or on the --cluster (opened and closed around it)."""
+    options = dict(record_period_s=args.record_period, threads=args.threads,
+                   chunk_arms=args.chunk_arms, progress=_progress_printer(args.quiet))
+    if args.cluster is None:
+        return study.run_study(arms, **options)
+    from twolink_core.cluster import DaskChunks
+    try:
+        runner = DaskChunks(args.cluster)
+    except ParameterError as err:
+        raise CliError(str(err)) from None
+    with runner:
+        if not args.quiet:
+            sys.stderr.write(f'twolink simulate: cluster {runner.name}, {runner.threads} '
+                             'worker thread(s)\n')
+        return study.run_study(arms, **options, runner=runner)
+
+
 def run_simulate(args: argparse.Namespace) -> int:
     from twolink_core import study
     if not 0.0 < args.duration <= 1.0e5:
         raise CliError(f'--duration must be within (0, 1e5] s, got {args.duration}')
     if args.threads is not None and args.threads < 1:
         raise CliError(f'--threads must be >= 1, got {args.threads}')
+    if args.chunk_arms is not None and args.chunk_arms < 1:
+        raise CliError(f'--chunk-arms must be >= 1, got {args.chunk_arms}')
+    if args.cluster is not None:
+        from twolink_core.cluster import parse_address
+        try:
+            parse_address(args.cluster)
+        except ParameterError as err:
+            raise CliError(str(err)) from None
     base = build_scenario(args.params, args.set, args.duration)
     if args.list_parameters:
         print('\n'.join(study.describe_parameters(base)))
@@ -100,8 +132,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     if not args.quiet:
         sys.stderr.write(f'twolink simulate: {len(arms)} arms x {args.duration:g} s '
                          f'(compiling on first use; cached afterwards)\n')
-    result = study.run_study(arms, record_period_s=args.record_period,
-                             threads=args.threads, progress=_progress_printer(args.quiet))
+    result = _run(study, arms, args)
     settings = {'params': args.params, 'set': args.set, 'duration_s': args.duration,
                 'sweeps': args.sweep, 'monte_carlo': mc.to_dict()}
     from twolink_analysis.study_report import write_study
@@ -115,7 +146,8 @@ def run_simulate(args: argparse.Namespace) -> int:
         print(json.dumps({**info, 'files': files}, indent=2))
         return 0
     print(f'{result.n_arms} arms x {result.duration_s:g} s in {result.wall_s:.2f} s: '
-          f'{result.arm_seconds_per_s:,.0f} arm-s/s ({result.threads} threads)')
+          f'{result.arm_seconds_per_s:,.0f} arm-s/s ({result.threads} threads, '
+          f'{result.runner}, {result.chunks} chunks)')
     for name in ('rmse_deg_j1', 'rmse_deg_j2', 'final_error_deg_j1', 'final_error_deg_j2',
                  'saturation_fraction_j1'):
         if name in info['metrics']:
