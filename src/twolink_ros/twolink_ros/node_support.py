@@ -211,7 +211,14 @@ class CountingPublisher:
         self.count = 0
 
     def publish(self, msg) -> None:
-        self.publisher.publish(msg)
+        try:
+            self.publisher.publish(msg)
+        except RCLError:
+            # Ctrl-C / SIGTERM: rclpy's handler shuts the context down at once, and a
+            # callback still running publishes into it; nothing can be sent any more
+            if rclpy.ok():
+                raise
+            return
         self.count += 1
 
     def __getattr__(self, name):
