@@ -24,8 +24,11 @@ def test_lockstep_step_needs_every_joint_and_times_out():
     assert not step.arrived(1) and step.missing() == [0]
     assert not step.overdue(13.9, 4.0) and step.overdue(14.1, 4.0)
     assert step.arrived(0)
-    step.done()
-    assert not step.waiting
+    step.done(10.5)
+    assert not step.waiting and step.steps == 1 and step.longest_wait_s == 0.5
+    step.begin(11.0)
+    step.done()                                           # not taken (stopped): not counted
+    assert step.steps == 1
 
 
 def test_recorder_pacing_holds_then_ignores_a_stalled_recorder():

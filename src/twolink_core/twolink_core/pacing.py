@@ -57,6 +57,8 @@ class LockstepStep:
         self.joints = joints
         self.since: float | None = None           #: when the step began waiting
         self.fresh = [False] * joints
+        self.steps = 0                            #: control steps taken
+        self.longest_wait_s = 0.0                 #: longest wait of one for its voltages
 
     @property
     def waiting(self) -> bool:
@@ -83,8 +85,12 @@ class LockstepStep:
         """Whether the step has waited longer than ``limit_s``."""
         return self.since is not None and now - self.since > limit_s
 
-    def done(self) -> None:
-        """The step was taken."""
+    def done(self, now: float | None = None) -> None:
+        """The step was taken (at ``now``: counted in :attr:`steps` and
+        :attr:`longest_wait_s`)."""
+        if now is not None and self.since is not None:
+            self.steps += 1
+            self.longest_wait_s = max(self.longest_wait_s, now - self.since)
         self.since = None
 
 

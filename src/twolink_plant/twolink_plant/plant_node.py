@@ -188,7 +188,7 @@ class PlantNode(CountingNode):
         if self._recorder_behind():
             self._pacing.hold(time.monotonic())     # _on_progress resumes
             return
-        self._step.done()
+        self._step.done(time.monotonic())
         self.plant.step(*self._voltage)
         self._publish_state()
 
@@ -202,6 +202,9 @@ class PlantNode(CountingNode):
             self._publish_state()
 
     def destroy_node(self) -> None:
+        if self._step.steps:
+            self.get_logger().info(f'lockstep stats: control_steps={self._step.steps} '
+                                   f'longest_wait_ms={1e3 * self._step.longest_wait_s:.1f}')
         if self._rt_clock is not None and self._rt_clock.stats.steps:
             st = self._rt_clock.stats
             self.get_logger().info(
