@@ -51,3 +51,31 @@ def get_parameters(session, node, names, timeout_s=30.0):
     session.spin_until(future.done, timeout_s, f'{node}/get_parameters reply')
     session.probe.destroy_client(client)
     return [parameter_value_to_python(v) for v in future.result().values]
+
+
+CLEAN_START = 'first control sample from a clean state at '
+
+
+def clean_starts(log):
+    """Every clean controller start the log reports: (sample stamp [ns], {term: (j1, j2)})."""
+    import ast
+    import re
+    out = []
+    for line in log.split(CLEAN_START)[1:]:
+        line = line.splitlines()[0]
+        terms = {k: ast.literal_eval(v) for k, v in re.findall(r'(\w+)=(\([^)]*\))', line)}
+        out.append((int(line.split()[0]), terms))
+    return out
+
+
+def integral_of_a_fresh_pid(terms, joint, kd, dt_s=1e-3):
+    """The integral term a PID with a clean state computes from a logged first sample
+    (its error, and the measured rate its derivative term shows): a stale integral or an
+    error-difference derivative would not give the logged value."""
+    from twolink_core.pid import Pid
+    from twolink_core.pid import PidGains
+    rate = terms['d'][joint] / kd if kd else 0.0
+    offset = terms['friction'][joint] + terms['feedforward'][joint]
+    fresh = Pid(PidGains(d=kd))
+    fresh.update(terms['error'][joint], dt_s, error_dot=rate, offset=offset)
+    return fresh.last.i

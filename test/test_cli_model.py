@@ -44,6 +44,10 @@ def test_inverse_dynamics_reports_paper_figures(cli, tmp_path):
     (('inverse-dynamics', 'fig6', '--duration', '-1'), 'positive'),
     (('dynamics',), 'required'),
     (('nonsense',), 'invalid choice'),
+    (('up', '--nodes', 'plant,brain'), 'unknown: brain'),
+    (('up', '--nodes', 'plant,plant'), 'at most once'),
+    (('up', '--nodes', 'plant', '--hardware', 'sim'), 'no plant node'),
+    (('up', '--record', '/'), 'exists'),
 ])
 def test_bad_arguments_give_one_line_and_status_2(cli, args, needle):
     res = cli(*args)

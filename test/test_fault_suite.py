@@ -4,9 +4,7 @@ Each test bounds its time, runs its own graph on its own ROS domain and ends eve
 it started (the make_session fixture). Figures (messages sent, cases tried) are printed
 as ``FIGURE name=value`` lines for the README's reliability table (``pytest -s``).
 """
-import ast
 import math
-import re
 import signal
 import subprocess
 import sys
@@ -19,7 +17,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
 
+from graph_helpers import clean_starts
 from graph_helpers import get_parameters
+from graph_helpers import integral_of_a_fresh_pid
 from graph_helpers import joint_state_arrays
 from graph_helpers import offline
 from graph_helpers import set_parameters
@@ -86,19 +86,16 @@ def test_controller_killed_then_restarted_resumes_bumpless(make_session, tmp_pat
     # It must be exactly what a PID with a clean state computes from that sample's error
     # and measured rate (a stale integral would differ), with the derivative acting on
     # the measured velocity (an error-difference derivative would kick).
-    log = logs_of(session, interfaces.CONTROLLER_NODE)
-    line = log.rsplit('first control sample from a clean state at ', 1)[1].splitlines()[0]
-    assert int(line.split()[0]) > sim_at_kill
-    first = {k: ast.literal_eval(v) for k, v in re.findall(r'(\w+)=(\([^)]*\))', line)}
+    stamp, first = clean_starts(logs_of(session, interfaces.CONTROLLER_NODE))[-1]
+    assert stamp > sim_at_kill
     from twolink_core.pid import Pid
     from twolink_core.pid import PidGains
     for j in (0, 1):
         rate = first['d'][j] / kd                          # = qd_ref - qd_measured
         assert abs(rate) < 20.0, f'derivative kick: {first["d"][j]:.3g} V'
+        assert integral_of_a_fresh_pid(first, j, kd) == pytest.approx(first['i'][j],
+                                                                      abs=1e-12), (j, first)
         offset = first['friction'][j] + first['feedforward'][j]
-        fresh = Pid(PidGains(d=kd))
-        fresh.update(first['error'][j], 1e-3, error_dot=rate, offset=offset)
-        assert fresh.last.i == pytest.approx(first['i'][j], abs=1e-12), (j, first)
         stale = Pid(PidGains(d=kd))
         stale.i_term = before['i'][j]
         stale.update(first['error'][j], 1e-3, error_dot=rate, offset=offset)

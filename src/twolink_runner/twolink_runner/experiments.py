@@ -91,7 +91,7 @@ def run_case(ctx: Context, case: str, overrides: list[str], seconds: float,
         session.start(timeout_s=90.0)
         session.run_until_sim_time(seconds, timeout_s=60.0 + 60.0 * seconds,
                                    progress=_progress(case, seconds, time.monotonic()))
-        session.spin(0.5)                 # the last step's answers reach the recorder
+        session.settle_last_step()
     result = analyze(bag, os.path.join(case_dir, 'analysis'), title=case)
     eprint(f'[{case}] done: {result.files["report"]}')
     return result

@@ -56,13 +56,41 @@ def default_params_file() -> str:
                         'twolink.yaml')
 
 
-def graph_env(domain_id: int | None = None, localhost: bool = True) -> dict[str, str]:
+def network_profile_file() -> str:
+    """The installed ``twolink_bringup/config/fastdds_network.xml`` (see its comment)."""
+    from ament_index_python.packages import get_package_share_directory
+    return os.path.join(get_package_share_directory('twolink_bringup'), 'config',
+                        'fastdds_network.xml')
+
+
+#: Fast DDS reads its XML profile from the first of these that is set (2.x, 3.x names)
+PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+
+
+def set_discovery(env, localhost: bool = True, static_peers: str | None = None) -> None:
+    """DDS discovery settings in ``env`` (a dict or ``os.environ``): localhost only (the
+    default, unless the environment already chose), or the subnet (``--network``: a
+    LOCALHOST left by scripts/env.sh becomes SUBNET, and Fast DDS gets the network
+    profile unless the user named one), plus static peers (``ROS_STATIC_PEERS``,
+    ``;``-separated hosts) for networks without multicast."""
+    if localhost:
+        env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    else:
+        if env.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST') == 'LOCALHOST':
+            env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
+        if not any(env.get(name) for name in PROFILE_VARIABLES):
+            env[PROFILE_VARIABLES[0]] = network_profile_file()
+    if static_peers:
+        env['ROS_STATIC_PEERS'] = static_peers
+
+
+def graph_env(domain_id: int | None = None, localhost: bool = True,
+              static_peers: str | None = None) -> dict[str, str]:
     """Environment for the graph's processes."""
     env = os.environ.copy()
     if domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(domain_id)
-    if localhost:
-        env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    set_discovery(env, localhost, static_peers)
     env.setdefault('PYTHONUNBUFFERED', '1')
     env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
     return env
@@ -108,6 +136,7 @@ class Graph:
     localhost: bool = True
     log_dir: str | None = None
     nodes: list[NodeProcess] = field(default_factory=list)
+    static_peers: str | None = None
 
     def command(self, nodes: Sequence[str],
                 extra: Sequence[str] = ()) -> tuple[str, str, list[str]]:
@@ -138,7 +167,8 @@ class Graph:
             out = open(log_path, 'ab')
         popen = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT,
                                  stdin=subprocess.DEVNULL,
-                                 env=graph_env(self.domain_id, self.localhost),
+                                 env=graph_env(self.domain_id, self.localhost,
+                                               self.static_peers),
                                  start_new_session=True, preexec_fn=_die_with_parent)
         if out is not subprocess.DEVNULL:
             out.close()

@@ -43,10 +43,14 @@ from twolink_ros.messages import stamp_to_ns
 from twolink_ros.rclpy_compat import RCLError
 from twolink_runner.device import VirtualMcuProcess
 from twolink_runner.processes import Graph
+from twolink_runner.processes import set_discovery
 from twolink_runner.processes import wait_for_graph
 
 #: see :meth:`GraphSession.wait_for_probe_matches`
 WRITER_MATCH_SETTLE_S = 0.25
+#: after the last plant step, time for its answers and the step itself to reach the
+#: recorder (which may share the plant's process) before the graph is stopped
+LAST_STEP_SETTLE_S = 0.5
 PROBE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100_000,
                        reliability=ReliabilityPolicy.RELIABLE)
 
@@ -104,9 +108,13 @@ class GraphSession:
                  recorder_args: Sequence[str] = (),
                  arrangement: str | None = None,
                  hardware: str | None = None,
-                 mcu_args: Sequence[str] = ()) -> None:
+                 mcu_args: Sequence[str] = (),
+                 local_nodes: Sequence[str] | None = None,
+                 static_peers: str | None = None) -> None:
         # hardware: the device on a port (a path or pyserial URL) replaces the plant node,
         # in realtime; 'sim' starts a virtual MCU for it (with mcu_args; ended by close())
+        # local_nodes: the loop nodes this host runs (None: all); the others are expected
+        # from other hosts on the same domain and namespace, and waited for
         self.mcu: VirtualMcuProcess | None = None
         if hardware is not None:
             port = hardware
@@ -129,13 +137,13 @@ class GraphSession:
         extra = [] if autostart else ['plant.autostart:=false']
         self.graph = Graph(params_file=params_file, namespace=namespace,
                            overrides=list(overrides) + extra, domain_id=self.domain_id,
-                           log_dir=log_dir, localhost=localhost)
+                           log_dir=log_dir, localhost=localhost, static_peers=static_peers)
         self.skip_nodes = tuple(skip_nodes)
+        self.local_nodes = None if local_nodes is None else tuple(local_nodes)
         self.record_to = record_to
         self.recorder_args = list(recorder_args)
         self.autostart = autostart
-        if localhost:
-            os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        set_discovery(os.environ, localhost, static_peers)    # the probe's, before init
         self.context = Context()
         # rclpy's signal handlers would act at any point inside rclpy; the runner decides
         # what a signal means instead (request_stop) and stops at a safe point
@@ -221,8 +229,21 @@ class GraphSession:
         """The process groups this session starts (recorder first: it must see every
         message), as the arrangement spreads them."""
         nodes = ([interfaces.RECORDER_NODE] if self.record_to else []) + \
-            [n for n in interfaces.LOOP_NODES if n not in self.skip_nodes]
+            [n for n in self.loop_nodes() if self.runs_here(n)]
         return parse_arrangement(self.arrangement, nodes)
+
+    def loop_nodes(self) -> list[str]:
+        """The loop's nodes in the whole graph (on every host), start order."""
+        return [n for n in interfaces.LOOP_NODES if n not in self.skip_nodes]
+
+    def runs_here(self, node: str) -> bool:
+        """Whether this session starts ``node`` (not skipped, not another host's)."""
+        return node not in self.skip_nodes and (self.local_nodes is None
+                                                or node in self.local_nodes)
+
+    def remote_nodes(self) -> list[str]:
+        """Loop nodes that other hosts run."""
+        return [n for n in self.loop_nodes() if not self.runs_here(n)]
 
     def recorder_overrides(self) -> list[str]:
         """The recorder's own -p arguments."""
@@ -253,13 +274,13 @@ class GraphSession:
             self.graph.start_process(group, extra)
         if self.record_to:
             self.wait_for_recorder(timeout_s)
-        nodes = [n for n in interfaces.LOOP_NODES if n not in self.skip_nodes]
-        if not self.skip_nodes:
-            wait_for_graph(self.probe, self.namespace, nodes, timeout_s,
+        if not self.skip_nodes or self.remote_nodes():
+            wait_for_graph(self.probe, self.namespace, self.loop_nodes(), timeout_s,
                            spin=self._spin_once)
         self.wait_for_probe_matches(timeout_s)
-        if start_simulation and not self.autostart and (
-                self.hardware is not None or interfaces.PLANT_NODE not in self.skip_nodes):
+        timekeeper = interfaces.BRIDGE_NODE if self.hardware is not None else \
+            interfaces.PLANT_NODE
+        if start_simulation and not self.autostart and self.runs_here(timekeeper):
             self.start_simulation(timeout_s)
 
     def wait_for_probe_matches(self, timeout_s: float) -> None:
@@ -323,6 +344,10 @@ class GraphSession:
                 progress(max(now, 0) / 1e9)
             return now >= target
         self.spin_until(reached, timeout_s, f'simulated time {seconds:g} s')
+
+    def settle_last_step(self) -> None:
+        """Let the last step's messages reach the recorder before :meth:`close`."""
+        self.spin(LAST_STEP_SETTLE_S)
 
     def close(self) -> dict[str, int]:
         """Stop every process (the recorder last, so it has every message), then the

@@ -26,6 +26,14 @@ def add_parsers(subparsers) -> None:
     add_graph_options(up)
     up.add_argument('--duration', type=finite_float, default=None,
                     help='simulated seconds to run, then stop (default: until Ctrl-C)')
+    up.add_argument('--nodes', metavar='LIST', default=None,
+                    help='the nodes this host runs, comma-separated (default: all); the '
+                    'others are awaited from other hosts on the same domain and namespace '
+                    '(with --network), e.g. plant,driver_bridge,recorder here and '
+                    'controller,trajectory_generator there')
+    up.add_argument('--record', metavar='BAG', default=None,
+                    help='record the run to BAG (the recorder runs on this host; also '
+                    'when --nodes names recorder, default twolink_YYYY_MM_DD-HH_MM_SS)')
     up.add_argument('--respawn', action='store_true',
                     help='start a process that exited again (launch\'s respawn); default: '
                     'report it and keep the others running')
@@ -47,7 +55,11 @@ def add_graph_options(parser: argparse.ArgumentParser) -> None:
                         help='ROS_DOMAIN_ID (default: the environment\'s)')
     parser.add_argument('--log-dir', default=None, help='write each node\'s output here')
     parser.add_argument('--network', action='store_true',
-                        help='discover beyond localhost (default: localhost only)')
+                        help='discover on the subnet (ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET; '
+                        'default: localhost only)')
+    parser.add_argument('--static-peers', metavar='HOSTS', default=None,
+                        help='ROS_STATIC_PEERS: ";"-separated hosts to discover by unicast '
+                        '(a network without multicast); implies --network')
     parser.add_argument('--hardware', metavar='PORT', default=None,
                         help='drive the device on PORT (a path or pyserial URL) instead of '
                         'the plant node, in realtime; "sim": start a virtual MCU for it')
@@ -96,18 +108,50 @@ def check_params_file(path: str | None) -> None:
     load_scenario(load_parameter_file(path))      # raises ParameterError naming the field
 
 
+#: names --nodes accepts: the loop's nodes, the recorder, and the CLI's short forms
+NODE_ALIASES = {'trajectory': interfaces.TRAJECTORY_NODE, 'bridge': interfaces.BRIDGE_NODE}
+
+
+def local_nodes_of(args: argparse.Namespace) -> tuple[list[str] | None, str | None]:
+    """(loop nodes this host runs or None for all, bag to record or None) from --nodes
+    and --record, checked."""
+    record = args.record
+    if args.nodes is None:
+        return None, record
+    names = [NODE_ALIASES.get(n.strip(), n.strip()) for n in args.nodes.split(',')]
+    known = (*interfaces.LOOP_NODES, interfaces.RECORDER_NODE)
+    bad = [n for n in names if n not in known]
+    if bad or not names or len(set(names)) != len(names):
+        raise CliError(f'--nodes {args.nodes!r}: give each of ' + ', '.join(known) +
+                       ' at most once' + (f' (unknown: {", ".join(bad)})' if bad else ''))
+    if args.hardware is not None and interfaces.PLANT_NODE in names:
+        raise CliError('--nodes: no plant node runs against --hardware (the device is the '
+                       'plant)')
+    if interfaces.RECORDER_NODE in names and record is None:
+        record = time.strftime('twolink_%Y_%m_%d-%H_%M_%S')
+    loop = [n for n in names if n != interfaces.RECORDER_NODE]
+    if not loop and record is None:
+        raise CliError('--nodes: names no node to run')
+    return loop, record
+
+
 def run_up(args: argparse.Namespace) -> int:
     check_params_file(args.params)
     overrides = graph_overrides(args)
+    local, record = local_nodes_of(args)
+    if record is not None and os.path.exists(record):
+        raise CliError(f'--record: {record} exists (a bag is never overwritten)')
     if args.respawn_delay < 0.0:
         raise CliError(f'--respawn-delay must be >= 0, got {args.respawn_delay:g}')
     if args.duration is not None:
         overrides.append(f'plant.stop_after_s:={args.duration}')
     session = GraphSession(params_file=args.params, overrides=overrides,
                            namespace=args.namespace, domain_id=args.domain_id,
-                           log_dir=args.log_dir, localhost=not args.network,
-                           watch_clock=True, arrangement=arrangement_of(args),
-                           hardware=args.hardware)
+                           log_dir=args.log_dir,
+                           localhost=not (args.network or args.static_peers),
+                           static_peers=args.static_peers, watch_clock=True,
+                           arrangement=arrangement_of(args), hardware=args.hardware,
+                           local_nodes=local, record_to=record)
     supervisor = Supervisor(session.graph, respawn=args.respawn,
                             respawn_delay_s=args.respawn_delay)
     started = time.monotonic()
@@ -120,8 +164,8 @@ def run_up(args: argparse.Namespace) -> int:
             eprint(f'twolink up: {event.text}')
             if event.kind == 'respawned' and event.process.hosts(interfaces.PLANT_NODE):
                 session.start_simulation()
-        if args.hardware is not None:
-            return                                   # no plant: the device keeps time
+        if args.hardware is not None or not session.runs_here(interfaces.PLANT_NODE):
+            return                     # the device, or another host's plant, keeps time
         plant = session.graph.node(interfaces.PLANT_NODE)
         if not plant.alive() and not args.respawn and args.duration is not None:
             raise CliError(f'the plant exited (status {plant.popen.returncode}): simulated '
@@ -130,10 +174,15 @@ def run_up(args: argparse.Namespace) -> int:
         if session.hardware is not None:
             eprint(f'twolink up: the device on {session.hardware_port} replaces the plant '
                    '(realtime)')
-        eprint(f'twolink up: starting {len(interfaces.LOOP_NODES)} nodes in '
-               f'{len(session.processes())} process(es) ({session.arrangement}) in '
-               f'{args.namespace} (domain {session.domain_id})')
-        session.start(timeout_s=60.0)
+        here = [n for group in session.processes() for n in group]
+        remote = session.remote_nodes()
+        eprint(f'twolink up: starting {len(here)} node(s) in '
+               f'{len(session.processes())} process(es) '
+               f'({",".join("+".join(g) for g in session.processes())}) in '
+               f'{args.namespace} (domain {session.domain_id})'
+               + (f'; awaiting {", ".join(remote)} from other hosts' if remote else '')
+               + (f'; recording to {record}' if record else ''))
+        session.start(timeout_s=120.0 if remote else 60.0)
         pids = ', '.join(f'{p.name}={p.pid}' for p in session.graph.nodes)
         eprint(f'twolink up: graph matched and running ({pids}); Ctrl-C stops it')
         last_report = [0.0]
@@ -152,6 +201,7 @@ def run_up(args: argparse.Namespace) -> int:
                            allow_dead=True)
         if args.duration is not None:
             eprint(f'twolink up: reached {args.duration:g} s of simulated time')
+            session.settle_last_step()
     except KeyboardInterrupt:
         eprint('twolink up: interrupted')
     except TimeoutError as err:

@@ -1,0 +1,203 @@
+"""One graph on two hosts: `twolink up --nodes` in two network namespaces joined by a veth
+pair that each test makes and removes (needs root; skipped, with the reason, without).
+
+Host a runs the plant, the driver bridge and the recorder; host b the controller and the
+trajectory generator; discovery on the subnet (``--network``). The namespaces hold only
+their loopback and the veth, with no default route: nothing else can be contacted.
+Figures are printed as ``FIGURE name=value`` for the README's reliability table.
+"""
+import os
+import re
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from graph_helpers import clean_starts
+from graph_helpers import integral_of_a_fresh_pid
+from graph_helpers import offline
+from twolink_core import interfaces
+from twolink_runner.netns import TwoHosts
+from twolink_runner.netns import available
+
+REASON = available()
+pytestmark = [pytest.mark.ros, pytest.mark.skipif(REASON is not None, reason=str(REASON)),
+              pytest.mark.timeout(240)]
+HOST_A = 'plant,driver_bridge,recorder'
+HOST_B = 'controller,trajectory'
+BRIDGE_STATS = re.compile(r'realtime stats: samples=(\d+) unanswered=(\d+) '
+                          r'latency_p50_ms=([\d.]+) latency_p99_ms=([\d.]+)')
+
+
+def figure(name, value):
+    print(f'FIGURE {name}={value}')
+
+
+@pytest.fixture
+def hosts():
+    pair = TwoHosts().create()
+    yield pair
+    pair.close()
+
+
+class Run:
+    """`twolink up` on both hosts, with logs and the bag in ``folder``."""
+
+    def __init__(self, hosts, folder, domain_id, mode, duration_s, extra_b=()):
+        self.hosts, self.folder = hosts, folder
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+        common = ['twolink', 'up', '--network', '--mode', mode]
+        if duration_s is not None:
+            common += ['--duration', str(duration_s)]
+        self.bag = str(folder / 'bag')
+        self.out = {h: str(folder / f'{h}.out') for h in 'ab'}
+        self.procs = {
+            'a': hosts.start('a', [*common, '--nodes', HOST_A, '--record', self.bag,
+                                   '--log-dir', str(folder / 'a')], self.out['a'], env),
+            'b': hosts.start('b', [*common, '--nodes', HOST_B, '--log-dir',
+                                   str(folder / 'b'), *extra_b], self.out['b'], env)}
+
+    def output(self, host):
+        with open(self.out[host]) as stream:
+            return stream.read()
+
+    def log(self, host):
+        folder = self.folder / host
+        return ''.join(p.read_text() for p in sorted(folder.glob('*.log')))
+
+    def wait_for(self, host, needle, timeout_s=90.0):
+        end = time.monotonic() + timeout_s
+        while needle not in self.output(host):
+            assert time.monotonic() < end, f'host {host}: no {needle!r}:\n{self.output(host)}'
+            assert self.procs[host].poll() is None, self.output(host)
+            time.sleep(0.05)
+
+    def node_pids(self, host):
+        """Pids of the node processes `twolink up` reported on a host."""
+        line = self.output(host).split('graph matched and running (')[1].split(')')[0]
+        return [int(item.rsplit('=', 1)[1]) for item in line.split(', ')]
+
+    def finish(self, timeout_s=120.0):
+        codes = {h: p.wait(timeout_s) for h, p in self.procs.items()}
+        assert codes == {'a': 0, 'b': 0}, (self.output('a'), self.output('b'))
+
+    def bag_data(self):
+        from twolink_analysis.bagread import read_bag
+        return read_bag(self.bag)
+
+
+def test_the_namespaces_hold_only_loopback_and_the_veth(hosts):
+    for h in 'ab':
+        assert hosts.interfaces(h) == sorted(['lo', hosts.veth[h]])
+        assert 'default' not in hosts.routes(h)
+
+
+def test_lockstep_across_hosts_equals_offline_through_a_1_s_link_outage(hosts, tmp_path,
+                                                                       domain_id):
+    """The veth down for 1 s mid-run: in lockstep simulated time waits (the lockstep
+    timeout, 2 s, is longer), reliable DDS delivers what was held back, and the run goes
+    on where it stopped: the recorded run equals the offline simulation bit for bit."""
+    run = Run(hosts, tmp_path, domain_id, 'lockstep', 4.0)
+    run.wait_for('a', 'graph matched')
+    run.wait_for('a', 'sim    0.')
+    time.sleep(1.5)
+    hosts.link(False)
+    time.sleep(1.0)
+    hosts.link(True)
+    run.finish()
+    js = run.bag_data().find(interfaces.JOINT_STATES)
+    n = len(js.stamp)
+    assert n == 4001 and np.array_equal(js.stamp, np.arange(n) * 1_000_000)
+    assert np.array_equal(js.fields['position'], offline(n / 1000.0).position[:n])
+    log_a, log_b = run.log('a'), run.log('b')
+    assert 'Traceback' not in log_a + log_b
+    # the outage held a step for the 1 s the link was down, and not much longer
+    wait_ms = float(re.search(r'longest_wait_ms=([\d.]+)', log_a).group(1))
+    assert wait_ms > 900.0, log_a
+    figure('multi_host_lockstep_outage_longest_step_wait_ms', wait_ms)
+
+
+def test_realtime_link_outage_gives_0_v_in_the_timeout_then_resumes_bumpless(hosts, tmp_path,
+                                                                            domain_id):
+    run = Run(hosts, tmp_path, domain_id, 'realtime', 6.0)
+    run.wait_for('a', 'graph matched')
+    run.wait_for('b', 'graph matched')
+    time.sleep(2.5)                                   # the set point is held by then
+    hosts.link(False)
+    down_ns = time.time_ns()
+    time.sleep(1.0)
+    hosts.link(True)
+    up_ns = time.time_ns()
+    run.finish()
+    log_a, log_b = run.log('a'), run.log('b')
+    bag = run.bag_data()
+    # 0 V within the bridge's 0.25 s command timeout (the bridge's own log clock)
+    trips = [line for line in log_a.splitlines() if 'watchdog: no command on' in line]
+    assert len(trips) >= 2, log_a
+    trip_s = float(trips[0].split('[')[2].split(']')[0]) - down_ns / 1e9
+    assert trip_s < 0.25 + 0.3, f'0 V only {trip_s:.3f} s after the link went down'
+    resumed = [line for line in log_a.splitlines() if 'commands resumed' in line]
+    assert resumed, log_a
+    resume_s = float(resumed[0].split('[')[2].split(']')[0]) - up_ns / 1e9
+    # bumpless: the controller restarted from a clean state after the gap
+    starts = clean_starts(log_b)
+    assert len(starts) >= 2, log_b
+    stamp, terms = starts[-1]
+    assert stamp > 2_000_000_000
+    from twolink_core.pid import PidGains
+    kd = PidGains().d
+    for j in (0, 1):
+        assert integral_of_a_fresh_pid(terms, j, kd) == pytest.approx(terms['i'][j],
+                                                                      abs=1e-12)
+    js = bag.find(interfaces.JOINT_STATES)
+    ref = bag.find(interfaces.REFERENCE)
+    final_error = np.degrees(np.abs(js.fields['position'][-1] - ref.fields['position'][-1]))
+    assert np.all(final_error < 1.0), final_error
+    stats = BRIDGE_STATS.search(log_a)
+    assert stats
+    figure('multi_host_realtime_latency_p50_ms', stats.group(3))
+    figure('multi_host_realtime_latency_p99_ms', stats.group(4))
+    figure('multi_host_realtime_outage_0v_after_s', round(trip_s, 3))
+    figure('multi_host_realtime_resumed_after_link_up_s', round(resume_s, 3))
+    figure('multi_host_realtime_final_error_deg', np.round(final_error, 3).tolist())
+
+
+def test_a_host_killed_the_other_warns_and_holds_safe(hosts, tmp_path, domain_id):
+    """kill -9 of host b's nodes: host a's bridge gives 0 V within its timeout and warns,
+    host a runs on; host b's `twolink up --respawn` starts them again and control
+    resumes. Then kill -9 of host a's nodes: host b's controller warns that its inputs
+    stopped and stays up, sending nothing."""
+    run = Run(hosts, tmp_path, domain_id, 'realtime', None, extra_b=['--respawn'])
+    run.wait_for('a', 'graph matched')
+    run.wait_for('b', 'graph matched')
+    time.sleep(1.5)
+    killed_at = time.time()
+    for pid in run.node_pids('b'):
+        os.kill(pid, signal.SIGKILL)
+    run.wait_for('b', 'respawned')
+    end = time.monotonic() + 30
+    while 'commands resumed' not in run.log('a'):
+        assert time.monotonic() < end, run.log('a')
+        time.sleep(0.1)
+    log_a = run.log('a')
+    trips = [float(line.split('[')[2].split(']')[0]) for line in log_a.splitlines()
+             if 'watchdog: no command on' in line]
+    zero_after_s = min(t - killed_at for t in trips if t > killed_at)
+    assert zero_after_s < 0.25 + 0.3, log_a
+    assert run.procs['a'].poll() is None and 'exited' not in run.output('a')
+    figure('multi_host_killed_host_0v_after_s', round(zero_after_s, 3))
+    # now host a's nodes: host b's controller warns, and its process stays up
+    time.sleep(1.0)
+    for pid in run.node_pids('a'):
+        os.kill(pid, signal.SIGKILL)
+    run.wait_for('a', 'exited')
+    end = time.monotonic() + 10
+    while 'no encoder/joint_states for' not in run.log('b').rsplit('respawn', 1)[-1]:
+        assert time.monotonic() < end, run.log('b')
+        time.sleep(0.1)
+    assert 'exited' not in run.output('b').rsplit('respawned', 1)[-1]
+    for proc in run.procs.values():
+        proc.send_signal(signal.SIGINT)
+    codes = {h: p.wait(60) for h, p in run.procs.items()}
+    assert codes == {'a': 0, 'b': 0}
