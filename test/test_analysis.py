@@ -127,10 +127,10 @@ def test_bad_bags_give_one_line_status_2_and_no_output(tmp_path, cli):
 
 
 @pytest.mark.ros
-def test_friction_id_experiment_recovers_table2(tmp_path, cli, domain_id):
+def test_friction_bench_experiment_recovers_table2(tmp_path, cli, domain_id):
     """Through the graph: Fs, Fc, Fv within 5 % of the plant (Table 2); vs flagged as not
     identifiable from an open-loop sweep."""
-    res = cli('experiment', 'friction-id', '--out', str(tmp_path), '--domain-id',
+    res = cli('experiment', 'friction-bench', '--out', str(tmp_path), '--domain-id',
               str(domain_id), '--json', timeout=400)
     assert res.returncode == 0, res.stderr[-2000:]
     params = json.loads(res.stdout)['friction-id']['parameters']

@@ -156,8 +156,27 @@ def claims(summary: dict) -> list[dict]:
     if summary.get('inverse-dynamics'):
         out += _torque_claims(summary['inverse-dynamics'])
     if summary.get('friction-id'):
-        out.append(_table2_claim(summary['friction-id']))
+        fid = summary['friction-id']
+        if 'identification' in fid:
+            out.append(_identification_claim(fid))
+        out.append(_table2_claim(fid.get('bench', fid)))
     return out
+
+
+def _identification_claim(fid: dict) -> dict:
+    """Beyond the paper: both joints with gravity on, against the plant's truth."""
+    errors = fid['errors_percent']
+    groups = {}
+    for key, value in errors.items():
+        name = 'gravity' if key.startswith('gravity') else key.split('.')[-1][:2]
+        groups[name] = max(groups.get(name, 0.0), abs(value))
+    text = ', '.join(f'{k} within {v:.1f} %' for k, v in groups.items())
+    met = [k for k, v in groups.items() if v <= (2.0 if k == 'gravity' else 5.0)]
+    return {'claim': 'Beyond the paper: eq. (42) for both joints and the gravity '
+                     'parameters, identified with gravity on',
+            'measured': text + f' (largest errors; parameter file {fid["params_file"]})',
+            'criterion': 'friction within 5 %, gravity within 2 % of the plant',
+            'verdict': f'{len(met)} of {len(groups)} groups met: ' + ', '.join(met)}
 
 
 def write_report(out_dir: str, summary: dict) -> str:

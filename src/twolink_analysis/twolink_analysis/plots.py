@@ -82,3 +82,37 @@ def friction_curve(v_deg_s, pwm, fitted, true_curve, paper_curve, path: str) -> 
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def identified_friction(runs, fitted, truth, path: str) -> None:
+    """Friction magnitude against speed per joint and side (log speed): the runs' window
+    averages (sliding: dots; stick-slip, left out: crosses), the fitted eq. (42) curve and,
+    when known, the plant's."""
+    from twolink_core.friction import stribeck_curve_magnitude
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    for j in (0, 1):
+        for col, (side, direction) in enumerate((('pos', 1.0), ('neg', -1.0))):
+            ax = axes[j, col]
+            mine = [r for r in runs if r['joint'] == j and r['direction'] == direction]
+            for sliding, style in ((True, 'o'), (False, 'x')):
+                sel = [r for r in mine if bool(r['sliding']) == sliding]
+                ax.plot([r['speed_rad_s'] for r in sel], [r['friction_nm'] for r in sel],
+                        style, label='runs' if sliding else 'stick-slip (left out)')
+            if mine:
+                grid = np.geomspace(min(r['commanded_rad_s'] for r in mine),
+                                    max(r['commanded_rad_s'] for r in mine), 200)
+                for params, ls, label in ((fitted[j], '-', 'fit'), (truth[j], '--', 'plant')):
+                    if params is not None:
+                        ax.plot(grid, [stribeck_curve_magnitude(direction * v, params)
+                                       + getattr(params, 'fv_' + side) * v for v in grid],
+                                ls, label=label)
+            ax.set_xscale('log')
+            ax.set_title(f'joint {j + 1}, v {"> 0" if direction > 0 else "< 0"}')
+            ax.set_ylabel('friction [N m]')
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+    for ax in axes[1]:
+        ax.set_xlabel('speed [rad/s]')
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

@@ -57,6 +57,8 @@ class Context:
     arrangement: str | None = None
     #: a device path / pyserial URL, or 'sim' (a virtual MCU per run); None: the plant
     hardware: str | None = None
+    #: friction-id: the identification plan (None: the defaults)
+    plan: object = None
     started: float = field(default_factory=time.monotonic)
 
     def scenario(self):
@@ -187,7 +189,7 @@ def _pwm_driver(amplitude: float, hz: float):
     return attach
 
 
-def friction_id(ctx: Context) -> dict:
+def friction_bench(ctx: Context) -> dict:
     """Section 4.1: drive joint 1 with a sinusoidal PWM on the bench (gravity off, as the
     single-motor rig of Fig. 9), record PWM and encoder velocity, fit eq. (42)."""
     scenario = ctx.scenario()
@@ -221,15 +223,137 @@ def friction_id(ctx: Context) -> dict:
                     'resolution (5.5 deg/s over 10 ms).'}
 
 
+def _program_driver(program, record: dict):
+    """The identification program in the controller's place: it answers every encoder
+    sample with a PWM per joint (lockstep waits for it), and keeps what it saw."""
+    def attach(session: GraphSession) -> None:
+        from rclpy.qos import QoSProfile
+        from rclpy.qos import ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64
+
+        from twolink_core.motor import pwm_to_voltage
+        from twolink_ros.messages import JOINT_STATE_CODEC
+        pubs = [session.publisher(t, Float64) for t in interfaces.PWM]
+        session.record(interfaces.REFERENCE, JointState)            # the plant wants a reader
+        drv = program.robot.driver
+        msg = Float64()
+
+        def on_encoder(raw: bytes) -> None:
+            data = JOINT_STATE_CODEC.decode(raw)
+            t = data.stamp_ns / NS_PER_S
+            q, qd = tuple(data.position[:2]), tuple(data.velocity[:2])
+            pwm = program.command(t, q, qd)
+            for j in (0, 1):
+                msg.data = float(pwm[j])
+                pubs[j].publish(msg)
+            record['time'].append(t)
+            record['position'].append(q)
+            record['voltage'].append((pwm_to_voltage(pwm[0], drv), pwm_to_voltage(pwm[1], drv)))
+        session.probe.create_subscription(
+            JointState, session.topic(interfaces.ENCODER_STATES), on_encoder,
+            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+    return attach
+
+
+def identify(ctx: Context) -> dict:
+    """Friction (both joints, eq. 42, all eight parameters) and gravity with gravity on,
+    through the graph (:mod:`twolink_core.identification`), the paper's bench variant
+    beside it; writes ``identified.yaml`` for ``--params``."""
+    from twolink_core import identification as ident
+    from twolink_core.parameter_file import dump_parameter_file
+    from twolink_core.parameter_file import load_parameter_file
+    from twolink_core.parameter_file import node_key
+    from twolink_core.parameter_file import with_overrides
+    scenario = ctx.scenario()
+    nominal = scenario.believed_robot
+    plan = ctx.plan or ident.IdentificationPlan()
+    program = ident.IdentificationProgram(plan, nominal, scenario.timing.control_period_s)
+    case_dir = os.path.join(ctx.out, 'identify')
+    os.makedirs(case_dir, exist_ok=True)
+    record = {'time': [], 'position': [], 'voltage': []}
+    eprint(f'[identify] {len(program.segments)} segments, at most '
+           f'{program.total_s():.0f} s of motion')
+    with GraphSession(params_file=ctx.params, overrides=list(ctx.set),
+                      domain_id=ctx.domain_id, log_dir=os.path.join(case_dir, 'logs'),
+                      skip_nodes=(interfaces.CONTROLLER_NODE,), arrangement=ctx.arrangement,
+                      hardware=ctx.hardware) as session:
+        _program_driver(program, record)(session)
+        session.start(timeout_s=90.0)
+        last = [0.0]
+
+        def finished() -> bool:
+            if time.monotonic() - last[0] > 5.0 and record['time']:
+                last[0] = time.monotonic()
+                eprint(f'[identify] segment {program.index}/{len(program.segments)}, '
+                       f'{record["time"][-1]:.0f} s')
+            return program.done
+        session.spin_until(finished, 120.0 + 30.0 * program.total_s(), 'the program')
+    if program.failure:
+        raise RuntimeError(f'identification stopped: {program.failure}; no parameter '
+                           'file written')
+    rec = ident.Record(np.array(record['time']), np.array(record['position']),
+                       np.array(record['voltage']), program.segments)
+    np.savez(os.path.join(case_dir, 'record.npz'), time=rec.time, position=rec.position,
+             voltage=rec.voltage)
+    with open(os.path.join(case_dir, 'segments.json'), 'w') as stream:
+        json.dump([vars(seg) for seg in rec.segments], stream, default=float)
+    result = ident.analyze(rec, nominal, plan)
+    out = {'identification': result.to_dict(), 'problems': result.problems,
+           'seconds': float(rec.time[-1]) if len(rec.time) else 0.0}
+    truth = scenario.robot
+    out['errors_percent'] = identification_errors(result, truth)
+    if any(f is None for f in result.friction[:len(plan.joints)]) or \
+            not all(math.isfinite(x) for x in result.gravity_nm):
+        raise RuntimeError('identification incomplete: ' + '; '.join(result.problems[-3:]))
+    data = load_parameter_file(ctx.params) if ctx.params else None
+    data = with_overrides(data, ctx.set)
+    data[node_key(interfaces.CONTROLLER_NODE)] = ident.controller_section(
+        ident.identified_robot(nominal, result))
+    path = os.path.join(ctx.out, 'identified.yaml')
+    with open(path, 'w') as stream:
+        stream.write(dump_parameter_file(data))
+    out['params_file'] = path
+    out['plot'] = os.path.join(ctx.out, 'identified_friction.png')
+    plots.identified_friction(out['identification']['runs'], result.friction,
+                              [truth.friction.joint1, truth.friction.joint2], out['plot'])
+    out['bench'] = friction_bench(ctx)
+    return out
+
+
+def identification_errors(result, robot) -> dict:
+    """Percent error of every identified number against a (simulated) plant's truth."""
+    model = dyn.ArmModel.from_params(robot.arm, robot.motor)
+    truth = (model.g * (model.m1 * model.lg1 + model.m2 * model.l1),
+             model.g * model.m2 * model.lg2)
+    out = {f'gravity_theta{i + 1}': 100.0 * (result.gravity_nm[i] - truth[i]) / truth[i]
+           for i in (0, 1)}
+    for j, fitted in enumerate(result.friction):
+        if fitted is None:
+            continue
+        true = robot.friction.joint(j)
+        for name, value in fitted.to_dict().items():
+            out[f'joint{j + 1}.{name}'] = 100.0 * (value - getattr(true, name)) / \
+                getattr(true, name)
+    return out
+
+
 EXPERIMENTS = {'setpoint': setpoint, 'tracking': tracking,
-               'inverse-dynamics': inverse_dynamics, 'friction-id': friction_id}
+               'inverse-dynamics': inverse_dynamics, 'friction-id': identify,
+               'friction-bench': friction_bench}
+#: the paper's own experiments ('paper' runs these): the bench friction identification
+PAPER = {'setpoint': setpoint, 'tracking': tracking, 'inverse-dynamics': inverse_dynamics,
+         'friction-id': friction_bench}
 
 
 def run(name: str, ctx: Context) -> dict:
-    """Run experiment ``name`` (or 'paper': all of them) and write its summary."""
+    """Run experiment ``name`` (or 'paper': the paper's) and write its summary."""
     os.makedirs(ctx.out, exist_ok=True)
-    names = list(EXPERIMENTS) if name == 'paper' else [name]
-    summary = {n: EXPERIMENTS[n](ctx) for n in names}
+    table = PAPER if name == 'paper' else EXPERIMENTS
+    names = list(PAPER) if name == 'paper' else [name]
+    summary = {n: table[n](ctx) for n in names}
+    if 'friction-bench' in summary:                 # the paper's claim reads it there
+        summary['friction-id'] = summary.pop('friction-bench')
     summary['claims'] = paper.claims(summary)
     with open(os.path.join(ctx.out, 'summary.json'), 'w') as stream:
         json.dump(summary, stream, indent=2, default=float)

@@ -13,7 +13,8 @@ from twolink_core.errors import ParameterError
 from twolink_core.parameter_file import build_scenario
 from twolink_runner.processes import eprint
 
-NAMES = ('setpoint', 'tracking', 'friction-id', 'inverse-dynamics', 'paper')
+NAMES = ('setpoint', 'tracking', 'friction-id', 'friction-bench', 'inverse-dynamics',
+         'paper')
 
 
 def add_parsers(subparsers) -> None:
@@ -33,8 +34,32 @@ def add_parsers(subparsers) -> None:
     e.add_argument('--hardware', metavar='PORT', default=None,
                    help='run against the device on PORT (a path or pyserial URL) instead '
                    'of the plant node, in realtime; "sim": a virtual MCU (twolink mcu-sim)')
+    e.add_argument('--plan', action='append', default=[], metavar='NAME:=VALUE',
+                   help='friction-id: a setting of the identification plan, e.g. '
+                   'speeds:=16, max_speed_rad_s:=[0.6,1.2], joints:=[2] (repeatable; see '
+                   'twolink_core.identification.IdentificationPlan)')
     e.add_argument('--json', action='store_true', help='print the summary as JSON')
     e.set_defaults(func=run_experiment)
+
+
+def identification_plan(items, params: str | None, overrides):
+    """The identification plan from --plan NAME:=VALUE items, checked against the arm
+    (an unreachable speed is refused here, before anything runs)."""
+    from twolink_core.identification import IdentificationPlan
+    from twolink_core.identification import check_reachable
+    from twolink_core.parameter_file import parse_override
+    values = {}
+    try:
+        for item in items:
+            if ':=' not in item:
+                raise CliError(f'--plan takes NAME:=VALUE, got {item!r}')
+            name, value = parse_override(item)
+            values[name] = value
+        plan = IdentificationPlan.from_dict(values, 'plan.')
+        check_reachable(plan, build_scenario(params, overrides).believed_robot)
+    except ParameterError as err:
+        raise CliError(str(err)) from None
+    return plan
 
 
 def run_experiment(args: argparse.Namespace) -> int:
@@ -47,15 +72,16 @@ def run_experiment(args: argparse.Namespace) -> int:
         build_scenario(args.params, args.set)          # every override checked at once
     except ParameterError as err:
         raise CliError(str(err)) from None
+    plan = identification_plan(args.plan, args.params, args.set)
     out = args.out or os.path.join('results', args.name)
     ctx = experiments.Context(out=out, params=args.params, domain_id=args.domain_id,
                               set=list(args.set), arrangement=arrangement_of(args),
-                              hardware=args.hardware)
+                              hardware=args.hardware, plan=plan)
     started = time.monotonic()
     eprint(f'twolink experiment {args.name}: results in {out}')
     try:
         summary = experiments.run(args.name, ctx)
-    except (TimeoutError, RuntimeError) as err:
+    except (TimeoutError, RuntimeError, ParameterError) as err:
         raise CliError(str(err)) from None
     eprint(f'twolink experiment {args.name}: finished in {time.monotonic() - started:.0f} s')
     if args.json:

@@ -1,0 +1,175 @@
+"""Friction and gravity identification with gravity on (twolink_core.identification), on
+plants unlike Table 2: every friction parameter of both joints scaled at random by
+0.7-1.3 (each side on its own), the link density, elbow motor and payload changed. The
+draws are seeded and printed (``FIGURE`` lines, ``pytest -s``)."""
+import math
+
+import numpy as np
+import pytest
+
+from twolink_core import identification as ident
+from twolink_core.dynamics import ArmModel
+from twolink_core.errors import ParameterError
+from twolink_core.parameter_file import load_scenario
+from twolink_core.parameter_file import node_key
+from twolink_core.parameter_file import with_overrides
+from twolink_core.params import StribeckParams
+from twolink_core.simulation import Scenario
+from twolink_core.simulation import simulate
+from twolink_core.study import _scaled_friction
+
+FRICTION_NAMES = ('fs', 'fc', 'fv', 'vs')
+
+
+def random_plant(seed, masses=True):
+    """Scenario whose plant has randomly scaled friction (and masses); the controller's
+    model is the nominal arm (Table 2)."""
+    rng = np.random.default_rng(seed)
+    base = Scenario(duration_s=1.0)
+    robot = base.robot
+    while True:                       # redraw a side whose Fs fell below its Fc
+        try:
+            joints = {name: StribeckParams(**{k: v * rng.uniform(0.7, 1.3) for k, v in
+                                              getattr(robot.friction, name).to_dict().items()})
+                      for name in ('joint1', 'joint2')}
+            break
+        except ParameterError:
+            continue
+    arm = robot.arm
+    if masses:
+        arm = arm.replace(link_density_kg_m3=arm.link_density_kg_m3 * rng.uniform(0.85, 1.15),
+                          elbow_motor_mass_kg=arm.elbow_motor_mass_kg * rng.uniform(0.85, 1.15),
+                          payload_mass_kg=rng.uniform(0.0, 0.1))
+    plant = robot.replace(friction=robot.friction.replace(**joints), arm=arm)
+    return base.replace(robot=plant, controller_model=robot)
+
+
+def identify(scenario, plan=None):
+    plan = plan or ident.IdentificationPlan()
+    program = ident.IdentificationProgram(plan, scenario.believed_robot,
+                                          scenario.timing.control_period_s)
+    record = ident.run_offline(program, scenario)
+    return ident.analyze(record, scenario.believed_robot, plan), record
+
+
+def gravity_truth(robot):
+    m = ArmModel.from_params(robot.arm, robot.motor)
+    return m.g * (m.m1 * m.lg1 + m.m2 * m.l1), m.g * m.m2 * m.lg2
+
+
+def pct(a, b):
+    return 100.0 * (a - b) / b
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize('seed', [1, 2])
+def test_identification_on_a_random_plant(seed):
+    scenario = random_plant(seed)
+    result, record = identify(scenario)
+    assert not [p for p in result.problems if 'slipped' not in p], result.problems
+    errors = {}
+    for j in (0, 1):
+        true = scenario.robot.friction.joint(j)
+        for side in ('pos', 'neg'):
+            for name in FRICTION_NAMES:
+                key = f'{name}_{side}'
+                errors[f'joint{j + 1}.{key}'] = pct(getattr(result.friction[j], key),
+                                                    getattr(true, key))
+    for i, truth in enumerate(gravity_truth(scenario.robot)):
+        errors[f'gravity_theta{i + 1}'] = pct(result.gravity_nm[i], truth)
+    print(f'FIGURE identification_seed={seed} seconds={record.time[-1]:.0f} ' + ' '.join(
+        f'{k}={v:+.1f}%' for k, v in errors.items()))
+    for key, err in errors.items():
+        name = key.split('.')[-1][:2]
+        limit = {'fs': 5.0, 'fc': 5.0, 'fv': 8.0, 'vs': 50.0}.get(name, 5.0)
+        assert abs(err) <= limit, (key, err)
+    # at least 12 speeds per direction and joint, from well below vs to the top speed
+    for j in (0, 1):
+        for direction in (1.0, -1.0):
+            speeds = sorted(r.commanded_rad_s for r in result.runs
+                            if r.joint == j and r.direction == direction)
+            assert len(speeds) >= 12
+            assert speeds[0] < 0.2 * scenario.robot.friction.joint(j).vs_pos
+
+
+def errors_of(scenario, section, kind):
+    """Set-point error (mean over the last 0.5 s) or tracking RMSE (after 1 s) per joint
+    [deg] of the graph's lockstep run, offline, with the controller given ``section``."""
+    data = with_overrides(None, [f'trajectory.kind:={kind}'])
+    data['/**/plant'] = {'ros__parameters': {'robot': scenario.robot.to_dict()}}
+    if section is not None:
+        data[node_key('controller')] = section
+    res = simulate(load_scenario(data, duration_s=5.0))
+    err = np.degrees(np.abs(res.position - res.reference_position))
+    if kind == 'step':
+        return err[-500:].mean(axis=0)
+    return np.sqrt((err[1000:] ** 2).mean(axis=0))
+
+
+@pytest.mark.timeout(120)
+def test_identified_parameters_control_like_the_truth_and_better_than_table2():
+    """A plant with 30 % more friction than Table 2: the parameter section the
+    identification writes gives the controller what the plant's true friction gives it,
+    and more than Table 2 does."""
+    base = Scenario(duration_s=1.0)
+    scenario = base.replace(robot=_scaled_friction(base.robot, (1.3, 1.3)),
+                            controller_model=base.robot)
+    result, _ = identify(scenario)
+    section = ident.controller_section(ident.identified_robot(base.robot, result))
+    true_section = ident.controller_section(scenario.robot)
+    count_deg = math.degrees(scenario.robot.encoder.rad_per_count)
+    for kind in ('sinusoid', 'step'):
+        mine = errors_of(scenario, section, kind)
+        true = errors_of(scenario, true_section, kind)
+        table2 = errors_of(scenario, None, kind)
+        print(f'FIGURE closing_loop_{kind}_deg identified={np.round(mine, 3).tolist()} '
+              f'true={np.round(true, 3).tolist()} table2={np.round(table2, 3).tolist()}')
+        if kind == 'sinusoid':
+            assert np.all(mine <= 1.2 * true) and np.all(mine < table2)
+        else:
+            # at standstill the error is a few encoder counts whatever the curve: within
+            # 1.2 x the truth's or one count of it
+            assert np.all(mine <= np.maximum(1.2 * true, true + count_deg))
+
+
+def test_the_section_is_a_parameter_file_the_graph_reads():
+    base = Scenario()
+    section = ident.controller_section(base.robot)
+    data = with_overrides(None, [])
+    data[node_key('controller')] = section
+    scen = load_scenario(data)
+    assert scen.controller.compensator.joint1 == \
+        ident.compensator_curve(base.robot.friction.joint1, base.robot)
+    # Table 2's own curve comes back from the plant's Table-2 friction (one conversion)
+    assert scen.controller.compensator.joint1.to_dict() == pytest.approx(
+        Scenario().controller.compensator.joint1.to_dict(), rel=1e-12)
+
+
+def test_a_joint_that_never_breaks_away_stops_the_program_with_the_reason():
+    base = Scenario(duration_s=1.0)
+    stuck = base.robot.friction.joint1.replace(fs_pos=5.0)
+    scenario = base.replace(robot=base.robot.replace(
+        friction=base.robot.friction.replace(joint1=stuck)), controller_model=base.robot)
+    plan = ident.IdentificationPlan(ramp_limit_v=4.0)
+    program = ident.IdentificationProgram(plan, base.robot, scenario.timing.control_period_s)
+    record = ident.run_offline(program, scenario)
+    assert program.done and 'joint 1 never broke away up' in program.failure
+    assert record.time[-1] < 20.0                         # it stopped there
+    result = ident.analyze(record, base.robot, plan)
+    assert result.friction[0] is None
+
+
+def test_too_few_samples_and_unreachable_speeds_are_refused_with_the_reason():
+    scenario = Scenario(duration_s=1.0)
+    plan = ident.IdentificationPlan()
+    program = ident.IdentificationProgram(plan, scenario.robot,
+                                          scenario.timing.control_period_s)
+    record = ident.run_offline(program, scenario, max_s=40.0)     # probes only, no runs
+    result = ident.analyze(record, scenario.robot, plan)
+    assert result.friction == [None, None]
+    assert any('too few sliding runs' in p for p in result.problems)
+    with pytest.raises(ParameterError, match='unreachable'):
+        ident.IdentificationProgram(ident.IdentificationPlan(max_speed_rad_s=(4.0, 1.5)),
+                                    scenario.robot, 1e-3)
+    with pytest.raises(ParameterError, match='speeds'):
+        ident.IdentificationPlan(speeds=6)

@@ -1,0 +1,711 @@
+"""Friction and gravity identification with gravity on, both joints (no ROS).
+
+A **program** (:class:`IdentificationProgram`) stands in for the controller: at every
+control sample it takes the encoder angles and answers a PWM per joint, the joint under
+test moving while the other is held by a PID. It is a pure function of the samples it
+is fed, so the same program gives the same record offline (:func:`run_offline`, the
+lockstep schedule of :mod:`twolink_core.simulation`) and through the node graph (the
+runner feeds it the bridge's encoder samples). What it does, per joint:
+
+* **probes** at ``poses`` poses about the hanging pose (the other joint hanging too): hold,
+  then a slow open-loop voltage ramp up until the encoder moves ``breakaway_counts``,
+  hold again, the same ramp down. Up, the motor torque at breakaway is ``G + Fs+``; down,
+  ``G - Fs-``. At the hanging pose G is 0 whatever the masses, so that probe (repeated)
+  gives Fs+ and Fs-; the others give G at their pose, from which the gravity parameters
+  are fitted (:func:`fit_gravity`).
+* **constant-velocity runs** at ``speeds`` log-spaced speeds per direction: a PID tracks a
+  ramp at that speed (gravity feedforward from the nominal model), and the friction is the
+  motor torque averaged over a window minus the identified gravity and the inertia over
+  it. The window is centred on the hanging pose, where gravity averages out, and is long
+  enough for the encoder to resolve the speed (``window_counts`` counts). Below the
+  Stribeck velocity sliding is unstable under any controller this encoder allows (the
+  friction's negative slope outruns a derivative term on a 10 ms count difference): the
+  joint sticks and slips. Such runs are recognised by their irregular count intervals,
+  reported, and left out of the fit.
+
+:func:`analyze` turns a record into the eight eq. (42) parameters per joint (Fs from the
+breakaway, Fc, Fv and vs by a least-squares fit of the runs with Fs fixed) and the
+gravity parameters ``g (m1 lg1 + m2 l1)`` and ``g m2 lg2`` (eq. 23-24). Units: SI and
+radians throughout; PWM counts only at the program's output.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from dataclasses import field
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from twolink_core import kernel
+from twolink_core.config import Config
+from twolink_core.config import spec
+from twolink_core.dynamics import ArmModel
+from twolink_core.dynamics import gravity
+from twolink_core.dynamics import mass_matrix
+from twolink_core.errors import ParameterError
+from twolink_core.params import RobotParams
+from twolink_core.params import StribeckParams
+from twolink_core.pid import Pid
+from twolink_core.pid import PidGains
+
+HANGING = (-math.pi / 2.0, 0.0)
+#: probes of the hanging pose per direction (their median is Fs)
+HANGING_REPEATS = 3
+#: a constant-velocity run whose count intervals vary more than this (coefficient of
+#: variation) was sticking and slipping, not sliding
+STICK_SLIP_CV = 0.5
+#: ... or whose longest count interval exceeds this many times the interval its speed gives
+STICK_FACTOR = 2.0
+#: a run goes on this long after its window closes
+RUN_TAIL_S = 0.05
+
+
+@dataclass(frozen=True)
+class IdentificationPlan(Config):
+    """What the identification program does (defaults: about 4 minutes of motion)."""
+
+    speeds: int = spec(12, 'Constant-velocity runs per direction and joint', lo=12, hi=40)
+    min_speed_rad_s: float = spec(0.003, 'Slowest run (well below the Stribeck velocity)',
+                                  lo=1e-4, hi=1.0, unit='rad/s')
+    max_speed_rad_s: tuple = spec((0.8, 1.5), 'Fastest run per joint', unit='rad/s')
+    half_range_rad: tuple = spec((0.5, 0.8), 'Runs and probes stay within this of the '
+                                 'hanging pose, per joint', unit='rad')
+    window_counts: int = spec(40, 'A run\'s window covers at least this many encoder counts',
+                              lo=10, hi=100000)
+    min_window_s: float = spec(0.5, 'Shortest window of a run', lo=0.05, hi=10.0, unit='s')
+    max_window_s: float = spec(12.0, 'Longest window of a run', lo=0.5, hi=120.0, unit='s')
+    lead_s: float = spec(1.0, 'Time at speed before a run\'s window opens', lo=0.1, hi=10.0,
+                         unit='s')
+    settle_s: float = spec(1.0, 'Hold before each probe and run', lo=0.1, hi=10.0, unit='s')
+    poses: int = spec(9, 'Gravity probe poses per joint (odd: the hanging pose in the '
+                      'middle)', lo=8, hi=41)
+    ramp_rate_v_s: float = spec(1.0, 'Breakaway ramp rate, far from breakaway', lo=0.01,
+                                hi=50.0, unit='V/s')
+    slow_ramp_rate_v_s: float = spec(0.2, 'Breakaway ramp rate within slow_ramp_band_v of '
+                                     'the breakaway seen before (so that the duty level in '
+                                     'force at breakaway is known)', lo=0.001, hi=50.0,
+                                     unit='V/s')
+    slow_ramp_band_v: float = spec(0.3, 'See slow_ramp_rate_v_s', lo=0.0, hi=12.0, unit='V')
+    ramp_limit_v: float = spec(11.5, 'A ramp that reaches this voltage without moving: '
+                               'the joint never broke away', lo=0.5, hi=12.0, unit='V')
+    breakaway_counts: int = spec(4, 'Counts moved that end a breakaway ramp', lo=2, hi=50)
+    hold_kp: tuple = spec((300.0, 300.0), 'Program PID per joint: proportional gain',
+                          unit='V/rad')
+    hold_ki: tuple = spec((300.0, 300.0), 'Program PID per joint: integral gain',
+                          unit='V/(rad*s)')
+    hold_kd: tuple = spec((20.0, 5.0), 'Program PID per joint: derivative gain (on the '
+                          'measured velocity)', unit='V*s/rad')
+    still_s: float = spec(0.2, 'A ramp starts only after the joint stood still this long',
+                          lo=0.0, hi=5.0, unit='s')
+    joints: tuple = spec((1, 2), 'Joints to identify (1, 2)')
+
+    def validate(self) -> None:
+        for name in ('max_speed_rad_s', 'half_range_rad', 'hold_kp', 'hold_ki', 'hold_kd'):
+            value = getattr(self, name)
+            if len(value) != 2 or not all(isinstance(v, (int, float)) and v > 0
+                                          for v in value):
+                raise ParameterError(self._prefix + name, list(value),
+                                     'needs two positive numbers (joint 1, joint 2)')
+        for j in (0, 1):
+            if self.max_speed_rad_s[j] <= self.min_speed_rad_s:
+                raise ParameterError(self._prefix + 'max_speed_rad_s', self.max_speed_rad_s[j],
+                                     f'must exceed min_speed_rad_s {self.min_speed_rad_s}')
+        if not self.joints or any(j not in (1, 2) for j in self.joints):
+            raise ParameterError(self._prefix + 'joints', list(self.joints),
+                                 'must name joints 1 and/or 2')
+
+    def speed_list(self, joint: int) -> NDArray:
+        """The run speeds of joint index ``joint`` (log-spaced, ascending) [rad/s]."""
+        return np.geomspace(self.min_speed_rad_s, self.max_speed_rad_s[joint], self.speeds)
+
+    def pose_list(self, joint: int) -> NDArray:
+        """Probe angles of joint index ``joint`` relative to the hanging pose [rad]."""
+        r = self.half_range_rad[joint]
+        return np.linspace(-r, r, self.poses)
+
+    def lead_and_window_s(self, joint: int, speed: float, rad_per_count: float
+                          ) -> tuple[float, float]:
+        """A run's lead (time at speed before its window) and window: enough counts,
+        within the travel the range leaves (at most 40 % of it is lead)."""
+        travel_s = 2.0 * self.half_range_rad[joint] / speed
+        lead = min(self.lead_s, 0.4 * travel_s / 2.0)
+        want = max(self.min_window_s, self.window_counts * rad_per_count / speed)
+        return lead, min(want, self.max_window_s, travel_s - 2.0 * lead)
+
+
+@dataclass
+class Segment:
+    """One step of the program (what the analysis needs to find it in the record)."""
+
+    kind: str                      #: 'hold', 'ramp' (breakaway probe) or 'run'
+    joint: int                     #: joint index under test
+    target: tuple                  #: angles held (hold, ramp) or the run's start
+    direction: float = 0.0         #: +1 / -1 (ramp, run)
+    speed_rad_s: float = 0.0       #: run speed
+    duration_s: float = 0.0        #: hold: its length; run: lead + window + tail
+    window_s: float = 0.0          #: run: the averaging window (after the lead)
+    pose_rad: float = 0.0          #: probe pose relative to hanging
+    t_start: float = math.nan      #: filled by the program
+    t_end: float = math.nan
+    start_counts: int = 0          #: ramp: the count it started from
+    ramp_v0: float = 0.0           #: ramp: the voltage it started from
+    slow_from_v: float = math.nan  #: ramp: the voltage from which it goes slowly
+    broke: bool = False            #: ramp: it moved before the limit
+
+
+def check_reachable(plan: IdentificationPlan, robot: RobotParams) -> None:
+    """Refuse a plan the nominal arm cannot do: a top speed whose voltage (its friction,
+    back-EMF and the largest gravity torque on its path, with a 20 % margin) exceeds the
+    supply. ParameterError names the joint and the numbers."""
+    from twolink_core.friction import stribeck_scalar
+    model = ArmModel.from_params(robot.arm, robot.motor)
+    kt, ke = robot.motor.torque_per_volt, robot.motor.back_emf_v_s_rad
+    for jn in plan.joints:
+        j = jn - 1
+        speed = plan.max_speed_rad_s[j]
+        q = np.array([list(HANGING)] * 2)
+        q[:, j] += [-plan.half_range_rad[j], plan.half_range_rad[j]]
+        g = float(np.abs(gravity(model, q)[:, j]).max())
+        need = 1.2 * ((stribeck_scalar(speed, robot.friction.joint(j)) + g) / kt + ke * speed)
+        if need > robot.driver.supply_voltage_v:
+            raise ParameterError(f'max_speed_rad_s (joint {jn})', speed,
+                                 f'needs about {need:.1f} V with the largest gravity torque '
+                                 f'on a +-{plan.half_range_rad[j]:g} rad path; the supply is '
+                                 f'{robot.driver.supply_voltage_v:g} V: unreachable')
+
+
+def build_segments(plan: IdentificationPlan, rad_per_count: float) -> list[Segment]:
+    """The program as a list of segments: per joint, the probes, then the runs."""
+    out: list[Segment] = []
+    for jn in plan.joints:
+        j = jn - 1
+        order = sorted(plan.pose_list(j), key=lambda p: (abs(p) > 1e-12, p))
+        for pose in order:
+            target = list(HANGING)
+            target[j] += float(pose)
+            reps = HANGING_REPEATS if abs(pose) < 1e-12 else 1
+            for _ in range(reps):
+                for direction in (1.0, -1.0):
+                    out.append(Segment('hold', j, tuple(target), duration_s=plan.settle_s,
+                                       pose_rad=float(pose)))
+                    out.append(Segment('ramp', j, tuple(target), direction=direction,
+                                       pose_rad=float(pose)))
+        for speed in plan.speed_list(j):
+            lead, window = plan.lead_and_window_s(j, float(speed), rad_per_count)
+            for direction in (1.0, -1.0):
+                start = list(HANGING)
+                start[j] -= direction * speed * (lead + window / 2.0)
+                out.append(Segment('hold', j, tuple(start), duration_s=plan.settle_s))
+                out.append(Segment('run', j, tuple(start), direction=direction,
+                                   speed_rad_s=float(speed), window_s=window,
+                                   duration_s=lead + window + RUN_TAIL_S))
+    out.append(Segment('hold', 0, HANGING, duration_s=plan.settle_s))
+    return out
+
+
+class IdentificationProgram:
+    """The identification as a controller: ``command(t, q, qd)`` -> PWM per joint.
+
+    Holds and runs are PIDs on position (gravity feedforward from the nominal model, the
+    run's back-EMF voltage as feedforward); a ramp is open loop on the joint under test.
+    Switching between them is bumpless: the PID's integral takes the voltage in force.
+    """
+
+    def __init__(self, plan: IdentificationPlan, robot: RobotParams,
+                 control_period_s: float) -> None:
+        self.plan = plan
+        self.robot = robot
+        self.dt = control_period_s
+        check_reachable(plan, robot)
+        self.model = ArmModel.from_params(robot.arm, robot.motor)
+        self.rad_per_count = robot.encoder.rad_per_count
+        self.v_per_count = robot.driver.supply_voltage_v / robot.driver.pwm_max_counts
+        self.vmax = robot.driver.supply_voltage_v
+        self.segments = build_segments(plan, self.rad_per_count)
+        self.index = 0
+        self.pids = [Pid(PidGains(p=plan.hold_kp[j], i=plan.hold_ki[j], d=plan.hold_kd[j],
+                                  u_clamp_max=self.vmax, u_clamp_min=-self.vmax))
+                     for j in range(2)]
+        self._counts = [0, 0]
+        self._still_since = [0.0, 0.0]
+        #: breakaway voltage beyond the gravity feedforward seen first, per joint and side
+        self._breakaway_v: dict[tuple[int, float], float] = {}
+        self.volts = [0.0, 0.0]
+        #: why the program stopped early (a joint that never broke away), or None
+        self.failure: str | None = None
+
+    @property
+    def done(self) -> bool:
+        """Whether every segment has run, or the program gave up (:attr:`failure`); it
+        then holds the hanging pose."""
+        return self.index >= len(self.segments) or self.failure is not None
+
+    def total_s(self) -> float:
+        """An upper bound of the program's length (ramps at their limit)."""
+        ramp = 2.0 * self.plan.ramp_limit_v / self.plan.ramp_rate_v_s
+        return sum(s.duration_s if s.kind != 'ramp' else ramp for s in self.segments)
+
+    def _feedforward(self, q: tuple) -> list[float]:
+        g = gravity(self.model, np.asarray(q, dtype=float))
+        return [float(g[0]) / self.robot.motor.torque_per_volt,
+                float(g[1]) / self.robot.motor.torque_per_volt]
+
+    def _pid(self, j: int, ref: float, vref: float, q: tuple, qd: tuple,
+             offset: float) -> float:
+        u = self.pids[j].update(ref - q[j], self.dt, error_dot=vref - qd[j], offset=offset)
+        return kernel.clamp(u + offset, -self.vmax, self.vmax)
+
+    def _begin(self, seg: Segment, t: float, q: tuple) -> None:
+        seg.t_start = t
+        if seg.kind == 'ramp':
+            # start unloaded: a hold can leave the joint pressed against its static friction
+            # on one side (the PID's integral stops wherever the joint sticks), so the ramp
+            # starts from the gravity feedforward (friction carrying nothing), or a quarter
+            # of the breakaway seen before on the other side of it
+            seg.start_counts = int(math.floor(q[seg.joint] / self.rad_per_count))
+            ff = self._feedforward(q)[seg.joint]
+            seen = self._breakaway_v.get((seg.joint, seg.direction))
+            seg.ramp_v0 = ff if seen is None else ff - 0.25 * seen
+            if seen is not None:
+                seg.slow_from_v = ff + seen - seg.direction * self.plan.slow_ramp_band_v
+
+    def _hold_from(self, j: int, offset: float) -> None:
+        """Bumpless hand-over to the PID: its integral takes the voltage in force."""
+        self.pids[j].reset()
+        self.pids[j].i_term = self.volts[j] - offset
+
+    def command(self, t: float, q: tuple, qd: tuple) -> tuple[float, float]:
+        """PWM counts for both joints at control sample ``t`` [s] with encoder angles ``q``
+        and velocities ``qd``."""
+        for j in (0, 1):
+            counts = int(math.floor(q[j] / self.rad_per_count))
+            if counts != self._counts[j]:
+                self._counts[j] = counts
+                self._still_since[j] = t
+        while not self.done:
+            seg = self.segments[self.index]
+            if math.isnan(seg.t_start):
+                self._begin(seg, t, q)
+            if not self._finished(seg, t, q):
+                break
+            seg.t_end = t
+            self.index += 1
+            if seg.kind == 'ramp' and not seg.broke:
+                self.failure = (f'joint {seg.joint + 1} never broke away '
+                                f'{"up" if seg.direction > 0 else "down"} at pose '
+                                f'{math.degrees(seg.pose_rad):+.1f} deg: its ramp reached '
+                                f'{self.plan.ramp_limit_v:g} V without a count (static '
+                                'friction beyond the motor, or a jammed joint)')
+            if seg.kind == 'ramp':
+                ff = self._feedforward(q)[seg.joint]
+                if seg.broke:
+                    self._breakaway_v.setdefault((seg.joint, seg.direction),
+                                                 self.volts[seg.joint] - ff)
+                self._hold_from(seg.joint, ff)
+        seg = self.segments[self.index] if not self.done else Segment('hold', 0, HANGING)
+        ff = self._feedforward(q)
+        volts = [0.0, 0.0]
+        for j in (0, 1):
+            ref, vref = seg.target[j], 0.0
+            if seg.kind == 'run' and j == seg.joint:
+                ref = seg.target[j] + seg.direction * seg.speed_rad_s * (t - seg.t_start)
+                vref = seg.direction * seg.speed_rad_s
+            if seg.kind == 'ramp' and j == seg.joint:
+                volts[j] = kernel.clamp(self._ramp_voltage(seg, t), -self.vmax, self.vmax)
+                continue
+            offset = ff[j] + (self.robot.motor.back_emf_v_s_rad * vref)
+            volts[j] = self._pid(j, ref, vref, q, qd, offset)
+        self.volts = volts
+        return volts[0] / self.v_per_count, volts[1] / self.v_per_count
+
+    def _ramp_voltage(self, seg: Segment, t: float) -> float:
+        """Fast up to the slow band (if a breakaway was seen before), then slowly."""
+        fast, slow = self.plan.ramp_rate_v_s, self.plan.slow_ramp_rate_v_s
+        elapsed = t - seg.t_start
+        if math.isnan(seg.slow_from_v):
+            return seg.ramp_v0 + seg.direction * fast * elapsed
+        gap = max(0.0, seg.direction * (seg.slow_from_v - seg.ramp_v0))
+        t_fast = gap / fast
+        if elapsed <= t_fast:
+            return seg.ramp_v0 + seg.direction * fast * elapsed
+        return seg.ramp_v0 + seg.direction * (gap + slow * (elapsed - t_fast))
+
+    def _finished(self, seg: Segment, t: float, q: tuple) -> bool:
+        elapsed = t - seg.t_start
+        if seg.kind == 'hold':
+            # a hold before a ramp lasts until the joint has stood still (at most 5 x)
+            nxt = self.segments[self.index + 1] if self.index + 1 < len(self.segments) \
+                else None
+            still = nxt is None or nxt.kind != 'ramp' or \
+                t - self._still_since[nxt.joint] >= self.plan.still_s
+            return elapsed >= seg.duration_s - 1e-9 and (still or
+                                                         elapsed >= 5.0 * seg.duration_s)
+        if seg.kind == 'run':
+            return elapsed >= seg.duration_s - 1e-9
+        moved = seg.direction * (math.floor(q[seg.joint] / self.rad_per_count)
+                                 - seg.start_counts)
+        if moved >= self.plan.breakaway_counts:
+            seg.broke = True
+            return True
+        return abs(self.volts[seg.joint]) >= self.plan.ramp_limit_v
+
+
+@dataclass
+class Record:
+    """What the program saw and did, one row per control sample."""
+
+    time: NDArray                   #: [s]
+    position: NDArray               #: encoder angles [rad], (n, 2)
+    voltage: NDArray                #: bridge voltage applied [V], (n, 2)
+    segments: list[Segment] = field(default_factory=list)
+
+
+def run_offline(program: IdentificationProgram, scenario, max_s: float | None = None
+                ) -> Record:
+    """Run ``program`` against the scenario's plant on the lockstep schedule of
+    :class:`twolink_core.simulation.LoopStep` (the program in the controller's place)."""
+    from twolink_core.encoder import Encoder
+    from twolink_core.motor import pwm_to_voltage
+    from twolink_core.plant import Plant
+    timing = scenario.timing
+    plant = Plant(scenario.robot, timing.plant_period_s, scenario.plant.substeps, HANGING)
+    encoder = Encoder(scenario.robot.encoder, timing.plant_period_s)
+    drv = scenario.robot.driver
+    limit = max_s if max_s is not None else program.total_s() + 5.0
+    n = int(limit / timing.plant_period_s)
+    times, qs, vs = [], [], []
+    voltage = (0.0, 0.0)
+    for k in range(n):
+        q_enc, qd_enc = encoder.measure(plant.q1, plant.q2)
+        if timing.is_control_step(k):
+            t = timing.stamp_ns(k) / 1e9
+            if program.done:
+                break
+            pwm = program.command(t, q_enc, qd_enc)
+            voltage = (pwm_to_voltage(pwm[0], drv), pwm_to_voltage(pwm[1], drv))
+            times.append(t)
+            qs.append(q_enc)
+            vs.append(voltage)
+        plant.step(*voltage)
+    return Record(np.array(times), np.array(qs), np.array(vs), program.segments)
+
+
+# -- analysis ------------------------------------------------------------------------------
+
+@dataclass
+class Probe:
+    """One breakaway ramp: the motor torque when the joint moved."""
+
+    joint: int
+    pose_rad: float
+    direction: float
+    torque_nm: float                #: motor torque at the breakaway instant
+    angles: tuple                   #: where it stood
+
+
+@dataclass
+class Run:
+    """One constant-velocity run's window averages."""
+
+    joint: int
+    direction: float
+    speed_rad_s: float              #: measured mean speed (counts over the window)
+    friction_nm: float              #: friction magnitude over the window
+    interval_cv: float              #: spread of the count intervals (see STICK_SLIP_CV)
+    counts: int
+    sliding: bool
+    attained: bool = True           #: not held back by a saturated bridge
+    commanded_rad_s: float = 0.0
+
+
+@dataclass
+class IdentificationResult:
+    """The identified model: friction per joint, gravity, and the evidence."""
+
+    friction: list                  #: StribeckParams per identified joint index (or None)
+    gravity_nm: tuple               #: (g (m1 lg1 + m2 l1), g m2 lg2) [N m]
+    probes: list
+    runs: list
+    problems: list                  #: what could not be identified, and why
+
+    def to_dict(self) -> dict:
+        return {'friction': [f.to_dict() if f is not None else None for f in self.friction],
+                'gravity_nm': list(self.gravity_nm),
+                'probes': [vars(p) for p in self.probes],
+                'runs': [vars(r) for r in self.runs], 'problems': list(self.problems)}
+
+
+def breakaway_time(times: NDArray, counts_moved: NDArray, later: int = 4) -> float:
+    """Breakaway instant from the first sample at 1 and at ``later`` counts moved: from
+    rest the angle grows as ``a (t - tb)^2 / 2``, so sqrt(counts) is linear in t, and the
+    line through those two points crosses zero at tb."""
+    i1 = int(np.argmax(counts_moved >= 1))
+    ik = int(np.argmax(counts_moved >= later))
+    t1, tk = times[i1], times[ik]
+    return float(t1 - (tk - t1) / (math.sqrt(later) - 1.0))
+
+
+def _probes(record: Record, robot: RobotParams, rpc: float, later: int) -> tuple[list, list]:
+    probes, problems = [], []
+    kt = robot.motor.torque_per_volt
+    for seg in record.segments:
+        if seg.kind != 'ramp' or math.isnan(seg.t_end):
+            continue
+        if not seg.broke:
+            problems.append(f'joint {seg.joint + 1} never broke away '
+                            f'{"up" if seg.direction > 0 else "down"} at pose '
+                            f'{math.degrees(seg.pose_rad):+.1f} deg (ramp reached the '
+                            'limit voltage)')
+            continue
+        sel = (record.time >= seg.t_start) & (record.time <= seg.t_end + 1e-9)
+        t = record.time[sel]
+        moved = seg.direction * (np.floor(record.position[sel, seg.joint] / rpc)
+                                 - seg.start_counts)
+        tb = breakaway_time(t, moved, later)
+        # The bridge's voltage is a staircase of duty levels and the joint is stuck between
+        # steps, so it broke away at a step: the one nearest the extrapolated instant. The
+        # static friction lies between the level before that step and the level after it:
+        # take the middle (at most half a duty step off).
+        volts_seen = record.voltage[sel, seg.joint]
+        switches = np.flatnonzero(np.diff(volts_seen) != 0.0) + 1
+        switches = switches[t[switches] <= t[int(np.argmax(moved >= 1))]]
+        if not len(switches):
+            problems.append(f'joint {seg.joint + 1}: a breakaway at pose '
+                            f'{math.degrees(seg.pose_rad):+.1f} deg came before its ramp '
+                            'moved the voltage')
+            continue
+        k = switches[int(np.argmin(np.abs(t[switches] - tb)))]
+        volts = 0.5 * (volts_seen[k] + volts_seen[k - 1])
+        probes.append(Probe(seg.joint, seg.pose_rad, seg.direction, float(kt * volts),
+                            tuple(record.position[sel][0])))
+    return probes, problems
+
+
+def breakaway_friction(probes: list, joint: int, model: ArmModel) -> tuple[float, float]:
+    """(Fs+, Fs-) of a joint from its hanging-pose probes, medians. Gravity is 0 at the
+    hanging pose; the joint stands a few counts off it, where the model's gravity (any
+    plausible model: it is a few mN m) is taken off."""
+    def at_rest(p):
+        return p.torque_nm - float(gravity(model, np.asarray(p.angles))[joint])
+    up = [at_rest(p) for p in probes if p.joint == joint and abs(p.pose_rad) < 1e-12
+          and p.direction > 0]
+    down = [-at_rest(p) for p in probes if p.joint == joint and abs(p.pose_rad) < 1e-12
+            and p.direction < 0]
+    return (float(np.median(up)) if up else math.nan,
+            float(np.median(down)) if down else math.nan)
+
+
+def fit_gravity(probes: list, fs: dict) -> tuple[float, float]:
+    """Gravity parameters (theta1, theta2) [N m] from the probes, eq. (23)-(24):
+    ``G1 = theta1 cos q1 + theta2 cos(q1 + q2)``, ``G2 = theta2 cos(q1 + q2)``. Each probe
+    gives G at its pose: up ``tau - Fs+``, down ``tau + Fs-``."""
+    rows, rhs = [], []
+    for p in probes:
+        fs_pos, fs_neg = fs.get(p.joint, (math.nan, math.nan))
+        g = p.torque_nm - fs_pos if p.direction > 0 else p.torque_nm + fs_neg
+        if not math.isfinite(g):
+            continue
+        q1, q2 = p.angles
+        rows.append([math.cos(q1), math.cos(q1 + q2)] if p.joint == 0
+                    else [0.0, math.cos(q1 + q2)])
+        rhs.append(g)
+    if len(rows) < 2:
+        return math.nan, math.nan
+    a = np.array(rows)
+    if p_rank(a) < 2:
+        # one joint only: joint 1's probes (link 2 hanging) see theta1 + theta2 together
+        return math.nan, math.nan
+    coef, *_ = np.linalg.lstsq(a, np.array(rhs), rcond=None)
+    return float(coef[0]), float(coef[1])
+
+
+def p_rank(a: NDArray) -> int:
+    """Numerical rank of a regressor (the fit needs both columns excited)."""
+    return int(np.linalg.matrix_rank(a, tol=1e-6 * max(1.0, float(np.abs(a).max()))))
+
+
+def _runs(record: Record, robot: RobotParams, model: ArmModel, rpc: float) -> list:
+    out = []
+    kt, ke = robot.motor.torque_per_volt, robot.motor.back_emf_v_s_rad
+    for seg in record.segments:
+        if seg.kind != 'run' or math.isnan(seg.t_end):
+            continue
+        t0 = seg.t_start + (seg.duration_s - seg.window_s - RUN_TAIL_S)
+        t1 = t0 + seg.window_s
+        sel = (record.time >= t0 - 1e-9) & (record.time < t1 - 1e-9)
+        if sel.sum() < 10:
+            continue
+        t, q = record.time[sel], record.position[sel]
+        j = seg.joint
+        span = t[-1] - t[0]
+        counts = np.floor(q[:, j] / rpc)
+        moved = counts[-1] - counts[0]
+        speed = seg.direction * moved * rpc / span
+        changes = t[1:][np.diff(counts) != 0]
+        intervals = np.diff(changes)
+        cv = float(intervals.std() / intervals.mean()) if len(intervals) > 2 else math.inf
+        g = gravity(model, q)[:, j]
+        # inertia over the window: M_jj times the mean acceleration (velocity change over
+        # the window, from counts over its first and last tenth)
+        tenth = max(2, len(t) // 10)
+        v_start = (q[tenth, j] - q[0, j]) / (t[tenth] - t[0])
+        v_end = (q[-1, j] - q[-1 - tenth, j]) / (t[-1] - t[-1 - tenth])
+        m_jj = float(mass_matrix(model, q[len(q) // 2])[j, j])
+        inertia = m_jj * (v_end - v_start) / span
+        tau_motor = kt * (record.voltage[sel, j].mean() - ke * seg.direction * speed)
+        friction = seg.direction * (tau_motor - g.mean() - inertia)
+        # sliding: the counts come steadily; a stop of several count intervals is a stick
+        expected = rpc / max(abs(speed), 1e-12)
+        longest = float(intervals.max()) if len(intervals) else math.inf
+        steady = longest < STICK_FACTOR * expected + 2.0 * (t[1] - t[0])
+        # saturated: slower than commanded with the bridge at its limit
+        saturated = abs(speed) < 0.8 * seg.speed_rad_s and \
+            float(np.abs(record.voltage[sel, j]).max()) >= 0.95 * robot.driver.supply_voltage_v
+        attained = not saturated
+        out.append(Run(j, seg.direction, float(speed), float(friction), cv, int(abs(moved)),
+                       bool(cv < STICK_SLIP_CV and steady and abs(moved) >= 5),
+                       bool(attained), float(seg.speed_rad_s)))
+    return out
+
+
+def fit_stribeck_side(speeds: NDArray, friction: NDArray, fs: float) -> tuple:
+    """(Fc, Fv, vs) of ``F = Fc + (Fs - Fc) exp(-v/vs) + Fv v`` with Fs fixed, least
+    squares on relative residuals (scipy)."""
+    from scipy.optimize import least_squares
+    v, f = np.asarray(speeds, float), np.asarray(friction, float)
+    fc0 = float(np.min(f))
+    vs0 = float(np.median(v[v < np.median(v)])) if len(v) > 3 else float(v.min())
+
+    def residual(x):
+        fc, fv, vs = x
+        return fc + (fs - fc) * np.exp(-v / vs) + fv * v - f
+    sol = least_squares(residual, [fc0, 0.1, max(vs0, 1e-4)],
+                        bounds=([0.0, 0.0, 1e-5], [fs, 10.0, 10.0]), x_scale='jac')
+    return tuple(float(x) for x in sol.x)
+
+
+def analyze(record: Record, robot: RobotParams, plan: IdentificationPlan
+            ) -> IdentificationResult:
+    """The eight eq. (42) parameters per identified joint and the gravity parameters."""
+    rpc = robot.encoder.rad_per_count
+    probes, problems = _probes(record, robot, rpc, min(4, plan.breakaway_counts))
+    joints = [j - 1 for j in plan.joints]
+    nominal = ArmModel.from_params(robot.arm, robot.motor)
+    fs = {j: breakaway_friction(probes, j, nominal) for j in joints}
+    theta = fit_gravity(probes, fs)
+    if not all(math.isfinite(x) for x in theta):
+        problems.append('gravity: the probes do not determine both gravity parameters '
+                        '(identify both joints)')
+        theta = (nominal.g * (nominal.m1 * nominal.lg1 + nominal.m2 * nominal.l1),
+                 nominal.g * nominal.m2 * nominal.lg2)
+    model = gravity_model(robot, theta)
+    runs = _runs(record, robot, model, rpc)
+    friction = [None, None]
+    for j in joints:
+        sides = {}
+        for side, direction, fs_side in (('pos', 1.0, fs[j][0]), ('neg', -1.0, fs[j][1])):
+            mine = [r for r in runs if r.joint == j and r.direction == direction]
+            good = [r for r in mine if r.sliding and r.attained]
+            for r in mine:
+                if not r.sliding:
+                    problems.append(f'joint {j + 1} {side} run at '
+                                    f'{r.commanded_rad_s:.4g} rad/s stuck and slipped '
+                                    f'(count interval spread {r.interval_cv:.2f}): not used')
+                elif not r.attained:
+                    problems.append(f'joint {j + 1} {side} run at {r.commanded_rad_s:.4g} '
+                                    f'rad/s moved at {r.speed_rad_s:.4g} rad/s (the motor '
+                                    'could not follow: saturated?): not used')
+            if not math.isfinite(fs_side) or len(good) < 4:
+                problems.append(f'joint {j + 1} {side}: too few sliding runs '
+                                f'({len(good)}) or no breakaway to fit eq. (42)')
+                sides = None
+                break
+            fc, fv, vs = fit_stribeck_side([r.speed_rad_s for r in good],
+                                           [r.friction_nm for r in good], fs_side)
+            sides.update({f'fs_{side}': fs_side, f'fc_{side}': fc, f'fv_{side}': fv,
+                          f'vs_{side}': vs})
+        if sides:
+            try:
+                friction[j] = StribeckParams(**sides)
+            except ParameterError as err:
+                problems.append(f'joint {j + 1}: {err}')
+    return IdentificationResult(friction, theta, probes, runs, problems)
+
+
+def gravity_model(robot: RobotParams, theta: tuple) -> ArmModel:
+    """The nominal arm model with its link masses scaled so that its gravity moments are
+    ``theta`` (the friction analysis uses its gravity, and its inertia for the small
+    acceleration term)."""
+    from dataclasses import replace
+    model = ArmModel.from_params(robot.arm, robot.motor)
+    m2 = theta[1] / (model.g * model.lg2)
+    m1 = (theta[0] / model.g - m2 * model.l1) / model.lg1
+    return replace(model, m1=m1, m2=m2)
+
+
+def arm_masses_for(robot: RobotParams, theta: tuple) -> dict:
+    """Payload and elbow-motor masses (and, for an arm lighter than its nominal bars, the
+    density) that give the nominal links the identified gravity moments ``theta``: the
+    payload is what link 2's moment implies beyond the nominal bar, the elbow motor what
+    link 1's implies beyond bar 1 and link 2. Statics determine two moments, not the
+    masses themselves: with the links as nominal, these are the masses."""
+    arm = robot.arm
+    g = arm.gravity_m_s2
+    bar2 = arm.bar_mass_kg(arm.link2_length_m)
+    bar1 = arm.bar_mass_kg(arm.link1_length_m)
+    l1, l2 = arm.link1_length_m, arm.link2_length_m
+    density = arm.link_density_kg_m3
+    payload = (theta[1] / g - bar2 * l2 / 2.0) / l2
+    if payload < 0.0:
+        # lighter than the bare nominal link 2: no payload, lighter links
+        payload = 0.0
+        density *= (theta[1] / g) / (bar2 * l2 / 2.0)
+        bar1, bar2 = bar1 * density / arm.link_density_kg_m3, \
+            bar2 * density / arm.link_density_kg_m3
+    motor = (theta[0] / g - bar1 * l1 / 2.0 - (bar2 + payload) * l1) / l1
+    if motor < 0.0:
+        raise ParameterError('identified gravity', list(theta),
+                             'is below what the nominal links alone give: check the arm '
+                             'parameters (link lengths, density)')
+    return {'payload_mass_kg': payload, 'elbow_motor_mass_kg': motor,
+            'link_density_kg_m3': density}
+
+
+def identified_robot(nominal: RobotParams, result: IdentificationResult) -> RobotParams:
+    """The controller's model from the identification: the identified friction of every
+    identified joint and arm masses that carry the identified gravity moments."""
+    fr = nominal.friction
+    joints = {}
+    for j, name in enumerate(('joint1', 'joint2')):
+        if result.friction[j] is not None:
+            joints[name] = result.friction[j]
+    robot = nominal.replace(friction=fr.replace(**joints))
+    if all(math.isfinite(x) for x in result.gravity_nm):
+        robot = robot.replace(arm=robot.arm.replace(**arm_masses_for(nominal,
+                                                                      result.gravity_nm)))
+    return robot
+
+
+def compensator_curve(friction: StribeckParams, robot: RobotParams) -> StribeckParams:
+    """Joint friction (N m, rad/s) as the compensator's eq. (42) curve: the voltage that
+    moves the joint at a speed (friction and back-EMF together, as Table 2 is), through
+    the paper's own conversions."""
+    from twolink_core.control import table_to_volts
+    from twolink_core.params import PwmFrictionTable
+    table = PwmFrictionTable.from_torque(friction, robot.motor, robot.driver)
+    return table_to_volts(table, robot.driver.supply_voltage_v, robot.driver.pwm_max_counts)
+
+
+def controller_section(robot: RobotParams) -> dict:
+    """The ``/**/controller`` section of a parameter file that gives the controller this
+    model: the compensator's curves from its friction, its arm masses for the gravity
+    feedforward (the plant and the other nodes keep theirs)."""
+    tree = robot.to_dict()
+    keep = {'friction': {'joint1': tree['friction']['joint1'],
+                         'joint2': tree['friction']['joint2']},
+            'arm': {k: tree['arm'][k] for k in ('link_density_kg_m3', 'elbow_motor_mass_kg',
+                                                  'payload_mass_kg')}}
+    curves = {name: compensator_curve(robot.friction.joint(j), robot).to_dict()
+              for j, name in enumerate(('joint1', 'joint2'))}
+    return {'ros__parameters': {'robot': keep, 'controller': {'compensator': curves}}}
