@@ -13,12 +13,13 @@ from twolink_cli.verbs import experiment
 from twolink_cli.verbs import kinematics
 from twolink_cli.verbs import params
 from twolink_cli.verbs import simulate
+from twolink_cli.verbs import tune
 from twolink_cli.verbs import up
 from twolink_cli.verbs import urdf
 from twolink_core.errors import ParameterError
 from twolink_core.errors import UnreachableError
 
-VERB_MODULES = (kinematics, dynamics, params, up, bags, experiment, simulate, device,
+VERB_MODULES = (kinematics, dynamics, params, up, bags, experiment, simulate, tune, device,
                 urdf)
 
 
