@@ -155,6 +155,15 @@ def test_host_stall_mcu_zeroes_pwm_within_50_ms_and_waits_for_enable(make_sessio
     assert np.any(np.abs(volts(voltage, len(voltage) - 200)) > 0.0)
 
 
+def device_status(diagnostics):
+    """The newest ``<bridge>: device`` status (every node publishes /diagnostics)."""
+    for msg in reversed(diagnostics.messages):
+        for status in msg.status:
+            if status.name.endswith(': device'):
+                return status
+    raise AssertionError('no device status on /diagnostics')
+
+
 def test_one_percent_corrupted_bytes_rejected_counted_loop_keeps_running(make_session,
                                                                          tmp_path):
     session, states, voltage = hardware_session(make_session, tmp_path)
@@ -165,7 +174,7 @@ def test_one_percent_corrupted_bytes_rejected_counted_loop_keeps_running(make_se
     t0 = states.last_stamp_ns() / 1e9
     session.run_until_sim_time(t0 + 3.0, timeout_s=30)
     session.spin(1.1)
-    values = {kv.key: kv.value for kv in diagnostics.messages[-1].status[0].values}
+    values = {kv.key: kv.value for kv in device_status(diagnostics).values}
     rejected, rx_errors = int(values['frames_rejected']), int(values['device_rx_errors'])
     print(f'1 % corrupted bytes for 3 s: host rejected {rejected} frames, device '
           f'{rx_errors}; accepted {values["frames_accepted"]}')
@@ -207,7 +216,7 @@ def test_estop_zero_at_once_reported_and_latched(make_session, tmp_path):
     assert 'e-stop: PWM 0, latched' in mcu_log(session)
     assert 'estop' in bridge_log(session)
     assert np.all(volts(voltage, mark) == 0.0)
-    status = diagnostics.messages[-1].status[0]
+    status = device_status(diagnostics)
     assert status.level == status.ERROR and 'ESTOP' in status.message, status
     assert trigger(session, 'enable').success
     session.spin(1.0)

@@ -35,6 +35,7 @@ from twolink_core.cdr import header_stamp_ns
 from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_core.recording import selects
 from twolink_ros import qos as ros_qos
+from twolink_ros.node_support import NodeDiagnostics
 from twolink_ros.node_support import Throttled
 from twolink_ros.node_support import run_node
 from twolink_ros.parameters import ConfigParameters
@@ -75,6 +76,7 @@ class RecorderNode(Node):
                 self._subs[topic] = None           # written here, never subscribed
         self._clock_ns = -1
         self._warn = Throttled(self)
+        self._diagnostics = NodeDiagnostics(self, self._warn, self._status)
         self.received = 0
         self._states_topic = self._qualify(interfaces.JOINT_STATES)
         self._states_written = 0
@@ -151,6 +153,11 @@ class RecorderNode(Node):
         counts = ', '.join(f'{t}: {n}' for t, n in sorted(self._writer.counts.items()))
         self.get_logger().info(f'bag closed: {path} ({self.received} messages; {counts})')
         super().destroy_node()
+
+    def _status(self) -> tuple[int, str, dict]:
+        """``/diagnostics`` output task: what was written."""
+        return 0, 'recording', {'messages received': self.received,
+                                'topics': sum(1 for v in self._subs.values() if v)}
 
 
 def main(args=None) -> int:

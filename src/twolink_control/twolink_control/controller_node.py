@@ -30,6 +30,7 @@ from twolink_core import interfaces
 from twolink_core.cdr import Float64MultiArrayEncoder
 from twolink_core.cdr import encode_float64
 from twolink_core.control import ArmController
+from twolink_core.health import OK
 from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_core.sampling import ReferenceBuffer
 from twolink_core.sampling import SampleClock
@@ -38,6 +39,7 @@ from twolink_core.trajectory import ReferenceSample
 from twolink_ros import qos
 from twolink_ros.messages import parse_joint_state
 from twolink_ros.node_support import CountingNode
+from twolink_ros.node_support import NodeDiagnostics
 from twolink_ros.node_support import StampedInput
 from twolink_ros.node_support import Throttled
 from twolink_ros.node_support import raise_process_priority
@@ -60,6 +62,7 @@ class ControllerNode(CountingNode):
         self.controller = ArmController(cfg['controller'], cfg['robot'],
                                         self.timing.control_period_s)
         self._warn = Throttled(self)
+        self._diagnostics = NodeDiagnostics(self, self._warn, self._status, self._published)
         self._pwm_pubs = [self.create_counted_publisher(Float64, t, qos.LOOP)
                           for t in interfaces.PWM]
         self._terms_pub = self.create_counted_publisher(
@@ -171,6 +174,10 @@ class ControllerNode(CountingNode):
         for name in interfaces.CONTROLLER_TERM_NAMES:
             terms.extend(getattr(out, name))
         self._terms_pub.publish(self._terms.encode(terms))
+
+    def _status(self) -> tuple[int, str, dict]:
+        """``/diagnostics`` output task."""
+        return OK, f'controller {self._params.configs["controller"].mode}', {}
 
 
 def main(args=None) -> int:

@@ -32,6 +32,8 @@ from twolink_core import interfaces
 from twolink_core.cdr import encode_float64
 from twolink_core.encoder import Encoder
 from twolink_core.errors import ParameterError
+from twolink_core.health import ERROR
+from twolink_core.health import OK
 from twolink_core.loopstats import SampleAnswers
 from twolink_core.motor import pwm_to_voltage
 from twolink_core.pacing import CommandWatchdog
@@ -42,6 +44,7 @@ from twolink_ros.messages import joint_state_bytes
 from twolink_ros.messages import parse_float64
 from twolink_ros.messages import parse_joint_state
 from twolink_ros.node_support import CountingNode
+from twolink_ros.node_support import NodeDiagnostics
 from twolink_ros.node_support import StampedInput
 from twolink_ros.node_support import Throttled
 from twolink_ros.node_support import raise_process_priority
@@ -64,6 +67,8 @@ class DriverBridgeNode(CountingNode):
         self._pwm_limit = self.driver.pwm_max_counts * (1.0 + 1e-9)
         self._lockstep = self.timing.mode == 'lockstep'
         self._warn = Throttled(self)
+        self._diagnostics = NodeDiagnostics(self, self._warn, self._status,
+                                            self._published)
         self._enc_pub = self.create_counted_publisher(JointState, interfaces.ENCODER_STATES,
                                                       qos.LOOP)
         self._volt_pubs = [self.create_counted_publisher(Float64, t, qos.LOOP)
@@ -144,7 +149,19 @@ class DriverBridgeNode(CountingNode):
         for j in self._watchdog.check(time.monotonic()):
             self._publish_voltage(j, 0.0)
             self._warn.warn(f'watchdog{j}', f'watchdog: no command on {interfaces.PWM[j]} '
-                            f'for {self._watchdog.timeout_s:g} s, output 0 V')
+                            f'for {self._watchdog.timeout_s:g} s, output 0 V', level=ERROR)
+
+    def _status(self) -> tuple[int, str, dict]:
+        """``/diagnostics`` output task: the watchdog (ERROR while it holds a joint at
+        0 V) or, against a device, the serial backend's own status."""
+        if self._serial is not None:
+            return OK, 'serial device (see the device task)', {}
+        tripped = [interfaces.PWM[j] for j, t in enumerate(self._watchdog.tripped) if t]
+        values = {f'watchdog {interfaces.PWM[j]}': 'tripped: 0 V' if t else 'ok'
+                  for j, t in enumerate(self._watchdog.tripped)}
+        if tripped:
+            return ERROR, 'watchdog: 0 V on ' + ', '.join(tripped), values
+        return OK, 'commands flowing', values
 
     def destroy_node(self) -> None:
         if self._serial is not None:

@@ -33,6 +33,9 @@ from std_srvs.srv import Trigger
 
 from twolink_core import interfaces
 from twolink_core.cdr import encode_clock
+from twolink_core.health import ERROR
+from twolink_core.health import OK
+from twolink_core.health import WARN
 from twolink_core.pacing import InputHold
 from twolink_core.pacing import LockstepStep
 from twolink_core.pacing import RealtimeClock
@@ -46,6 +49,7 @@ from twolink_ros.messages import joint_state_bytes
 from twolink_ros.messages import parse_clock
 from twolink_ros.messages import parse_float64
 from twolink_ros.node_support import CountingNode
+from twolink_ros.node_support import NodeDiagnostics
 from twolink_ros.node_support import Throttled
 from twolink_ros.node_support import raise_process_priority
 from twolink_ros.node_support import run_node
@@ -69,6 +73,7 @@ class PlantNode(CountingNode):
         self._lockstep = timing.mode == 'lockstep'
         self._v_limit = cfg['robot'].driver.supply_voltage_v * (1.0 + 1e-9)
         self._warn = Throttled(self)
+        self._diagnostics = NodeDiagnostics(self, self._warn, self._status, self._published)
         self._state_pub = self.create_counted_publisher(JointState, interfaces.JOINT_STATES,
                                                         qos.LOOP)
         self._clock_pub = self.create_counted_publisher(ClockMsg, interfaces.CLOCK, qos.CLOCK)
@@ -212,6 +217,25 @@ class PlantNode(CountingNode):
                 f'max_lateness_ms={1e3 * st.max_lateness_s:.3f}')
         super().destroy_node()
 
+    def _status(self) -> tuple[int, str, dict]:
+        """``/diagnostics`` output task: the loop's state and timing."""
+        values = {'mode': self.timing.mode, 'steps': self.plant.steps}
+        if self._rt_clock is not None:
+            st = self._rt_clock.stats
+            values.update(late=st.late, dropped=st.dropped,
+                          max_lateness_ms=f'{1e3 * st.max_lateness_s:.2f}')
+        if self._step.steps:
+            values.update(control_steps=self._step.steps,
+                          longest_wait_ms=f'{1e3 * self._step.longest_wait_s:.1f}')
+        if not self._start.started:
+            return OK, 'waiting for ~/start', values
+        if self._stopped():
+            return OK, 'idle: plant.stop_after_s reached', values
+        if self._lockstep and self._step.overdue(time.monotonic(), 1.0):
+            return WARN, 'lockstep: waiting for voltages ' + ', '.join(
+                interfaces.VOLTAGE[j] for j in self._step.missing()), values
+        return OK, 'stepping', values
+
     def _check_watchdog(self) -> None:
         if not self._start.started:
             return
@@ -235,7 +259,7 @@ class PlantNode(CountingNode):
             missing = self._step.missing()
             self._warn.warn('lockstep', 'no command on ' + ', '.join(
                 interfaces.VOLTAGE[j] for j in missing) + f' for {limit:g} s: stepping '
-                'with 0 V')
+                'with 0 V', level=ERROR)
             for j in missing:
                 self._voltage[j] = 0.0
             self._advance()

@@ -24,6 +24,9 @@ from rclpy.task import Future
 
 from twolink_core.errors import ParameterError
 from twolink_core.errors import StartupError
+from twolink_core.health import WARN
+from twolink_core.health import ProblemLog
+from twolink_core.health import RateMeter
 from twolink_core.streams import StampGate
 from twolink_ros.messages import MessageError
 from twolink_ros.rclpy_compat import RCLError
@@ -34,18 +37,22 @@ EXIT_BAD_PARAMETER = 2
 
 
 class Throttled:
-    """Warn at most once per ``period_s`` per key (so each distinct problem is shown)."""
+    """Warn at most once per ``period_s`` per key (so each distinct problem is shown);
+    every report also goes to :attr:`log`, which the node's ``/diagnostics`` read."""
 
     def __init__(self, node: Node, period_s: float = 2.0) -> None:
         self._node = node
         self._period = period_s
         self._last: dict[str, float] = {}
         self.counts: dict[str, int] = {}
+        self.log = ProblemLog()
 
-    def warn(self, key: str, text: str) -> None:
-        """Log ``text`` unless ``key`` was logged within the period; count every call."""
+    def warn(self, key: str, text: str, level: int = WARN) -> None:
+        """Log ``text`` unless ``key`` was logged within the period; count every call.
+        ``level``: what ``/diagnostics`` make of it (WARN, or ERROR for a safety stop)."""
         self.counts[key] = self.counts.get(key, 0) + 1
         now = time.monotonic()
+        self.log.record(key, text, level, now)
         if now - self._last.get(key, -1e9) >= self._period:
             self._last[key] = now
             suppressed = self.counts[key] - 1
@@ -256,6 +263,64 @@ class CountingNode(Node):
     def destroy_node(self) -> None:
         report_published(self, self._published)
         super().destroy_node()
+
+
+class NodeDiagnostics:
+    """``/diagnostics`` of a node, once a second (diagnostic_updater's convention: a
+    DiagnosticArray with one status per task, named ``<node>: <task>``):
+
+    * ``problems``: the worst level of what the node reported within the window (rejected
+      inputs by reason, stalled inputs, watchdog trips...), the latest texts, and every
+      kind's count so far; back to OK one window after the last report;
+    * ``output``: messages per second on each topic it publishes, plus what ``status()``
+      adds as (level, message, values) - loop rate, late steps, watchdog state.
+    """
+
+    WINDOW_S = 2.5
+
+    def __init__(self, node: Node, warn: Throttled, status: Callable | None = None,
+                 published: Sequence = (), hardware_id: str = 'twolink') -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        self._node = node
+        self._warn = warn
+        self._status = status
+        self._published = published
+        self._hardware_id = hardware_id
+        self._rates = RateMeter()
+        self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        node.create_timer(1.0, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def statuses(self, now: float) -> list[tuple[str, int, str, dict]]:
+        """(task, level, message, values) of every task now."""
+        log = self._warn.log
+        active = log.active(now, self.WINDOW_S)
+        text = '; '.join(p.text for _, p in active[:3]) or 'no problems'
+        problems = ('problems', log.level(now, self.WINDOW_S), text,
+                    {key: str(p.count) for key, p in log.problems.items()})
+        rates = self._rates.update({p.topic_name: p.count for p in self._published}, now)
+        values = {f'{topic} [msg/s]': f'{rate:.1f}' for topic, rate in rates.items()}
+        level, message = 0, 'running'
+        if self._status is not None:
+            level, message, extra = self._status()
+            values.update({k: str(v) for k, v in extra.items()})
+        return [problems, ('output', level, message, values)]
+
+    def publish(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from diagnostic_msgs.msg import KeyValue
+        msg = DiagnosticArray()
+        msg.header.stamp = self._node.get_clock().now().to_msg()
+        for task, level, message, values in self.statuses(time.monotonic()):
+            msg.status.append(DiagnosticStatus(
+                level=bytes([level]), name=f'{self._node.get_name()}: {task}',
+                message=message, hardware_id=self._hardware_id,
+                values=[KeyValue(key=k, value=v) for k, v in values.items()]))
+        try:
+            self._pub.publish(msg)
+        except RCLError:
+            if rclpy.ok():
+                raise
 
 
 class InputWatch:
