@@ -136,6 +136,8 @@
         frequency_hz: 0.5
         offset_rad: 0.5235987755982988
         phase_rad: -1.5707963267948966
+      position_limit_rad: 6.283185307179586
+      velocity_limit_rad_s: 10.471975511965978
     recorder:
       output: ''
       topics: []

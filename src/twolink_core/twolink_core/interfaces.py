@@ -9,6 +9,8 @@ DEFAULT_NAMESPACE = '/twolink'
 #: sensor_msgs/JointState, trajectory -> controller: desired position [rad], velocity
 #: [rad/s] and acceleration [rad/s^2] (carried in the effort field).
 REFERENCE = 'reference'
+#: trajectory_msgs/JointTrajectory input of the trajectory generator (points to follow)
+JOINT_TRAJECTORY = 'joint_trajectory'
 #: sensor_msgs/JointState, plant -> bridge, recorder: true position, velocity, and effort =
 #: motor output torque at the joint [N*m].
 JOINT_STATES = 'joint_states'

@@ -77,6 +77,13 @@ class TrajectoryConfig(Config):
                              lo_open=True, hi=1.0e6, unit='s')
     joint1: JointTrajectoryConfig = spec(_joint_defaults(REST_POSE_RAD[0]), 'Joint 1')
     joint2: JointTrajectoryConfig = spec(_joint_defaults(REST_POSE_RAD[1]), 'Joint 2')
+    position_limit_rad: float = spec(2.0 * math.pi, 'joint_trajectory input: points beyond '
+                                     '+- this angle are refused', lo=0.0, lo_open=True,
+                                     hi=100.0, unit='rad')
+    velocity_limit_rad_s: float = spec(100.0 * 2.0 * math.pi / 60.0, 'joint_trajectory '
+                                       'input: point velocities beyond +- this are refused '
+                                       '(default: the motor\'s no-load speed)', lo=0.0,
+                                       lo_open=True, hi=1000.0, unit='rad/s')
 
     def joint(self, index: int) -> JointTrajectoryConfig:
         """Per-joint numbers of joint ``index``."""

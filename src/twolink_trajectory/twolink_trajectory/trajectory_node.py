@@ -9,15 +9,20 @@ from __future__ import annotations
 
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
 
 from twolink_core import interfaces
+from twolink_core.errors import InputError
 from twolink_core.parameter_file import NODE_SECTIONS
+from twolink_core.point_trajectory import PointTrajectory
+from twolink_core.point_trajectory import validate
 from twolink_core.timing import NS_PER_S
 from twolink_core.trajectory import Trajectory
 from twolink_ros import qos
 from twolink_ros.messages import joint_state_bytes
 from twolink_ros.messages import parse_clock
 from twolink_ros.node_support import CountingNode
+from twolink_ros.node_support import NodeDiagnostics
 from twolink_ros.node_support import StampedInput
 from twolink_ros.node_support import Throttled
 from twolink_ros.node_support import run_node
@@ -39,24 +44,57 @@ class TrajectoryNode(CountingNode):
         self.create_subscription(ClockMsg, interfaces.CLOCK, self._on_clock, qos.CLOCK,
                                  raw=True)
         self._warn = Throttled(self)
+        self._diagnostics = NodeDiagnostics(self, self._warn, None, self._published)
         self._clock_input = StampedInput(self, interfaces.CLOCK, self._warn,
                                          self.timing.plant_period_ns, field='clock',
                                          max_gap_steps=self.timing.max_gap_steps(
                                              self.timing.plant_period_ns))
+        self._points: PointTrajectory | None = None
+        self._clock_ns = 0
+        self.create_subscription(JointTrajectory, interfaces.JOINT_TRAJECTORY,
+                                 self._on_joint_trajectory, qos.LOOP)
         self.get_logger().info(f'trajectory {cfg["trajectory"].kind}, '
                                f'{self.timing.trajectory_rate_hz:g} Hz')
 
-
     def _on_params(self, configs) -> None:
         self.trajectory = Trajectory(configs['trajectory'])
+        self._points = None
+
+    def _sample(self, t: float):
+        if self._points is not None and t >= self._points.start_s:
+            return self._points.sample(t)
+        return self.trajectory.sample(t)
+
+    def _on_joint_trajectory(self, msg: JointTrajectory) -> None:
+        """A joint_trajectory_controller-style trajectory: from its header stamp (graph
+        time; 0: now), replacing what the reference was doing."""
+        cfg = self._params.configs['trajectory']
+        try:
+            points = validate(msg.joint_names, [
+                {'time_s': p.time_from_start.sec + p.time_from_start.nanosec * 1e-9,
+                 'positions': p.positions, 'velocities': p.velocities,
+                 'accelerations': p.accelerations} for p in msg.points],
+                interfaces.JOINT_NAMES, cfg.position_limit_rad, cfg.velocity_limit_rad_s)
+        except InputError as err:
+            self._warn.reject(interfaces.JOINT_TRAJECTORY, err)
+            return
+        stamp_ns = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
+        start_ns = max(stamp_ns, self._clock_ns) if stamp_ns else self._clock_ns
+        start_s = start_ns / NS_PER_S
+        self._points = PointTrajectory(start_s, self._sample(start_s), points)
+        self.get_logger().info(f'joint_trajectory: {len(points)} point(s), '
+                               f'{self._points.kind}, from {start_s:.3f} s to '
+                               f'{self._points.end_s:.3f} s')
 
     def _on_clock(self, msg: bytes) -> None:
         got = self._clock_input.accept(lambda: (parse_clock(msg), None))
-        if got is None or not self.timing.is_trajectory_step(
-                got[1] // self.timing.plant_period_ns):
+        if got is None:
+            return
+        self._clock_ns = got[1]
+        if not self.timing.is_trajectory_step(got[1] // self.timing.plant_period_ns):
             return
         stamp = got[1]
-        s = self.trajectory.sample(stamp / NS_PER_S)
+        s = self._sample(stamp / NS_PER_S)
         self._pub.publish(joint_state_bytes(stamp, s.position, s.velocity, s.acceleration))
 
 
