@@ -34,6 +34,14 @@ def add_parsers(subparsers) -> None:
     up.add_argument('--record', metavar='BAG', default=None,
                     help='record the run to BAG (the recorder runs on this host; also '
                     'when --nodes names recorder, default twolink_YYYY_MM_DD-HH_MM_SS)')
+    up.add_argument('--foxglove', nargs='?', const=8765, type=int, default=None,
+                    metavar='PORT', help='serve the run live to the Foxglove app over its '
+                    'WebSocket protocol on 127.0.0.1:PORT (default 8765): frames, the arm, '
+                    'the URDF, every loop signal, the log')
+    up.add_argument('--foxglove-host', default='127.0.0.1', metavar='HOST',
+                    help='address the live view binds (default 127.0.0.1: this machine only)')
+    up.add_argument('--foxglove-rate', type=finite_float, default=50.0, metavar='HZ',
+                    help='live view rate in graph time (default 50 Hz)')
     up.add_argument('--respawn', action='store_true',
                     help='start a process that exited again (launch\'s respawn); default: '
                     'report it and keep the others running')
@@ -152,6 +160,22 @@ def run_up(args: argparse.Namespace) -> int:
                            static_peers=args.static_peers, watch_clock=True,
                            arrangement=arrangement_of(args), hardware=args.hardware,
                            local_nodes=local, record_to=record)
+    live = None
+    if args.foxglove is not None:
+        from twolink_core.errors import StartupError
+        from twolink_runner.live import LiveView
+        if not 0 <= args.foxglove < 65536:
+            session.close()
+            raise CliError(f'--foxglove: port {args.foxglove} is not a TCP port')
+        try:
+            from twolink_core.parameter_file import build_scenario
+            live = LiveView(session, build_scenario(args.params, args.set).robot,
+                            args.foxglove, args.foxglove_host, args.foxglove_rate)
+        except StartupError as err:
+            session.close()
+            raise CliError(str(err)) from None
+        eprint(f'twolink up: live view on ws://{args.foxglove_host}:{live.port} (Foxglove: '
+               'Open connection > Foxglove WebSocket)')
     supervisor = Supervisor(session.graph, respawn=args.respawn,
                             respawn_delay_s=args.respawn_delay)
     started = time.monotonic()
@@ -207,6 +231,8 @@ def run_up(args: argparse.Namespace) -> int:
     except TimeoutError as err:
         raise CliError(str(err)) from None
     finally:
+        if live is not None:
+            live.close()
         codes = session.close()
         eprint('twolink up: stopped ' + ', '.join(f'{k} (exit {v})' for k, v in codes.items()))
     return 0

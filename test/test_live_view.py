@@ -1,0 +1,125 @@
+"""`twolink up --foxglove`: the run served over the Foxglove WebSocket protocol, checked
+with a plain WebSocket client (websockets): channels, frames against the core's forward
+kinematics, message rate; a port in use is one line and exit 2."""
+import json
+import math
+import os
+from pathlib import Path
+import signal
+import struct
+import subprocess
+import time
+
+import pytest
+from websockets.sync.client import connect
+
+from twolink_core.kinematics import forward
+from twolink_core.params import ArmParams
+
+pytestmark = pytest.mark.ros
+LAYOUT = (Path(__file__).parents[1] / 'src' / 'twolink_bringup' / 'config'
+          / 'foxglove_layout.json')
+SUBPROTOCOL = 'foxglove.sdk.v1'
+EXPECTED = {'/tf': 'foxglove.FrameTransforms', '/scene': 'foxglove.SceneUpdate',
+            '/robot_description': 'std_msgs/String', '/log': 'foxglove.Log',
+            '/twolink/joint_states': 'twolink.JointState',
+            '/twolink/reference': 'twolink.JointState',
+            '/twolink/joint1/pwm': 'twolink.Float64'}
+
+
+def start_up(port, domain_id, tmp_path, *extra):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    return subprocess.Popen(['twolink', 'up', '--foxglove', str(port), '--duration', '60',
+                             '--log-dir', str(tmp_path / 'logs'), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env, start_new_session=True)
+
+
+def compose(transforms):
+    """Tip position in base_link from the base->link1->link2->tip chain (planar, z)."""
+    x = y = angle = 0.0
+    for tf in transforms:
+        t, r = tf['translation'], tf['rotation']
+        x += math.cos(angle) * t['x'] - math.sin(angle) * t['y']
+        y += math.sin(angle) * t['x'] + math.cos(angle) * t['y']
+        angle += 2.0 * math.atan2(r['z'], r['w'])
+    return x, y
+
+
+@pytest.mark.timeout(120)
+def test_channels_frames_and_rate_over_a_plain_websocket(domain_id, tmp_path):
+    port = 20000 + 10 * domain_id
+    proc = start_up(port, domain_id, tmp_path)
+    try:
+        for _ in range(150):
+            try:
+                ws = connect(f'ws://127.0.0.1:{port}', subprotocols=[SUBPROTOCOL])
+                break
+            except OSError:
+                time.sleep(0.2)
+        else:
+            raise AssertionError('no live view')
+        channels = {}
+        end = time.monotonic() + 30
+        while not set(EXPECTED) <= {c['topic'] for c in channels.values()}:
+            assert time.monotonic() < end, channels
+            msg = ws.recv(timeout=10)
+            if isinstance(msg, str) and json.loads(msg)['op'] == 'advertise':
+                channels.update({c['id']: c for c in json.loads(msg)['channels']})
+        by_topic = {c['topic']: c for c in channels.values()}
+        for topic, schema in EXPECTED.items():
+            assert by_topic[topic]['schemaName'] == schema, topic
+        # the layout in the repo plots only topics the live view serves
+        layout = json.loads(LAYOUT.read_text())
+        for panel in layout['configById'].values():
+            for path in panel.get('paths', []):
+                topic = path['value'].split('.')[0]
+                assert topic in by_topic, topic
+        wanted = ['/tf', '/twolink/joint_states', '/scene']
+        ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
+            {'id': i, 'channelId': by_topic[t]['id']} for i, t in enumerate(wanted)]}))
+        got = {t: [] for t in wanted}
+        end = time.monotonic() + 4.0
+        while time.monotonic() < end:
+            msg = ws.recv(timeout=5)
+            if isinstance(msg, bytes) and msg[0] == 1:
+                sub, log_ns = struct.unpack_from('<IQ', msg, 1)
+                got[wanted[sub]].append((log_ns, json.loads(msg[13:])))
+        ws.close()
+    finally:
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(30)
+    arm = ArmParams()
+    states = {m['stamp_ns']: m['position'] for _, m in got['/twolink/joint_states']}
+    checked = 0
+    for log_ns, tf in got['/tf']:
+        assert [t['child_frame_id'] for t in tf['transforms']] == ['link1', 'link2', 'tip']
+        q = states.get(log_ns)
+        if q is None:
+            continue
+        x, y = forward(q[0], q[1], arm.link1_length_m, arm.link2_length_m)
+        tip = compose(tf['transforms'])
+        assert tip == pytest.approx((float(x), float(y)), abs=1e-12)
+        checked += 1
+    assert checked > 20
+    stamps = [t for t, _ in got['/tf']]
+    rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1e9)
+    print(f'FIGURE live_view_tf_hz_graph_time={rate:.1f} messages={len(stamps)}')
+    assert 45.0 <= rate <= 55.0                  # 50 Hz of graph time (--foxglove-rate)
+    assert got['/scene'] and {e['frame_id'] for e in got['/scene'][-1][1]['entities']} == \
+        {'link1', 'link2'}
+
+
+def test_a_port_in_use_is_one_line_and_exit_2(domain_id, tmp_path):
+    import socket
+    with socket.socket() as sock:
+        sock.bind(('127.0.0.1', 0))
+        sock.listen()
+        port = sock.getsockname()[1]
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+        res = subprocess.run(['twolink', 'up', '--foxglove', str(port), '--duration', '1'],
+                             capture_output=True, text=True, timeout=60, env=env)
+    assert res.returncode == 2, res.stderr
+    errors = [ln for ln in res.stderr.splitlines() if 'error' in ln]
+    assert len(errors) == 1 and f'127.0.0.1:{port}' in errors[0], res.stderr
+    assert 'Traceback' not in res.stderr
