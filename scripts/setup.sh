@@ -44,13 +44,16 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
 fi
 
 # the tests build the firmware core for the host (gcc, make) and cross-compile the LPC1768
-# port (gcc-arm-none-eabi with newlib): Debian packages, installed here when missing
+# port (gcc-arm-none-eabi with newlib), and open the report in Debian's chromium (driven
+# by playwright, which may not download a browser): Debian packages, installed here when
+# missing
 if [ "$role" != runtime ]; then
   missing=()
   command -v make >/dev/null 2>&1 || missing+=(make)
   command -v gcc >/dev/null 2>&1 || missing+=(gcc libc6-dev)
   command -v arm-none-eabi-gcc >/dev/null 2>&1 ||
     missing+=(gcc-arm-none-eabi libnewlib-arm-none-eabi)
+  command -v chromium >/dev/null 2>&1 || missing+=(chromium)
   if [ "${#missing[@]}" -gt 0 ]; then
     echo "setup: installing ${missing[*]} (apt)"
     sudo_cmd=()

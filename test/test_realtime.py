@@ -3,6 +3,7 @@ loop holds the set point (the figures against the aims are benchmarks/graph_spee
 the bound here only catches a loop that no longer holds at all)."""
 import json
 
+import numpy as np
 import pytest
 
 pytestmark = pytest.mark.ros
@@ -25,3 +26,23 @@ def test_setpoint_experiment_in_realtime_reports_like_lockstep(cli, tmp_path, do
     logs = (tmp_path / 'setpoint_pid_friction' / 'logs')
     text = ''.join(p.read_text() for p in logs.iterdir())
     assert 'realtime stats' in text and 'Traceback' not in text
+    # the report as a user sees it: headless Chromium, no console errors, every plot
+    # drawn, and the animated arm at the recorded pose of the time its slider shows
+    from report_browser import check_report
+
+    from twolink_analysis.bagread import read_bag
+    from twolink_core.params import ArmParams
+    arm = ArmParams()
+    states = read_bag(str(tmp_path / 'setpoint_pid_friction' / 'bag')).find('joint_states')
+
+    def recorded(t):
+        k = int(np.argmin(np.abs(states.stamp - round(t * 1e9))))
+        assert abs(states.stamp[k] - t * 1e9) < 1e3          # a recorded sample's time
+        q = states.fields['position'][k]
+        return q[0], q[1], arm.link1_length_m, arm.link2_length_m
+    errors, images, checked, moved = check_report(tmp_path / 'report.html',
+                                                  {'setpoint_pid_friction': recorded})
+    assert not errors, errors
+    assert images and all(done and width > 0 for done, width in images), images
+    assert len(checked) == 3 and max(max(dx, dy) for _, _, dx, dy in checked) < 1e-9, checked
+    assert float(moved) > 0.0

@@ -179,6 +179,96 @@ def _identification_claim(fid: dict) -> dict:
             'verdict': f'{len(met)} of {len(groups)} groups met: ' + ', '.join(met)}
 
 
+#: frames per second of graph time in the report's arm animations
+ANIMATION_HZ = 50.0
+
+
+def arm_animation(signals, case: str, rate_hz: float = ANIMATION_HZ) -> dict:
+    """A run's recorded joint angles at ``rate_hz`` (exact samples of the plant's
+    joint_states, no interpolation) for the report's animated arm."""
+    from twolink_core.params import ArmParams
+    t = np.asarray(signals.time)
+    if not len(t):
+        return {}
+    step = max(1, int(round(1.0 / (rate_hz * float(np.median(np.diff(t)))))))
+    q = np.asarray(signals.position)[::step]
+    arm = ArmParams()
+    return {'case': case, 'time': t[::step].tolist(), 'q1': q[:, 0].tolist(),
+            'q2': q[:, 1].tolist(), 'l1': arm.link1_length_m, 'l2': arm.link2_length_m}
+
+
+ANIMATION_JS = """
+for (const data of document.querySelectorAll('script.arm-data')) {
+  const a = JSON.parse(data.textContent), id = data.dataset.id;
+  const el = n => document.getElementById(id + '-' + n);
+  const slider = el('slider'), play = el('play');
+  function pose(k) {
+    const q1 = a.q1[k], q2 = a.q2[k];
+    const x1 = a.l1 * Math.cos(q1), y1 = a.l1 * Math.sin(q1);
+    const x2 = x1 + a.l2 * Math.cos(q1 + q2), y2 = y1 + a.l2 * Math.sin(q1 + q2);
+    el('link1').setAttribute('x2', x1); el('link1').setAttribute('y2', y1);
+    el('link2').setAttribute('x1', x1); el('link2').setAttribute('y1', y1);
+    el('link2').setAttribute('x2', x2); el('link2').setAttribute('y2', y2);
+    el('tip').setAttribute('cx', x2); el('tip').setAttribute('cy', y2);
+    el('time').dataset.time = a.time[k];
+    el('time').textContent = 't = ' + a.time[k].toFixed(2) + ' s';
+  }
+  slider.addEventListener('input', () => pose(Number(slider.value)));
+  let timer = null;
+  play.addEventListener('click', () => {
+    if (timer) { clearInterval(timer); timer = null; play.textContent = 'play'; return; }
+    play.textContent = 'pause';
+    timer = setInterval(() => {
+      const k = (Number(slider.value) + 1) % a.q1.length;
+      slider.value = k; pose(k);
+    }, 1000 / 50);
+  });
+  pose(0);
+}
+"""
+
+
+def animation_html(anim: dict) -> str:
+    """An SVG of the arm at a recorded instant, a time slider and a play button; the
+    drawing is in metres (y up), so the tip's cx, cy are the forward kinematics."""
+    if not anim:
+        return ''
+    ident = f'anim-{anim["case"]}'
+    reach = anim['l1'] + anim['l2']
+    box = 1.1 * reach
+    return (f'<div class="arm"><svg width="360" height="360" viewBox="{-box} {-box} '
+            f'{2 * box} {2 * box}"><g transform="scale(1,-1)">'
+            f'<circle cx="0" cy="0" r="{reach}" fill="none" stroke="#ddd" '
+            f'stroke-width="{reach / 200}"/>'
+            f'<line id="{ident}-link1" x1="0" y1="0" x2="0" y2="0" stroke="#3380e6" '
+            f'stroke-width="{reach / 20}" stroke-linecap="round"/>'
+            f'<line id="{ident}-link2" x1="0" y1="0" x2="0" y2="0" stroke="#e68033" '
+            f'stroke-width="{reach / 25}" stroke-linecap="round"/>'
+            f'<circle id="{ident}-tip" cx="0" cy="0" r="{reach / 40}" fill="#222"/>'
+            f'</g></svg><div><button id="{ident}-play">play</button> '
+            f'<input type="range" id="{ident}-slider" min="0" max="{len(anim["q1"]) - 1}" '
+            f'value="0" style="width:280px"> <span id="{ident}-time" data-time="0">'
+            f'</span></div><script type="application/json" class="arm-data" '
+            f'data-id="{ident}">{json.dumps(anim)}</script></div>')
+
+
+def inverse_dynamics_html(moves: dict) -> str:
+    """Fig. 6-8 as pictures: per move its torque plot and the figures beside the paper's."""
+    rows = ''.join(
+        f'<tr><td>{html.escape(m)}</td><td>{d["duration_s"]:g} s</td>'
+        f'<td>{np.round(d["initial_torque_nm"], 3).tolist()}</td>'
+        f'<td>{np.round(d["peak_torque_nm"], 3).tolist()}</td>'
+        f'<td>{np.round(d["peak_torque_with_rotor_nm"], 3).tolist()}</td>'
+        f'<td>{np.round(d["graph_peak_motor_torque_nm"], 3).tolist()}</td>'
+        f'<td>{d["motor_limit_nm"]:g}</td></tr>' for m, d in moves.items())
+    table = ('<table><tr><th>move</th><th>duration</th><th>initial torque [N m]</th>'
+             '<th>peak</th><th>peak with rotors</th><th>peak through the graph</th>'
+             f'<th>motor limit</th></tr>{rows}</table>')
+    images = ''.join(embed_png(d['torque_plot']) for d in moves.values()
+                     if os.path.exists(d.get('torque_plot', '')))
+    return table + images
+
+
 def write_report(out_dir: str, summary: dict) -> str:
     """One self-contained HTML report: the claims table and each experiment's figures."""
     rows = ''.join(f'<tr><td style="text-align:left">{html.escape(c["claim"])}</td>'
@@ -191,14 +281,14 @@ def write_report(out_dir: str, summary: dict) -> str:
             f'<th>verdict</th></tr>{rows}</table>']
     for name in ('setpoint', 'tracking', 'friction-id'):
         if name in summary and os.path.exists(summary[name].get('plot', '')):
-            body.append(f'<h2>{name}</h2>' + embed_png(summary[name]['plot']))
+            body.append(f'<h2>{name}</h2>' + embed_png(summary[name]['plot'])
+                        + animation_html(summary[name].get('animation', {})))
     if 'inverse-dynamics' in summary:
-        body.append('<h2>inverse-dynamics</h2><pre>' + html.escape(json.dumps(
-            {m: {k: v for k, v in d.items() if k != 'plot'}
-             for m, d in summary['inverse-dynamics'].items()}, indent=1)) + '</pre>')
+        body.append('<h2>inverse-dynamics (Fig. 6-8)</h2>'
+                    + inverse_dynamics_html(summary['inverse-dynamics']))
     path = os.path.join(out_dir, 'report.html')
     with open(path, 'w') as stream:
         stream.write('<!doctype html><html><head><meta charset="utf-8"><title>twolink '
                      f'paper report</title>{STYLE}</head><body>' + '\n'.join(body)
-                     + '</body></html>')
+                     + f'<script>{ANIMATION_JS}</script></body></html>')
     return path

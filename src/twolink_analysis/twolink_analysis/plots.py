@@ -116,3 +116,27 @@ def identified_friction(runs, fitted, truth, path: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def torque_profiles(profile, with_rotor, limit_nm: float, path: str, title: str) -> None:
+    """Fig. 6-8: tau1 and tau2 against time, Lagrange and Newton-Euler (and with the
+    rotors' inertia), with the motor's stall torque as +-limit lines."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharex=True)
+    for j, ax in enumerate(axes):
+        ax.plot(profile.time, profile.torque_lagrange[:, j], '-', label='Lagrange')
+        ax.plot(profile.time, profile.torque_newton_euler[:, j], '--',
+                label='Newton-Euler')
+        ax.plot(with_rotor.time, with_rotor.torque_lagrange[:, j], ':',
+                label='with rotor inertia')
+        for sign in (1.0, -1.0):
+            ax.axhline(sign * limit_nm, color='r', lw=0.8,
+                       label=f'motor {limit_nm:g} N m' if sign > 0 else None)
+        ax.set_title(f'tau{j + 1}')
+        ax.set_xlabel('time [s]')
+        ax.set_ylabel('torque [N m]')
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

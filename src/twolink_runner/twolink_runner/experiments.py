@@ -113,7 +113,9 @@ def setpoint(ctx: Context) -> dict:
     keys = ('steady_state_error_deg', 'overshoot_percent', 'rise_time_s', 'settling_time_s',
             'pwm_saturated_share', 'friction_share', 'feedforward_share',
             'electrical_energy_j')
-    return {'modes': {m: _joint_summary(r, keys) for m, r in results.items()}, 'plot': plot}
+    return {'modes': {m: _joint_summary(r, keys) for m, r in results.items()}, 'plot': plot,
+            'animation': paper.arm_animation(results['pid_friction'].signals,
+                                             'setpoint_pid_friction')}
 
 
 def tracking(ctx: Context) -> dict:
@@ -125,7 +127,9 @@ def tracking(ctx: Context) -> dict:
     paper.mode_plot(results, plot, '0.5 Hz tracking (Fig. 16-19)')
     keys = ('rmse_deg', 'max_error_deg', 'pwm_saturated_share', 'friction_share',
             'feedforward_share', 'electrical_energy_j')
-    return {'modes': {m: _joint_summary(r, keys) for m, r in results.items()}, 'plot': plot}
+    return {'modes': {m: _joint_summary(r, keys) for m, r in results.items()}, 'plot': plot,
+            'animation': paper.arm_animation(results['pid_friction_feedforward'].signals,
+                                             'tracking_pid_friction_feedforward')}
 
 
 def inverse_dynamics(ctx: Context) -> dict:
@@ -140,6 +144,10 @@ def inverse_dynamics(ctx: Context) -> dict:
         cfg = paper_move(move)
         prof = torque_profile(cfg, paper_model, robot.motor.stall_torque_nm)
         prof_r = torque_profile(cfg, rotor_model, robot.motor.stall_torque_nm)
+        torque_plot = os.path.join(ctx.out, f'inverse_dynamics_{move}.png')
+        plots.torque_profiles(prof, prof_r, robot.motor.stall_torque_nm, torque_plot,
+                              f'{move}: required joint torques (Fig. '
+                              f'{move.removeprefix("fig")})')
         q0 = cfg.joint1.initial_rad, cfg.joint2.initial_rad
         overrides = ['controller.mode:=pid_friction_feedforward', 'trajectory.kind:=move',
                      f'trajectory.duration_s:={cfg.duration_s}',
@@ -161,7 +169,7 @@ def inverse_dynamics(ctx: Context) -> dict:
             'graph_rmse_deg': [res.metrics[j]['rmse_deg'] for j in interfaces.JOINT_NAMES],
             'graph_pwm_saturated_share': [res.metrics[j]['pwm_saturated_share']
                                           for j in interfaces.JOINT_NAMES],
-            'plot': res.files['tracking_plot']}
+            'plot': res.files['tracking_plot'], 'torque_plot': torque_plot}
     return out
 
 
