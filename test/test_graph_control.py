@@ -99,11 +99,15 @@ def test_runtime_mode_switch_and_refused_values(make_session):
     assert err_comp[0] < 0.5 * err_pid[0], (err_comp, err_pid, switch_step)
 
     assert switch_step >= 5000
-    n = len(stamps)
-    assert np.array_equal(stamps, np.arange(n) * 1_000_000)
-    reference = offline_with_switch(n, switch_step, ControllerConfig(mode='pid'),
+    # every sample the probe received equals the offline run at its step (a probe that
+    # nothing paces can miss some under load: seen, 287 in a row; each one it has counts)
+    steps = stamps // 1_000_000
+    assert np.array_equal(steps * 1_000_000, stamps) and np.all(np.diff(steps) > 0)
+    assert len(steps) >= 0.9 * (steps[-1] + 1), 'the probe missed most of the run'
+    reference = offline_with_switch(int(steps[-1]) + 1, switch_step,
+                                    ControllerConfig(mode='pid'),
                                     ControllerConfig(mode='pid_friction'))
-    assert np.max(np.abs(pos - reference)) <= 1e-9
+    assert np.max(np.abs(pos - reference[steps])) <= 1e-9
 
 
 def test_runtime_gain_change_takes_effect(make_session):
