@@ -137,6 +137,7 @@ class DriverBridgeNode(CountingNode):
         verdict = self._watchdog.command(joint, now)
         if verdict == 'resumed':
             self.get_logger().info(f'{interfaces.PWM[joint]}: commands resumed')
+            self._warn.rearm(f'watchdog{joint}')     # the next trip is a new one: log it
             if self._lockstep:
                 return              # that step was already answered with 0 V
         elif verdict == 'unsolicited':

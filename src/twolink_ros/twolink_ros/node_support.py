@@ -60,6 +60,10 @@ class Throttled:
             self._node.get_logger().warning(text + extra)
             self.counts[key] = 0
 
+    def rearm(self, key: str) -> None:
+        """Log the next ``key`` at once (a new episode of a problem that had ended)."""
+        self._last.pop(key, None)
+
     def reject(self, topic: str, err: Exception) -> None:
         """Report a rejected message; throttled per topic and per kind of fault (the text
         with its numbers masked), so each distinct problem is reported."""
