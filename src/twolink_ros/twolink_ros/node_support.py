@@ -9,6 +9,7 @@ import os
 import re
 import signal
 import sys
+import threading
 import time
 
 import rclpy
@@ -145,16 +146,34 @@ def spin_nodes(executor, nodes, context) -> None:
             warn.warn('take', f'dropped an incoming message rclpy could not take: {err}')
 
 
+#: after its nodes are destroyed a process has this long to finish shutting down the
+#: middleware before it exits anyway (seen once in a loaded suite: a node hung past its
+#: final flush until the runner's SIGKILL)
+EXIT_STALL_S = 5.0
+
+
+def _exit_stalled(status: int) -> None:
+    sys.stderr.write(f'[WARN] middleware shutdown stalled for {EXIT_STALL_S:g} s after '
+                     f'every node was destroyed: exiting with status {status}\n')
+    sys.stderr.flush()
+    os._exit(status)
+
+
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None) -> int:
     """demo_nodes_py's main for one or several nodes in one process under one executor:
     init, build every node, spin, and a clean exit with status 0 on Ctrl-C/SIGTERM. A bad
-    parameter stops the process with one line naming it and exit status 2."""
+    parameter stops the process with one line naming it and exit status 2. It does not
+    return: once its nodes are destroyed (their last messages flushed, a bag closed) the
+    process ends with that status without the interpreter's teardown, and a middleware
+    shutdown that stalls is cut short after :data:`EXIT_STALL_S` (plus a second a node).
+    An exception from a callback still propagates (a traceback, status 1)."""
     # rclpy's signal handler shuts the context down (which ends the spin loop) and then
     # calls Python's; the default one would raise KeyboardInterrupt inside any callback.
     signal.signal(signal.SIGINT, lambda *_: None)
     rclpy.init(args=args)
     context = rclpy.get_default_context()
     nodes: list[Node] = []
+    status = 0
     try:
         for factory in factories:
             nodes.append(factory())
@@ -174,16 +193,25 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
             ParameterException) as err:
         sys.stderr.write(f'[FATAL] invalid parameter: {err}\n')
         sys.stderr.flush()
-        return EXIT_BAD_PARAMETER
+        status = EXIT_BAD_PARAMETER
     except StartupError as err:
         sys.stderr.write(f'[FATAL] {err}\n')
         sys.stderr.flush()
-        return EXIT_BAD_PARAMETER
+        status = EXIT_BAD_PARAMETER
     finally:
+        # the nodes' own flush (report_published: up to 1 s each) comes on top
+        failing = sys.exc_info()[0] is not None          # a bug propagating: status 1
+        guard = threading.Timer(EXIT_STALL_S + len(nodes), _exit_stalled,
+                                (1 if failing else status,))
+        guard.daemon = True
+        guard.start()
         for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+        guard.cancel()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
