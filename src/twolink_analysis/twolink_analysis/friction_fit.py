@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from twolink_core.identification import breakaway_time
+
 #: The second encoder count used to extrapolate back to the breakaway instant.
 BREAKAWAY_COUNT = 4
 
@@ -47,16 +49,6 @@ def _smooth(x: NDArray, n: int) -> NDArray:
     return np.convolve(x, kernel, mode='same')
 
 
-def _breakaway_time(times: NDArray, later: int = BREAKAWAY_COUNT) -> float:
-    """Breakaway instant from the times the angle first moved 1 and ``later`` counts.
-
-    From rest ``sqrt(counts) = c (t - tb)``, so the two times fix the line and its root.
-    Early counts only: the constant-acceleration picture holds for a few milliradians.
-    """
-    t1, tk = times[0], times[later - 1]
-    return float(t1 - (tk - t1) / (np.sqrt(later) - 1.0))
-
-
 def breakaway_pwm(t: NDArray, pwm: NDArray, q_counts: NDArray, sign: float) -> list[float]:
     """PWM at each breakaway from standstill in direction ``sign`` (see the module text)."""
     s = sign
@@ -76,7 +68,8 @@ def breakaway_pwm(t: NDArray, pwm: NDArray, q_counts: NDArray, sign: float) -> l
                 times.append(t[k + hit[0]])
             if len(times) < BREAKAWAY_COUNT:
                 break
-            tb = _breakaway_time(np.array(times))
+            tb = breakaway_time(np.array(times), np.arange(1, BREAKAWAY_COUNT + 1),
+                                BREAKAWAY_COUNT)
             if tb > t[0]:
                 out.append(float(s * np.interp(tb, t, pwm)))
             k = int(np.searchsorted(t, times[-1]))

@@ -9,6 +9,7 @@ import pytest
 
 from twolink_core import identification as ident
 from twolink_core.dynamics import ArmModel
+from twolink_core.dynamics import gravity_moments
 from twolink_core.errors import ParameterError
 from twolink_core.parameter_file import load_scenario
 from twolink_core.parameter_file import node_key
@@ -53,8 +54,7 @@ def identify(scenario, plan=None):
 
 
 def gravity_truth(robot):
-    m = ArmModel.from_params(robot.arm, robot.motor)
-    return m.g * (m.m1 * m.lg1 + m.m2 * m.l1), m.g * m.m2 * m.lg2
+    return gravity_moments(ArmModel.from_params(robot.arm, robot.motor))
 
 
 def pct(a, b):

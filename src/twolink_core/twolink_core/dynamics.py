@@ -93,6 +93,14 @@ def coriolis(model: ArmModel, q: ArrayLike, qd: ArrayLike) -> NDArray:
     return np.stack([h * qd2 ** 2 + 2.0 * h * qd1 * qd2, -h * qd1 ** 2], axis=-1)
 
 
+def gravity_moments(model: ArmModel) -> tuple[float, float]:
+    """The two numbers gravity depends on, eq. (23)-(24): ``g (m1 lg1 + m2 l1)`` and
+    ``g m2 lg2`` [N m], so that ``G1 = theta1 cos q1 + theta2 cos(q1 + q2)`` and
+    ``G2 = theta2 cos(q1 + q2)`` (what static holds can identify)."""
+    return (model.g * (model.m1 * model.lg1 + model.m2 * model.l1),
+            model.g * model.m2 * model.lg2)
+
+
 def gravity(model: ArmModel, q: ArrayLike) -> NDArray:
     """Gravity torques G(q), eq. (23)-(24)."""
     q1, q2 = _split(q)

@@ -42,6 +42,7 @@ from twolink_core.config import Config
 from twolink_core.config import spec
 from twolink_core.dynamics import ArmModel
 from twolink_core.dynamics import gravity
+from twolink_core.dynamics import gravity_moments
 from twolink_core.dynamics import mass_matrix
 from twolink_core.errors import ParameterError
 from twolink_core.params import RobotParams
@@ -597,8 +598,7 @@ def analyze(record: Record, robot: RobotParams, plan: IdentificationPlan
     if not all(math.isfinite(x) for x in theta):
         problems.append('gravity: the probes do not determine both gravity parameters '
                         '(identify both joints)')
-        theta = (nominal.g * (nominal.m1 * nominal.lg1 + nominal.m2 * nominal.l1),
-                 nominal.g * nominal.m2 * nominal.lg2)
+        theta = gravity_moments(nominal)
     model = gravity_model(robot, theta)
     runs = _runs(record, robot, model, rpc)
     friction = [None, None]

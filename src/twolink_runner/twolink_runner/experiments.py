@@ -332,8 +332,7 @@ def identify(ctx: Context) -> dict:
 def identification_errors(result, robot) -> dict:
     """Percent error of every identified number against a (simulated) plant's truth."""
     model = dyn.ArmModel.from_params(robot.arm, robot.motor)
-    truth = (model.g * (model.m1 * model.lg1 + model.m2 * model.l1),
-             model.g * model.m2 * model.lg2)
+    truth = dyn.gravity_moments(model)
     out = {f'gravity_theta{i + 1}': 100.0 * (result.gravity_nm[i] - truth[i]) / truth[i]
            for i in (0, 1)}
     for j, fitted in enumerate(result.friction):
