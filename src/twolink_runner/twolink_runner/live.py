@@ -102,7 +102,7 @@ class LiveView:
             raise StartupError(f'--foxglove: cannot serve on {host}:{port} ({err})') from None
         self.port = self.server.port
         self._channels: dict[str, object] = {}
-        self._last_ns: dict[str, int] = {}
+        self._last_slot: dict[str, int] = {}
         self._urdf = urdf_text(robot)
         self._last_scene_ns = -10**18
         from rcl_interfaces.msg import Log
@@ -156,10 +156,9 @@ class LiveView:
         """The first sample of each period of graph time (a fixed grid, so a sample the
         probe missed does not shift the ones after it)."""
         slot = stamp_ns // self.period_ns
-        last = self._last_ns.get(topic)
-        if last is not None and 0 <= slot - last < 1:
+        if self._last_slot.get(topic) == slot:
             return False
-        self._last_ns[topic] = slot
+        self._last_slot[topic] = slot
         return True
 
     def _log(self, topic: str, schema: str, message: dict, stamp_ns: int) -> None:

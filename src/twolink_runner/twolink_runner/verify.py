@@ -10,6 +10,7 @@ import numpy as np
 from twolink_core import interfaces
 from twolink_core.metrics import series_figures
 from twolink_core.parameter_file import dump_parameter_file
+from twolink_core.parameter_file import load_scenario
 from twolink_core.parameter_file import node_key
 from twolink_core.simulation import Scenario
 from twolink_core.units import DEG_PER_RAD
@@ -59,7 +60,7 @@ def graph_metrics(data: dict, duration_s: float, domain_id: int | None = None,
     r = np.array([list(m.position) for m in refs.messages[:n]])
     m = min(len(pwms[0]), len(pwms[1]))
     pwm = np.column_stack([[msg.data for msg in rec.messages[:m]] for rec in pwms])
-    limit = Scenario().robot.driver.pwm_max_counts
+    limit = load_scenario(data).robot.driver.pwm_max_counts
     fig = series_figures(r[:len(q)], q[:len(r)], pwm, limit, int(final_window_s * 1000))
     return {'rmse_deg': fig['rmse'] * DEG_PER_RAD,
             'final_error_deg': fig['final_error'] * DEG_PER_RAD,
