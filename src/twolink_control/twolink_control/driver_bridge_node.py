@@ -86,7 +86,7 @@ class DriverBridgeNode(CountingNode):
                                      'needs timing.mode realtime (a device has its own clock)')
             self._serial = SerialBackend(self, cfg['driver'], self.encoder, self.driver,
                                          self.timing, self._enc_pub, self._publish_voltage,
-                                         self._answers)
+                                         self._answers, self._diagnostics)
             return
         self.create_subscription(JointState, interfaces.JOINT_STATES, self._on_state, qos.LOOP,
                                  raw=True)

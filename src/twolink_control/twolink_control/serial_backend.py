@@ -9,17 +9,13 @@ analysis run unchanged) and ``joint{1,2}/voltage`` (the bridge voltage of the PW
 device applied). The controller's PWM goes out as CMD once both joints' commands of a
 sample are in. Services: ``~/start`` (with ``driver.autostart`` false: publish from now on,
 the graph's time starting at 0), ``~/enable`` (clear a latched fault and arm) and
-``~/rehome`` (the arm is at ``driver.home_position_rad`` now). ``/diagnostics`` at 1 Hz.
+``~/rehome`` (the arm is at ``driver.home_position_rad`` now); a ``<node>: device`` task in
+the node's ``/diagnostics``.
 """
 from __future__ import annotations
 
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
-from diagnostic_msgs.msg import DiagnosticStatus
-from diagnostic_msgs.msg import KeyValue
-from rclpy.clock import Clock
-from rclpy.clock import ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -28,6 +24,9 @@ from twolink_core import interfaces
 from twolink_core.cdr import encode_clock
 from twolink_core.device_link import DeviceTimeline
 from twolink_core.device_link import LinkState
+from twolink_core.health import ERROR
+from twolink_core.health import OK
+from twolink_core.health import WARN
 from twolink_core.motor import duty_to_voltage
 from twolink_core.motor import pwm_to_duty
 from twolink_hardware.serial_device import SerialDevice
@@ -39,7 +38,7 @@ class SerialBackend:
     """Publishers, services and the :class:`SerialDevice` of a serial driver bridge."""
 
     def __init__(self, node, config, encoder, driver, timing, encoder_pub, publish_voltage,
-                 answers) -> None:
+                 answers, diagnostics) -> None:
         self.node = node
         self.config = config
         self.driver = driver
@@ -52,7 +51,6 @@ class SerialBackend:
                                                         qos.LOOP)
         self._enc_pub = encoder_pub
         self._clock_pub = node.create_counted_publisher(ClockMsg, interfaces.CLOCK, qos.CLOCK)
-        self._diag_pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._pending: dict[int, int] = {}
         self._last_counts = (0, 0)
         self._last_sample = None
@@ -65,8 +63,7 @@ class SerialBackend:
         node.create_service(Trigger, '~/start', self._srv_start)
         node.create_service(Trigger, '~/enable', self._srv_enable)
         node.create_service(Trigger, '~/rehome', self._srv_rehome)
-        node.create_timer(1.0, self._publish_diagnostics,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        diagnostics.add_task('device', self._device_status, hardware_id=config.port)
         self.device.configure()
         # Ctrl-C shuts the context down before the node is destroyed: stop the device
         # thread first, so it never publishes through a dead context
@@ -139,17 +136,18 @@ class SerialBackend:
                             f'{self.config.home_position_rad} rad; call ~/enable to drive')
         return response
 
-    def _publish_diagnostics(self) -> None:
+    def _device_status(self) -> tuple[int, str, dict]:
+        """The ``<node>: device`` task of the node's /diagnostics: the link and the MCU."""
         link = self.device.link
         sample = self._last_sample
         if self._fatal or link.reference_lost:
-            level, text = DiagnosticStatus.ERROR, self._fatal or 'encoder reference lost'
+            level, text = ERROR, self._fatal or 'encoder reference lost'
         elif link.state is LinkState.ACTIVE:
-            level, text = DiagnosticStatus.OK, 'active'
+            level, text = OK, 'active'
         elif sample is not None and sample.status:
-            level, text = DiagnosticStatus.ERROR, f'latched: {sample.status!r}'
+            level, text = ERROR, f'latched: {sample.status!r}'
         else:
-            level, text = DiagnosticStatus.WARN, link.state.value
+            level, text = WARN, link.state.value
         values = {'state': link.state.value,
                   'boot_id': f'{link.boot_id:08x}' if link.boot_id is not None else '',
                   'firmware': link.info.firmware_id if link.info else '',
@@ -159,13 +157,7 @@ class SerialBackend:
                   'reconnects': str(self.device.reconnects),
                   'cycles_resent': str(self.device.resent),
                   'status_bits': str(int(sample.status) if sample else 0)}
-        msg = DiagnosticArray()
-        msg.header.stamp = self.node.get_clock().now().to_msg()
-        msg.status = [DiagnosticStatus(level=level, name=f'{self.node.get_name()}: device',
-                                       message=text, hardware_id=self.config.port,
-                                       values=[KeyValue(key=k, value=v)
-                                               for k, v in values.items()])]
-        self._diag_pub.publish(msg)
+        return level, text, values
 
     def close(self) -> None:
         self.device.stop()

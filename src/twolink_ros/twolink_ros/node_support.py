@@ -319,23 +319,33 @@ class NodeDiagnostics:
         self._published = published
         self._hardware_id = hardware_id
         self._rates = RateMeter()
+        self._tasks: list[tuple[str, Callable, str]] = []
         self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
         node.create_timer(1.0, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def statuses(self, now: float) -> list[tuple[str, int, str, dict]]:
-        """(task, level, message, values) of every task now."""
+    def add_task(self, name: str, status: Callable, hardware_id: str | None = None) -> None:
+        """One more task: ``status()`` -> (level, message, values), as ``<node>: name``."""
+        self._tasks.append((name, status, hardware_id or self._hardware_id))
+
+    def statuses(self, now: float) -> list[tuple[str, int, str, dict, str]]:
+        """(task, level, message, values, hardware id) of every task now."""
         log = self._warn.log
         active = log.active(now, self.WINDOW_S)
         text = '; '.join(p.text for _, p in active[:3]) or 'no problems'
         problems = ('problems', log.level(now, self.WINDOW_S), text,
-                    {key: str(p.count) for key, p in log.problems.items()})
+                    {key: str(p.count) for key, p in log.problems.items()}, self._hardware_id)
         rates = self._rates.update({p.topic_name: p.count for p in self._published}, now)
         values = {f'{topic} [msg/s]': f'{rate:.1f}' for topic, rate in rates.items()}
         level, message = 0, 'running'
         if self._status is not None:
             level, message, extra = self._status()
             values.update({k: str(v) for k, v in extra.items()})
-        return [problems, ('output', level, message, values)]
+        out = [problems, ('output', level, message, values, self._hardware_id)]
+        for name, status, hardware_id in self._tasks:
+            level, message, values = status()
+            out.append((name, level, message, {k: str(v) for k, v in values.items()},
+                        hardware_id))
+        return out
 
     def publish(self) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
@@ -343,10 +353,10 @@ class NodeDiagnostics:
         from diagnostic_msgs.msg import KeyValue
         msg = DiagnosticArray()
         msg.header.stamp = self._node.get_clock().now().to_msg()
-        for task, level, message, values in self.statuses(time.monotonic()):
+        for task, level, message, values, hardware_id in self.statuses(time.monotonic()):
             msg.status.append(DiagnosticStatus(
                 level=bytes([level]), name=f'{self._node.get_name()}: {task}',
-                message=message, hardware_id=self._hardware_id,
+                message=message, hardware_id=hardware_id,
                 values=[KeyValue(key=k, value=v) for k, v in values.items()]))
         try:
             self._pub.publish(msg)
