@@ -119,11 +119,19 @@ def test_runtime_gain_change_takes_effect(make_session):
     session.start()
     session.run_until_sim_time(0.5, timeout_s=60)
     new_kp = 123.0
+    old_kp = get_parameters(session, CTRL, ['controller.joint2.p'])[0]
     assert set_parameters(session, CTRL, {'controller.joint2.p': new_kp})[0].successful
-    count = len(terms)
     session.run_until_sim_time(states.last_stamp_ns() / 1e9 + 0.2, timeout_s=60)
     rows = interfaces.CONTROLLER_TERM_NAMES
-    after = np.array([list(m.data) for m in terms.messages[count:]]).reshape(-1, len(rows), 2)
-    error, p_term = after[:, rows.index('error'), 1], after[:, rows.index('p'), 1]
-    assert len(after) > 100 and np.any(np.abs(error) > 1e-3)
-    assert np.allclose(p_term, new_kp * error, rtol=1e-12, atol=0)
+    terms_all = np.array([list(m.data) for m in terms.messages]).reshape(-1, len(rows), 2)
+    error, p_term = terms_all[:, rows.index('error'), 1], terms_all[:, rows.index('p'), 1]
+    # the probe lags the loop, so its count at the reply does not mark the change: the
+    # first P term computed with the new gain does; every one before it is the old gain's,
+    # every one from it on the new gain's
+    new = np.isclose(p_term, new_kp * error, rtol=1e-12, atol=0) & (np.abs(error) > 1e-9)
+    assert new.any(), 'the new gain never took effect'
+    switch = int(np.argmax(new))
+    after, before = slice(switch, None), slice(0, switch)
+    assert len(error[after]) > 100 and np.any(np.abs(error[after]) > 1e-3)
+    assert np.allclose(p_term[after], new_kp * error[after], rtol=1e-12, atol=0)
+    assert np.allclose(p_term[before], old_kp * error[before], rtol=1e-12, atol=0)
