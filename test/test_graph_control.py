@@ -115,21 +115,32 @@ def test_runtime_gain_change_takes_effect(make_session):
     from std_msgs.msg import Float64MultiArray
     session = make_session()
     terms = session.record(interfaces.CONTROLLER_TERMS, Float64MultiArray)
-    states = session.record(interfaces.JOINT_STATES, JointState)
+    session.record(interfaces.JOINT_STATES, JointState)
     session.start()
     session.run_until_sim_time(0.5, timeout_s=60)
     new_kp = 123.0
     old_kp = get_parameters(session, CTRL, ['controller.joint2.p'])[0]
     assert set_parameters(session, CTRL, {'controller.joint2.p': new_kp})[0].successful
-    session.run_until_sim_time(states.last_stamp_ns() / 1e9 + 0.2, timeout_s=60)
     rows = interfaces.CONTROLLER_TERM_NAMES
-    terms_all = np.array([list(m.data) for m in terms.messages]).reshape(-1, len(rows), 2)
-    error, p_term = terms_all[:, rows.index('error'), 1], terms_all[:, rows.index('p'), 1]
-    # the probe lags the loop, so its count at the reply does not mark the change: the
-    # first P term computed with the new gain does; every one before it is the old gain's,
-    # every one from it on the new gain's
-    new = np.isclose(p_term, new_kp * error, rtol=1e-12, atol=0) & (np.abs(error) > 1e-9)
-    assert new.any(), 'the new gain never took effect'
+
+    def error_and_p_terms():
+        terms_all = np.array([list(m.data) for m in terms.messages]).reshape(-1, len(rows), 2)
+        return terms_all[:, rows.index('error'), 1], terms_all[:, rows.index('p'), 1]
+
+    def new_gain_mask():
+        error, p_term = error_and_p_terms()
+        return np.isclose(p_term, new_kp * error, rtol=1e-12, atol=0) & (np.abs(error) > 1e-9)
+
+    # the probe lags the loop (the terms come from another writer than the states, seconds
+    # behind under load), so neither its count nor its latest stamp at the reply marks the
+    # change: the first P term computed with the new gain does; every one before it is the
+    # old gain's, every one from it on the new gain's. Wait until 200 of them have arrived.
+    def enough_new_terms():
+        new = new_gain_mask()
+        return bool(new.any()) and len(new) - int(np.argmax(new)) > 200
+    session.spin_until(enough_new_terms, 60, '200 P terms computed with the new gain')
+    error, p_term = error_and_p_terms()
+    new = new_gain_mask()
     switch = int(np.argmax(new))
     after, before = slice(switch, None), slice(0, switch)
     assert len(error[after]) > 100 and np.any(np.abs(error[after]) > 1e-3)
