@@ -295,9 +295,26 @@ def plant_substep_detail(p, fr1, fr2, stribeck_on, h, v1, v2, q1, q2, qd1, qd2):
 
 
 @jitable
-def end_of_substep(qd, lock, side):
-    """A joint that reversed inside the sub-step ends it at rest (re-examined next time)."""
-    return 0.0 if not lock and qd * side < 0.0 else qd
+def end_of_substep(p, q2, qd1, qd2, lock1, lock2, side1, side2):
+    """A joint that reversed inside the sub-step ends it at rest (re-examined next time):
+    (qd1, qd2). Its velocity past zero came from friction acting on the frozen side after
+    the stop; taking it back is an impulse at that joint alone, so the other joint keeps
+    its generalised momentum ``M_ii qd_i + M_ik qd_k`` (``qd_i += M_ik / M_ii * qd_k``),
+    unless it was locked through the sub-step (then its friction held it).
+    Zeroing the velocity alone would hand the other joint a torque no real arm has (up to
+    a few mN m on a joint whose neighbour sticks and slips while it moves)."""
+    stop1 = not lock1 and qd1 * side1 < 0.0
+    stop2 = not lock2 and qd2 * side2 < 0.0
+    if stop1 and stop2:
+        return 0.0, 0.0
+    if stop1:
+        # a locked neighbour was held through the sub-step: its friction took the impulse
+        return 0.0, qd2 if lock2 else qd2 + (p[P_D] + p[P_B] * math.cos(q2)) / p[P_D22] * qd1
+    if stop2:
+        c2 = math.cos(q2)
+        return (qd1 if lock1 else qd1 + (p[P_D] + p[P_B] * c2) / (p[P_A] + 2.0 * p[P_B] * c2)
+                * qd2), 0.0
+    return qd1, qd2
 
 
 @jitable
@@ -314,7 +331,8 @@ def plant_substep(p, fr1, fr2, stribeck_on, h, v1, v2, q1, q2, qd1, qd2):
     """One sub-step of the plant: the new state (q1, q2, qd1, qd2)."""
     q1, q2, qd1, qd2, lock1, lock2, side1, side2, _, _ = plant_substep_detail(
         p, fr1, fr2, stribeck_on, h, v1, v2, q1, q2, qd1, qd2)
-    return q1, q2, end_of_substep(qd1, lock1, side1), end_of_substep(qd2, lock2, side2)
+    qd1, qd2 = end_of_substep(p, q2, qd1, qd2, lock1, lock2, side1, side2)
+    return q1, q2, qd1, qd2
 
 
 @jitable

@@ -14,7 +14,9 @@ without chattering. At the start of every sub-step:
    (velocity and acceleration exactly zero through the sub-step); otherwise it breaks
    away in the direction of the net torque, with friction starting at Fs;
 4. the sliding direction of each moving joint is frozen for the sub-step, and a joint
-   whose velocity crosses zero during it ends the sub-step at rest, to be re-examined.
+   whose velocity crosses zero during it ends the sub-step at rest, to be re-examined
+   (the other joint keeping its generalised momentum: an impulse at the stopped joint
+   only).
 
 :class:`Plant` steps one arm with the kernel's :func:`~twolink_core.kernel.plant_substep`
 as plain Python (fast enough for the 1 kHz node loop); :mod:`twolink_core.batch` runs the
@@ -103,8 +105,7 @@ class Plant:
                 q1, q2, w1, w2, lock1, lock2, side1, side2, req1, req2 = \
                     kernel.plant_substep_detail(p, fr1, fr2, stribeck_on, h, voltage1,
                                                 voltage2, q1, q2, qd1, qd2)
-                qd1 = kernel.end_of_substep(w1, lock1, side1)
-                qd2 = kernel.end_of_substep(w2, lock2, side2)
+                qd1, qd2 = kernel.end_of_substep(p, q2, w1, w2, lock1, lock2, side1, side2)
             self.q1, self.q2, self.qd1, self.qd2 = q1, q2, qd1, qd2
             self._tau_f = [kernel.friction_torque(fr1, stribeck_on, w1, lock1, side1, req1),
                            kernel.friction_torque(fr2, stribeck_on, w2, lock2, side2, req2)]
