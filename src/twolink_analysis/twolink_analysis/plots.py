@@ -86,18 +86,18 @@ def friction_curve(v_deg_s, pwm, fitted, true_curve, paper_curve, path: str) -> 
 
 def identified_friction(runs, fitted, truth, path: str) -> None:
     """Friction magnitude against speed per joint and side (log speed): the runs' window
-    averages (sliding: dots; stick-slip, left out: crosses), the fitted eq. (42) curve and,
-    when known, the plant's."""
+    averages (in the fit: dots; left out, stick-slip or below the fit's range: crosses),
+    the fitted eq. (42) curve and, when known, the plant's."""
     from twolink_core.friction import stribeck_curve_magnitude
     fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
     for j in (0, 1):
         for col, (side, direction) in enumerate((('pos', 1.0), ('neg', -1.0))):
             ax = axes[j, col]
             mine = [r for r in runs if r['joint'] == j and r['direction'] == direction]
-            for sliding, style in ((True, 'o'), (False, 'x')):
-                sel = [r for r in mine if bool(r['sliding']) == sliding]
+            for used, style in ((True, 'o'), (False, 'x')):
+                sel = [r for r in mine if bool(r.get('used', r['sliding'])) == used]
                 ax.plot([r['speed_rad_s'] for r in sel], [r['friction_nm'] for r in sel],
-                        style, label='runs' if sliding else 'stick-slip (left out)')
+                        style, label='runs in the fit' if used else 'left out')
             if mine:
                 grid = np.geomspace(min(r['commanded_rad_s'] for r in mine),
                                     max(r['commanded_rad_s'] for r in mine), 200)

@@ -66,7 +66,9 @@ def pct(a, b):
 def test_identification_on_a_random_plant(seed):
     scenario = random_plant(seed)
     result, record = identify(scenario)
-    assert not [p for p in result.problems if 'slipped' not in p], result.problems
+    # what may be reported: runs left out (stick-slip, below the fit's range), probes
+    # off the others' fit; nothing that stops a parameter from being identified
+    assert not [p for p in result.problems if 'not used' not in p], result.problems
     errors = {}
     for j in (0, 1):
         true = scenario.robot.friction.joint(j)
@@ -81,7 +83,9 @@ def test_identification_on_a_random_plant(seed):
         f'{k}={v:+.1f}%' for k, v in errors.items()))
     for key, err in errors.items():
         name = key.split('.')[-1][:2]
-        limit = {'fs': 5.0, 'fc': 5.0, 'fv': 8.0, 'vs': 50.0}.get(name, 5.0)
+        # the issue's aim for every parameter (met on seeds 1-9: Fs 1.2 %, Fc 0.4 %,
+        # Fv 0.5 %, vs 4.8 % at worst), gravity 2 %
+        limit = 2.0 if key.startswith('gravity') else 5.0
         assert abs(err) <= limit, (key, err)
     # at least 12 speeds per direction and joint, from well below vs to the top speed
     for j in (0, 1):

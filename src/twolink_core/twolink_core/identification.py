@@ -58,6 +58,13 @@ HANGING_REPEATS = 3
 STICK_SLIP_CV = 0.5
 #: ... or whose longest count interval exceeds this many times the interval its speed gives
 STICK_FACTOR = 2.0
+#: the runs the Stribeck fit uses are at least this many times its vs
+#: (see :func:`fit_stribeck_runs`)
+SLIDE_FROM_VS = 1.3
+#: ... of the sets of runs consistent with that, the largest whose RMS residual is within
+#: this factor (plus the floor) of the best set's
+FIT_RMS_SLACK = 1.5
+FIT_RMS_FLOOR_NM = 2e-4
 #: a run goes on this long after its window closes
 RUN_TAIL_S = 0.05
 
@@ -90,7 +97,7 @@ class IdentificationPlan(Config):
     slow_ramp_band_v: float = spec(0.3, 'See slow_ramp_rate_v_s', lo=0.0, hi=12.0, unit='V')
     ramp_limit_v: float = spec(11.5, 'A ramp that reaches this voltage without moving: '
                                'the joint never broke away', lo=0.5, hi=12.0, unit='V')
-    breakaway_counts: int = spec(4, 'Counts moved that end a breakaway ramp', lo=2, hi=50)
+    breakaway_counts: int = spec(4, 'Counts moved that end a breakaway ramp', lo=3, hi=50)
     hold_kp: tuple = spec((300.0, 300.0), 'Program PID per joint: proportional gain',
                           unit='V/rad')
     hold_ki: tuple = spec((300.0, 300.0), 'Program PID per joint: integral gain',
@@ -152,6 +159,8 @@ class Segment:
     start_counts: int = 0          #: ramp: the count it started from
     ramp_v0: float = 0.0           #: ramp: the voltage it started from
     slow_from_v: float = math.nan  #: ramp: the voltage from which it goes slowly
+    ramp_ff_v: float = 0.0         #: ramp: the nominal gravity feedforward at its start
+    ramp_shape: list = field(default_factory=list)  #: ramp: gravity's shape at its start
     broke: bool = False            #: ramp: it moved before the limit
 
 
@@ -181,7 +190,9 @@ def build_segments(plan: IdentificationPlan, rad_per_count: float) -> list[Segme
     out: list[Segment] = []
     for jn in plan.joints:
         j = jn - 1
-        order = sorted(plan.pose_list(j), key=lambda p: (abs(p) > 1e-12, p))
+        # outward from the hanging pose, alternating sides: each probe's breakaway is
+        # predicted from the ones nearer the hanging pose (see IdentificationProgram)
+        order = sorted(plan.pose_list(j), key=lambda p: (round(abs(p), 12), p))
         for pose in order:
             target = list(HANGING)
             target[j] += float(pose)
@@ -232,6 +243,9 @@ class IdentificationProgram:
         self._still_since = [0.0, 0.0]
         #: breakaway voltage beyond the gravity feedforward seen first, per joint and side
         self._breakaway_v: dict[tuple[int, float], float] = {}
+        #: per joint, the finished probes' gravity shape at their pose, direction and how
+        #: far their breakaway lay from the nominal prediction [V] (see _gravity_correction)
+        self._gravity_log: list[list[tuple[list, float, float]]] = [[], []]
         self.volts = [0.0, 0.0]
         #: why the program stopped early (a joint that never broke away), or None
         self.failure: str | None = None
@@ -246,6 +260,36 @@ class IdentificationProgram:
         """An upper bound of the program's length (ramps at their limit)."""
         ramp = 2.0 * self.plan.ramp_limit_v / self.plan.ramp_rate_v_s
         return sum(s.duration_s if s.kind != 'ramp' else ramp for s in self.segments)
+
+    @staticmethod
+    def _gravity_shape(j: int, q: tuple) -> list[float]:
+        """Gravity's shape at joint ``j`` for the probes' poses, eq. (23)-(24): joint 2's
+        ``cos(q1 + q2)``; joint 1's ``cos q1``, link 2 hanging (its two columns are then
+        one, and fitting both would fit noise)."""
+        return [math.cos(q[0])] if j == 0 else [math.cos(q[0] + q[1])]
+
+    def _gravity_correction(self, j: int, direction: float, q: tuple) -> float:
+        """How far from the nominal prediction (gravity feedforward plus the first
+        breakaway seen) the next breakaway at ``q`` will be [V], from the probes done so
+        far: least squares of ``c . shape(q) + b_direction`` (the nominal model's gravity
+        error, and each side's offset from its first probe), refitted without the probes
+        more than 3 x the median residual off; 0 before any."""
+        log = self._gravity_log[j]
+        if not log:
+            return 0.0
+        rows = np.array([list(shape) + [1.0 if d > 0 else 0.0, 1.0 if d < 0 else 0.0]
+                         for shape, d, _ in log])
+        errs = np.array([err for _, _, err in log])
+        keep = np.ones(len(errs), dtype=bool)
+        for _ in range(2):
+            coef, *_ = np.linalg.lstsq(rows[keep], errs[keep], rcond=None)
+            residual = np.abs(errs - rows @ coef)
+            if keep.sum() < 5:
+                break
+            keep = residual <= 3.0 * max(float(np.median(residual[keep])), 1e-3)
+        x = list(self._gravity_shape(j, q)) + [1.0 if direction > 0 else 0.0,
+                                                1.0 if direction < 0 else 0.0]
+        return float(np.dot(x, coef))
 
     def _feedforward(self, q: tuple) -> list[float]:
         g = gravity(self.model, np.asarray(q, dtype=float))
@@ -265,7 +309,9 @@ class IdentificationProgram:
             # starts from the gravity feedforward (friction carrying nothing), or a quarter
             # of the breakaway seen before on the other side of it
             seg.start_counts = int(math.floor(q[seg.joint] / self.rad_per_count))
-            ff = self._feedforward(q)[seg.joint]
+            seg.ramp_ff_v = self._feedforward(q)[seg.joint]
+            seg.ramp_shape = self._gravity_shape(seg.joint, q)
+            ff = seg.ramp_ff_v + self._gravity_correction(seg.joint, seg.direction, q)
             seen = self._breakaway_v.get((seg.joint, seg.direction))
             seg.ramp_v0 = ff if seen is None else ff - 0.25 * seen
             if seen is not None:
@@ -301,8 +347,13 @@ class IdentificationProgram:
             if seg.kind == 'ramp':
                 ff = self._feedforward(q)[seg.joint]
                 if seg.broke:
-                    self._breakaway_v.setdefault((seg.joint, seg.direction),
-                                                 self.volts[seg.joint] - ff)
+                    key = (seg.joint, seg.direction)
+                    first = key not in self._breakaway_v
+                    self._breakaway_v.setdefault(key, self.volts[seg.joint] - ff)
+                    if not first:
+                        self._gravity_log[seg.joint].append((
+                            seg.ramp_shape, seg.direction,
+                            self.volts[seg.joint] - seg.ramp_ff_v - self._breakaway_v[key]))
                 self._hold_from(seg.joint, ff)
         seg = self.segments[self.index] if not self.done else Segment('hold', 0, HANGING)
         ff = self._feedforward(q)
@@ -411,13 +462,15 @@ class Run:
 
     joint: int
     direction: float
-    speed_rad_s: float              #: measured mean speed (counts over the window)
+    speed_rad_s: float              #: measured mean speed (window-weighted, see
+                                    #: :func:`window_balance`)
     friction_nm: float              #: friction magnitude over the window
     interval_cv: float              #: spread of the count intervals (see STICK_SLIP_CV)
     counts: int
     sliding: bool
     attained: bool = True           #: not held back by a saturated bridge
     commanded_rad_s: float = 0.0
+    used: bool = False              #: in the eq. (42) fit (see fit_stribeck_runs)
 
 
 @dataclass
@@ -437,14 +490,30 @@ class IdentificationResult:
                 'runs': [vars(r) for r in self.runs], 'problems': list(self.problems)}
 
 
-def breakaway_time(times: NDArray, counts_moved: NDArray, later: int = 4) -> float:
-    """Breakaway instant from the first sample at 1 and at ``later`` counts moved: from
-    rest the angle grows as ``a (t - tb)^2 / 2``, so sqrt(counts) is linear in t, and the
-    line through those two points crosses zero at tb."""
-    i1 = int(np.argmax(counts_moved >= 1))
+def count_centre(angles: NDArray, rad_per_count: float) -> NDArray:
+    """The best estimate of the true angles behind encoder angles: the middle of their
+    count. The encoder floors (``q`` in ``[n, n + 1)`` counts reads ``n``), so its angle is
+    half a count low on average: at the hanging pose that is about 1 mN m of gravity on
+    joint 1, 2 % of a typical Fs - Fc."""
+    return np.asarray(angles, dtype=float) + 0.5 * rad_per_count
+
+
+def breakaway_time(times: NDArray, counts_moved: NDArray, later: int = 4,
+                   first: int = 1) -> float:
+    """Breakaway instant from the first sample at ``first`` and at ``later`` counts moved:
+    from rest the angle grows as ``a (t - tb)^2 / 2``, so sqrt(counts) is linear in t, and
+    the line through those two points crosses zero at tb."""
+    i1 = int(np.argmax(counts_moved >= first))
     ik = int(np.argmax(counts_moved >= later))
     t1, tk = times[i1], times[ik]
-    return float(t1 - (tk - t1) / (math.sqrt(later) - 1.0))
+    r1, rk = math.sqrt(first), math.sqrt(later)
+    return float(t1 - (tk - t1) * r1 / (rk - r1))
+
+
+#: a probe's motion counts from its second count: a joint resting on a count's edge can
+#: flicker one count as its ramp starts (a jolt from the other joint), which is no
+#: breakaway
+PROBE_FIRST_COUNT = 2
 
 
 def _probes(record: Record, robot: RobotParams, rpc: float, later: int) -> tuple[list, list]:
@@ -463,14 +532,14 @@ def _probes(record: Record, robot: RobotParams, rpc: float, later: int) -> tuple
         t = record.time[sel]
         moved = seg.direction * (np.floor(record.position[sel, seg.joint] / rpc)
                                  - seg.start_counts)
-        tb = breakaway_time(t, moved, later)
+        tb = breakaway_time(t, moved, later, PROBE_FIRST_COUNT)
         # The bridge's voltage is a staircase of duty levels and the joint is stuck between
         # steps, so it broke away at a step: the one nearest the extrapolated instant. The
         # static friction lies between the level before that step and the level after it:
         # take the middle (at most half a duty step off).
         volts_seen = record.voltage[sel, seg.joint]
         switches = np.flatnonzero(np.diff(volts_seen) != 0.0) + 1
-        switches = switches[t[switches] <= t[int(np.argmax(moved >= 1))]]
+        switches = switches[t[switches] <= t[int(np.argmax(moved >= PROBE_FIRST_COUNT))]]
         if not len(switches):
             problems.append(f'joint {seg.joint + 1}: a breakaway at pose '
                             f'{math.degrees(seg.pose_rad):+.1f} deg came before its ramp '
@@ -479,51 +548,104 @@ def _probes(record: Record, robot: RobotParams, rpc: float, later: int) -> tuple
         k = switches[int(np.argmin(np.abs(t[switches] - tb)))]
         volts = 0.5 * (volts_seen[k] + volts_seen[k - 1])
         probes.append(Probe(seg.joint, seg.pose_rad, seg.direction, float(kt * volts),
-                            tuple(record.position[sel][0])))
+                            tuple(count_centre(record.position[sel][0], rpc))))
     return probes, problems
 
 
-def breakaway_friction(probes: list, joint: int, model: ArmModel) -> tuple[float, float]:
-    """(Fs+, Fs-) of a joint from its hanging-pose probes, medians. Gravity is 0 at the
-    hanging pose; the joint stands a few counts off it, where the model's gravity (any
-    plausible model: it is a few mN m) is taken off."""
-    def at_rest(p):
-        return p.torque_nm - float(gravity(model, np.asarray(p.angles))[joint])
-    up = [at_rest(p) for p in probes if p.joint == joint and abs(p.pose_rad) < 1e-12
-          and p.direction > 0]
-    down = [-at_rest(p) for p in probes if p.joint == joint and abs(p.pose_rad) < 1e-12
-            and p.direction < 0]
-    return (float(np.median(up)) if up else math.nan,
-            float(np.median(down)) if down else math.nan)
+def fit_breakaway(probes: list, step_nm: float) -> tuple[dict, tuple, list]:
+    """Static friction and gravity together from every probe, by linear least squares
+    (eq. 23-24 and eq. 42 at rest): up, the motor torque at breakaway is ``G(q) + Fs+``;
+    down, ``G(q) - Fs-``; with ``G1 = theta1 cos q1 + theta2 cos(q1 + q2)`` and
+    ``G2 = theta2 cos(q1 + q2)``. Returns ``({joint: (Fs+, Fs-)}, (theta1, theta2))``, NaN
+    for what the probes do not determine.
+
+    A probe's torque is known to a duty step only (it is the middle of the two levels
+    about the breakaway), but the poses put gravity at a different place in that step
+    each time, so the fit over all of them resolves Fs far finer than any one probe (the
+    hanging pose alone would repeat the same error). Fs is taken as the same at every
+    pose, as eq. (42) has it. A probe more than two duty steps (``step_nm`` of torque)
+    off the fit of the others broke away for another reason (a jolt from the other
+    joint, a ramp started moving): it is left out, and returned as the third value."""
+    kept = list(probes)
+    fs, theta, residual = _fit_breakaway_once(kept)
+    for _ in range(len(probes)):
+        if residual is None:
+            break
+        worst = int(np.argmax(np.abs(residual)))
+        if abs(residual[worst]) <= 2.0 * step_nm:
+            break
+        kept.pop(worst)
+        fs, theta, residual = _fit_breakaway_once(kept)
+    return fs, theta, [p for p in probes if p not in kept]
 
 
-def fit_gravity(probes: list, fs: dict) -> tuple[float, float]:
-    """Gravity parameters (theta1, theta2) [N m] from the probes, eq. (23)-(24):
-    ``G1 = theta1 cos q1 + theta2 cos(q1 + q2)``, ``G2 = theta2 cos(q1 + q2)``. Each probe
-    gives G at its pose: up ``tau - Fs+``, down ``tau + Fs-``."""
+def _fit_breakaway_once(probes: list) -> tuple[dict, tuple, NDArray | None]:
+    joints = sorted({p.joint for p in probes})
+    sides = [(j, d) for j in joints for d in (1.0, -1.0)
+             if any(p.joint == j and p.direction == d for p in probes)]
+    both = 0 in joints and 1 in joints
     rows, rhs = [], []
     for p in probes:
-        fs_pos, fs_neg = fs.get(p.joint, (math.nan, math.nan))
-        g = p.torque_nm - fs_pos if p.direction > 0 else p.torque_nm + fs_neg
-        if not math.isfinite(g):
-            continue
         q1, q2 = p.angles
-        rows.append([math.cos(q1), math.cos(q1 + q2)] if p.joint == 0
-                    else [0.0, math.cos(q1 + q2)])
-        rhs.append(g)
-    if len(rows) < 2:
-        return math.nan, math.nan
-    a = np.array(rows)
-    if p_rank(a) < 2:
-        # one joint only: joint 1's probes (link 2 hanging) see theta1 + theta2 together
-        return math.nan, math.nan
-    coef, *_ = np.linalg.lstsq(a, np.array(rhs), rcond=None)
-    return float(coef[0]), float(coef[1])
+        if both:
+            grav = [math.cos(q1), math.cos(q1 + q2)] if p.joint == 0 \
+                else [0.0, math.cos(q1 + q2)]
+        else:
+            # one joint only: joint 1's probes (link 2 hanging) see theta1 + theta2 together
+            grav = [math.cos(q1)] if p.joint == 0 else [math.cos(q1 + q2)]
+        rows.append(grav + [p.direction if (p.joint, p.direction) == side else 0.0
+                            for side in sides])
+        rhs.append(p.torque_nm)
+    n_grav = 2 if both else 1
+    if len(rows) <= n_grav + len(sides) or p_rank(np.array(rows)) < n_grav + len(sides):
+        return {j: (math.nan, math.nan) for j in joints}, (math.nan, math.nan), None
+    coef, *_ = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)
+    residual = np.array(rhs) - np.array(rows) @ coef
+    fs = {j: tuple(float(coef[n_grav + sides.index((j, d))]) if (j, d) in sides else math.nan
+                   for d in (1.0, -1.0)) for j in joints}
+    if both:
+        theta = (float(coef[0]), float(coef[1]))
+    elif joints == [1]:
+        theta = (math.nan, float(coef[0]))
+    else:
+        theta = (math.nan, math.nan)
+    return fs, theta, residual
 
 
 def p_rank(a: NDArray) -> int:
     """Numerical rank of a regressor (the fit needs both columns excited)."""
     return int(np.linalg.matrix_rank(a, tol=1e-6 * max(1.0, float(np.abs(a).max()))))
+
+
+def window_weights(t: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """A smooth window over the samples ``t`` and its first and second time derivatives:
+    ``w = sin^2(pi s)``, ``s`` from 0 to 1 over the span, so ``w`` and ``w'`` are 0 at both
+    ends."""
+    span = t[-1] - t[0]
+    phase = math.pi * (t - t[0]) / span
+    w = np.sin(phase) ** 2
+    w1 = (math.pi / span) * np.sin(2.0 * phase)
+    w2 = 2.0 * (math.pi / span) ** 2 * np.cos(2.0 * phase)
+    return w, w1, w2
+
+
+def window_balance(t: NDArray, q: NDArray, volts: NDArray, j: int, model: ArmModel,
+                   kt: float, ke: float) -> tuple[float, float, float, float]:
+    """Joint ``j``'s torque balance of eq. (10) averaged with :func:`window_weights`:
+    (motor torque, velocity, gravity, inertia) means [N m, rad/s]. Integrating by parts
+    moves every derivative onto the window (``int w qd = -int w' q``, ``int w qdd =
+    int w'' q``, the end terms being 0), so only encoder angles enter, never a
+    differentiated count; averaged over the window their quantisation cancels. The mass
+    matrix is taken at the window's middle (the other joint is held)."""
+    w, w1, w2 = window_weights(t)
+    area = float(np.trapezoid(w, t))
+    speed = float(-np.trapezoid(w1 * q[:, j], t) / area)
+    qdd = [float(np.trapezoid(w2 * q[:, k], t) / area) for k in (0, 1)]
+    m_row = mass_matrix(model, q[len(q) // 2])[j]
+    inertia = float(m_row[0] * qdd[0] + m_row[1] * qdd[1])
+    tau_motor = kt * (float(np.trapezoid(w * volts, t) / area) - ke * speed)
+    g_mean = float(np.trapezoid(w * gravity(model, q)[:, j], t) / area)
+    return tau_motor, speed, g_mean, inertia
 
 
 def _runs(record: Record, robot: RobotParams, model: ArmModel, rpc: float) -> list:
@@ -539,23 +661,15 @@ def _runs(record: Record, robot: RobotParams, model: ArmModel, rpc: float) -> li
             continue
         t, q = record.time[sel], record.position[sel]
         j = seg.joint
-        span = t[-1] - t[0]
         counts = np.floor(q[:, j] / rpc)
         moved = counts[-1] - counts[0]
-        speed = seg.direction * moved * rpc / span
         changes = t[1:][np.diff(counts) != 0]
         intervals = np.diff(changes)
         cv = float(intervals.std() / intervals.mean()) if len(intervals) > 2 else math.inf
-        g = gravity(model, q)[:, j]
-        # inertia over the window: M_jj times the mean acceleration (velocity change over
-        # the window, from counts over its first and last tenth)
-        tenth = max(2, len(t) // 10)
-        v_start = (q[tenth, j] - q[0, j]) / (t[tenth] - t[0])
-        v_end = (q[-1, j] - q[-1 - tenth, j]) / (t[-1] - t[-1 - tenth])
-        m_jj = float(mass_matrix(model, q[len(q) // 2])[j, j])
-        inertia = m_jj * (v_end - v_start) / span
-        tau_motor = kt * (record.voltage[sel, j].mean() - ke * seg.direction * speed)
-        friction = seg.direction * (tau_motor - g.mean() - inertia)
+        tau_motor, velocity, g_mean, inertia = window_balance(
+            t, count_centre(q, rpc), record.voltage[sel, j], j, model, kt, ke)
+        friction = seg.direction * (tau_motor - g_mean - inertia)
+        speed = seg.direction * velocity
         # sliding: the counts come steadily; a stop of several count intervals is a stick
         expected = rpc / max(abs(speed), 1e-12)
         longest = float(intervals.max()) if len(intervals) else math.inf
@@ -575,7 +689,7 @@ def fit_stribeck_side(speeds: NDArray, friction: NDArray, fs: float) -> tuple:
     squares on relative residuals (scipy)."""
     from scipy.optimize import least_squares
     v, f = np.asarray(speeds, float), np.asarray(friction, float)
-    fc0 = float(np.min(f))
+    fc0 = min(float(np.min(f)), fs)
     vs0 = float(np.median(v[v < np.median(v)])) if len(v) > 3 else float(v.min())
 
     def residual(x):
@@ -586,6 +700,38 @@ def fit_stribeck_side(speeds: NDArray, friction: NDArray, fs: float) -> tuple:
     return tuple(float(x) for x in sol.x)
 
 
+def fit_stribeck_runs(runs: list, fs: float) -> tuple[float, float, float, list]:
+    """(Fc, Fv, vs, the runs used) of one side: :func:`fit_stribeck_side` on the runs at
+    or above ``SLIDE_FROM_VS`` times the fitted vs. Below it a run slides by the encoder's
+    count intervals, but its speed swings by tens of percent within a count (the
+    friction's negative slope outruns the damping), so its mean friction is not eq. (42)
+    at its mean speed, and lies below it.
+
+    Such a set is found from each of the slower runs up (refitting until the set stops
+    changing); of the sets found, the largest whose RMS residual is within
+    ``FIT_RMS_SLACK`` of the best is taken (a set that keeps stick-slip runs can be
+    consistent with a vs fitted too small to matter, but it fits worse)."""
+    ordered = sorted(runs, key=lambda r: r.speed_rad_s)
+    found = {}
+    for k in range(max(1, len(ordered) - 3)):
+        used = ordered[k:]
+        for _ in range(len(ordered)):
+            fc, fv, vs = fit_stribeck_side([r.speed_rad_s for r in used],
+                                           [r.friction_nm for r in used], fs)
+            above = [r for r in ordered if r.speed_rad_s >= SLIDE_FROM_VS * vs]
+            if len(above) < 4 or above == used:
+                break
+            used = above
+        v = np.array([r.speed_rad_s for r in used])
+        f = np.array([r.friction_nm for r in used])
+        rms = float(np.sqrt(np.mean((fc + (fs - fc) * np.exp(-v / vs) + fv * v - f) ** 2)))
+        found.setdefault(tuple(id(r) for r in used), (rms, fc, fv, vs, used))
+    best = min(rms for rms, *_ in found.values())
+    good = [c for c in found.values() if c[0] <= FIT_RMS_SLACK * best + FIT_RMS_FLOOR_NM]
+    rms, fc, fv, vs, used = max(good, key=lambda c: (len(c[4]), -c[0]))
+    return fc, fv, vs, used
+
+
 def analyze(record: Record, robot: RobotParams, plan: IdentificationPlan
             ) -> IdentificationResult:
     """The eight eq. (42) parameters per identified joint and the gravity parameters."""
@@ -593,8 +739,14 @@ def analyze(record: Record, robot: RobotParams, plan: IdentificationPlan
     probes, problems = _probes(record, robot, rpc, min(4, plan.breakaway_counts))
     joints = [j - 1 for j in plan.joints]
     nominal = ArmModel.from_params(robot.arm, robot.motor)
-    fs = {j: breakaway_friction(probes, j, nominal) for j in joints}
-    theta = fit_gravity(probes, fs)
+    step_nm = robot.motor.torque_per_volt * robot.driver.supply_voltage_v \
+        / robot.driver.pwm_max_counts
+    fs, theta, outliers = fit_breakaway(probes, step_nm)
+    for p in outliers:
+        problems.append(f'joint {p.joint + 1} {"up" if p.direction > 0 else "down"} probe at '
+                        f'{math.degrees(p.pose_rad):+.1f} deg broke away off the others\' '
+                        'fit by more than two duty steps: not used')
+    fs = {j: fs.get(j, (math.nan, math.nan)) for j in joints}
     if not all(math.isfinite(x) for x in theta):
         problems.append('gravity: the probes do not determine both gravity parameters '
                         '(identify both joints)')
@@ -621,8 +773,13 @@ def analyze(record: Record, robot: RobotParams, plan: IdentificationPlan
                                 f'({len(good)}) or no breakaway to fit eq. (42)')
                 sides = None
                 break
-            fc, fv, vs = fit_stribeck_side([r.speed_rad_s for r in good],
-                                           [r.friction_nm for r in good], fs_side)
+            fc, fv, vs, used = fit_stribeck_runs(good, fs_side)
+            for r in good:
+                r.used = r in used
+                if not r.used:
+                    problems.append(f'joint {j + 1} {side} run at {r.commanded_rad_s:.4g} '
+                                    f'rad/s is below {SLIDE_FROM_VS:g} x the fitted vs '
+                                    f'({vs:.4g} rad/s): not used')
             sides.update({f'fs_{side}': fs_side, f'fc_{side}': fc, f'fv_{side}': fv,
                           f'vs_{side}': vs})
         if sides:
