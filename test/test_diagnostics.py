@@ -32,7 +32,13 @@ def wait_for(session, rec, predicate, timeout_s, what):
     def check():
         return predicate(latest(rec, session_mark[0]))
     session_mark = [time.monotonic_ns()]
-    session.spin_until(check, timeout_s, what, allow_dead=True)
+    try:
+        session.spin_until(check, timeout_s, what, allow_dead=True)
+    except TimeoutError as err:
+        last = latest(rec, session_mark[0])
+        raise TimeoutError(f'{err}; last seen: ' + '; '.join(
+            f'{name} level {level(st)}: {st.message}' for name, st in sorted(last.items()))
+        ) from None
     return latest(rec, session_mark[0])
 
 
