@@ -7,26 +7,28 @@ is fed, so the same program gives the same record offline (:func:`run_offline`, 
 lockstep schedule of :mod:`twolink_core.simulation`) and through the node graph (the
 runner feeds it the bridge's encoder samples). What it does, per joint:
 
-* **probes** at ``poses`` poses about the hanging pose (the other joint hanging too): hold,
-  then a slow open-loop voltage ramp up until the encoder moves ``breakaway_counts``,
-  hold again, the same ramp down. Up, the motor torque at breakaway is ``G + Fs+``; down,
-  ``G - Fs-``. At the hanging pose G is 0 whatever the masses, so that probe (repeated)
-  gives Fs+ and Fs-; the others give G at their pose, from which the gravity parameters
-  are fitted (:func:`fit_gravity`).
+* **probes** at ``poses`` poses about the hanging pose, outward from it (the other joint
+  hanging too): hold, then a slow open-loop voltage ramp up until the encoder moves
+  ``breakaway_counts``, hold again, the same ramp down. Up, the motor torque at breakaway
+  is ``G + Fs+``; down, ``G - Fs-``. Each ramp is placed on the breakaway the program
+  predicts from the nominal gravity and the probes done so far (it learns the nominal
+  model's gravity error), so that it breaks away in its slow part.
 * **constant-velocity runs** at ``speeds`` log-spaced speeds per direction: a PID tracks a
   ramp at that speed (gravity feedforward from the nominal model), and the friction is the
-  motor torque averaged over a window minus the identified gravity and the inertia over
-  it. The window is centred on the hanging pose, where gravity averages out, and is long
-  enough for the encoder to resolve the speed (``window_counts`` counts). Below the
-  Stribeck velocity sliding is unstable under any controller this encoder allows (the
-  friction's negative slope outruns a derivative term on a 10 ms count difference): the
-  joint sticks and slips. Such runs are recognised by their irregular count intervals,
-  reported, and left out of the fit.
+  torque balance over a smooth window (:func:`window_balance`: motor torque minus the
+  identified gravity and the inertia, from encoder angles only). The window is centred
+  on the hanging pose and is long enough for the encoder to resolve the speed
+  (``window_counts`` counts). Below the Stribeck velocity sliding is unstable under any
+  controller this encoder allows (the friction's negative slope outruns a derivative
+  term on a 10 ms count difference): the joint sticks and slips. Such runs are
+  recognised by their irregular count intervals, or by lying below the fit's range
+  (:func:`fit_stribeck_runs`), reported, and left out of the fit.
 
-:func:`analyze` turns a record into the eight eq. (42) parameters per joint (Fs from the
-breakaway, Fc, Fv and vs by a least-squares fit of the runs with Fs fixed) and the
-gravity parameters ``g (m1 lg1 + m2 l1)`` and ``g m2 lg2`` (eq. 23-24). Units: SI and
-radians throughout; PWM counts only at the program's output.
+:func:`analyze` turns a record into the eight eq. (42) parameters per joint (Fs and the
+gravity parameters ``g (m1 lg1 + m2 l1)`` and ``g m2 lg2`` of eq. 23-24 from one fit
+over every probe, :func:`fit_breakaway`; Fc, Fv and vs by a least-squares fit of the runs
+with Fs fixed). Units: SI and radians throughout; PWM counts only at the program's
+output.
 """
 from __future__ import annotations
 
