@@ -26,18 +26,34 @@ def steady_error_deg(stamps, pos, target, last_s=1.0):
     return np.degrees(np.abs(np.asarray(target) - pos[keep])).mean(axis=0)
 
 
+#: after a new client sees its service, time for the server's reply writer to match the
+#: client's reader too (service_is_ready says only that the request can go out; a reply
+#: sent before that match is lost, which a loaded machine showed)
+REPLY_MATCH_SETTLE_S = 1.0
+
+
+def service_client(session, srv_type, node, service, timeout_s=30.0):
+    """The probe's client of ``<node>/<service>``, made once per session and kept."""
+    cache = session.__dict__.setdefault('_test_clients', {})
+    name = session.topic(f'{node}/{service}')
+    if name not in cache:
+        client = session.probe.create_client(srv_type, name)
+        session.spin_until(client.service_is_ready, timeout_s, f'{node}/{service}')
+        session.spin(REPLY_MATCH_SETTLE_S)
+        cache[name] = client
+    return cache[name]
+
+
 def set_parameters(session, node, values, timeout_s=30.0):
     """Call ``<node>/set_parameters`` from the probe; return the SetParametersResult list."""
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
-    client = session.probe.create_client(SetParameters, session.topic(f'{node}/set_parameters'))
-    session.spin_until(client.service_is_ready, timeout_s, f'{node}/set_parameters')
+    client = service_client(session, SetParameters, node, 'set_parameters', timeout_s)
     request = SetParameters.Request()
     request.parameters = [Parameter(name, value=value).to_parameter_msg()
                           for name, value in values.items()]
     future = client.call_async(request)
     session.spin_until(future.done, timeout_s, f'{node}/set_parameters reply')
-    session.probe.destroy_client(client)
     return future.result().results
 
 
@@ -45,11 +61,9 @@ def get_parameters(session, node, names, timeout_s=30.0):
     """Call ``<node>/get_parameters``; return plain values."""
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter import parameter_value_to_python
-    client = session.probe.create_client(GetParameters, session.topic(f'{node}/get_parameters'))
-    session.spin_until(client.service_is_ready, timeout_s, f'{node}/get_parameters')
+    client = service_client(session, GetParameters, node, 'get_parameters', timeout_s)
     future = client.call_async(GetParameters.Request(names=list(names)))
     session.spin_until(future.done, timeout_s, f'{node}/get_parameters reply')
-    session.probe.destroy_client(client)
     return [parameter_value_to_python(v) for v in future.result().values]
 
 

@@ -100,10 +100,12 @@ def test_runtime_mode_switch_and_refused_values(make_session):
 
     assert switch_step >= 5000
     # every sample the probe received equals the offline run at its step (a probe that
-    # nothing paces can miss some under load: seen, 287 in a row; each one it has counts)
+    # nothing paces can miss some under load: seen, 287 in a row, and under a competing
+    # busy process more than a tenth; each one it has counts)
     steps = stamps // 1_000_000
     assert np.array_equal(steps * 1_000_000, stamps) and np.all(np.diff(steps) > 0)
-    assert len(steps) >= 0.9 * (steps[-1] + 1), 'the probe missed most of the run'
+    assert len(steps) >= 0.5 * (steps[-1] + 1), \
+        f'the probe missed most of the run ({len(steps)} of {steps[-1] + 1} samples)'
     reference = offline_with_switch(int(steps[-1]) + 1, switch_step,
                                     ControllerConfig(mode='pid'),
                                     ControllerConfig(mode='pid_friction'))
