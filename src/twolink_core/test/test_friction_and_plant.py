@@ -207,3 +207,27 @@ def test_plant_stays_bounded_under_random_switching_voltages():
             fastest = max(fastest, abs(plant.qd1), abs(plant.qd2))
         # no-load speed at 12 V is 10.5 rad/s; the random drive averages far less
         assert math.isfinite(fastest) and fastest < 10.5, (seed, fastest)
+
+
+def test_a_joint_stopped_at_a_reversal_leaves_its_neighbours_momentum():
+    """kernel.end_of_substep: the stopped joint's overshoot is taken back by an impulse at
+    that joint alone, so the other keeps M_ik qd_k + M_ii qd_i; a locked neighbour keeps
+    its zero (its friction held it)."""
+    from twolink_core import kernel
+    p = kernel.plant_row(RobotParams())
+    q2 = 0.3
+    m11 = p[kernel.P_A] + 2.0 * p[kernel.P_B] * math.cos(q2)
+    m12 = p[kernel.P_D] + p[kernel.P_B] * math.cos(q2)
+    m22 = p[kernel.P_D22]
+    # joint 1 slid on its + side and overshot to -0.01 rad/s: it stops, joint 2 keeps p2
+    qd1, qd2 = kernel.end_of_substep(p, q2, -0.01, 0.2, False, False, 1.0, 1.0)
+    assert qd1 == 0.0
+    assert m12 * qd1 + m22 * qd2 == pytest.approx(m12 * -0.01 + m22 * 0.2, rel=1e-12)
+    # joint 2 overshot: joint 1 keeps p1
+    qd1, qd2 = kernel.end_of_substep(p, q2, 0.5, 0.02, False, False, 1.0, -1.0)
+    assert qd2 == 0.0
+    assert m11 * qd1 + m12 * qd2 == pytest.approx(m11 * 0.5 + m12 * 0.02, rel=1e-12)
+    # a locked neighbour stays at rest; both reversing: both at rest; no reversal: as is
+    assert kernel.end_of_substep(p, q2, -0.01, 0.0, False, True, 1.0, 1.0) == (0.0, 0.0)
+    assert kernel.end_of_substep(p, q2, -0.01, 0.01, False, False, 1.0, -1.0) == (0.0, 0.0)
+    assert kernel.end_of_substep(p, q2, 0.3, -0.2, False, False, 1.0, -1.0) == (0.3, -0.2)

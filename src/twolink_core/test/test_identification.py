@@ -177,3 +177,50 @@ def test_too_few_samples_and_unreachable_speeds_are_refused_with_the_reason():
                                     scenario.robot, 1e-3)
     with pytest.raises(ParameterError, match='speeds'):
         ident.IdentificationPlan(speeds=6)
+
+
+def test_window_balance_takes_speed_and_inertia_from_angles_alone():
+    """On q = a + b t + c t^2 the windowed balance gives the mean speed and the inertia
+    M (2c), with no derivative of the samples."""
+    base = Scenario(duration_s=1.0)
+    model = ArmModel.from_params(base.robot.arm, base.robot.motor)
+    t = np.arange(0.0, 0.5, 1e-3)
+    q = np.stack([-1.5 + 0.2 * t + 0.3 * t ** 2, np.full_like(t, 0.01)], axis=1)
+    volts = np.full_like(t, 2.0)
+    kt, ke = base.robot.motor.torque_per_volt, base.robot.motor.back_emf_v_s_rad
+    tau, speed, g_mean, inertia = ident.window_balance(t, q, volts, 0, model, kt, ke)
+    w, _, _ = ident.window_weights(t)
+    area = np.trapezoid(w, t)
+    # (exact in continuous time; the 1 kHz sums leave a few parts per million)
+    assert speed == pytest.approx(np.trapezoid(w * (0.2 + 0.6 * t), t) / area, rel=1e-4)
+    m11 = float(ident.mass_matrix(model, q[len(q) // 2])[0, 0])
+    assert inertia == pytest.approx(m11 * 0.6, rel=1e-3)
+    assert tau == pytest.approx(kt * (2.0 - ke * speed), rel=1e-12)
+    assert g_mean == pytest.approx(
+        np.trapezoid(w * ident.gravity(model, q)[:, 0], t) / area, rel=1e-12)
+
+
+def test_breakaway_fit_resolves_below_a_duty_step_and_leaves_out_a_jolt():
+    """Probes whose torques are known to a duty step only (the middle of the levels about
+    the breakaway) give Fs to a fraction of the step, and gravity; one probe a few steps
+    off (a jolt) is left out."""
+    theta, fs = (1.2, 0.35), {0: (0.17, 0.16), 1: (0.21, 0.19)}
+    step = 0.125 * 12.0 / 255.0
+    probes = []
+    for j in (0, 1):
+        for pose in np.linspace(-0.5, 0.5, 21):
+            q = [-math.pi / 2, 0.0]
+            q[j] += pose
+            g = [theta[0] * math.cos(q[0]) + theta[1] * math.cos(q[0] + q[1]),
+                 theta[1] * math.cos(q[0] + q[1])][j]
+            for d in (1.0, -1.0):
+                exact = g + d * fs[j][0 if d > 0 else 1]
+                level = math.ceil(exact / step) if d > 0 else math.floor(exact / step)
+                probes.append(ident.Probe(j, pose, d, (level - d * 0.5) * step, tuple(q)))
+    probes[5] = ident.Probe(0, probes[5].pose_rad, probes[5].direction,
+                            probes[5].torque_nm - 5 * step, probes[5].angles)
+    got_fs, got_theta, left_out = ident.fit_breakaway(probes, step)
+    assert left_out == [probes[5]]
+    for j in (0, 1):
+        assert np.allclose(got_fs[j], fs[j], atol=0.25 * step), (got_fs[j], fs[j])
+    assert np.allclose(got_theta, theta, rtol=0.01)

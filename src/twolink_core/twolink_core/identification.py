@@ -558,8 +558,8 @@ def fit_breakaway(probes: list, step_nm: float) -> tuple[dict, tuple, list]:
     """Static friction and gravity together from every probe, by linear least squares
     (eq. 23-24 and eq. 42 at rest): up, the motor torque at breakaway is ``G(q) + Fs+``;
     down, ``G(q) - Fs-``; with ``G1 = theta1 cos q1 + theta2 cos(q1 + q2)`` and
-    ``G2 = theta2 cos(q1 + q2)``. Returns ``({joint: (Fs+, Fs-)}, (theta1, theta2))``, NaN
-    for what the probes do not determine.
+    ``G2 = theta2 cos(q1 + q2)``. Returns ``({joint: (Fs+, Fs-)}, (theta1, theta2), the
+    probes left out)``, NaN for what the probes do not determine.
 
     A probe's torque is known to a duty step only (it is the middle of the two levels
     about the breakaway), but the poses put gravity at a different place in that step
