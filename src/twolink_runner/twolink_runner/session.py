@@ -51,8 +51,6 @@ WRITER_MATCH_SETTLE_S = 0.25
 #: after the last plant step, time for its answers and the step itself to reach the
 #: recorder (which may share the plant's process) before the graph is stopped
 LAST_STEP_SETTLE_S = 0.5
-#: how often :meth:`GraphSession.spin_until` asks its predicate
-PREDICATE_PERIOD_S = 0.05
 PROBE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100_000,
                        reliability=ReliabilityPolicy.RELIABLE)
 
@@ -211,35 +209,21 @@ class GraphSession:
         """Process probe callbacks for a wall-clock time."""
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            self._spin_once(PREDICATE_PERIOD_S)      # a constant: see spin_until
+            self._spin_once(min(0.05, max(0.0, end - time.monotonic())))
 
     def spin_until(self, predicate: Callable[[], bool], timeout_s: float,
                    what: str = 'condition', allow_dead: bool = False) -> None:
         """Spin until ``predicate()`` is true; TimeoutError naming ``what`` otherwise.
-        A node that exits meanwhile is an error unless ``allow_dead`` (a test killed it).
-
-        The predicate is asked at most every ``PREDICATE_PERIOD_S``, between batches of
-        callbacks: the probe takes one message per executor turn, and a predicate that
-        looks at everything received (most do) asked after each of thousands of 1 kHz
-        messages made the probe fall further behind the loop the longer it waited."""
+        A node that exits meanwhile is an error unless ``allow_dead`` (a test killed it)."""
         end = time.monotonic() + timeout_s
         while not predicate():
-            now = time.monotonic()
-            if now > end:
+            if time.monotonic() > end:
                 raise TimeoutError(f'timed out after {timeout_s:g} s waiting for {what}')
             dead = [] if allow_dead else self.graph.dead()
             if dead:
                 raise RuntimeError('node(s) exited: ' + ', '.join(
                     f'{p.name} (status {p.popen.returncode})' for p in dead))
-            # always the same timeout: rclpy's executor keeps the ready entities of one
-            # wait only while its arguments stay the same; a new wait each turn would
-            # hand out the always-ready 1 kHz subscriptions first and starve a
-            # service's reply
-            batch_end = now + PREDICATE_PERIOD_S
-            while True:
-                self._spin_once(PREDICATE_PERIOD_S)
-                if time.monotonic() >= batch_end:
-                    break
+            self._spin_once(0.05)
 
     def processes(self) -> tuple[tuple[str, ...], ...]:
         """The process groups this session starts (recorder first: it must see every
