@@ -86,10 +86,17 @@ def test_runtime_mode_switch_and_refused_values(make_session):
     rows = interfaces.CONTROLLER_TERM_NAMES
     friction_row = rows.index('friction')
 
+    # incremental: spin_until asks after every probe callback, and a predicate that
+    # re-read everything received would make the probe fall behind the 1 kHz loop
+    scanned = [0]
+
     def switch_step_seen():
-        for k, m in enumerate(terms.messages):
-            if m.data[2 * friction_row] != 0.0 or m.data[2 * friction_row + 1] != 0.0:
+        messages = terms.messages
+        for k in range(scanned[0], len(messages)):
+            data = messages[k].data
+            if data[2 * friction_row] != 0.0 or data[2 * friction_row + 1] != 0.0:
                 return k
+        scanned[0] = len(messages)
         return None
     session.spin_until(lambda: switch_step_seen() is not None, 60, 'the switch in the terms')
     switch_step = switch_step_seen()
@@ -100,11 +107,12 @@ def test_runtime_mode_switch_and_refused_values(make_session):
 
     assert switch_step >= 5000
     # every sample the probe received equals the offline run at its step (a probe that
-    # nothing paces can miss some under load: seen, 287 in a row, and under a competing
-    # busy process more than a tenth; each one it has counts)
+    # nothing paces can miss some under load: seen, 287 in a row; each one it has counts;
+    # the switch step is the terms' count, so the terms must not have lost one before it,
+    # which a probe sharing the machine with a busy process does)
     steps = stamps // 1_000_000
     assert np.array_equal(steps * 1_000_000, stamps) and np.all(np.diff(steps) > 0)
-    assert len(steps) >= 0.5 * (steps[-1] + 1), \
+    assert len(steps) >= 0.9 * (steps[-1] + 1), \
         f'the probe missed most of the run ({len(steps)} of {steps[-1] + 1} samples)'
     reference = offline_with_switch(int(steps[-1]) + 1, switch_step,
                                     ControllerConfig(mode='pid'),
@@ -125,9 +133,12 @@ def test_runtime_gain_change_takes_effect(make_session):
     assert set_parameters(session, CTRL, {'controller.joint2.p': new_kp})[0].successful
     rows = interfaces.CONTROLLER_TERM_NAMES
 
+    error_row, p_row = 2 * rows.index('error') + 1, 2 * rows.index('p') + 1
+
     def error_and_p_terms():
-        terms_all = np.array([list(m.data) for m in terms.messages]).reshape(-1, len(rows), 2)
-        return terms_all[:, rows.index('error'), 1], terms_all[:, rows.index('p'), 1]
+        messages = terms.messages
+        return (np.array([m.data[error_row] for m in messages]),
+                np.array([m.data[p_row] for m in messages]))
 
     def new_gain_mask():
         error, p_term = error_and_p_terms()
@@ -137,9 +148,20 @@ def test_runtime_gain_change_takes_effect(make_session):
     # behind under load), so neither its count nor its latest stamp at the reply marks the
     # change: the first P term computed with the new gain does; every one before it is the
     # old gain's, every one from it on the new gain's. Wait until 200 of them have arrived.
+    # (asked after every probe callback: cheap, it looks at the newest message only)
+    first_new = [None]
+
     def enough_new_terms():
-        new = new_gain_mask()
-        return bool(new.any()) and len(new) - int(np.argmax(new)) > 200
+        messages = terms.messages
+        if first_new[0] is None:
+            if not messages:
+                return False
+            data = messages[-1].data
+            if abs(data[error_row]) > 1e-9 and \
+                    math.isclose(data[p_row], new_kp * data[error_row], rel_tol=1e-12):
+                first_new[0] = len(messages)
+            return False
+        return len(messages) - first_new[0] > 200
     session.spin_until(enough_new_terms, 60, '200 P terms computed with the new gain')
     error, p_term = error_and_p_terms()
     new = new_gain_mask()

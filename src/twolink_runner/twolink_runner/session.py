@@ -216,13 +216,19 @@ class GraphSession:
         """Spin until ``predicate()`` is true; TimeoutError naming ``what`` otherwise.
         A node that exits meanwhile is an error unless ``allow_dead`` (a test killed it)."""
         end = time.monotonic() + timeout_s
+        next_dead_check = 0.0
         while not predicate():
-            if time.monotonic() > end:
+            now = time.monotonic()
+            if now > end:
                 raise TimeoutError(f'timed out after {timeout_s:g} s waiting for {what}')
-            dead = [] if allow_dead else self.graph.dead()
-            if dead:
-                raise RuntimeError('node(s) exited: ' + ', '.join(
-                    f'{p.name} (status {p.popen.returncode})' for p in dead))
+            # polling every process after each of thousands of 1 kHz callbacks slowed the
+            # probe until it lost most samples under load: every 50 ms is soon enough
+            if not allow_dead and now >= next_dead_check:
+                next_dead_check = now + 0.05
+                dead = self.graph.dead()
+                if dead:
+                    raise RuntimeError('node(s) exited: ' + ', '.join(
+                        f'{p.name} (status {p.popen.returncode})' for p in dead))
             self._spin_once(0.05)
 
     def processes(self) -> tuple[tuple[str, ...], ...]:
