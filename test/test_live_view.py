@@ -59,9 +59,14 @@ def test_channels_frames_and_rate_over_a_plain_websocket(domain_id, tmp_path):
                 time.sleep(0.2)
         else:
             raise AssertionError('no live view')
+        # the layout in the repo plots only topics the live view serves: wait for those
+        # too (the server may advertise its channels over several messages)
+        layout = json.loads(LAYOUT.read_text())
+        layout_topics = {path['value'].split('.')[0] for panel in layout['configById'].values()
+                         for path in panel.get('paths', [])}
         channels = {}
         end = time.monotonic() + 30
-        while not set(EXPECTED) <= {c['topic'] for c in channels.values()}:
+        while not set(EXPECTED) | layout_topics <= {c['topic'] for c in channels.values()}:
             assert time.monotonic() < end, channels
             msg = ws.recv(timeout=10)
             if isinstance(msg, str) and json.loads(msg)['op'] == 'advertise':
@@ -69,12 +74,6 @@ def test_channels_frames_and_rate_over_a_plain_websocket(domain_id, tmp_path):
         by_topic = {c['topic']: c for c in channels.values()}
         for topic, schema in EXPECTED.items():
             assert by_topic[topic]['schemaName'] == schema, topic
-        # the layout in the repo plots only topics the live view serves
-        layout = json.loads(LAYOUT.read_text())
-        for panel in layout['configById'].values():
-            for path in panel.get('paths', []):
-                topic = path['value'].split('.')[0]
-                assert topic in by_topic, topic
         wanted = ['/tf', '/twolink/joint_states', '/scene']
         ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
             {'id': i, 'channelId': by_topic[t]['id']} for i, t in enumerate(wanted)]}))
@@ -101,7 +100,8 @@ def test_channels_frames_and_rate_over_a_plain_websocket(domain_id, tmp_path):
         tip = compose(tf['transforms'])
         assert tip == pytest.approx((float(x), float(y)), abs=1e-12)
         checked += 1
-    assert checked > 20
+    assert checked > 20, ({t: len(v) for t, v in got.items()},
+                          [ns for ns, _ in got["/tf"][:3]], sorted(states)[:3])
     stamps = [t for t, _ in got['/tf']]
     rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1e9)
     print(f'FIGURE live_view_tf_hz_graph_time={rate:.1f} messages={len(stamps)}')
