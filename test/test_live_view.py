@@ -78,8 +78,10 @@ def test_channels_frames_and_rate_over_a_plain_websocket(domain_id, tmp_path):
         ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
             {'id': i, 'channelId': by_topic[t]['id']} for i, t in enumerate(wanted)]}))
         got = {t: [] for t in wanted}
-        end = time.monotonic() + 4.0
-        while time.monotonic() < end:
+        # until the run has moved 2 s of graph time (a slow machine takes seconds to start
+        # it; the rate below is over graph time), 30 s at most
+        end = time.monotonic() + 30.0
+        while time.monotonic() < end and len(got['/tf']) < 100:
             msg = ws.recv(timeout=5)
             if isinstance(msg, bytes) and msg[0] == 1:
                 sub, log_ns = struct.unpack_from('<IQ', msg, 1)
