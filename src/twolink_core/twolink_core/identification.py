@@ -687,8 +687,8 @@ def _runs(record: Record, robot: RobotParams, model: ArmModel, rpc: float) -> li
 
 
 def fit_stribeck_side(speeds: NDArray, friction: NDArray, fs: float) -> tuple:
-    """(Fc, Fv, vs) of ``F = Fc + (Fs - Fc) exp(-v/vs) + Fv v`` with Fs fixed, least
-    squares on relative residuals (scipy)."""
+    """(Fc, Fv, vs, RMS residual [N m]) of ``F = Fc + (Fs - Fc) exp(-v/vs) + Fv v`` with Fs
+    fixed, least squares on the residuals in N m (scipy)."""
     from scipy.optimize import least_squares
     v, f = np.asarray(speeds, float), np.asarray(friction, float)
     fc0 = min(float(np.min(f)), fs)
@@ -699,7 +699,7 @@ def fit_stribeck_side(speeds: NDArray, friction: NDArray, fs: float) -> tuple:
         return fc + (fs - fc) * np.exp(-v / vs) + fv * v - f
     sol = least_squares(residual, [fc0, 0.1, max(vs0, 1e-4)],
                         bounds=([0.0, 0.0, 1e-5], [fs, 10.0, 10.0]), x_scale='jac')
-    return tuple(float(x) for x in sol.x)
+    return (*(float(x) for x in sol.x), float(np.sqrt(np.mean(sol.fun ** 2))))
 
 
 def fit_stribeck_runs(runs: list, fs: float) -> tuple[float, float, float, list]:
@@ -718,15 +718,12 @@ def fit_stribeck_runs(runs: list, fs: float) -> tuple[float, float, float, list]
     for k in range(max(1, len(ordered) - 3)):
         used = ordered[k:]
         for _ in range(len(ordered)):
-            fc, fv, vs = fit_stribeck_side([r.speed_rad_s for r in used],
-                                           [r.friction_nm for r in used], fs)
+            fc, fv, vs, rms = fit_stribeck_side([r.speed_rad_s for r in used],
+                                                [r.friction_nm for r in used], fs)
             above = [r for r in ordered if r.speed_rad_s >= SLIDE_FROM_VS * vs]
             if len(above) < 4 or above == used:
                 break
             used = above
-        v = np.array([r.speed_rad_s for r in used])
-        f = np.array([r.friction_nm for r in used])
-        rms = float(np.sqrt(np.mean((fc + (fs - fc) * np.exp(-v / vs) + fv * v - f) ** 2)))
         found.setdefault(tuple(id(r) for r in used), (rms, fc, fv, vs, used))
     best = min(rms for rms, *_ in found.values())
     good = [c for c in found.values() if c[0] <= FIT_RMS_SLACK * best + FIT_RMS_FLOOR_NM]
