@@ -9,6 +9,29 @@ import pytest
 pytestmark = pytest.mark.ros
 
 
+def readable_by_rosbags(bag, ros1_bag):
+    """Every message of every topic deserializes with rosbags' Jazzy typestore, and
+    ``rosbags-convert`` turns the bag into a ROS 1 bag with the same messages per topic
+    (both refuse a CDR message with more than 3 bytes after its last field)."""
+    from collections import Counter
+    import subprocess
+
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag1 import Reader as Ros1Reader
+    counts = Counter()
+    with AnyReader([bag]) as reader:
+        for conn, _, raw in reader.messages():
+            reader.deserialize(raw, conn.msgtype)              # raises on a bad message
+            counts[conn.topic] += 1
+    assert counts and min(counts.values()) > 0
+    done = subprocess.run(['rosbags-convert', '--src', str(bag), '--dst', str(ros1_bag)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    with Ros1Reader(ros1_bag) as reader:
+        converted = Counter(conn.topic for conn, _, _ in reader.messages())
+    assert converted == counts, (converted, counts)
+
+
 def test_setpoint_experiment_in_realtime_reports_like_lockstep(cli, tmp_path, domain_id):
     import os
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
@@ -26,6 +49,8 @@ def test_setpoint_experiment_in_realtime_reports_like_lockstep(cli, tmp_path, do
     logs = (tmp_path / 'setpoint_pid_friction' / 'logs')
     text = ''.join(p.read_text() for p in logs.iterdir())
     assert 'realtime stats' in text and 'Traceback' not in text
+    for mode in modes:
+        readable_by_rosbags(tmp_path / f'setpoint_{mode}' / 'bag', tmp_path / f'{mode}.bag')
     # the report as a user sees it: headless Chromium, no console errors, every plot
     # drawn, and the animated arm at the recorded pose of the time its slider shows
     from report_browser import check_report

@@ -25,6 +25,7 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer
 from rosbags.rosbag2.enums import CompressionFormat
 from rosbags.rosbag2.enums import CompressionMode
+from rosbags.serde import SerdeError
 from rosbags.typesys import Stores
 from rosbags.typesys import get_typestore
 
@@ -36,6 +37,24 @@ BAG_VERSION = 9
 
 class BagError(Exception):
     """A bag cannot be read, written or recovered; the text says why in one line."""
+
+
+def minimal_cdr(data: bytes, msgtype: str) -> bytes:
+    """``data`` without the padding after its last field.
+
+    Fast CDR (so every rclpy or rclcpp publisher of a message object) pads a message to
+    8 bytes with bytes it leaves uninitialised; rosbags reads and writes the minimal
+    encoding and refuses more than 3 bytes past it ("CDR message size mismatch"), so
+    ``rosbags-convert`` could not convert such a bag. Bytes that are not a message of the
+    type are returned unchanged (the bag keeps what was on the wire)."""
+    if len(data) < 4 or bytes(data[:2]) != b'\x00\x01':
+        return data
+    try:
+        end, _ = TYPESTORE.get_msgdef(msgtype).getsize_cdr_to_ros1(
+            memoryview(data)[4:], 0, None, 0, TYPESTORE)
+    except (SerdeError, struct.error, ValueError, IndexError, KeyError):
+        return data
+    return data[:4 + end] if len(data) > 4 + end else data
 
 
 def make_qos(reliable: bool, transient_local: bool = False, depth: int = 0,
@@ -120,13 +139,15 @@ class BagWriter:
         self.topics[name] = topic
 
     def write(self, name: str, timestamp_ns: int, data: bytes) -> None:
-        """Write one serialized message; rotate to a new part when a limit is reached."""
+        """Write one serialized message in its minimal encoding (:func:`minimal_cdr`);
+        rotate to a new part when a limit is reached."""
         if self.split and self._part_start_ns is not None and self._due(timestamp_ns):
             self._writer.close()
             self._open_part()
         if self._part_start_ns is None:
             self._part_start_ns = timestamp_ns
-        self._writer.write(self.topics[name].connection, timestamp_ns, data)
+        topic = self.topics[name]
+        self._writer.write(topic.connection, timestamp_ns, minimal_cdr(data, topic.msgtype))
         self.counts[name] += 1
 
     def _due(self, timestamp_ns: int) -> bool:

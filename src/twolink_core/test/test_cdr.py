@@ -52,7 +52,7 @@ def test_garbage_is_refused_never_crashes(data):
 
 def test_truncated_messages_are_refused_at_every_length():
     raw = cdr.encode_joint_state(123, ('joint1', 'joint2'), (1.0, 2.0), (3.0, 4.0))
-    for n in range(len(raw) - 4):           # the last bytes are alignment padding
+    for n in range(len(raw)):               # minimal encoding: every byte is needed
         with pytest.raises(cdr.CdrError):
             cdr.decode_joint_state(raw[:n])
 

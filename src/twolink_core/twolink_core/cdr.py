@@ -6,7 +6,10 @@ the loop's hot path: building, serializing and deserializing those cost most of 
 node's time), the recorder and the probes read stamps from them, the bag reader decodes
 them. Layout: XCDR1 little endian, as rmw_fastrtps writes it (4-byte encapsulation
 header, then the fields, each primitive aligned to its size relative to the byte after
-the header). Padding is written as zeros (Fast CDR leaves it unset); decoders ignore it.
+the header). Padding between fields is written as zeros (Fast CDR leaves it unset), and a
+message ends with its last field: the minimal encoding, which rosbags (and so
+``rosbags-convert``) requires and rclpy reads. Fast CDR pads its messages to 8 bytes
+with bytes it leaves uninitialised; decoders accept both forms.
 
 Decoders check every length and offset and raise :class:`CdrError` on anything that is
 not a well-formed message of the type (a foreign writer can publish raw bytes).
@@ -146,8 +149,7 @@ class _Writer:
             self.raw(struct.pack(f'<{len(values)}d', *values), 8)
 
     def bytes(self) -> bytes:
-        self._pad(8)                  # Fast CDR ends a message on an 8-byte boundary
-        return b''.join(self.parts)
+        return b''.join(self.parts)   # minimal: no padding after the last field
 
 
 def header_stamp_ns(raw: bytes) -> int:
@@ -261,9 +263,7 @@ class JointStateCodec:
                 size += pad
                 fmt.append(f'{count}d')
                 size += 8 * count
-        pad = (-(size - _ORIGIN)) % 8
-        fmt.append(f'{pad}x' if pad else '')
-        layout = struct.Struct(''.join(fmt))
+        layout = struct.Struct(''.join(fmt))          # minimal: nothing after the last field
         self._layouts[counts] = layout
         return layout
 
@@ -345,7 +345,8 @@ class Float64MultiArrayEncoder:
             w.u32(stride)
         w.u32(data_offset)
         w.u32(count)
-        w._pad(8)
+        if count:
+            w._pad(8)                 # the doubles' alignment (none after an empty one)
         self._prefix = b''.join(w.parts)
         self.count = count
         self._data = struct.Struct(f'<{count}d')
