@@ -57,10 +57,13 @@ def test_play_delivers_every_message_in_order_with_the_recorded_bytes(tmp_path, 
                                '2', '--clock', '50'], env=env, stderr=subprocess.PIPE,
                               text=True)
     try:
-        deadline = time.monotonic() + 30
+        # the player waits for this probe's readers and, before it exits, for their
+        # acknowledgement of every message: what it published is then in the probe's
+        # readers, taken by the spins below (bounded, never a guessed time)
+        deadline = time.monotonic() + 60
         while player.poll() is None and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-        for _ in range(20):
+        while len(got) < len(sent) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
     finally:
         if player.poll() is None:
@@ -82,6 +85,9 @@ def test_play_delivers_every_message_in_order_with_the_recorded_bytes(tmp_path, 
     (['--rate', '0'], '--rate must be > 0'),
     (['--topics', '/nope'], 'no topic /nope'),
     (['--start-offset', '-1'], '--start-offset must be >= 0'),
+    (['--wait-for-subscribers', '-1'], '--wait-for-subscribers must be in [0, 1000]'),
+    (['--subscriber-timeout', '0'], '--subscriber-timeout must be > 0'),
+    (['--delay', '-2'], '--delay must be >= 0'),
 ])
 def test_bad_play_arguments_are_one_line_exit_2(tmp_path, cli, args, needle):
     write_bag(tmp_path / 'bag', n=5)
@@ -93,3 +99,30 @@ def test_bad_play_arguments_are_one_line_exit_2(tmp_path, cli, args, needle):
 def test_play_of_a_missing_bag(cli, tmp_path):
     res = cli('bag', 'play', str(tmp_path / 'none'))
     assert res.returncode == 2 and 'no such bag' in res.stderr
+
+
+def test_play_with_nobody_listening_names_the_topics_and_plays_anyway(tmp_path, cli,
+                                                                        domain_id):
+    """No subscriber: the start gate times out naming every topic, the bag is played,
+    and nothing waits for acknowledgements nobody will send."""
+    write_bag(tmp_path / 'bag', n=5)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    res = cli('bag', 'play', str(tmp_path / 'bag'), '--subscriber-timeout', '0.5', env=env)
+    assert res.returncode == 0, res.stderr
+    assert 'matched subscriber(s) on /arm/joint_states, /arm/reference: playing anyway' in \
+        res.stderr, res.stderr
+    assert 'published 10 messages' in res.stderr
+
+
+def test_subscriber_wait_gate():
+    """Go once every topic has the wanted matches and every reader the graph shows;
+    a timeout names the topics still short; 0 wanted plays at once."""
+    from twolink_bag.play import SubscriberWait
+    gate = SubscriberWait(wanted=1, timeout_s=2.0, started=10.0)
+    assert gate.poll({'/a': (0, 0), '/b': (1, 1)}, 10.5) == 'wait'
+    assert gate.missing == ['/a']
+    assert gate.poll({'/a': (1, 2), '/b': (1, 1)}, 11.0) == 'wait'      # a reader unmatched
+    assert gate.poll({'/a': (2, 2), '/b': (1, 1)}, 11.5) == 'go'
+    assert gate.poll({'/a': (0, 0), '/b': (0, 3)}, 12.0) == 'timeout'
+    assert gate.missing == ['/a', '/b']
+    assert SubscriberWait(0, 1.0, 0.0).poll({'/a': (0, 5)}, 0.0) == 'go'

@@ -1,6 +1,7 @@
 """``twolink bag play``: what ``ros2 bag play`` does, without rosbag2. The schedule (which
-message when, at a rate, from an offset, looped) is ROS-free here; the player node in
-:mod:`twolink_bag.player` publishes the recorded bytes with the recorded QoS."""
+message when, at a rate, from an offset, looped) and the start gate (wait for subscribers)
+are ROS-free here; the player node in :mod:`twolink_bag.player` publishes the recorded
+bytes with the recorded QoS."""
 from __future__ import annotations
 
 from collections.abc import Iterator
@@ -29,6 +30,14 @@ class PlayOptions:
     loop: bool = False
     clock_hz: float = 0.0                 # 0: no /clock
     start_offset_s: float = 0.0
+    #: before the first message, every played topic needs this many matched subscribers
+    #: (0: play at once), and at least as many as the graph shows, within the timeout
+    wait_for_subscribers: int = 1
+    subscriber_timeout_s: float = 10.0
+    delay_s: float = 0.0                  # then this long more (ros2 bag play --delay)
+    #: at the end, wait this long for every reliable message to be acknowledged by every
+    #: subscriber (0: without a bound, < 0: not at all; ros2 bag play --wait-for-all-acked)
+    wait_for_all_acked_s: float = 5.0
 
     def check(self) -> None:
         if not (self.rate > 0.0 and self.rate < 1e6):
@@ -37,6 +46,37 @@ class PlayOptions:
             raise BagError(f'--clock must be in [0, 100000] Hz, got {self.clock_hz:g}')
         if not (self.start_offset_s >= 0.0):
             raise BagError(f'--start-offset must be >= 0, got {self.start_offset_s:g}')
+        if not (0 <= self.wait_for_subscribers <= 1000):
+            raise BagError('--wait-for-subscribers must be in [0, 1000], got '
+                           f'{self.wait_for_subscribers}')
+        if not (self.subscriber_timeout_s > 0.0):
+            raise BagError('--subscriber-timeout must be > 0, got '
+                           f'{self.subscriber_timeout_s:g}')
+        if not (0.0 <= self.delay_s < 1e6):
+            raise BagError(f'--delay must be >= 0, got {self.delay_s:g}')
+        if self.wait_for_all_acked_s != self.wait_for_all_acked_s:
+            raise BagError('--wait-for-all-acked must be a number of milliseconds')
+
+
+class SubscriberWait:
+    """The player's start gate: every topic has ``wanted`` matched subscribers and at
+    least as many as the graph knows of (a reader the graph shows but the writer has not
+    matched yet would miss the first messages), or the timeout has passed.
+
+    ``poll`` takes {topic: (matched by our writer, subscriptions the graph shows)} and the
+    time; it answers 'wait', 'go' or 'timeout' (:attr:`missing` then names the topics)."""
+
+    def __init__(self, wanted: int, timeout_s: float, started: float) -> None:
+        self.wanted = wanted
+        self.deadline = started + timeout_s
+        self.missing: list[str] = []
+
+    def poll(self, counts: dict[str, tuple[int, int]], now: float) -> str:
+        self.missing = sorted(topic for topic, (matched, known) in counts.items()
+                              if matched < max(self.wanted, known))
+        if not self.missing or self.wanted == 0:
+            return 'go'
+        return 'timeout' if now >= self.deadline else 'wait'
 
 
 def bag_topics(path: str, wanted: Sequence[str] = ()) -> tuple[list[PlayTopic], int, int]:

@@ -1,6 +1,11 @@
 """The node behind ``twolink bag play``: one publisher per topic with the QoS its recorded
 publishers offered, the recorded bytes published raw at their log times (scaled by the
-rate), and ``/clock`` with the bag's time at ``--clock`` Hz, as ``ros2 bag play --clock``."""
+rate), and ``/clock`` with the bag's time at ``--clock`` Hz, as ``ros2 bag play --clock``.
+
+It waits on events, never for a guessed time: before the first message until every topic's
+publisher has matched its subscribers (:class:`twolink_bag.play.SubscriberWait`), and at
+the end until every subscriber has acknowledged every reliable message
+(``Publisher.wait_for_all_acked``); a timeout of either names the topics."""
 from __future__ import annotations
 
 import signal
@@ -16,6 +21,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from twolink_bag.bagio import BagError
 from twolink_bag.play import PlayOptions
+from twolink_bag.play import SubscriberWait
 from twolink_bag.play import bag_topics
 from twolink_bag.play import schedule
 from twolink_bag.recorder_node import get_message
@@ -50,7 +56,11 @@ def play(path: str, options: PlayOptions, report=print) -> int:
         clock_pub = node.create_publisher(ClockMsg, '/clock', 10) if options.clock_hz else None
         if not publishers:
             raise BagError(f'{path}: no topic that can be played here')
-        executor.spin_once(timeout_sec=0.5)          # let discovery start
+        wait_for_subscribers(node, executor, publishers, options, stop, report)
+        if options.delay_s > 0.0:
+            until = time.monotonic() + options.delay_s
+            while not stop['now'] and time.monotonic() < until:
+                executor.spin_once(timeout_sec=min(0.05, until - time.monotonic()))
         began = time.monotonic()
         next_clock = 0.0
         sent = 0
@@ -72,9 +82,48 @@ def play(path: str, options: PlayOptions, report=print) -> int:
             publishers[topic].publish(raw)
             bag_ns = log_ns
             sent += 1
-        executor.spin_once(timeout_sec=0.2)          # let reliable writers flush
+        wait_for_acks(publishers, topics, options.wait_for_all_acked_s, stop, report)
         return sent
     finally:
         signal.signal(signal.SIGINT, old)
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def wait_for_subscribers(node, executor, publishers: dict, options: PlayOptions, stop: dict,
+                         report) -> None:
+    """Until every publisher has matched ``--wait-for-subscribers`` readers and every
+    reader the graph shows on its topic; on the timeout, one line naming the topics."""
+    gate = SubscriberWait(options.wait_for_subscribers, options.subscriber_timeout_s,
+                          time.monotonic())
+    while not stop['now']:
+        counts = {topic: (pub.get_subscription_count(), node.count_subscribers(topic))
+                  for topic, pub in publishers.items()}
+        verdict = gate.poll(counts, time.monotonic())
+        if verdict == 'go':
+            return
+        if verdict == 'timeout':
+            report(f'after {options.subscriber_timeout_s:g} s, fewer than '
+                   f'{options.wait_for_subscribers} matched subscriber(s) on '
+                   f'{", ".join(gate.missing)}: playing anyway')
+            return
+        executor.spin_once(timeout_sec=0.01)
+
+
+def wait_for_acks(publishers: dict, topics, timeout_s: float, stop: dict, report) -> None:
+    """Until every subscriber acknowledged every reliable message (0: no bound, < 0: no
+    wait); on the timeout, one line naming the topics still unacknowledged."""
+    from rclpy.duration import Duration
+    if timeout_s < 0.0:
+        return
+    reliable = {t.name for t in topics if t.reliable}
+    pending = [name for name in publishers if name in reliable]
+    deadline = time.monotonic() + timeout_s
+    while pending and not stop['now']:
+        left = 0.1 if timeout_s == 0.0 else min(0.1, deadline - time.monotonic())
+        if left <= 0.0:
+            report(f'after {timeout_s:g} s, messages not acknowledged by every '
+                   f'subscriber on {", ".join(pending)}')
+            return
+        pending = [name for name in pending
+                   if not publishers[name].wait_for_all_acked(Duration(seconds=left))]

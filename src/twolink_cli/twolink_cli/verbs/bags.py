@@ -34,6 +34,19 @@ def add_parsers(subparsers) -> None:
                    help='publish /clock with the bag\'s time at HZ (default 100 if given)')
     p.add_argument('--start-offset', type=float, default=0.0, metavar='S',
                    help='skip the first S seconds of the bag')
+    p.add_argument('--wait-for-subscribers', type=int, default=1, metavar='N',
+                   help='before the first message, wait until every played topic has N '
+                   'matched subscribers and every subscriber the graph shows is matched '
+                   '(default 1; 0 plays at once)')
+    p.add_argument('--subscriber-timeout', type=float, default=10.0, metavar='S',
+                   help='play anyway after S seconds of that wait, naming the topics '
+                   'without subscribers (default 10)')
+    p.add_argument('-d', '--delay', type=float, default=0.0, metavar='S',
+                   help='then wait S seconds more before playing (as ros2 bag play)')
+    p.add_argument('--wait-for-all-acked', type=float, default=5000.0, metavar='MS',
+                   help='at the end, wait up to MS milliseconds for every subscriber to '
+                   'acknowledge every reliable message (as ros2 bag play; 0: no bound, '
+                   '-1: no wait; default 5000)')
     p.set_defaults(func=run_play)
     rc = verbs.add_parser('replay-controller', help='feed a recorded run\'s encoder samples '
                           'and references to a fresh controller and compare its PWM with '
@@ -91,7 +104,10 @@ def run_play(args: argparse.Namespace) -> int:
     from twolink_bag.play import PlayOptions
     from twolink_bag.player import play
     options = PlayOptions(rate=args.rate, topics=tuple(args.topics), loop=args.loop,
-                          clock_hz=args.clock or 0.0, start_offset_s=args.start_offset)
+                          clock_hz=args.clock or 0.0, start_offset_s=args.start_offset,
+                          wait_for_subscribers=args.wait_for_subscribers,
+                          subscriber_timeout_s=args.subscriber_timeout, delay_s=args.delay,
+                          wait_for_all_acked_s=args.wait_for_all_acked / 1000.0)
     try:
         sent = play(args.bag, options, report=lambda text: print(
             f'twolink bag play: {text}', file=sys.stderr))
