@@ -39,6 +39,7 @@ from twolink_ros.node_support import NodeDiagnostics
 from twolink_ros.node_support import Throttled
 from twolink_ros.node_support import run_node
 from twolink_ros.parameters import ConfigParameters
+from twolink_ros.rclpy_compat import take_waiting
 
 RECORDER_NODE = interfaces.RECORDER_NODE
 #: Progress is reported every this many joint_states messages written.
@@ -80,6 +81,7 @@ class RecorderNode(Node):
         self.received = 0
         self._states_topic = self._qualify(interfaces.JOINT_STATES)
         self._states_written = 0
+        self._closing = False
         self._progress_pub = self.create_publisher(ClockMsg, interfaces.RECORDER_PROGRESS,
                                                    ros_qos.LOOP)
         self.create_timer(cfg.discovery_period_s, self._discover,
@@ -145,10 +147,17 @@ class RecorderNode(Node):
                 except (CdrError, ValueError) as err:
                     self._warn.warn('tf', f'{topic}: no /tf for a bad message ({err})')
             self._states_written += 1
-            if self._states_written % PROGRESS_EVERY == 0:
+            if self._states_written % PROGRESS_EVERY == 0 and not self._closing:
                 self._progress_pub.publish(encode_clock(header_stamp_ns(data)))
 
     def destroy_node(self) -> None:
+        # what the writers had delivered (and so were acknowledged for) but no callback
+        # took yet goes into the bag too: a stopping graph loses nothing to timing
+        self._closing = True                      # the context may be shut down already
+        for sub in self._subs.values():
+            if sub is not None:
+                for data in take_waiting(sub):
+                    sub.callback(data)
         path = self._writer.close()
         counts = ', '.join(f'{t}: {n}' for t, n in sorted(self._writer.counts.items()))
         self.get_logger().info(f'bag closed: {path} ({self.received} messages; {counts})')

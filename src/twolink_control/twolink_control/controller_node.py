@@ -168,12 +168,14 @@ class ControllerNode(CountingNode):
             self.get_logger().info(f'first control sample from a clean state at {stamp} ns '
                                    f'(integral from 0, derivative on the measured '
                                    f'velocity): {terms}')
-        for j in (0, 1):
-            self._pwm_pubs[j].publish(encode_float64(out.pwm[j]))
+        # the terms before the commands: a command answered (the plant's next step, or
+        # its plant/idle at the end) then means this sample's terms are out too
         terms = []
         for name in interfaces.CONTROLLER_TERM_NAMES:
             terms.extend(getattr(out, name))
         self._terms_pub.publish(self._terms.encode(terms))
+        for j in (0, 1):
+            self._pwm_pubs[j].publish(encode_float64(out.pwm[j]))
 
     def _status(self) -> tuple[int, str, dict]:
         """``/diagnostics`` output task."""

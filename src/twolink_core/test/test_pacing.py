@@ -5,6 +5,7 @@ from twolink_core.pacing import LockstepStep
 from twolink_core.pacing import RealtimeClock
 from twolink_core.pacing import RecorderPacing
 from twolink_core.pacing import StartGate
+from twolink_core.pacing import unmatched_writers
 
 
 def test_start_gate_waits_for_request_and_settle():
@@ -74,3 +75,16 @@ def test_command_watchdog_lockstep_and_realtime():
     assert rt.check(100.0) == []                          # not armed before a command
     assert rt.command(0, 1.0) == 'forward' and rt.check(1.2) == [] and rt.check(1.3) == [0]
     assert rt.check(1.4) == [] and rt.command(0, 1.5) == 'resumed'
+
+
+def test_unmatched_writers_names_each_writer_short_of_the_known_readers():
+    reported = {'plant': {'/arm/joint_states': 2, '/clock': 3},
+                'controller': {'/arm/controller/terms': 0}}
+    readers = {'/arm/joint_states': 3, '/clock': 3}
+    assert unmatched_writers(reported, readers) == ['plant: /arm/joint_states (2/3)']
+    readers['/arm/controller/terms'] = 1
+    assert unmatched_writers(reported, readers) == [
+        'controller: /arm/controller/terms (0/1)', 'plant: /arm/joint_states (2/3)']
+    readers['/arm/joint_states'] = 2
+    reported['controller']['/arm/controller/terms'] = 1
+    assert unmatched_writers(reported, readers) == []

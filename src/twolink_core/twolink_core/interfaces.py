@@ -32,6 +32,10 @@ CONTROLLER_TERM_NAMES = ('error', 'p', 'i', 'd', 'friction', 'feedforward', 'vol
 #: written. A lockstep plant never runs more than ``timing.max_recorder_lag_steps`` ahead
 #: of a recorder that publishes it, so the bag loses nothing.
 RECORDER_PROGRESS = 'recorder/progress'
+#: rosgraph_msgs/Clock, plant -> runner, latched: the simulated time at which the plant
+#: went idle at ``plant.stop_after_s``, published once the commands answering that last
+#: step have arrived (lockstep), so a runner knows the run's last messages are out.
+PLANT_IDLE = 'plant/idle'
 
 #: The topics of the closed loop: every one must have both ends before a lockstep plant
 #: takes its first step, and the recorder records them all (with /clock and the terms).

@@ -3,6 +3,8 @@ them times and messages and act on what they answer). All times are monotonic se
 
 * :class:`StartGate`: the plant starts once asked to and once the graph has stayed
   matched for a settle time.
+* :func:`unmatched_writers`: the runner's start handshake: which node's writer has not yet
+  matched every reader the runner knows of (a sample it sent now would be lost to them).
 * :class:`LockstepStep`: a lockstep control step waits for one voltage per joint; after
   a watchdog limit the missing ones are taken as 0 V.
 * :class:`RecorderPacing`: a recorder that reports progress paces the lockstep plant (it
@@ -48,6 +50,21 @@ class StartGate:
             return False
         self.started = True
         return True
+
+
+def unmatched_writers(reported: dict[str, dict[str, int]], readers: dict[str, int]
+                      ) -> list[str]:
+    """``node: topic (matched/known)`` for every writer with fewer matched subscriptions
+    than the readers known on its topic (a topic nobody reads needs none). ``reported``:
+    {node: {topic: subscriptions its writer has matched}}; ``readers``: {topic: readers
+    known}."""
+    short = []
+    for node, writers in sorted(reported.items()):
+        for topic, matched in sorted(writers.items()):
+            known = readers.get(topic, 0)
+            if matched < known:
+                short.append(f'{node}: {topic} ({matched}/{known})')
+    return short
 
 
 class LockstepStep:

@@ -18,6 +18,9 @@ bridge's own watchdog acts first) the step is taken with 0 V. A recorder that re
 progress paces the lockstep plant (zero loss); one that makes no progress for
 ``timing.lockstep_timeout_s`` (killed, stalled) stops pacing it until it reports again.
 Each with a warning. The state machines are :mod:`twolink_core.pacing`'s.
+Stop: at ``plant.stop_after_s`` the plant idles; once the commands answering its last
+step are in (lockstep), it publishes that time on ``plant/idle`` (latched), so a runner
+stops the graph on an event rather than after a guessed time.
 Parameters: ``robot.*`` and ``timing.*`` (read-only), ``plant.*``.
 """
 from __future__ import annotations
@@ -77,6 +80,8 @@ class PlantNode(CountingNode):
         self._state_pub = self.create_counted_publisher(JointState, interfaces.JOINT_STATES,
                                                         qos.LOOP)
         self._clock_pub = self.create_counted_publisher(ClockMsg, interfaces.CLOCK, qos.CLOCK)
+        self._idle_pub = self.create_publisher(ClockMsg, interfaces.PLANT_IDLE, qos.LATCHED)
+        self._idle_published = False
         self._voltage = [0.0, 0.0]
         self._start = StartGate(self.plant_cfg.autostart, self.plant_cfg.startup_settle_s)
         self._step = LockstepStep()
@@ -138,9 +143,16 @@ class PlantNode(CountingNode):
             self._clock_pub.publish(encode_clock(stamp_ns))
             self._state_pub.publish(joint_state_bytes(stamp_ns, state.position, state.velocity,
                                                       state.motor_torque))
-            if not self._lockstep or self._stopped():
+            if not self._lockstep:
                 return
-            if self.timing.is_control_step(self.plant.steps):
+            control_step = self.timing.is_control_step(self.plant.steps)
+            if self._stopped():
+                if control_step:
+                    self._step.begin(time.monotonic())   # idle once it is answered
+                else:
+                    self._publish_idle()
+                return
+            if control_step:
                 self._step.begin(time.monotonic())
                 return
             self.plant.step(*self._voltage)          # zero-order hold between commands
@@ -189,6 +201,7 @@ class PlantNode(CountingNode):
         """Take the lockstep step whose voltages are in, unless the recorder holds it."""
         if self._stopped():
             self._step.done()
+            self._publish_idle()
             return
         if self._recorder_behind():
             self._pacing.hold(time.monotonic())     # _on_progress resumes
@@ -197,9 +210,16 @@ class PlantNode(CountingNode):
         self.plant.step(*self._voltage)
         self._publish_state()
 
+    def _publish_idle(self) -> None:
+        """``plant/idle`` (once): the last step is out and answered."""
+        if not self._idle_published:
+            self._idle_published = True
+            self._idle_pub.publish(encode_clock(self.timing.stamp_ns(self.plant.steps)))
+
     def _on_tick(self) -> None:
         """realtime: take every step that is due by the wall clock."""
         if self._stopped():
+            self._publish_idle()
             return
         for _ in range(self._rt_clock.due(self.plant.steps, time.monotonic())):
             self._rt_clock.taken(self.plant.steps + 1, time.monotonic())

@@ -278,13 +278,32 @@ def report_published(node: Node, publishers, flush_s: float = 1.0) -> None:
     node.get_logger().info(f'published: {counts}')
 
 
+#: the start handshake's service: a Trigger whose reply message is a JSON object of this
+#: node's loop writers, {topic: subscriptions matched}
+MATCHED_SERVICE = '~/matched_subscriptions'
+
+
 class CountingNode(Node):
     """A Node whose loop publishers count what they send; the counts are logged at
-    shutdown (``published: topic=count, ...``), so tests can check a bag against them."""
+    shutdown (``published: topic=count, ...``), so tests can check a bag against them.
+
+    ``~/matched_subscriptions`` answers how many subscriptions each loop writer has
+    matched: a runner starts the loop only once every writer has matched every reader it
+    knows of (DDS matches a writer to a reader on its own discovery message, which can
+    come after the reader's side matched: what is sent in between is lost)."""
 
     def __init__(self, name: str, **kwargs) -> None:
         self._published: list[CountingPublisher] = []
         super().__init__(name, **kwargs)
+        from std_srvs.srv import Trigger
+        self.create_service(Trigger, MATCHED_SERVICE, self._on_matched_request)
+
+    def _on_matched_request(self, request, response):
+        import json
+        response.success = True
+        response.message = json.dumps({p.topic_name: p.get_subscription_count()
+                                       for p in self._published})
+        return response
 
     def create_counted_publisher(self, msg_type, topic: str, qos_profile) -> CountingPublisher:
         """create_publisher, counted."""

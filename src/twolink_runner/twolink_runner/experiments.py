@@ -81,18 +81,26 @@ def run_case(ctx: Context, case: str, overrides: list[str], seconds: float,
         import shutil
         shutil.rmtree(case_dir)
     eprint(f'[{case}] starting the graph ({", ".join(overrides) or "defaults"})')
+    from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
     overrides = overrides + [f'plant.stop_after_s:={seconds}']
     with GraphSession(params_file=ctx.params, overrides=list(ctx.set) + overrides,
                       domain_id=ctx.domain_id, log_dir=os.path.join(case_dir, 'logs'),
                       record_to=bag, skip_nodes=skip,
                       arrangement=ctx.arrangement, hardware=ctx.hardware) as session:
-        session.record(interfaces.JOINT_STATES, JointState)
+        # the bag is the run's record: the probe follows the recorder's progress reports
+        # (every 20 steps written) and waits for the plant's plant/idle, rather than
+        # taking the 1 kHz joint_states itself (a core's share the loop needs in
+        # realtime); against a device, which has no plant/idle, the joint_states
+        clock = interfaces.JOINT_STATES if ctx.hardware else interfaces.RECORDER_PROGRESS
+        session.record(clock, JointState if ctx.hardware else Clock)
         if driver is not None:
             driver(session)
         session.start(timeout_s=90.0)
         session.run_until_sim_time(seconds, timeout_s=60.0 + 60.0 * seconds,
-                                   progress=_progress(case, seconds, time.monotonic()))
+                                   progress=_progress(case, seconds, time.monotonic()),
+                                   clock_topic=clock,
+                                   idle_ends=ctx.hardware is None)
         session.settle_last_step()
     result = analyze(bag, os.path.join(case_dir, 'analysis'), title=case)
     eprint(f'[{case}] done: {result.files["report"]}')

@@ -3,8 +3,11 @@ the topic-level tests all use.
 
 The probe lives in its own rclpy context on the graph's domain. The plant is started with
 ``plant.autostart:=false`` and released through its ``~/start`` service only after every
-node is up, every loop topic is matched and the probe's own subscriptions are matched, so
-nothing the caller wants to see is missed, from step 0 on.
+node is up, every loop topic is matched, the probe's own subscriptions are matched and
+every loop writer has matched every reader the probe knows of (each node's
+``~/matched_subscriptions``), so nothing the caller wants to see is missed, from step 0
+on. Every wait is on an event (a count, a reply, a message seen), bounded by a timeout
+that names what did not happen.
 """
 from __future__ import annotations
 
@@ -34,6 +37,7 @@ from twolink_core import interfaces
 from twolink_core.arrangement import default_arrangement
 from twolink_core.arrangement import parse_arrangement
 from twolink_core.cdr import header_stamp_ns
+from twolink_core.pacing import unmatched_writers
 from twolink_core.parameter_file import load_parameter_file
 from twolink_core.parameter_file import node_parameters
 from twolink_core.parameter_file import parse_override
@@ -41,16 +45,15 @@ from twolink_core.timing import LoopTiming
 from twolink_ros import qos
 from twolink_ros.messages import stamp_to_ns
 from twolink_ros.rclpy_compat import RCLError
+from twolink_ros.rclpy_compat import take_waiting
 from twolink_runner.device import VirtualMcuProcess
 from twolink_runner.processes import Graph
 from twolink_runner.processes import set_discovery
 from twolink_runner.processes import wait_for_graph
 
-#: see :meth:`GraphSession.wait_for_probe_matches`
-WRITER_MATCH_SETTLE_S = 0.25
-#: after the last plant step, time for its answers and the step itself to reach the
-#: recorder (which may share the plant's process) before the graph is stopped
-LAST_STEP_SETTLE_S = 0.5
+#: a service request (or its reply) sent before both ends matched is lost, not queued:
+#: an idempotent request unanswered for this long is sent again
+SERVICE_ATTEMPT_S = 1.0
 PROBE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100_000,
                        reliability=ReliabilityPolicy.RELIABLE)
 
@@ -83,17 +86,23 @@ class Recorded:
         return header_stamp_ns(self.raw[-1]) if self.raw else -1
 
 
-def loop_mode(params_file: str | None, overrides: Sequence[str]) -> str:
-    """``timing.mode`` of a run: the last override, else the file's, else the default."""
+def plant_parameter(params_file: str | None, overrides: Sequence[str], name: str,
+                    default: Any) -> str:
+    """A plant parameter of a run, as text: the last override, else the file's, else
+    ``default``."""
     for item in reversed(list(overrides)):
-        name, sep, value = str(item).partition(':=')
-        if sep and name == 'timing.mode':
+        given, sep, value = str(item).partition(':=')
+        if sep and given == name:
             return value.strip()
     if params_file:
         data = load_parameter_file(params_file)
-        return str(node_parameters(data, interfaces.PLANT_NODE).get('timing.mode',
-                                                                     LoopTiming().mode))
-    return LoopTiming().mode
+        return str(node_parameters(data, interfaces.PLANT_NODE).get(name, default))
+    return str(default)
+
+
+def loop_mode(params_file: str | None, overrides: Sequence[str]) -> str:
+    """``timing.mode`` of a run: the last override, else the file's, else the default."""
+    return plant_parameter(params_file, overrides, 'timing.mode', LoopTiming().mode)
 
 
 class GraphSession:
@@ -134,7 +143,11 @@ class GraphSession:
                                                               hardware is not None)
         self.domain_id = domain_id if domain_id is not None else int(
             os.environ.get('ROS_DOMAIN_ID', '0'))
-        extra = [] if autostart else ['plant.autostart:=false']
+        # the runner's start handshake checks every writer's matches itself, so the
+        # plant's own settle time (for autostart without a runner) is not needed
+        extra = [] if autostart else ['plant.autostart:=false', 'plant.startup_settle_s:=0.0']
+        self.stops_idle = hardware is None and float(plant_parameter(
+            params_file, overrides, 'plant.stop_after_s', 0.0)) > 0.0
         self.graph = Graph(params_file=params_file, namespace=namespace,
                            overrides=list(overrides) + extra, domain_id=self.domain_id,
                            log_dir=log_dir, localhost=localhost, static_peers=static_peers)
@@ -158,6 +171,10 @@ class GraphSession:
         if watch_clock:
             self.probe.create_subscription(ClockMsg, interfaces.CLOCK, self._on_clock,
                                            qos.CLOCK)
+        self.idle_at_ns: int | None = None              # plant/idle, once seen
+        self.probe.create_subscription(ClockMsg, self.topic(interfaces.PLANT_IDLE),
+                                       self._on_idle, qos.LATCHED)
+        self._clients: dict[str, Any] = {}
         self._closed = False
         atexit.register(self.close)          # never leave processes behind
 
@@ -187,6 +204,42 @@ class GraphSession:
     def _on_clock(self, msg: ClockMsg) -> None:
         self.sim_time_ns = stamp_to_ns(msg.clock)
 
+    def _on_idle(self, msg: ClockMsg) -> None:
+        self.idle_at_ns = stamp_to_ns(msg.clock)
+
+    # -- services ---------------------------------------------------------------------
+    def client(self, srv_type: Any, relative: str, timeout_s: float = 30.0):
+        """The probe's client of a graph service, made once and kept, ready (its request
+        writer and reply reader matched, as the client sees it)."""
+        name = self.topic(relative)
+        if name not in self._clients:
+            client = self.probe.create_client(srv_type, name)
+            self.spin_until(client.service_is_ready, timeout_s, f'the service {name}')
+            self._clients[name] = client
+        return self._clients[name]
+
+    def call(self, srv_type: Any, relative: str, request: Any, timeout_s: float = 30.0,
+             idempotent: bool = True) -> Any:
+        """Call a graph service and return its reply. A request or reply that DDS drops
+        because the server's reply writer has not matched this client yet never comes:
+        an idempotent request is sent again after :data:`SERVICE_ATTEMPT_S` without a
+        reply, until ``timeout_s``; another is sent once."""
+        deadline = time.monotonic() + timeout_s
+        client = self.client(srv_type, relative, timeout_s)
+        while True:
+            future = client.call_async(request)
+            left = deadline - time.monotonic()
+            try:
+                self.spin_until(future.done, max(0.05, min(SERVICE_ATTEMPT_S, left)
+                                                 if idempotent else left),
+                                f'the reply of {self.topic(relative)}')
+                return future.result()
+            except TimeoutError:
+                client.remove_pending_request(future)
+                if not idempotent or time.monotonic() >= deadline:
+                    raise TimeoutError(f'timed out after {timeout_s:g} s waiting for the '
+                                       f'reply of {self.topic(relative)}') from None
+
     # -- life cycle -------------------------------------------------------------------
     def request_stop(self, *_args) -> None:
         """Signal-handler safe: ask the running loop to stop (KeyboardInterrupt at the next
@@ -200,10 +253,22 @@ class GraphSession:
             raise KeyboardInterrupt
         try:
             self.executor.spin_once(timeout_sec=timeout_sec)
+            self._take_recorded()
         except (ExternalShutdownException, RCLError):
             if self.context.ok():
                 raise
             raise KeyboardInterrupt from None
+
+    def _take_recorded(self) -> None:
+        """Take every message waiting in the recorded topics' readers now. An executor
+        turn runs one callback and rebuilds its wait set for the next (~0.1 ms here):
+        at 1 kHz a topic that took a share of a core a loaded machine did not always
+        give the probe, which then fell behind until the writers' history overflowed
+        (seen: 10,000 of 52,000 samples). Taking them in a row is ten times cheaper; a
+        reader hands out its messages oldest first, whoever takes them."""
+        for rec in self.recorded.values():
+            for data in take_waiting(rec.subscription):
+                rec.subscription.callback(data)
 
     def spin(self, seconds: float) -> None:
         """Process probe callbacks for a wall-clock time."""
@@ -284,6 +349,7 @@ class GraphSession:
             wait_for_graph(self.probe, self.namespace, self.loop_nodes(), timeout_s,
                            spin=self._spin_once)
         self.wait_for_probe_matches(timeout_s)
+        self.wait_for_writer_matches(timeout_s)
         timekeeper = interfaces.BRIDGE_NODE if self.hardware is not None else \
             interfaces.PLANT_NODE
         if start_simulation and not self.autostart and self.runs_here(timekeeper):
@@ -295,35 +361,46 @@ class GraphSession:
         for rec in self.recorded.values():
             self.spin_until(lambda rec=rec: rec.subscription.get_publisher_count() > 0,
                             timeout_s, f'a matched publisher on {rec.topic}')
-        if self.recorded:
-            # the writer matches a new reader on its own discovery message, which can come
-            # later than the reader's match: samples sent in between are lost (seen: the
-            # first 2 of a fresh domain's run). A short wait covers it.
-            self.spin(WRITER_MATCH_SETTLE_S)
 
-    def start_simulation(self, timeout_s: float = 30.0, attempt_s: float = 5.0) -> None:
+    def wait_for_writer_matches(self, timeout_s: float) -> None:
+        """Until every loop node's writers have matched every reader the probe knows of on
+        their topics (the probe's own and the recorder's among them): a writer matches a
+        new reader on its own discovery message, which can come later than the reader's
+        match, and samples sent in between are lost (seen: the first 2 of a run)."""
+        import json
+        deadline = time.monotonic() + timeout_s
+        short = ['no answer yet']
+        while True:
+            reported = {}
+            for node in self.loop_nodes():
+                left = max(0.1, deadline - time.monotonic())
+                reply = self.call(Trigger, f'{node}/matched_subscriptions', Trigger.Request(),
+                                  left)
+                reported[node] = json.loads(reply.message)
+            topics = {t for writers in reported.values() for t in writers}
+            short = unmatched_writers(reported, {t: self.probe.count_subscribers(t)
+                                                 for t in topics})
+            if not short:
+                return
+            if time.monotonic() >= deadline:
+                raise TimeoutError(f'timed out after {timeout_s:g} s waiting for writers to '
+                                   f'match their readers: {", ".join(short)}')
+            self._spin_once(0.01)
+
+    def start_simulation(self, timeout_s: float = 30.0) -> None:
         """Call the plant's ``~/start`` service (the serial bridge's, against a device),
         again if a request goes unanswered (a request sent before the server matched, or
         to a plant that died and was restarted, is lost: services do not queue for late
         joiners)."""
-        deadline = time.monotonic() + timeout_s
         node = interfaces.BRIDGE_NODE if self.hardware is not None else interfaces.PLANT_NODE
-        name = self.topic(f'{node}/start')
-        while True:
-            client = self.probe.create_client(Trigger, name)
-            try:
-                left = max(0.1, deadline - time.monotonic())
-                self.spin_until(client.service_is_ready, left,
-                                'the plant start service')
-                future = client.call_async(Trigger.Request())
-                try:
-                    self.spin_until(future.done, min(attempt_s, left), 'the plant start reply')
-                    return
-                except TimeoutError:
-                    if time.monotonic() >= deadline:
-                        raise
-            finally:
-                self.probe.destroy_client(client)
+        name = f'{node}/start'
+        # a plant restarted since the last call has a new server: a new client for it
+        old = self._clients.pop(self.topic(name), None)
+        if old is not None:
+            self.probe.destroy_client(old)
+        # sent again while unanswered: a second request to a started plant is answered
+        # 'already running' and changes nothing
+        self.call(Trigger, name, Trigger.Request(), timeout_s)
 
     def now_ns(self, clock_topic: str | None = None) -> int:
         """Simulated time seen by the probe: a recorded stamped topic's, else /clock's."""
@@ -333,11 +410,14 @@ class GraphSession:
 
     def run_until_sim_time(self, seconds: float, timeout_s: float,
                            progress: Callable[[float], None] | None = None,
-                           clock_topic: str | None = interfaces.JOINT_STATES) -> None:
+                           clock_topic: str | None = interfaces.JOINT_STATES,
+                           allow_dead: bool = False, idle_ends: bool = False) -> None:
         """Spin until simulated time reaches ``seconds``.
 
         Time is read from a recorded stamped topic (default joint_states, which must be
         recorded) or, with ``clock_topic=None``, from /clock (``watch_clock=True``).
+        ``idle_ends``: the plant's plant/idle (its stop time, ``seconds``) ends the wait
+        too, for a clock that reports less often than every step (recorder/progress).
         """
         target = int(round(seconds * 1e9))
         last_report = 0.0
@@ -345,15 +425,31 @@ class GraphSession:
         def reached() -> bool:
             nonlocal last_report
             now = self.now_ns(clock_topic)
+            if idle_ends and self.idle_at_ns is not None:
+                now = max(now, self.idle_at_ns)
             if progress is not None and time.monotonic() - last_report > 1.0:
                 last_report = time.monotonic()
                 progress(max(now, 0) / 1e9)
             return now >= target
-        self.spin_until(reached, timeout_s, f'simulated time {seconds:g} s')
+        self.spin_until(reached, timeout_s, f'simulated time {seconds:g} s', allow_dead)
 
-    def settle_last_step(self) -> None:
-        """Let the last step's messages reach the recorder before :meth:`close`."""
-        self.spin(LAST_STEP_SETTLE_S)
+    def settle_last_step(self, timeout_s: float = 30.0) -> None:
+        """Before :meth:`close`: with ``plant.stop_after_s`` (simulated plant), until the
+        plant says on ``plant/idle`` that its last step is out and answered; the nodes'
+        exits then wait for every reliable message to be acknowledged (the recorder's
+        among them), and the recorder takes what waits in its readers before it closes.
+        Without a stop time the loop runs until it is stopped: nothing to wait for. A
+        node that died meanwhile does not end the wait (the bridge's watchdog answers for
+        a dead controller); a dead plant, which will not go idle, does."""
+        if not (self.stops_idle and interfaces.PLANT_NODE in self.loop_nodes()):
+            return
+
+        def plant_dead() -> bool:
+            return self.runs_here(interfaces.PLANT_NODE) and any(
+                p.hosts(interfaces.PLANT_NODE) for p in self.graph.dead())
+        self.spin_until(lambda: self.idle_at_ns is not None or plant_dead(), timeout_s,
+                        'the plant to go idle at plant.stop_after_s (plant/idle)',
+                        allow_dead=True)
 
     def close(self) -> dict[str, int]:
         """Stop every process (the recorder last, so it has every message), then the
@@ -367,12 +463,16 @@ class GraphSession:
         self.graph.nodes = others
         codes = self.graph.stop()
         if recorders:
-            time.sleep(0.5)                 # let the last messages reach the recorder
+            # every loop node waited, before it exited, for the recorder to acknowledge
+            # its messages; the recorder takes what waits in its readers before closing
             self.graph.nodes = recorders
             codes.update(self.graph.stop(timeout_s=30.0))
             self.graph.nodes = others + recorders
         if self.mcu is not None:
             codes[f'mcu_sim[{self.mcu.pid}]'] = self.mcu.stop()
+        # every node waited for its reliable readers' acknowledgements before it exited:
+        # what it sent is in the probe's readers now; take it (no spin for a guessed time)
+        self._take_recorded()
         try:
             self.executor.shutdown(timeout_sec=1.0)
             self.probe.destroy_node()
