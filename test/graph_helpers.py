@@ -1,4 +1,7 @@
-"""Helpers of the topic-level tests: message arrays and the offline reference run."""
+"""Helpers of the topic-level tests: message arrays, the offline reference run, service
+calls and event predicates (a log line seen, messages counted) for ``spin_until``."""
+import time
+
 import numpy as np
 
 from twolink_core.parameter_file import load_scenario
@@ -26,45 +29,27 @@ def steady_error_deg(stamps, pos, target, last_s=1.0):
     return np.degrees(np.abs(np.asarray(target) - pos[keep])).mean(axis=0)
 
 
-#: after a new client sees its service, time for the server's reply writer to match the
-#: client's reader too (service_is_ready says only that the request can go out; a reply
-#: sent before that match is lost, which a loaded machine showed)
-REPLY_MATCH_SETTLE_S = 1.0
-
-
-def service_client(session, srv_type, node, service, timeout_s=30.0):
-    """The probe's client of ``<node>/<service>``, made once per session and kept."""
-    cache = session.__dict__.setdefault('_test_clients', {})
-    name = session.topic(f'{node}/{service}')
-    if name not in cache:
-        client = session.probe.create_client(srv_type, name)
-        session.spin_until(client.service_is_ready, timeout_s, f'{node}/{service}')
-        session.spin(REPLY_MATCH_SETTLE_S)
-        cache[name] = client
-    return cache[name]
-
-
 def set_parameters(session, node, values, timeout_s=30.0):
-    """Call ``<node>/set_parameters`` from the probe; return the SetParametersResult list."""
+    """Call ``<node>/set_parameters`` from the probe; return the SetParametersResult list.
+    The client is first answered once on an empty request (which changes nothing), so the
+    real request, sent once, has a matched reply path."""
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
-    client = service_client(session, SetParameters, node, 'set_parameters', timeout_s)
+    service = f'{node}/set_parameters'
+    session.call(SetParameters, service, SetParameters.Request(), timeout_s)
     request = SetParameters.Request()
     request.parameters = [Parameter(name, value=value).to_parameter_msg()
                           for name, value in values.items()]
-    future = client.call_async(request)
-    session.spin_until(future.done, timeout_s, f'{node}/set_parameters reply')
-    return future.result().results
+    return session.call(SetParameters, service, request, timeout_s, idempotent=False).results
 
 
 def get_parameters(session, node, names, timeout_s=30.0):
     """Call ``<node>/get_parameters``; return plain values."""
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter import parameter_value_to_python
-    client = service_client(session, GetParameters, node, 'get_parameters', timeout_s)
-    future = client.call_async(GetParameters.Request(names=list(names)))
-    session.spin_until(future.done, timeout_s, f'{node}/get_parameters reply')
-    return [parameter_value_to_python(v) for v in future.result().values]
+    reply = session.call(GetParameters, f'{node}/get_parameters',
+                         GetParameters.Request(names=list(names)), timeout_s)
+    return [parameter_value_to_python(v) for v in reply.values]
 
 
 CLEAN_START = 'first control sample from a clean state at '
@@ -93,3 +78,34 @@ def integral_of_a_fresh_pid(terms, joint, kd, dt_s=1e-3):
     fresh = Pid(PidGains(d=kd))
     fresh.update(terms['error'][joint], dt_s, error_dot=rate, offset=offset)
     return fresh.last.i
+
+
+def log_shows(read, needle, count=1, every_s=0.02):
+    """A ``spin_until`` predicate: ``needle`` appears at least ``count`` times in
+    ``read()`` (a node's log). spin_until asks after every probe callback, so the log is
+    read at most every ``every_s``."""
+    next_read = [0.0]
+
+    def check():
+        now = time.monotonic()
+        if now < next_read[0]:
+            return False
+        next_read[0] = now + every_s
+        return read().count(needle) >= count
+    return check
+
+
+def wait_for_log(session, read, needle, timeout_s=30.0, count=1, allow_dead=False):
+    """Spin until a node's log shows ``needle`` (``count`` times)."""
+    session.spin_until(log_shows(read, needle, count), timeout_s,
+                       f'{needle!r} in the log' + (f' {count} times' if count > 1 else ''),
+                       allow_dead=allow_dead)
+
+
+def wait_for_more(session, rec, n, timeout_s=30.0, allow_dead=False):
+    """Spin until ``rec`` (a Recorded topic) has ``n`` more messages than now; returns the
+    count it started from."""
+    mark = len(rec)
+    session.spin_until(lambda: len(rec) >= mark + n, timeout_s,
+                       f'{n} more messages on {rec.topic}', allow_dead=allow_dead)
+    return mark

@@ -23,6 +23,8 @@ from graph_helpers import integral_of_a_fresh_pid
 from graph_helpers import joint_state_arrays
 from graph_helpers import offline
 from graph_helpers import set_parameters
+from graph_helpers import wait_for_log
+from graph_helpers import wait_for_more
 from twolink_core import interfaces
 from twolink_core.cdr import header_stamp_ns
 from twolink_ros.messages import JOINT_STATE_CODEC
@@ -68,12 +70,17 @@ def test_controller_killed_then_restarted_resumes_bumpless(make_session, tmp_pat
     assert abs(before['i'][0]) > 0.3, 'the integral should be holding the arm by now'
     n_terms = len(terms)
     session.graph.kill(interfaces.CONTROLLER_NODE, signal.SIGKILL)
-    killed_at = time.monotonic_ns()
+    mark = len(volts)
     sim_at_kill = session.now_ns(interfaces.JOINT_STATES)
-    session.spin(2.0)
-    samples = list(zip(volts.received_ns, (m.data for m in volts.messages)))
-    settled = [v for t, v in samples if t > killed_at + 800_000_000]   # timeout + slack
-    assert settled and all(v == 0.0 for v in settled)
+    # the bridge's watchdog answers every step with 0 V once it trips: the plant runs on
+    # (the commands still in flight at the kill come before the first 0 V)
+    session.spin_until(lambda: len(volts) > mark and volts.messages[-1].data == 0.0, 60,
+                       'a 0 V after the kill', allow_dead=True)
+    first_zero = len(volts) - 1
+    wait_for_more(session, volts, 100, 60, allow_dead=True)
+    settled = [m.data for m in volts.messages[first_zero:]]
+    assert all(v == 0.0 for v in settled), 'a command after the watchdog\'s 0 V'
+    session.run_until_sim_time(sim_at_kill / 1e9 + 0.2, 60, allow_dead=True)
     sim_outage = session.now_ns(interfaces.JOINT_STATES)
     assert sim_outage > sim_at_kill + 100_000_000, 'the plant stopped with the controller'
     n_terms = len(terms)
@@ -122,14 +129,14 @@ def test_plant_killed_then_restarted_the_others_warn_and_resume(make_session):
     session.run_until_sim_time(0.5, timeout_s=120)
     session.graph.kill(interfaces.PLANT_NODE, signal.SIGKILL)
     n_old = len(states)
-    session.spin(2.5)
+    for node, topic in ((interfaces.BRIDGE_NODE, interfaces.JOINT_STATES),
+                        (interfaces.CONTROLLER_NODE, interfaces.ENCODER_STATES),
+                        (interfaces.TRAJECTORY_NODE, interfaces.CLOCK)):
+        wait_for_log(session, lambda node=node: logs_of(session, node), f'no {topic} for',
+                     allow_dead=True)
     alive = {p.name for p in session.graph.nodes if p.alive()}
     assert alive == {interfaces.BRIDGE_NODE, interfaces.CONTROLLER_NODE,
                      interfaces.TRAJECTORY_NODE}
-    assert f'no {interfaces.JOINT_STATES} for' in logs_of(session, interfaces.BRIDGE_NODE)
-    assert f'no {interfaces.ENCODER_STATES} for' in logs_of(session,
-                                                             interfaces.CONTROLLER_NODE)
-    assert f'no {interfaces.CLOCK} for' in logs_of(session, interfaces.TRAJECTORY_NODE)
     session.graph.restart(interfaces.PLANT_NODE)
     session.start_simulation(timeout_s=60)
     session.spin_until(lambda: len(states) > n_old + 1000, 120, 'the new plant to run')
@@ -239,6 +246,14 @@ def genuine_rate(rec, start_ns, end_ns):
     return n / ((end_ns - start_ns) / 1e9)
 
 
+def run_on(session, rec, seconds, timeout_s=60.0):
+    """Spin until the plant's own joint_states (not the probe's fuzz, which the probe
+    hears too) have advanced ``seconds`` of simulated time from now."""
+    target = genuine_now_ns(rec) + int(seconds * 1e9)
+    session.spin_until(lambda: genuine_now_ns(rec) >= target, timeout_s,
+                       f'the plant to run on {seconds:g} s')
+
+
 def fuzz(session, seconds, burst=50, pause_s=0.02, seed=1):
     """Bursts of ``burst`` messages on one topic at a time (sent back to back: more than
     ten times the 1 kHz loop rate while a burst lasts), every topic in turn, with a
@@ -281,13 +296,14 @@ def test_fuzz_on_every_topic_leaves_the_lockstep_run_identical(make_session):
     session.start()
     session.run_until_sim_time(0.3, timeout_s=60)
     t0 = time.monotonic_ns()
-    session.spin(1.0)
+    wait_for_more(session, states, 1000)       # the undisturbed pace, for the figure
     t1 = time.monotonic_ns()
     sent, per_s, burst_rate = fuzz(session, 3.0)
     t2 = time.monotonic_ns()
     rate_before = genuine_rate(states, t0, t1)
     rate_during = genuine_rate(states, t1, t2)
-    session.spin(1.0)
+    # every node still answers after the fuzz: the loop runs on
+    run_on(session, states, 0.5)
     assert not session.graph.dead()
     session.close()
     stamps, pos, _ = joint_state_arrays([m for m in states.messages
@@ -320,12 +336,12 @@ def test_fuzz_in_realtime_keeps_the_plant_on_the_wall_clock(make_session):
     session.start()
     session.run_until_sim_time(0.5, timeout_s=60)
     t0 = time.monotonic_ns()
-    session.spin(1.5)
+    wait_for_more(session, states, 1000)       # the undisturbed pace, for the figure
     t1 = time.monotonic_ns()
     sent, _, _ = fuzz(session, 2.0, seed=2)
     t2 = time.monotonic_ns()
     figure('realtime_fuzz_messages', sent)
-    session.spin(0.5)
+    run_on(session, states, 0.3)
     assert not session.graph.dead()
     session.close()
     pace_quiet = genuine_rate(states, t0, t1) / 1000.0
@@ -481,7 +497,7 @@ def test_graphs_in_other_domains_and_namespaces_are_invisible_and_stay_on_loopba
     nodes, each run equals its own offline run; no packet leaves the loopback interface
     while they run (a SUBNET talker, as a control, shows the count would see DDS)."""
     from twolink_core.control import ControllerConfig
-    other = domain_id + 100                   # test domains are 1..100
+    other = domain_id + 100                   # test domains are 1..90
     tx0 = _tx_packets()
     a = make_session(namespace='/arm_a', overrides=['controller.mode:=pid'])
     b = make_session(namespace='/arm_b', domain_id=other)

@@ -80,7 +80,7 @@ def test_analyze_computes_the_batch_metrics_of_the_same_run(make_session, tmp_pa
     session.record(interfaces.JOINT_STATES, JointState)
     session.start()
     session.run_until_sim_time(1.5, timeout_s=120)
-    session.spin(0.5)
+    session.settle_last_step()
     session.close()
     result = analyze(str(tmp_path / 'bag'), str(tmp_path / 'analysis'))
     n = len(result.signals.time)

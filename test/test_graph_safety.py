@@ -13,6 +13,8 @@ from std_msgs.msg import Float64
 from graph_helpers import joint_state_arrays
 from graph_helpers import offline
 from twolink_core import interfaces
+from twolink_core.cdr import decode_float64
+from twolink_core.cdr import header_stamp_ns
 from twolink_runner.processes import executable_path
 from twolink_runner.processes import graph_env
 
@@ -36,19 +38,32 @@ def test_killing_the_controller_ends_in_zero_volts_within_the_timeout(make_sessi
     assert any(abs(m.data) > 0.5 for m in volts[0].messages), 'never drove the motor'
     killed_at = time.monotonic_ns()
     killed_at_wall = time.time()
+    sim_at_kill_ns = states.last_stamp_ns()
     session.graph.kill(interfaces.CONTROLLER_NODE, signal.SIGKILL)
+
+    scanned = {rec.topic: [0, None] for rec in volts}     # [next index, first 0 V at]
 
     def zero_from(rec):
         """Probe receive time of the first 0 V after the last non-zero command (a watchdog
-        already tripped before the kill under load counts: it is 0 V too)."""
-        samples = list(zip(rec.received_ns, (m.data for m in rec.messages)))
-        nonzero = [t for t, v in samples if v != 0.0]
-        return min((t for t, v in samples if v == 0.0 and (not nonzero or t > nonzero[-1])),
-                   default=None)
+        already tripped before the kill under load counts: it is 0 V too). Incremental:
+        spin_until asks after every probe callback, and rescanning every sample then
+        slowed the probe seconds behind the loop."""
+        state = scanned[rec.topic]
+        for k in range(state[0], len(rec.raw)):
+            if decode_float64(rec.raw[k]) != 0.0:
+                state[1] = None
+            elif state[1] is None:
+                state[1] = rec.received_ns[k]
+        state[0] = len(rec.raw)
+        return state[1]
     # wait for delivery, which a loaded machine can delay by a DDS stall
     session.spin_until(lambda: all(zero_from(r) is not None for r in volts), 10.0,
                        '0 V on both joints', allow_dead=True)
-    session.spin(0.3)
+    # the plant runs on for 0.3 s more of its time, and no command but 0 V comes
+    n_before = len(states)
+    session.spin_until(lambda: states.last_stamp_ns() >= sim_at_kill_ns + 300_000_000
+                       and len(states) > n_before, 60, 'the plant to run on',
+                       allow_dead=True)
     bridge_log = open(session.graph.node(interfaces.BRIDGE_NODE).log_path).read()
     for j, rec in enumerate(volts):
         assert rec.messages[-1].data == 0.0, f'{rec.topic}: last command not 0 V'
@@ -63,9 +78,6 @@ def test_killing_the_controller_ends_in_zero_volts_within_the_timeout(make_sessi
                     delays.append(stamp - killed_at_wall)
         delay = min(delays)
         assert delay < timeout_s + 0.5, f'{rec.topic}: 0 V only {delay:.3f} s after the kill'
-    n_before = len(states)
-    session.spin(0.5)
-    assert len(states) > n_before                                  # the plant runs on
     assert [p.name for p in session.graph.dead()] == [interfaces.CONTROLLER_NODE]
 
 
@@ -112,7 +124,16 @@ def test_bad_message_flood_is_rejected_and_does_not_disturb_the_loop(make_sessio
                 sent += 1
         session.spin(0.005)
     assert sent > 1000
-    session.spin(1.0)                             # the loop runs on after the flood
+
+    def plant_now_ns():
+        for raw in reversed(states.raw):
+            stamp = header_stamp_ns(raw)
+            if stamp // 1_000_000_000 != INJECTED_SEC:
+                return stamp
+        return 0
+    target = plant_now_ns() + 500_000_000
+    session.spin_until(lambda: plant_now_ns() >= target, 60,       # the loop runs on
+                       '0.5 s more of the plant after the flood')
     assert not session.graph.dead()
     session.close()
     plant_msgs = [m for m in states.messages if m.header.stamp.sec != INJECTED_SEC]

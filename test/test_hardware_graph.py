@@ -16,6 +16,8 @@ from std_msgs.msg import Float64
 
 from graph_helpers import joint_state_arrays
 from graph_helpers import steady_error_deg
+from graph_helpers import wait_for_log
+from graph_helpers import wait_for_more
 from twolink_core import interfaces
 from twolink_core.trajectory import TrajectoryConfig
 
@@ -26,16 +28,30 @@ BRIDGE = interfaces.BRIDGE_NODE
 
 
 def trigger(session, service, timeout_s=10.0):
+    """Call a bridge Trigger service once (``enable``, ``rehome`` are not idempotent)."""
     from std_srvs.srv import Trigger
-    client = session.probe.create_client(Trigger, session.topic(f'{BRIDGE}/{service}'))
-    session.spin_until(client.service_is_ready, timeout_s, service)
-    future = client.call_async(Trigger.Request())
-    session.spin_until(future.done, timeout_s, f'{service} answer')
-    return future.result()
+    return session.call(Trigger, f'{BRIDGE}/{service}', Trigger.Request(), timeout_s,
+                        idempotent=False)
 
 
 def volts(rec, since=0):
     return np.array([m.data for m in rec.messages[since:]])
+
+
+def wait_until_driving(session, voltage, timeout_s=30.0):
+    """Spin until a non-zero voltage arrives after now (the arm is driven again)."""
+    mark = len(voltage)
+    session.spin_until(lambda: len(voltage) > mark and voltage.messages[-1].data != 0.0,
+                       timeout_s, 'a non-zero voltage (driving again)')
+
+
+def wait_for_zero_volts(session, voltage, n=100, timeout_s=30.0):
+    """Spin until a 0 V arrives (what was in flight before it comes first), then until
+    ``n`` more voltages have; assert every one of those is 0 V."""
+    session.spin_until(lambda: len(voltage) and voltage.messages[-1].data == 0.0,
+                       timeout_s, '0 V on the voltage topic')
+    mark = wait_for_more(session, voltage, n, timeout_s)
+    assert np.all(volts(voltage, mark) == 0.0)
 
 
 def bridge_log(session):
@@ -54,12 +70,15 @@ TOLERANT_WATCHDOG = ('--watchdog-ms', '250')
 
 
 def hardware_session(make_session, tmp_path, overrides=(), record_to=None,
-                     mcu_args=TOLERANT_WATCHDOG):
+                     mcu_args=TOLERANT_WATCHDOG, watch_voltage=True):
+    """A realtime graph against the virtual MCU; the probe records joint_states and (if
+    ``watch_voltage``) joint 1's voltage: every 1 kHz topic the probe takes costs the
+    probe's share of the two cores, which the device's realtime loop competes for."""
     session = make_session(hardware='sim', overrides=list(overrides),
                            log_dir=str(tmp_path / 'logs'), record_to=record_to,
                            mcu_args=mcu_args)
     states = session.record(interfaces.JOINT_STATES, JointState)
-    voltage = session.record(interfaces.VOLTAGE[0], Float64)
+    voltage = session.record(interfaces.VOLTAGE[0], Float64) if watch_voltage else None
     return session, states, voltage
 
 
@@ -72,10 +91,10 @@ def test_setpoint_and_tracking_through_the_virtual_mcu_recorded_and_analysed(
     for kind, seconds in (('step', 5.0), ('sinusoid', 4.0)):
         bag = str(tmp_path / f'bag_{kind}')
         session, states, _ = hardware_session(make_session, tmp_path / kind,
-                                              [f'trajectory.kind:={kind}'], record_to=bag)
+                                              [f'trajectory.kind:={kind}'], record_to=bag,
+                                              watch_voltage=False)
         session.start(timeout_s=60)
         session.run_until_sim_time(seconds, timeout_s=60)
-        session.spin(0.3)
         session.close()
         result = analyze(bag, str(tmp_path / f'analysis_{kind}'), title=kind)
         figures[kind] = result.metrics
@@ -102,12 +121,10 @@ def test_unplug_mid_run_zero_volts_reconnect_and_drive_again(make_session, tmp_p
     session.run_until_sim_time(1.5, timeout_s=30)
     n_before = len(states)
     session.mcu.send('unplug 600')
-    session.spin(0.3)
+    wait_for_log(session, lambda: bridge_log(session), 'device lost')
     mark = len(voltage)
-    session.spin(1.5)                              # 0.3 s more unplugged, then replugged
+    wait_for_log(session, lambda: bridge_log(session), 'handshake:', count=2)  # replugged
     assert n_before > 1000
-    log = bridge_log(session)
-    assert 'device lost' in log and log.count('handshake:') >= 2, log[-2000:]
     assert 'watchdog tripped' in mcu_log(session)  # the MCU zeroed its PWM meanwhile
     assert np.any(volts(voltage, mark - 5) == 0.0)   # the bridge published 0 V
     session.run_until_sim_time(states.last_stamp_ns() / 1e9 + 1.0, timeout_s=30)
@@ -119,16 +136,12 @@ def test_mcu_reset_latches_reference_lost_until_rehome(make_session, tmp_path):
     session.start(timeout_s=60)
     session.run_until_sim_time(1.0, timeout_s=30)
     session.mcu.send('reset')
-    session.spin(1.5)
-    assert 'encoder reference lost' in bridge_log(session)
-    mark = len(voltage)
-    session.spin(1.0)
-    assert len(voltage) - mark > 100 and np.all(volts(voltage, mark) == 0.0)  # refuses
+    wait_for_log(session, lambda: bridge_log(session), 'encoder reference lost')
+    wait_for_zero_volts(session, voltage)                         # refuses to drive
     assert not trigger(session, 'enable').success                 # not before re-homing
     assert trigger(session, 'rehome').success
     assert trigger(session, 'enable').success
-    session.spin(1.0)
-    assert np.any(np.abs(volts(voltage, len(voltage) - 200)) > 0.0)
+    wait_until_driving(session, voltage)
 
 
 def test_host_stall_mcu_zeroes_pwm_within_50_ms_and_waits_for_enable(make_session,
@@ -138,21 +151,18 @@ def test_host_stall_mcu_zeroes_pwm_within_50_ms_and_waits_for_enable(make_sessio
     session.run_until_sim_time(1.0, timeout_s=30)
     pid = session.graph.node(BRIDGE).pid
     os.kill(pid, signal.SIGSTOP)
-    time.sleep(0.5)
+    time.sleep(0.5)                                 # the fault itself: a 0.5 s host stall
     os.kill(pid, signal.SIGCONT)
-    session.spin(0.5)
+    wait_for_log(session, lambda: mcu_log(session), 'watchdog tripped: PWM 0')
+    wait_for_log(session, lambda: bridge_log(session), 'fault: device disarmed (watchdog)')
     match = re.search(r'watchdog tripped: PWM 0 ([0-9.]+) ms', mcu_log(session))
     assert match, mcu_log(session)
     print(f'host stalled 0.5 s: MCU PWM 0 after {match.group(1)} ms without a byte')
     assert float(match.group(1)) <= 50.0
     assert 'watchdog 50 ms' in bridge_log(session)                # the firmware's default
-    assert 'fault: device disarmed (watchdog)' in bridge_log(session)
-    mark = len(voltage)
-    session.spin(1.0)
-    assert len(voltage) - mark > 100 and np.all(volts(voltage, mark) == 0.0)
+    wait_for_zero_volts(session, voltage)
     assert trigger(session, 'enable').success
-    session.spin(1.0)
-    assert np.any(np.abs(volts(voltage, len(voltage) - 200)) > 0.0)
+    wait_until_driving(session, voltage)
 
 
 def device_status(diagnostics):
@@ -164,6 +174,17 @@ def device_status(diagnostics):
     raise AssertionError('no device status on /diagnostics')
 
 
+def wait_for_device_statuses(session, diagnostics, n=2, timeout_s=30.0):
+    """Spin until ``n`` device statuses more have arrived (at 1 Hz: the n-th was published
+    at least n - 1 s after now, whatever was in flight)."""
+    since = len(diagnostics)
+
+    def count():
+        return sum(1 for msg in diagnostics.messages[since:] for status in msg.status
+                   if status.name.endswith(': device'))
+    session.spin_until(lambda: count() >= n, timeout_s, f'{n} device statuses')
+
+
 def test_one_percent_corrupted_bytes_rejected_counted_loop_keeps_running(make_session,
                                                                          tmp_path):
     session, states, voltage = hardware_session(make_session, tmp_path)
@@ -173,7 +194,7 @@ def test_one_percent_corrupted_bytes_rejected_counted_loop_keeps_running(make_se
     session.mcu.send('corrupt 0.01')
     t0 = states.last_stamp_ns() / 1e9
     session.run_until_sim_time(t0 + 3.0, timeout_s=30)
-    session.spin(1.1)
+    wait_for_device_statuses(session, diagnostics)     # one counted after the 3 s
     values = {kv.key: kv.value for kv in device_status(diagnostics).values}
     rejected, rx_errors = int(values['frames_rejected']), int(values['device_rx_errors'])
     print(f'1 % corrupted bytes for 3 s: host rejected {rejected} frames, device '
@@ -185,12 +206,12 @@ def test_one_percent_corrupted_bytes_rejected_counted_loop_keeps_running(make_se
     assert 'Traceback' not in bridge_log(session)
 
 
-def test_wrong_protocol_version_refused_at_start_exit_2(tmp_path):
+def test_wrong_protocol_version_refused_at_start_exit_2(tmp_path, domain_id):
     from twolink_runner.device import VirtualMcuProcess
     mcu = VirtualMcuProcess(log_dir=str(tmp_path), extra_args=['--protocol-version', '2'])
     port = mcu.start()
     try:
-        env = dict(os.environ, ROS_DOMAIN_ID=str(90 + os.getpid() % 10))
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
         done = subprocess.run(
             [sys.executable, '-m', 'twolink_control.driver_bridge_node', '--ros-args',
              '-p', 'timing.mode:=realtime', '-p', 'driver.backend:=serial',
@@ -209,15 +230,15 @@ def test_estop_zero_at_once_reported_and_latched(make_session, tmp_path):
     session.start(timeout_s=60)
     session.run_until_sim_time(1.0, timeout_s=30)
     session.mcu.send('estop on')
-    session.spin(0.5)
+    wait_for_log(session, lambda: mcu_log(session), 'e-stop: PWM 0, latched')
+    wait_for_log(session, lambda: bridge_log(session), 'estop')
+    wait_for_zero_volts(session, voltage)
     mark = len(voltage)
     session.mcu.send('estop off')                   # released, but the latch holds
-    session.spin(1.2)
-    assert 'e-stop: PWM 0, latched' in mcu_log(session)
-    assert 'estop' in bridge_log(session)
+    wait_for_device_statuses(session, diagnostics)     # one published after the release
+    wait_for_more(session, voltage, 100)
     assert np.all(volts(voltage, mark) == 0.0)
     status = device_status(diagnostics)
     assert status.level == status.ERROR and 'ESTOP' in status.message, status
     assert trigger(session, 'enable').success
-    session.spin(1.0)
-    assert np.any(np.abs(volts(voltage, len(voltage) - 200)) > 0.0)
+    wait_until_driving(session, voltage)

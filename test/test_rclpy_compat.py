@@ -4,6 +4,7 @@ import time
 
 import pytest
 import rclpy
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
@@ -43,14 +44,14 @@ def test_take_waiting_takes_every_waiting_message_in_order(context):
         got = []
         sub = node.create_subscription(Float64, 'compat_topic', got.append, 10, raw=True)
         pub = node.create_publisher(Float64, 'compat_topic', 10)
+        deadline = time.monotonic() + 10
+        while pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1:
+            assert time.monotonic() < deadline, 'the reader and writer never matched'
+            time.sleep(0.001)
         for value in (1.0, 2.0, 3.0):
             pub.publish(Float64(data=value))
-        taken = []
-        for _ in range(50):                          # delivery is asynchronous
-            taken += list(rclpy_compat.take_waiting(sub))
-            if len(taken) == 3:
-                break
-            time.sleep(0.02)
+        assert pub.wait_for_all_acked(Duration(seconds=10))    # in the reader's history
+        taken = list(rclpy_compat.take_waiting(sub))
         assert [decode_float64(b) for b in taken] == [1.0, 2.0, 3.0]
     finally:
         node.destroy_node()

@@ -49,7 +49,7 @@ def record(make_session, tmp_path, seconds, args=(), overrides=()):
     session.record(interfaces.JOINT_STATES, JointState)
     session.start()
     session.run_until_sim_time(seconds, timeout_s=180)
-    session.spin(1.0)                     # the last step's answers; then all is idle
+    session.settle_last_step()            # the plant idles, its last step answered
     codes = session.close()
     assert all(c == 0 for c in codes.values()), codes
     return bag, session
