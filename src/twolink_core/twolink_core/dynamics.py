@@ -102,12 +102,18 @@ def gravity_moments(model: ArmModel) -> tuple[float, float]:
 
 
 def gravity(model: ArmModel, q: ArrayLike) -> NDArray:
-    """Gravity torques G(q), eq. (23)-(24)."""
+    """Gravity torques G(q), eq. (23)-(24), batch over leading axes."""
     q1, q2 = _split(q)
+    return np.stack(gravity_at(model, q1, q2), axis=-1)
+
+
+def gravity_at(model: ArmModel, q1, q2) -> tuple:
+    """(G1, G2) of eq. (23)-(24) at joint angles ``q1``, ``q2`` (floats or arrays): the
+    one formula, which :func:`gravity` stacks."""
     c1, c12 = np.cos(q1), np.cos(q1 + q2)
     g2 = model.m2 * model.g * model.lg2 * c12
     g1 = model.m1 * model.g * model.lg1 * c1 + model.m2 * model.g * model.l1 * c1 + g2
-    return np.stack([g1, g2], axis=-1)
+    return g1, g2
 
 
 def inverse_dynamics(model: ArmModel, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike) -> NDArray:

@@ -44,6 +44,7 @@ from twolink_core.config import Config
 from twolink_core.config import spec
 from twolink_core.dynamics import ArmModel
 from twolink_core.dynamics import gravity
+from twolink_core.dynamics import gravity_at
 from twolink_core.dynamics import gravity_moments
 from twolink_core.dynamics import mass_matrix
 from twolink_core.errors import ParameterError
@@ -294,9 +295,12 @@ class IdentificationProgram:
         return float(np.dot(x, coef))
 
     def _feedforward(self, q: tuple) -> list[float]:
-        g = gravity(self.model, np.asarray(q, dtype=float))
-        return [float(g[0]) / self.robot.motor.torque_per_volt,
-                float(g[1]) / self.robot.motor.torque_per_volt]
+        """Gravity feedforward [V] at ``q``: :func:`~twolink_core.dynamics.gravity`
+        (eq. 23-24) for one pose, without its array handling (called at every control
+        sample)."""
+        g1, g2 = gravity_at(self.model, float(q[0]), float(q[1]))
+        return [float(g1) / self.robot.motor.torque_per_volt,
+                float(g2) / self.robot.motor.torque_per_volt]
 
     def _pid(self, j: int, ref: float, vref: float, q: tuple, qd: tuple,
              offset: float) -> float:

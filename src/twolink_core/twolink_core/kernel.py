@@ -9,9 +9,10 @@ quantisation and velocity estimate, and the bridge's PWM duty. The scalar classe
 :class:`~twolink_core.control.ArmController`, :class:`~twolink_core.trajectory.Trajectory`,
 :class:`~twolink_core.encoder.Encoder`, :mod:`~twolink_core.motor`) call these functions
 as plain Python; :mod:`twolink_core.batch` calls them from :func:`run_arm`, compiled by
-numba (``register_jitable``: a function stays plain Python when Python calls it and is
-compiled into any jitted caller). The node graph, the offline loop and the batch are
-therefore bit-equal by construction (numba is not given fastmath; the tests still check).
+numba on first use (``register_jitable``: a function stays plain Python when Python calls
+it and is compiled into any jitted caller; :func:`compile_kernel`). The node graph, the
+offline loop and the batch are therefore bit-equal by construction (numba is not given
+fastmath; the tests still check).
 
 Parameters travel as rows (tuples in Python, arrays in the batch) whose fields are named
 by the integer constants below; codes (control mode, velocity source, anti-windup,
@@ -20,26 +21,71 @@ objects by the ``*_row`` functions, the one place where a config becomes numbers
 """
 from __future__ import annotations
 
+import importlib.util
 import math
 
 import numpy as np
 
-try:                                   # numba is pinned in the requirements; optional here
-    import numba
-    from numba.extending import register_jitable
-    HAVE_NUMBA = True
-except ImportError:                    # pragma: no cover - exercised only without numba
-    numba = None
-    HAVE_NUMBA = False
-
-    def register_jitable(*args, **kwargs):
-        return args[0] if args and callable(args[0]) else (lambda func: func)
+# numba is pinned in the requirements and optional here; it is imported only when a
+# compiled function is first called (:func:`compile_kernel`): the nodes call the plain
+# Python functions and never pay numba's import (0.3 s of CPU at every process start).
+HAVE_NUMBA = importlib.util.find_spec('numba') is not None
+numba = None                          #: the numba module, once compile_kernel() ran
+_JITABLE: list = []                   # plain functions that compiled callers may call
+_COMPILED: dict = {}                  # name -> (function, njit options), in source order
 
 
 def jitable(func):
-    """Plain Python when called from Python; compiled into any jitted caller (LLVM inlines
-    it there)."""
-    return register_jitable(func)
+    """Plain Python when called from Python; compiled into any jitted caller (numba's
+    ``register_jitable``, applied by :func:`compile_kernel`: LLVM inlines it there)."""
+    _JITABLE.append(func)
+    return func
+
+
+class _Compiled:
+    """A function numba compiles on its first call (with every other one of this module:
+    :func:`compile_kernel`); plain Python without numba."""
+
+    def __init__(self, func, options: dict) -> None:
+        self.py_func = func
+        self.options = options
+        self.__doc__, self.__name__ = func.__doc__, func.__name__
+
+    def __call__(self, *args):
+        return compile_kernel()[self.__name__](*args)
+
+
+def _njit(**options):
+    def wrap(func):
+        _COMPILED[func.__name__] = (func, options)
+        return _Compiled(func, options)
+    return wrap
+
+
+def compile_kernel() -> dict:
+    """Import numba, register the jitable functions and put the compiled functions in
+    this module's namespace (numba resolves a compiled caller's callees there when it
+    first compiles it, from its on-disk cache when it can); once. Returns {name:
+    callable}: the compiled functions, or the plain ones without numba."""
+    module = globals()
+    if module.get('_kernel_done') is not None:
+        return module['_kernel_done']
+    done = {}
+    if HAVE_NUMBA:
+        import numba as numba_module
+        from numba.extending import register_jitable
+        module['numba'] = numba_module
+        module['prange'] = numba_module.prange
+        for func in _JITABLE:
+            register_jitable(func)
+        for name, (func, options) in _COMPILED.items():
+            module[name] = done[name] = numba_module.njit(
+                cache=True, fastmath=False, error_model='numpy', **options)(func)
+    else:
+        for name, (func, _) in _COMPILED.items():
+            module[name] = done[name] = func
+    module['_kernel_done'] = done
+    return done
 
 
 # -- row layouts ---------------------------------------------------------------------------
@@ -497,15 +543,7 @@ def duty_voltage(duty, supply_v, limit):
 
 # -- the loop of one arm, compiled for the batch ---------------------------------------------
 
-prange = numba.prange if HAVE_NUMBA else range
-
-
-def _njit(**options):
-    def wrap(func):
-        if not HAVE_NUMBA:
-            return func
-        return numba.njit(cache=True, fastmath=False, error_model='numpy', **options)(func)
-    return wrap
+prange = range                        # numba.prange once compiled (compile_kernel)
 
 
 #: Tracking figures accumulated over a run (one value per joint each): the batch's
