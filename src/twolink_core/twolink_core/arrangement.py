@@ -25,9 +25,13 @@ ISOLATED = 'isolated'
 #: executor (no process hand-offs; messages between them never leave the process, so
 #: the recorder cannot fall behind them). Realtime: the plant stands for the hardware
 #: and runs in its own process, as the device would, its timer undisturbed by the
-#: control path's callbacks; the rest, the recorder included, in a second process.
+#: control path's callbacks; the control path in a second; the recorder in a third, as
+#: against a device (:data:`HARDWARE_DEFAULT`): composed with the control path it took
+#: the process's one interpreter from it (measured with the recorder composed: the
+#: process at 94 % of a core, 43 % of the 1 kHz samples unanswered, set points off by
+#: up to 32 deg; with the recorder apart: 1.2 deg at worst).
 DEFAULTS = {'lockstep': COMPOSED,
-            'realtime': f'{interfaces.PLANT_NODE},{interfaces.RECORDER_NODE}+'
+            'realtime': f'{interfaces.PLANT_NODE},{interfaces.RECORDER_NODE},'
                         f'{interfaces.BRIDGE_NODE}+{interfaces.CONTROLLER_NODE}+'
                         f'{interfaces.TRAJECTORY_NODE}'}
 

@@ -319,9 +319,24 @@ def _stdin_commands(mcu: VirtualMcu, stop: threading.Event) -> None:
     stop.set()
 
 
+def take_timer_priority(mcu: VirtualMcu, priority: int) -> None:
+    """Run the calling thread (the tick loop) with SCHED_FIFO at ``priority`` (0: normal
+    scheduling). The board this stands in for has its own CPU: on a loaded host a tick
+    loop that shares the host's time slices falls behind the wall clock (measured: half
+    of all ticks late beside a realtime host, a recorder and a probe on two cores), which
+    a microcontroller never does. Without the right to it, one line and normal
+    scheduling."""
+    if priority <= 0:
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as err:
+        mcu.log(f'realtime priority {priority} refused ({err}): normal scheduling')
+
+
 def serve_forever(scenario: Scenario, faults: Faults, stream_rate_hz: int,
                   watchdog_ms: int, link_path: str | None, seed: int | None,
-                  read_stdin: bool = True) -> int:
+                  read_stdin: bool = True, priority: int = 0) -> int:
     """``twolink mcu-sim``: print the device path, serve until quit/EOF/SIGTERM."""
     link = PtyLink(link_path)
     mcu = VirtualMcu(scenario, link, faults, stream_rate_hz, watchdog_ms, seed)
@@ -330,6 +345,7 @@ def serve_forever(scenario: Scenario, faults: Faults, stream_rate_hz: int,
     if read_stdin:
         threading.Thread(target=_stdin_commands, args=(mcu, stop), daemon=True).start()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    take_timer_priority(mcu, priority)
     started = time.monotonic()
     try:
         mcu.serve(stop)
@@ -367,6 +383,10 @@ def add_arguments(parser) -> None:
     parser.add_argument('--seed', type=int, default=None, help='fault and boot-id seed')
     parser.add_argument('--no-stdin', action='store_true',
                         help='do not read fault commands from stdin')
+    parser.add_argument('--realtime-priority', type=int, default=0, metavar='N',
+                        help='run the tick loop with SCHED_FIFO priority N, as its own '
+                        'board would not share the host\'s CPU (default 0: normal; '
+                        '--hardware sim uses one above the host\'s)')
 
 
 def run(args) -> int:
@@ -380,11 +400,14 @@ def run(args) -> int:
         raise ValueError(f'--rate must be in [1, 10000] Hz, got {args.rate}')
     if not 1 <= args.watchdog_ms <= 60000:
         raise ValueError(f'--watchdog-ms must be in [1, 60000], got {args.watchdog_ms}')
+    if not 0 <= args.realtime_priority <= 99:
+        raise ValueError(f'--realtime-priority must be in [0, 99], got '
+                         f'{args.realtime_priority}')
     scenario = build_scenario(args.params, args.set)
     rate = args.rate or int(round(scenario.timing.plant_rate_hz))
     faults = Faults(args.corrupt_rate, args.drop_rate, args.protocol_version, args.estop)
     return serve_forever(scenario, faults, rate, args.watchdog_ms, args.link, args.seed,
-                         read_stdin=not args.no_stdin)
+                         read_stdin=not args.no_stdin, priority=args.realtime_priority)
 
 
 def main(argv: list[str] | None = None) -> int:

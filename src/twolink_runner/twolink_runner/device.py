@@ -10,6 +10,10 @@ import subprocess
 import sys
 import time
 
+#: the virtual MCU's tick loop runs above the host's realtime threads (a board of its own
+#: never waits for the host's CPU); see twolink_hardware.mcu_sim.take_timer_priority
+MCU_PRIORITY = 60
+
 
 class VirtualMcuProcess:
     """``python -m twolink_hardware.mcu_sim`` with a parameter file and overrides; its
@@ -17,7 +21,8 @@ class VirtualMcuProcess:
 
     def __init__(self, params_file: str | None = None, overrides: Sequence[str] = (),
                  log_dir: str | None = None, extra_args: Sequence[str] = ()) -> None:
-        self.argv = [sys.executable, '-m', 'twolink_hardware.mcu_sim']
+        self.argv = [sys.executable, '-m', 'twolink_hardware.mcu_sim',
+                     '--realtime-priority', str(MCU_PRIORITY)]
         if params_file:
             self.argv += ['--params', params_file]
         for item in overrides:
