@@ -1,11 +1,27 @@
 #!/usr/bin/env bash
-# Set up (scripts/setup.sh) and run the whole test suite. Extra arguments go to pytest.
+# Set up (scripts/setup.sh) and run the whole test suite; it ends with pytest's pass count
+# and duration, and the set-up's time beside it. Extra arguments go to pytest, except
+# --beside-load: one more process keeps one core busy for the whole run (the suite must
+# pass beside a busy core as it does alone).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+began=$(date +%s)
+load=0
+args=()
+for arg in "$@"; do
+  if [ "$arg" = --beside-load ]; then load=1; else args+=("$arg"); fi
+done
 bash "$root/scripts/setup.sh" test
 cd "$root"
 # shellcheck disable=SC1091
 source scripts/env.sh
 echo "test: ruff check (lint)"
 ruff check --quiet src test benchmarks
-exec python -m pytest "$@"
+if [ "$load" = 1 ]; then
+  python3 -c 'while True: pass' &
+  load_pid=$!
+  trap 'kill "$load_pid" 2>/dev/null || true' EXIT
+  echo "test: beside a busy core (pid $load_pid spins for the whole run)"
+fi
+export TWOLINK_SETUP_S=$(( $(date +%s) - began ))
+python -m pytest "${args[@]}"

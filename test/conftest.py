@@ -57,3 +57,11 @@ def make_session(domain_id, tmp_path):
     yield factory
     for session in sessions:
         session.close()
+
+
+def pytest_terminal_summary(terminalreporter):
+    """Before pytest's closing line (the pass count and pytest's own duration): the
+    set-up's time, when the test command measured it."""
+    setup_s = os.environ.get('TWOLINK_SETUP_S')
+    if setup_s:
+        terminalreporter.write_line(f'test command: set-up took {setup_s} s before pytest')

@@ -497,7 +497,7 @@ def test_graphs_in_other_domains_and_namespaces_are_invisible_and_stay_on_loopba
     nodes, each run equals its own offline run; no packet leaves the loopback interface
     while they run (a SUBNET talker, as a control, shows the count would see DDS)."""
     from twolink_core.control import ControllerConfig
-    other = domain_id + 100                   # test domains are 1..90
+    other = domain_id + 100                   # test domains are 1..100
     tx0 = _tx_packets()
     a = make_session(namespace='/arm_a', overrides=['controller.mode:=pid'])
     b = make_session(namespace='/arm_b', domain_id=other)

@@ -27,11 +27,13 @@ TARGET = (TrajectoryConfig().joint1.target_rad, TrajectoryConfig().joint2.target
 BRIDGE = interfaces.BRIDGE_NODE
 
 
-def trigger(session, service, timeout_s=10.0):
-    """Call a bridge Trigger service once (``enable``, ``rehome`` are not idempotent)."""
+def trigger(session, service, timeout_s=30.0):
+    """Call a bridge Trigger service, again while unanswered (a first client's reply can
+    be lost before the bridge's reply writer matches it): ``enable`` sends the device
+    its enable frame again and ``rehome`` takes the same counts as home again, the arm
+    being held, so a repeat changes nothing."""
     from std_srvs.srv import Trigger
-    return session.call(Trigger, f'{BRIDGE}/{service}', Trigger.Request(), timeout_s,
-                        idempotent=False)
+    return session.call(Trigger, f'{BRIDGE}/{service}', Trigger.Request(), timeout_s)
 
 
 def volts(rec, since=0):

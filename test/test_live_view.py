@@ -10,6 +10,7 @@ import struct
 import subprocess
 import time
 
+import numpy as np
 import pytest
 from websockets.sync.client import connect
 
@@ -104,10 +105,16 @@ def test_channels_frames_and_rate_over_a_plain_websocket(domain_id, tmp_path):
         checked += 1
     assert checked > 20, ({t: len(v) for t, v in got.items()},
                           [ns for ns, _ in got["/tf"][:3]], sorted(states)[:3])
-    stamps = [t for t, _ in got['/tf']]
+    stamps = np.array([t for t, _ in got['/tf']])
     rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1e9)
     print(f'FIGURE live_view_tf_hz_graph_time={rate:.1f} messages={len(stamps)}')
-    assert 45.0 <= rate <= 55.0                  # 50 Hz of graph time (--foxglove-rate)
+    # decimated at its source to 50 Hz of graph time (--foxglove-rate): the first sample
+    # of each 20 ms slot, never two in one; most of them reach this client (how many is
+    # the machine's business: the server drops for a slow client, so the rate is a
+    # figure, not a check)
+    slots = np.diff(stamps // 20_000_000)
+    assert np.all(slots >= 1), 'two samples in one 20 ms slot'
+    assert np.median(slots) == 1, 'slots skipped: decimated below 50 Hz?'
     assert got['/scene'] and {e['frame_id'] for e in got['/scene'][-1][1]['entities']} == \
         {'link1', 'link2'}
 
