@@ -45,7 +45,12 @@ def test_setpoint_experiment_in_realtime_reports_like_lockstep(cli, tmp_path, do
     for mode, joints in modes.items():
         errors = [joints[j]['steady_state_error_deg'] for j in ('joint1', 'joint2')]
         print(f'FIGURE realtime_setpoint_{mode}_deg={errors[0]:.3f}/{errors[1]:.3f}')
-        assert max(errors) < 1.0, (mode, errors)          # diverging runs gave 30-280 deg
+        # diverging runs gave 28-280 deg. PID alone stops wherever static friction takes
+        # over (lockstep: 0.81 deg on joint 1), and where depends on timing: 0.12-2.6 deg
+        # in realtime here, so 1 deg flagged a holding loop as broken; the compensated
+        # modes hold within 0.6 deg
+        bound = 5.0 if mode == 'pid' else 1.0
+        assert max(errors) < bound, (mode, errors)
     logs = (tmp_path / 'setpoint_pid_friction' / 'logs')
     text = ''.join(p.read_text() for p in logs.iterdir())
     assert 'realtime stats' in text and 'Traceback' not in text
