@@ -26,27 +26,19 @@ from twolink_bag.play import bag_topics
 from twolink_bag.play import schedule
 from twolink_bag.recorder_node import get_message
 from twolink_core.cdr import encode_clock
-
-#: Fast DDS reads its XML profile from the first of these that is set (2.x, 3.x names)
-PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+from twolink_ros.qos import use_network_profile
 
 
 def use_fast_heartbeat() -> None:
     """Unless the user named a Fast DDS profile: the graph's 50 ms writer heartbeat
-    (``twolink_bringup/config/fastdds_network.xml``). A reader acknowledges the last
+    (:func:`twolink_ros.qos.network_profile_file`). A reader acknowledges the last
     messages when the writer's heartbeat asks, by default after up to 3 s: measured,
     --wait-for-all-acked took a play of 300 messages from 1.5 s to 4.4 s."""
     import os
-    if any(os.environ.get(name) for name in PROFILE_VARIABLES):
-        return
     try:
-        from ament_index_python.packages import get_package_share_directory
-        share = get_package_share_directory('twolink_bringup')
+        use_network_profile(os.environ)
     except (ImportError, LookupError, ValueError):
-        return                                 # not installed: Fast DDS's defaults
-    profile = os.path.join(share, 'config', 'fastdds_network.xml')
-    if os.path.exists(profile):
-        os.environ[PROFILE_VARIABLES[0]] = profile
+        pass                                   # twolink_bringup not installed: defaults
 
 
 def play(path: str, options: PlayOptions, report=print) -> int:

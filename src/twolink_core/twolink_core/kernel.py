@@ -46,9 +46,8 @@ class _Compiled:
     """A function numba compiles on its first call (with every other one of this module:
     :func:`compile_kernel`); plain Python without numba."""
 
-    def __init__(self, func, options: dict) -> None:
+    def __init__(self, func) -> None:
         self.py_func = func
-        self.options = options
         self.__doc__, self.__name__ = func.__doc__, func.__name__
 
     def __call__(self, *args):
@@ -58,7 +57,7 @@ class _Compiled:
 def _njit(**options):
     def wrap(func):
         _COMPILED[func.__name__] = (func, options)
-        return _Compiled(func, options)
+        return _Compiled(func)
     return wrap
 
 

@@ -21,6 +21,7 @@ from typing import IO
 
 from twolink_core import interfaces
 from twolink_core.arrangement import parse_arrangement
+from twolink_ros.qos import use_network_profile
 
 
 def _die_with_parent() -> None:
@@ -56,17 +57,6 @@ def default_params_file() -> str:
                         'twolink.yaml')
 
 
-def network_profile_file() -> str:
-    """The installed ``twolink_bringup/config/fastdds_network.xml`` (see its comment)."""
-    from ament_index_python.packages import get_package_share_directory
-    return os.path.join(get_package_share_directory('twolink_bringup'), 'config',
-                        'fastdds_network.xml')
-
-
-#: Fast DDS reads its XML profile from the first of these that is set (2.x, 3.x names)
-PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
-
-
 def set_discovery(env, localhost: bool = True, static_peers: str | None = None) -> None:
     """DDS discovery settings in ``env`` (a dict or ``os.environ``): localhost only (the
     default, unless the environment already chose), or the subnet (``--network``: a
@@ -78,8 +68,7 @@ def set_discovery(env, localhost: bool = True, static_peers: str | None = None) 
     else:
         if env.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST') == 'LOCALHOST':
             env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
-        if not any(env.get(name) for name in PROFILE_VARIABLES):
-            env[PROFILE_VARIABLES[0]] = network_profile_file()
+        use_network_profile(env)
     if static_peers:
         env['ROS_STATIC_PEERS'] = static_peers
 
