@@ -26,26 +26,17 @@ from twolink_bag.play import bag_topics
 from twolink_bag.play import schedule
 from twolink_bag.recorder_node import get_message
 from twolink_core.cdr import encode_clock
-from twolink_ros.qos import use_network_profile
-
-
-def use_fast_heartbeat() -> None:
-    """Unless the user named a Fast DDS profile: the graph's 50 ms writer heartbeat
-    (:func:`twolink_ros.qos.network_profile_file`). A reader acknowledges the last
-    messages when the writer's heartbeat asks, by default after up to 3 s: measured,
-    --wait-for-all-acked took a play of 300 messages from 1.5 s to 4.4 s."""
-    import os
-    try:
-        use_network_profile(os.environ)
-    except (ImportError, LookupError, ValueError):
-        pass                                   # twolink_bringup not installed: defaults
+from twolink_ros.fastdds import use_graph_profile
 
 
 def play(path: str, options: PlayOptions, report=print) -> int:
     """Play the bag; returns the number of messages published. Ctrl-C stops cleanly."""
     options.check()
     topics, start_ns, _ = bag_topics(path, options.topics)
-    use_fast_heartbeat()
+    # the graph's Fast DDS profile unless the user named one: its 50 ms writer heartbeat
+    # asks readers for the acknowledgement the end of a play waits for (Fast DDS's 3 s
+    # default took a play of 300 messages from 1.5 s to 4.4 s)
+    use_graph_profile()
     rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     stop = {'now': False}
     old = signal.signal(signal.SIGINT, lambda *_: stop.update(now=True))

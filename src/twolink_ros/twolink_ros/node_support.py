@@ -29,6 +29,7 @@ from twolink_core.health import WARN
 from twolink_core.health import ProblemLog
 from twolink_core.health import RateMeter
 from twolink_core.streams import StampGate
+from twolink_ros.fastdds import use_graph_profile
 from twolink_ros.messages import MessageError
 from twolink_ros.rclpy_compat import RCLError
 from twolink_ros.rclpy_compat import raised_in_take
@@ -170,6 +171,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     # rclpy's signal handler shuts the context down (which ends the spin loop) and then
     # calls Python's; the default one would raise KeyboardInterrupt inside any callback.
     signal.signal(signal.SIGINT, lambda *_: None)
+    use_graph_profile()                 # `ros2 run` too, not only under a runner
     rclpy.init(args=args)
     context = rclpy.get_default_context()
     nodes: list[Node] = []

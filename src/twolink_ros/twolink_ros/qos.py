@@ -27,24 +27,3 @@ LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-#: Fast DDS reads its XML profile from the first of these that is set (2.x, 3.x names)
-PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
-
-
-def network_profile_file() -> str:
-    """The installed ``twolink_bringup/config/fastdds_network.xml``: the graph's 50 ms
-    writer heartbeat, what ROS QoS has no word for (see the file's comment)."""
-    import os
-
-    from ament_index_python.packages import get_package_share_directory
-    return os.path.join(get_package_share_directory('twolink_bringup'), 'config',
-                        'fastdds_network.xml')
-
-
-def use_network_profile(env) -> None:
-    """Point Fast DDS at :func:`network_profile_file` in ``env`` (a dict or
-    ``os.environ``) unless the user named a profile already."""
-    if not any(env.get(name) for name in PROFILE_VARIABLES):
-        env[PROFILE_VARIABLES[0]] = network_profile_file()

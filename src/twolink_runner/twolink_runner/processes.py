@@ -21,7 +21,7 @@ from typing import IO
 
 from twolink_core import interfaces
 from twolink_core.arrangement import parse_arrangement
-from twolink_ros.qos import use_network_profile
+from twolink_ros.fastdds import use_graph_profile
 
 
 def _die_with_parent() -> None:
@@ -58,17 +58,16 @@ def default_params_file() -> str:
 
 
 def set_discovery(env, localhost: bool = True, static_peers: str | None = None) -> None:
-    """DDS discovery settings in ``env`` (a dict or ``os.environ``): localhost only (the
-    default, unless the environment already chose), or the subnet (``--network``: a
-    LOCALHOST left by scripts/env.sh becomes SUBNET, and Fast DDS gets the network
-    profile unless the user named one), plus static peers (``ROS_STATIC_PEERS``,
-    ``;``-separated hosts) for networks without multicast."""
+    """DDS settings in ``env`` (a dict or ``os.environ``): the graph's Fast DDS profile
+    unless the user named one (:mod:`twolink_ros.fastdds`); discovery on localhost only
+    (the default, unless the environment already chose) or the subnet (``--network``: a
+    LOCALHOST left by scripts/env.sh becomes SUBNET), plus static peers
+    (``ROS_STATIC_PEERS``, ``;``-separated hosts) for networks without multicast."""
+    use_graph_profile(env)
     if localhost:
         env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    else:
-        if env.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST') == 'LOCALHOST':
-            env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
-        use_network_profile(env)
+    elif env.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST') == 'LOCALHOST':
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
     if static_peers:
         env['ROS_STATIC_PEERS'] = static_peers
 

@@ -1,0 +1,41 @@
+<?xml version="1.0" encoding="UTF-8"?>
+<!--
+  Fast DDS profile of every twolink process (nodes, runner, probe, player): each sets
+  FASTRTPS_DEFAULT_PROFILES_FILE to this file before it starts ROS, unless you set your own.
+  ROS QoS (reliability, history, depth, durability) still comes from the nodes; this file
+  only sets what ROS QoS has no word for.
+
+  Writers, a 50 ms heartbeat: a reliable writer repairs a lost sample only after the
+  reader learns of it, from a heartbeat (Fast DDS default: every 3 s) or from a later
+  sample. A lockstep graph sends nothing new while it waits for the lost sample, so after
+  a drop (a network outage; on one host, a receiver starved of CPU long enough for its
+  shared-memory queue to overflow) it would wait up to 3 s for the repair, longer than the
+  lockstep timeout (2 s), and meanwhile a fast writer's history (1000 samples, 0.4 s of a
+  2500 steps/s loop) moves past the lost sample: gone for good. 50 ms repairs it in time,
+  for a few small messages per writer and reader per second.
+
+  Readers, resource limits that let the history depth the node asked for hold: Fast DDS
+  caps a reader at max_samples = 5000 whatever its depth (measured: a reader of depth
+  100000 that took nothing kept 5000 of 20000 reliable samples; with these limits, all
+  20000). The recorder's and the test probe's readers (depth 100000) need the room when
+  they fall behind for a moment; a reader of depth 1 still keeps one sample.
+-->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <data_writer profile_name="twolink_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod>
+        <sec>0</sec>
+        <nanosec>50000000</nanosec>
+      </heartbeatPeriod>
+    </times>
+  </data_writer>
+  <data_reader profile_name="twolink_reader" is_default_profile="true">
+    <topic>
+      <resourceLimitsQos>
+        <max_samples>100000</max_samples>
+        <max_instances>1</max_instances>
+        <max_samples_per_instance>100000</max_samples_per_instance>
+      </resourceLimitsQos>
+    </topic>
+  </data_reader>
+</profiles>
