@@ -15,9 +15,7 @@ from twolink_core.errors import ParameterError
 from twolink_core.parameter_file import load_parameter_file
 from twolink_core.parameter_file import load_scenario
 from twolink_core.timing import LOOP_MODES
-from twolink_runner.processes import Supervisor
 from twolink_runner.processes import eprint
-from twolink_runner.session import GraphSession
 
 
 def add_parsers(subparsers) -> None:
@@ -153,6 +151,9 @@ def run_up(args: argparse.Namespace) -> int:
         raise CliError(f'--respawn-delay must be >= 0, got {args.respawn_delay:g}')
     if args.duration is not None:
         overrides.append(f'plant.stop_after_s:={args.duration}')
+    # rclpy only now: every other verb, and a refused `up`, starts without it
+    from twolink_runner.processes import Supervisor
+    from twolink_runner.session import GraphSession
     session = GraphSession(params_file=args.params, overrides=overrides,
                            namespace=args.namespace, domain_id=args.domain_id,
                            log_dir=args.log_dir,
