@@ -2,7 +2,9 @@
 # Set up (scripts/setup.sh) and run the whole test suite; it ends with pytest's pass count
 # and duration, and the set-up's time beside it. Extra arguments go to pytest, except
 # --beside-load: one more process keeps one core busy for the whole run (the suite must
-# pass beside a busy core as it does alone).
+# pass beside a busy core as it does alone). The tests run on every core (pytest-xdist,
+# -n auto; TWOLINK_TEST_WORKERS=1 for one process); those marked wallclock run alone
+# (test/wallclock.py).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 began=$(date +%s)
@@ -24,4 +26,9 @@ if [ "$load" = 1 ]; then
   echo "test: beside a busy core (pid $load_pid spins for the whole run)"
 fi
 export TWOLINK_SETUP_S=$(( $(date +%s) - began ))
-python -m pytest "${args[@]}"
+workers="${TWOLINK_TEST_WORKERS:-auto}"
+if [ "$workers" = 1 ]; then
+  python -m pytest "${args[@]}"
+else
+  python -m pytest -n "$workers" "${args[@]}"
+fi

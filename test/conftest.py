@@ -12,13 +12,23 @@ import sys
 import pytest
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-# Domains 1-100: start at a pid-dependent point so two suites on one machine rarely meet.
+# the graph's Fast DDS profile for anything this process starts, as every twolink process
+# has it (a test's own participant may be this process's first)
+from twolink_ros.fastdds import use_graph_profile  # noqa: E402
+
+use_graph_profile()
+# Domains 1-100, dealt out between pytest-xdist workers (worker k of n takes the ids
+# k+1, k+1+n, ...), so two tests running at once never share one; each worker starts at a
+# pid-dependent point in its own share, so two suites on one machine rarely meet.
+_WORKER = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:])
+_WORKERS = int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1'))
 _DOMAINS = itertools.count(os.getpid() % 50)
 
 
 def next_domain_id() -> int:
-    """A fresh ROS_DOMAIN_ID in 1..100 for one test."""
-    return next(_DOMAINS) % 100 + 1
+    """A fresh ROS_DOMAIN_ID in 1..100 for one test, never one another worker uses."""
+    share = 100 // _WORKERS
+    return (next(_DOMAINS) % share) * _WORKERS + _WORKER + 1
 
 
 def run_cli(*args, timeout=300, env=None):

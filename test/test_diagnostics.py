@@ -42,6 +42,7 @@ def wait_for(session, rec, predicate, timeout_s, what):
     return latest(rec, session_mark[0])
 
 
+@pytest.mark.wallclock                      # a 0.3 s lockstep watchdog
 @pytest.mark.timeout(180)
 def test_every_node_reports_and_a_controller_kill_is_an_error_until_it_is_back(
         make_session, tmp_path):

@@ -50,6 +50,7 @@ def terms_of(msg):
 
 # -- kills and restarts ----------------------------------------------------------------
 
+@pytest.mark.wallclock                      # a 0.3 s lockstep watchdog
 def test_controller_killed_then_restarted_resumes_bumpless(make_session, tmp_path):
     """kill -9 of the controller: 0 V within the watchdog timeout, the plant and the
     recorder run on; a new controller takes over without a bump - its integral starts at
@@ -326,6 +327,7 @@ def test_fuzz_on_every_topic_leaves_the_lockstep_run_identical(make_session):
     assert rate_during > 0, 'the loop stopped under the fuzz'
 
 
+@pytest.mark.wallclock
 def test_fuzz_in_realtime_keeps_the_plant_on_the_wall_clock(make_session):
     """The same fuzz against a realtime graph: no node dies, the plant keeps stepping on its
     timer whatever arrives (its pace against the wall clock is printed). Its control

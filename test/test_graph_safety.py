@@ -22,6 +22,7 @@ pytestmark = pytest.mark.ros
 INJECTED_SEC = 999_999
 
 
+@pytest.mark.wallclock                      # a watchdog of 0.25-0.3 s
 @pytest.mark.parametrize('mode,timeout_s', [('realtime', 0.25), ('lockstep', 0.3)])
 def test_killing_the_controller_ends_in_zero_volts_within_the_timeout(make_session, mode,
                                                                       timeout_s):

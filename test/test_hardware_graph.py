@@ -21,7 +21,7 @@ from graph_helpers import wait_for_more
 from twolink_core import interfaces
 from twolink_core.trajectory import TrajectoryConfig
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.wallclock]   # the virtual MCU keeps time
 
 TARGET = (TrajectoryConfig().joint1.target_rad, TrajectoryConfig().joint2.target_rad)
 BRIDGE = interfaces.BRIDGE_NODE

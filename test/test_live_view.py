@@ -47,6 +47,7 @@ def compose(transforms):
     return x, y
 
 
+@pytest.mark.wallclock                      # the server drops for a slow client
 @pytest.mark.timeout(120)
 def test_channels_frames_and_rate_over_a_plain_websocket(domain_id, tmp_path):
     port = 20000 + 10 * domain_id
