@@ -22,7 +22,8 @@ from twolink_runner.netns import TwoHosts
 from twolink_runner.netns import available
 
 REASON = available()
-pytestmark = [pytest.mark.ros, pytest.mark.skipif(REASON is not None, reason=str(REASON)),
+pytestmark = [pytest.mark.ros, pytest.mark.wallclock,
+              pytest.mark.skipif(REASON is not None, reason=str(REASON)),
               pytest.mark.timeout(240)]
 HOST_A = 'plant,driver_bridge,recorder'
 HOST_B = 'controller,trajectory'
@@ -120,7 +121,11 @@ def test_lockstep_across_hosts_equals_offline_through_a_1_s_link_outage(hosts, t
 
 def test_realtime_link_outage_gives_0_v_in_the_timeout_then_resumes_bumpless(hosts, tmp_path,
                                                                             domain_id):
-    run = Run(hosts, tmp_path, domain_id, 'realtime', 6.0)
+    # 9 s: the arm falls at 0 V through the outage (60 deg in 1 s, seen) and the loop
+    # needs about 1.5 s after the link is back to bring it up again (the backlog DDS
+    # delivers first can trip the watchdog once more): with 6 s the run could end before
+    # it had, beside a busy core
+    run = Run(hosts, tmp_path, domain_id, 'realtime', 9.0)
     run.wait_for('a', 'graph matched')
     run.wait_for('b', 'graph matched')
     time.sleep(2.5)                                   # the set point is held by then
@@ -163,6 +168,32 @@ def test_realtime_link_outage_gives_0_v_in_the_timeout_then_resumes_bumpless(hos
     figure('multi_host_realtime_final_error_deg', np.round(final_error, 3).tolist())
 
 
+def zero_volts_after(log, fault_at):
+    """Seconds from ``fault_at`` (wall clock) until host a's bridge held 0 V on both
+    joints, from its log: a watchdog trip per joint, ``commands resumed`` when a joint's
+    commands came back. A joint already tripped at the fault (a stall on a loaded machine
+    just before it) held 0 V from the start: 0 for that joint."""
+    events = []                               # (stamp, joint, tripped)
+    for line in log.splitlines():
+        text = line.split(']: ', 1)[-1]
+        if text.startswith('watchdog: no command on '):
+            joint, tripped = text.split(' on ')[1].split('/')[0], True
+        elif text.endswith(': commands resumed'):
+            joint, tripped = text.split('/')[0], False
+        else:
+            continue
+        events.append((float(line.split('[')[2].split(']')[0]), joint, tripped))
+    events.sort()
+    held = {}
+    for stamp, joint, tripped in events:
+        if stamp <= fault_at:
+            held[joint] = 0.0 if tripped else None
+        elif tripped and held.get(joint) is None:
+            held[joint] = stamp - fault_at
+    assert len(held) == 2 and None not in held.values(), log
+    return max(held.values())
+
+
 def test_a_host_killed_the_other_warns_and_holds_safe(hosts, tmp_path, domain_id):
     """kill -9 of host b's nodes: host a's bridge gives 0 V within its timeout and warns,
     host a runs on; host b's `twolink up --respawn` starts them again and control
@@ -181,9 +212,7 @@ def test_a_host_killed_the_other_warns_and_holds_safe(hosts, tmp_path, domain_id
         assert time.monotonic() < end, run.log('a')
         time.sleep(0.1)
     log_a = run.log('a')
-    trips = [float(line.split('[')[2].split(']')[0]) for line in log_a.splitlines()
-             if 'watchdog: no command on' in line]
-    zero_after_s = min(t - killed_at for t in trips if t > killed_at)
+    zero_after_s = zero_volts_after(log_a, killed_at)
     assert zero_after_s < 0.25 + 0.3, log_a
     assert run.procs['a'].poll() is None and 'exited' not in run.output('a')
     figure('multi_host_killed_host_0v_after_s', round(zero_after_s, 3))

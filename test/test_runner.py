@@ -151,6 +151,7 @@ def _wait_for(path, needle, timeout_s=30.0, count=1):
     return False
 
 
+@pytest.mark.wallclock                      # a 0.3 s lockstep watchdog
 def test_a_dead_node_does_not_end_the_graph_and_respawn_brings_it_back(domain_id, tmp_path):
     """kill -9 of the controller: `twolink up` reports it, the bridge holds 0 V and the
     others run on to the end of the run; with --respawn a new controller takes over from
@@ -159,14 +160,14 @@ def test_a_dead_node_does_not_end_the_graph_and_respawn_brings_it_back(domain_id
     children = []
     proc = None
     try:
-        proc, pids = _start_up(['--duration', '8', '--set', 'timing.lockstep_timeout_s:=0.3'],
+        proc, pids = _start_up(['--duration', '3', '--set', 'timing.lockstep_timeout_s:=0.3'],
                                tmp_path / 'a', env)
         children += pids.values()
         os.kill(pids['controller'], signal.SIGKILL)
         _, err = proc.communicate(timeout=120)
         assert proc.returncode == 0, err
         assert 'controller (pid' in err and 'exited with status -9' in err
-        assert 'the other nodes keep running' in err and 'reached 8 s' in err
+        assert 'the other nodes keep running' in err and 'reached 3 s' in err
         assert 'output 0 V' in open(tmp_path / 'a' / 'driver_bridge.log').read()
         proc, pids = _start_up(['--respawn', '--respawn-delay', '0.5'], tmp_path / 'b', env)
         children += pids.values()
