@@ -3,8 +3,8 @@
 # and duration, and the set-up's time beside it. Extra arguments go to pytest, except
 # --beside-load: one more process keeps one core busy for the whole run (the suite must
 # pass beside a busy core as it does alone). The tests run on every core (pytest-xdist,
-# -n auto; TWOLINK_TEST_WORKERS=1 for one process); those marked wallclock run alone
-# (test/wallclock.py).
+# -n auto; TWOLINK_TEST_WORKERS=1 for one process); a test marked wallclock has at most
+# one busy core beside it (test/wallclock.py).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 began=$(date +%s)
@@ -23,6 +23,7 @@ if [ "$load" = 1 ]; then
   python3 -c 'while True: pass' &
   load_pid=$!
   trap 'kill "$load_pid" 2>/dev/null || true' EXIT
+  export TWOLINK_BESIDE_LOAD=1          # test/wallclock.py: wallclock tests run alone
   echo "test: beside a busy core (pid $load_pid spins for the whole run)"
 fi
 export TWOLINK_SETUP_S=$(( $(date +%s) - began ))
@@ -30,5 +31,5 @@ workers="${TWOLINK_TEST_WORKERS:-auto}"
 if [ "$workers" = 1 ]; then
   python -m pytest "${args[@]}"
 else
-  python -m pytest -n "$workers" "${args[@]}"
+  python -m pytest -n "$workers" --dist loadgroup "${args[@]}"
 fi

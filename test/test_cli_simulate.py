@@ -3,6 +3,8 @@ import csv
 import json
 import os
 
+import pytest
+
 
 def test_sweep_and_monte_carlo_write_a_complete_study(cli, tmp_path):
     out = tmp_path / 'study'
@@ -59,6 +61,7 @@ def test_list_parameters_names_the_mismatch_knobs(cli):
     assert 'plant_friction_error_pct:' in res.stdout
 
 
+@pytest.mark.multicore                      # a local Dask cluster of 2 workers
 def test_cluster_run_writes_the_local_table(cli, tmp_path):
     """--cluster local:2: the same results.csv as the run here, progress per chunk."""
     study = ['--duration', '0.4', '--sweep', 'controller.joint2.p=10:30:3', '--monte-carlo',

@@ -1,19 +1,31 @@
-"""A pytest plugin (``-p wallclock``, in pyproject.toml): tests marked ``wallclock`` run
-alone when pytest-xdist runs the suite on several workers.
+"""A pytest plugin (``-p wallclock``, in pyproject.toml): what may run beside a test that
+depends on wall-clock timing when pytest-xdist runs the suite on several workers.
 
-A wallclock test depends on the machine keeping time for it: a realtime loop, a device
-watchdog, a fault schedule of seconds. The suite must pass beside one busy core (the
-test command's ``--beside-load``), not beside a second graph of its own, so while a
-wallclock test runs no other test runs; every other test may run beside any but a
-wallclock one. Deterministic tests (lockstep graphs, the core) only get slower beside
-each other.
+A ``wallclock`` test depends on the machine keeping time for it: a realtime loop, a
+device or lockstep watchdog of a few hundred milliseconds, a fault schedule of seconds.
+The suite promises to pass beside one busy core, so that is what a wallclock test may
+have beside it, and no more:
+
+* a plain run: one other ordinary test at a time (two workers on this 2-core machine;
+  every ordinary test is one busy core or less: a single process, or a lockstep graph
+  whose processes take turns), never another wallclock test and never a ``multicore``
+  one (a Dask cluster, several busy processes at once);
+* beside a busy core (the test command's ``--beside-load`` sets TWOLINK_BESIDE_LOAD):
+  the load is that core, so a wallclock test runs alone.
+
+Deterministic tests (lockstep graphs, the core) only get slower beside each other.
+
+Every wallclock and multicore test goes to one worker (xdist's ``--dist loadgroup``, which
+the test command uses: one ``xdist_group``), which runs them one after another while the
+other workers share the ordinary tests; the lock below is what holds the rule, whatever
+the distribution.
 
 The rule is a readers-writer lock on two files shared by the workers of one run, in
-the run's temporary folder (``flock``; the kernel frees them if a worker dies): every
-test holds ``room`` shared, a wallclock test holds it alone. A test first passes through
-``turnstile``, which a waiting wallclock test keeps closed, so tests that keep arriving
-cannot starve it.
-Without xdist (one process) nothing is locked.
+the run's temporary folder (``flock``; the kernel frees them if a worker dies): a
+wallclock test holds ``room`` alone; a multicore test, and beside a busy core every
+test, holds it shared. A test first passes through ``turnstile``, which a waiting
+wallclock test keeps closed, so tests that keep arriving cannot starve it. Without xdist
+(one process) nothing is locked.
 """
 import fcntl
 import os
@@ -21,11 +33,35 @@ import os
 import pytest
 
 MARK = 'wallclock'
+MULTICORE = 'multicore'
+BESIDE_LOAD = 'TWOLINK_BESIDE_LOAD'
+ALONE, SHARED, FREE = 'alone', 'shared', 'free'
+GROUP = 'timing'
 
 
 def pytest_configure(config):
     config.addinivalue_line('markers', f'{MARK}: depends on wall-clock timing (realtime '
-                            'loop, watchdog, fault schedule); runs alone under xdist')
+                            'loop, watchdog, fault schedule): at most one ordinary test '
+                            'beside it under xdist, none beside a busy core')
+    config.addinivalue_line('markers', f'{MULTICORE}: keeps more than one core busy; '
+                            'never beside a wallclock test')
+
+
+@pytest.hookimpl(tryfirst=True)          # before xdist's, which reads the groups
+def pytest_collection_modifyitems(items):
+    """The timing-sensitive tests in one xdist group, one worker's queue."""
+    for item in items:
+        if item.get_closest_marker(MARK) or item.get_closest_marker(MULTICORE):
+            item.add_marker(pytest.mark.xdist_group(GROUP))
+
+
+def room_use(item, beside_load: bool) -> str:
+    """How a test uses the room: alone, shared, or free (it does not enter)."""
+    if item.get_closest_marker(MARK) is not None:
+        return ALONE
+    if beside_load or item.get_closest_marker(MULTICORE) is not None:
+        return SHARED
+    return FREE
 
 
 class Rooms:
@@ -36,17 +72,21 @@ class Rooms:
             os.open(os.path.join(folder, f'wallclock.{name}'), os.O_RDWR | os.O_CREAT, 0o600)
             for name in ('turnstile', 'room'))
 
-    def enter(self, alone: bool) -> None:
+    def enter(self, use: str) -> None:
+        if use == FREE:
+            return
         fcntl.flock(self.turnstile, fcntl.LOCK_EX)
-        if alone:
+        if use == ALONE:
             fcntl.flock(self.room, fcntl.LOCK_EX)   # the turnstile stays closed meanwhile
         else:
             fcntl.flock(self.room, fcntl.LOCK_SH)
             fcntl.flock(self.turnstile, fcntl.LOCK_UN)
 
-    def leave(self, alone: bool) -> None:
+    def leave(self, use: str) -> None:
+        if use == FREE:
+            return
         fcntl.flock(self.room, fcntl.LOCK_UN)
-        if alone:
+        if use == ALONE:
             fcntl.flock(self.turnstile, fcntl.LOCK_UN)
 
 
@@ -65,13 +105,13 @@ def _shared_rooms(config):
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
-    """Hold the room for the test's set-up, call and tear-down."""
+    """Hold the room as the test needs it for its set-up, call and tear-down."""
     rooms = _shared_rooms(item.config)
-    alone = item.get_closest_marker(MARK) is not None
+    use = room_use(item, bool(os.environ.get(BESIDE_LOAD)))
     if rooms is not None:
-        rooms.enter(alone)
+        rooms.enter(use)
     try:
         yield
     finally:
         if rooms is not None:
-            rooms.leave(alone)
+            rooms.leave(use)

@@ -50,6 +50,7 @@ def test_bad_addresses_are_refused_naming_the_option(text):
 
 
 @pytest.mark.timeout(240)
+@pytest.mark.multicore                      # a Dask cluster of several processes
 def test_cluster_rows_equal_the_local_run_and_survive_a_killed_worker():
     arms = study_arms()
     local = study.run_study(arms, chunk_arms=4)
