@@ -10,9 +10,10 @@
   sample. A lockstep graph sends nothing new while it waits for the lost sample, so after
   a drop (a network outage; on one host, a receiver starved of CPU long enough for its
   shared-memory queue to overflow) it would wait up to 3 s for the repair, longer than the
-  lockstep timeout (2 s), and meanwhile a fast writer's history (1000 samples, 0.4 s of a
-  2500 steps/s loop) moves past the lost sample: gone for good. 50 ms repairs it in time,
-  for a few small messages per writer and reader per second.
+  lockstep timeout (2 s), and meanwhile a fast writer's history moves past the lost
+  sample: gone for good. 50 ms repairs it while the writer still has it (the loop's
+  writers keep 10000 samples, 4 s of a 2500 steps/s loop), for a few small messages per
+  writer and reader per second.
 
   Readers, resource limits that let the history depth the node asked for hold: Fast DDS
   caps a reader at max_samples = 5000 whatever its depth (measured: a reader of depth

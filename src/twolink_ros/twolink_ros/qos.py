@@ -2,14 +2,18 @@
 
 Loop topics are reliable, keep-last: a reliable publisher matches reliable *and*
 best-effort subscribers, so the recorder, test probes and ``ros2 topic echo`` always match.
-The depth absorbs bursts (a recorder falling behind for a moment loses nothing).
+The depth absorbs bursts: a reader (a recorder, a probe) that falls behind for a moment
+loses nothing. 10,000 samples are 4 s of a 2,500 steps/s lockstep loop: a reader starved
+of CPU that long (measured: probes beside realtime processes at SCHED_FIFO, with the old
+1,000, lost 1-13 % of a run) catches up once the 50 ms heartbeat of the graph's Fast DDS
+profile (:mod:`twolink_ros.fastdds`) tells it what it missed.
 """
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 
-LOOP_DEPTH = 1000
+LOOP_DEPTH = 10_000
 
 LOOP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOOP_DEPTH,
                   reliability=ReliabilityPolicy.RELIABLE,
