@@ -80,9 +80,16 @@ def compatible(scenario: Scenario) -> bool:
 
 
 def warm_up() -> float:
-    """Compile the kernel (or load it from numba's cache) now; returns the seconds taken."""
+    """Compile the kernel (or load it from numba's cache) now: a tiny batch and one
+    identification plant step (:func:`twolink_core.kernel.plant_step`); returns the
+    seconds taken. ``python -m twolink_core.batch`` runs it (the set-up does, once)."""
+    from twolink_core.params import RobotParams
     start = time.perf_counter()
     simulate_batch([Scenario(duration_s=0.002)])
+    robot = RobotParams()
+    kernel.plant_step(kernel.plant_row(robot), kernel.stribeck_row(robot.friction.joint1),
+                      kernel.stribeck_row(robot.friction.joint2), True, 1, 1e-3, 0.0, 0.0,
+                      0.0, 0.0, 0.0, 0.0)
     return time.perf_counter() - start
 
 
@@ -157,3 +164,9 @@ def simulate_batch(scenarios: Sequence[Scenario], record_period_s: float | None 
         saturation_fraction=figures['saturation_fraction'],
         final_position_rad=acc[:, kernel.M_FINAL_POSITION], duration_s=n_steps * dt,
         wall_s=wall)
+
+
+
+if __name__ == '__main__':
+    # the set-up runs this once: the kernel compiled into numba's on-disk cache
+    warm_up()

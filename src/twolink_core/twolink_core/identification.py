@@ -422,20 +422,34 @@ class Record:
 def run_offline(program: IdentificationProgram, scenario, max_s: float | None = None
                 ) -> Record:
     """Run ``program`` against the scenario's plant on the lockstep schedule of
-    :class:`twolink_core.simulation.LoopStep` (the program in the controller's place)."""
+    :class:`twolink_core.simulation.LoopStep` (the program in the controller's place).
+    The plant steps through :func:`twolink_core.kernel.plant_step`, compiled (the
+    arithmetic of :class:`~twolink_core.plant.Plant`, which the graph's plant runs; the
+    graph test checks the two bit for bit); LuGre, which is not compiled, through Plant."""
+    from twolink_core import kernel
     from twolink_core.encoder import Encoder
     from twolink_core.motor import pwm_to_voltage
     from twolink_core.plant import Plant
     timing = scenario.timing
-    plant = Plant(scenario.robot, timing.plant_period_s, scenario.plant.substeps, HANGING)
-    encoder = Encoder(scenario.robot.encoder, timing.plant_period_s)
-    drv = scenario.robot.driver
+    robot = scenario.robot
+    plant = Plant(robot, timing.plant_period_s, scenario.plant.substeps, HANGING)
+    encoder = Encoder(robot.encoder, timing.plant_period_s)
+    drv = robot.driver
     limit = max_s if max_s is not None else program.total_s() + 5.0
     n = int(limit / timing.plant_period_s)
     times, qs, vs = [], [], []
     voltage = (0.0, 0.0)
+    compiled = robot.friction.model != 'lugre'
+    if compiled:
+        row = kernel.plant_row(robot)
+        fr1, fr2 = (kernel.stribeck_row(robot.friction.joint1),
+                    kernel.stribeck_row(robot.friction.joint2))
+        stribeck_on = robot.friction.model == 'stribeck'
+        substeps = plant.substeps
+        h = plant.dt_s / substeps
+    state = (plant.q1, plant.q2, plant.qd1, plant.qd2)
     for k in range(n):
-        q_enc, qd_enc = encoder.measure(plant.q1, plant.q2)
+        q_enc, qd_enc = encoder.measure(state[0], state[1])
         if timing.is_control_step(k):
             t = timing.stamp_ns(k) / 1e9
             if program.done:
@@ -445,7 +459,12 @@ def run_offline(program: IdentificationProgram, scenario, max_s: float | None = 
             times.append(t)
             qs.append(q_enc)
             vs.append(voltage)
-        plant.step(*voltage)
+        if compiled:
+            state = kernel.plant_step(row, fr1, fr2, stribeck_on, substeps, h, voltage[0],
+                                      voltage[1], *state)
+        else:
+            plant.step(*voltage)
+            state = (plant.q1, plant.q2, plant.qd1, plant.qd2)
     return Record(np.array(times), np.array(qs), np.array(vs), program.segments)
 
 

@@ -604,6 +604,18 @@ def accumulate_series(reference, position, pwm, pwm_limit, final_from, acc):
 
 
 @_njit()
+def plant_step(p, fr1, fr2, stribeck_on, substeps, h, v1, v2, q1, q2, qd1, qd2):
+    """One plant step of ``substeps`` sub-steps of length ``h`` with the voltages held:
+    :meth:`twolink_core.plant.Plant.step`'s arithmetic (Stribeck or Coulomb/viscous),
+    compiled, for loops that need only the new (q1, q2, qd1, qd2), one step at a time
+    (the identification program's offline run)."""
+    for _ in range(substeps):
+        q1, q2, qd1, qd2 = plant_substep(p, fr1, fr2, stribeck_on, h, v1, v2, q1, q2, qd1,
+                                         qd2)
+    return q1, q2, qd1, qd2
+
+
+@_njit()
 def run_arm(p, fr1, fr2, stribeck_on, substeps, dt, ctrl, gains1, gains2, comp1, comp2,
             model, ctrl_dt, control_divisor, traj, traj_divisor, period_ns, n_steps, q_init,
             pwm_limit, supply_v, rad_per_count, window, record_every, final_from, rec_q,
