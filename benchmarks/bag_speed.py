@@ -122,7 +122,8 @@ print(count)
 '''
         sent = int(subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
                                   text=True, timeout=120).stdout.strip() or 0)
-        time.sleep(1.0)
+        # the publisher exited after every message was acknowledged: it is in the
+        # recorder's reader, which the recorder empties into the bag when it stops
         rec.send_signal(2)
         rec.wait(timeout=30)
         got = sum(len(t) for t in read_bag(bag).topics.values()) if os.path.exists(

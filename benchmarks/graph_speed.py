@@ -149,7 +149,7 @@ def control_case(mode: str, seconds: float, tmp: str, overrides: list[str]) -> d
         states = session.record(interfaces.JOINT_STATES, JointState)
         session.start()
         session.run_until_sim_time(seconds, timeout_s=60 + 60 * seconds)
-        session.spin(0.5)
+        session.settle_last_step()        # plant/idle: the last step is out and answered
         del states
     result = analyze(os.path.join(tmp, 'bag'), os.path.join(tmp, 'analysis'), title=mode)
     return result.metrics
@@ -162,7 +162,9 @@ def recorder_loss(seconds: float, tmp: str) -> dict:
                       overrides=['timing.mode:=realtime',
                                  f'plant.stop_after_s:={seconds}']) as session:
         session.start()
-        session.spin(seconds + 1.0)
+        # the run's length, then plant/idle (its last step out and answered): the nodes'
+        # exits wait for the recorder's acknowledgements
+        session.settle_last_step(timeout_s=seconds + 60.0)
     logs = ''.join(open(os.path.join(tmp, 'logs', f)).read()
                    for f in os.listdir(os.path.join(tmp, 'logs')))
     sent: dict[str, int] = {}
