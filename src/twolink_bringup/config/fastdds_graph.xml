@@ -3,13 +3,14 @@
   Fast DDS profile of every twolink process (nodes, runner, probe, player): each sets
   FASTRTPS_DEFAULT_PROFILES_FILE to this file before it starts ROS, unless you set your own.
   ROS QoS (reliability, history, depth, durability) still comes from the nodes; this file
-  only sets what ROS QoS has no word for.
+  only sets what ROS QoS has no word for. (The transports, UDP without shared memory, are
+  set beside it through FASTDDS_BUILTIN_TRANSPORTS: twolink_ros/fastdds.py says why.)
 
   Writers, a 50 ms heartbeat: a reliable writer repairs a lost sample only after the
   reader learns of it, from a heartbeat (Fast DDS default: every 3 s) or from a later
   sample. A lockstep graph sends nothing new while it waits for the lost sample, so after
   a drop (a network outage; on one host, a receiver starved of CPU long enough for its
-  shared-memory queue to overflow) it would wait up to 3 s for the repair, longer than the
+  socket buffer to overflow) it would wait up to 3 s for the repair, longer than the
   lockstep timeout (2 s), and meanwhile a fast writer's history moves past the lost
   sample: gone for good. 50 ms repairs it while the writer still has it (the loop's
   writers keep 10000 samples, 4 s of a 2500 steps/s loop), for a few small messages per

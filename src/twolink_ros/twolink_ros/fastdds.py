@@ -1,8 +1,9 @@
-"""The graph's Fast DDS profile (``twolink_bringup/config/fastdds_graph.xml``): what ROS
-QoS has no word for (a 50 ms writer heartbeat; reader resource limits that honour the
-depth; see the file's comment). Every twolink process points Fast DDS at it before ROS
-starts, unless the user named a profile. No rclpy here: the command line imports this
-before it knows whether it will start ROS at all."""
+"""The graph's Fast DDS settings: the profile ``twolink_bringup/config/fastdds_graph.xml``
+(what ROS QoS has no word for: a 50 ms writer heartbeat, reader resource limits that
+honour the depth; see the file's comment) and UDP without shared memory
+(:data:`TRANSPORTS`). Every twolink process sets them before ROS starts, unless the user
+chose their own. No rclpy here: the command line imports this before it knows whether it
+will start ROS at all."""
 from __future__ import annotations
 
 import os
