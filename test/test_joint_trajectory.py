@@ -6,6 +6,7 @@ import math
 from builtin_interfaces.msg import Duration
 import numpy as np
 import pytest
+from rclpy.duration import Duration as WaitDuration
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from trajectory_msgs.msg import JointTrajectoryPoint
@@ -41,9 +42,8 @@ def test_a_sent_trajectory_is_followed_recorded_and_bad_ones_refused(make_sessio
     refs = session.record(interfaces.REFERENCE, JointState)
     states = session.record(interfaces.JOINT_STATES, JointState)
     pub = session.publisher(interfaces.JOINT_TRAJECTORY, JointTrajectory)
-    session.start()
+    session.start(start_simulation=False)
     session.spin_until(lambda: pub.get_subscription_count() >= 2, 30, 'subscribers')
-    session.run_until_sim_time(0.1, timeout_s=60)
     bad = [message(names=('joint1', 'elbow')),
            message(points=[POINTS[1], POINTS[0]]),
            message(points=[(1.0, (math.nan, 0.0), (0.0, 0.0))]),
@@ -51,6 +51,10 @@ def test_a_sent_trajectory_is_followed_recorded_and_bad_ones_refused(make_sessio
     for msg in bad:
         pub.publish(msg)
     pub.publish(message())
+    # acknowledged by the generator (and the recorder) before the plant's first /clock,
+    # so the generator has it before its first step, however fast lockstep runs
+    assert pub.wait_for_all_acked(WaitDuration(seconds=30)), 'joint_trajectory not acknowledged'
+    session.start_simulation()
     session.run_until_sim_time(4.0, timeout_s=120)
     session.settle_last_step()
     session.close()
