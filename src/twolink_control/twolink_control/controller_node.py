@@ -128,7 +128,11 @@ class ControllerNode(CountingNode):
         if self._refs.ready(stamp) or (self._realtime and self._refs.latest() is not None):
             self._compute(stamp, v['position'], v['velocity'])
         else:
-            self._pending = (stamp, v['position'], v['velocity'], time.monotonic())
+            # a newer sample replaces one still waiting, but not its wait: a reference
+            # that never comes is then reported after the timeout, however fast
+            # samples come (a restarted controller fed by a plant that steps on)
+            since = self._pending[3] if self._pending is not None else time.monotonic()
+            self._pending = (stamp, v['position'], v['velocity'], since)
 
     def _restart(self) -> None:
         self.controller.reset()
