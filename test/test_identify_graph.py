@@ -44,3 +44,16 @@ def test_a_bad_plan_is_refused_in_one_line_before_the_graph_starts(cli, tmp_path
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], res.stderr
     assert not out.exists()
+
+
+@pytest.mark.parametrize('args,needle', [(('friction-id', '--seconds', '2'), 'applies to'),
+                                         (('setpoint', '--seconds', '0'), 'positive'),
+                                         (('tracking', '--seconds', 'nan'), 'positive')])
+def test_a_bad_run_length_is_refused_in_one_line_before_the_graph_starts(cli, tmp_path, args,
+                                                                          needle):
+    out = tmp_path / 'exp'
+    res = cli('experiment', *args, '--out', str(out))
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], res.stderr
+    assert not out.exists()

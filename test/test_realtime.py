@@ -35,8 +35,10 @@ def readable_by_rosbags(bag, ros1_bag):
 def test_setpoint_experiment_in_realtime_reports_like_lockstep(cli, tmp_path, domain_id):
     import os
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
-    res = cli('experiment', 'setpoint', '--set', 'timing.mode:=realtime', '--out',
-              str(tmp_path), '--json', env=env, timeout=300)
+    # 3 s runs: every mode settles within 1.2 s (measured in realtime), and the error is
+    # taken at the end, with time left after a hiccup of a loaded machine
+    res = cli('experiment', 'setpoint', '--seconds', '3', '--set', 'timing.mode:=realtime',
+              '--out', str(tmp_path), '--json', env=env, timeout=300)
     assert res.returncode == 0, res.stderr
     summary = json.loads(res.stdout)
     assert (tmp_path / 'report.html').exists()

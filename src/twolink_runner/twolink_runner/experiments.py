@@ -59,6 +59,8 @@ class Context:
     hardware: str | None = None
     #: friction-id: the identification plan (None: the defaults)
     plan: object = None
+    #: setpoint, tracking: simulated seconds of each run (None: the experiment's own)
+    seconds: float | None = None
     started: float = field(default_factory=time.monotonic)
 
     def scenario(self):
@@ -114,7 +116,8 @@ def _joint_summary(result, keys) -> dict:
 def setpoint(ctx: Context) -> dict:
     """Fig. 14-15: the 60 degree step with the three controllers."""
     results = {m: run_case(ctx, f'setpoint_{m}', [f'controller.mode:={m}',
-                                                  'trajectory.kind:=step'], SETPOINT_SECONDS)
+                                                  'trajectory.kind:=step'],
+                                  ctx.seconds or SETPOINT_SECONDS)
                for m in MODES}
     plot = os.path.join(ctx.out, 'setpoint.png')
     paper.mode_plot(results, plot, '60 deg set point (Fig. 14-15)')
@@ -130,7 +133,7 @@ def tracking(ctx: Context) -> dict:
     """Fig. 16-19: the 0.5 Hz sinusoid with the three controllers."""
     results = {m: run_case(ctx, f'tracking_{m}', [f'controller.mode:={m}',
                                                   'trajectory.kind:=sinusoid'],
-                           TRACKING_SECONDS) for m in MODES}
+                           ctx.seconds or TRACKING_SECONDS) for m in MODES}
     plot = os.path.join(ctx.out, 'tracking.png')
     paper.mode_plot(results, plot, '0.5 Hz tracking (Fig. 16-19)')
     keys = ('rmse_deg', 'max_error_deg', 'pwm_saturated_share', 'friction_share',

@@ -15,6 +15,8 @@ from twolink_runner.processes import eprint
 
 NAMES = ('setpoint', 'tracking', 'friction-id', 'friction-bench', 'inverse-dynamics',
          'paper')
+#: the experiments whose run length --seconds sets
+SECONDS_EXPERIMENTS = ('setpoint', 'tracking')
 
 
 def add_parsers(subparsers) -> None:
@@ -38,6 +40,9 @@ def add_parsers(subparsers) -> None:
                    help='friction-id: a setting of the identification plan, e.g. '
                    'speeds:=16, max_speed_rad_s:=[0.6,1.2], joints:=[2] (repeatable; see '
                    'twolink_core.identification.IdentificationPlan)')
+    e.add_argument('--seconds', type=float, default=None, metavar='S',
+                   help='setpoint, tracking: simulated seconds of each run (default: '
+                   'the experiment\'s own, 5 and 4)')
     e.add_argument('--json', action='store_true', help='print the summary as JSON')
     e.set_defaults(func=run_experiment)
 
@@ -73,10 +78,17 @@ def run_experiment(args: argparse.Namespace) -> int:
     except ParameterError as err:
         raise CliError(str(err)) from None
     plan = identification_plan(args.plan, args.params, args.set)
+    if args.seconds is not None:
+        if args.name not in SECONDS_EXPERIMENTS:
+            raise CliError(f'--seconds applies to {" and ".join(SECONDS_EXPERIMENTS)}, '
+                           f'not {args.name}')
+        if not (args.seconds > 0.0 and args.seconds < 1e6):
+            raise CliError(f'--seconds must be a positive number of seconds, got '
+                           f'{args.seconds:g}')
     out = args.out or os.path.join('results', args.name)
     ctx = experiments.Context(out=out, params=args.params, domain_id=args.domain_id,
                               set=list(args.set), arrangement=arrangement_of(args),
-                              hardware=args.hardware, plan=plan)
+                              hardware=args.hardware, plan=plan, seconds=args.seconds)
     started = time.monotonic()
     eprint(f'twolink experiment {args.name}: results in {out}')
     try:
