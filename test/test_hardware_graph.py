@@ -90,7 +90,9 @@ def test_setpoint_and_tracking_through_the_virtual_mcu_recorded_and_analysed(
     `twolink analyze`'s code on the bag. Figures printed beside lockstep's."""
     from twolink_analysis.analysis import analyze
     figures = {}
-    for kind, seconds in (('step', 5.0), ('sinusoid', 4.0)):
+    # the step settles within 1.2 s and its error is taken over the last 1 s; the
+    # sinusoid's RMSE covers more than one 2 s period
+    for kind, seconds in (('step', 3.0), ('sinusoid', 3.0)):
         bag = str(tmp_path / f'bag_{kind}')
         session, states, _ = hardware_session(make_session, tmp_path / kind,
                                               [f'trajectory.kind:={kind}'], record_to=bag,

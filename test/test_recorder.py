@@ -97,7 +97,9 @@ def test_sigkill_mid_write_then_recover(make_session, tmp_path, cli):
     """After a SIGKILL the bag has no metadata; `twolink bag recover` rebuilds it with
     every message up to the last chunk on disk (MCAP chunks are 1 MiB)."""
     bag = tmp_path / 'bag'
-    session = make_session(record_to=str(bag), arrangement='isolated')  # kill it alone
+    # the recorder in a process of its own (to kill it alone), the loop composed
+    session = make_session(record_to=str(bag), arrangement=','.join((
+        interfaces.RECORDER_NODE, '+'.join(interfaces.LOOP_NODES))))
     session.record(interfaces.JOINT_STATES, JointState)
     session.start()
     session.run_until_sim_time(4.0, timeout_s=180)
