@@ -75,3 +75,28 @@ def pytest_terminal_summary(terminalreporter):
     setup_s = os.environ.get('TWOLINK_SETUP_S')
     if setup_s:
         terminalreporter.write_line(f'test command: set-up took {setup_s} s before pytest')
+
+
+DEFAULT_RUN_S = 5.0
+
+
+@pytest.fixture(scope='session')
+def default_lockstep_run(tmp_path_factory):
+    """(stamps, position, velocity) of one ``DEFAULT_RUN_S`` lockstep run of the default
+    graph (controller pid_friction), joint_states as the probe received them: one run for
+    the checks that only read it. Tests using it are in the xdist group
+    'default_lockstep_run', so one worker makes it once."""
+    from sensor_msgs.msg import JointState
+
+    from graph_helpers import joint_state_arrays
+    from twolink_core import interfaces
+    from twolink_runner.session import GraphSession
+    session = GraphSession(domain_id=next_domain_id(),
+                           log_dir=str(tmp_path_factory.mktemp('default_lockstep_run')))
+    try:
+        states = session.record(interfaces.JOINT_STATES, JointState)
+        session.start()
+        session.run_until_sim_time(DEFAULT_RUN_S, timeout_s=120)
+    finally:
+        session.close()                 # the plant stops first, so nothing is in flight
+    return joint_state_arrays(states.messages)

@@ -13,32 +13,40 @@ from twolink_core import interfaces
 from twolink_core import kinematics
 from twolink_core.params import ArmParams
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.xdist_group('bag_transforms')]
 
 
-def record_run(make_session, tmp_path, seconds):
-    """A lockstep run of ``seconds`` recorded to ``tmp_path/bag``; returns the bag path."""
-    bag = tmp_path / 'bag'
-    session = make_session(record_to=str(bag))
-    session.record(interfaces.JOINT_STATES, JointState)
-    session.start()
-    session.run_until_sim_time(seconds, timeout_s=60)
-    session.close()
-    return bag
+RUN_S = 1.0
+
+
+@pytest.fixture(scope='module')
+def recorded_run(tmp_path_factory):
+    """(bag path, joint_states the probe received) of one ``RUN_S`` lockstep run with the
+    recorder: every test here only reads it (they share an xdist group, so one worker
+    records it once)."""
+    from conftest import next_domain_id
+
+    from twolink_runner.session import GraphSession
+    root = tmp_path_factory.mktemp('recorded_run')
+    bag = root / 'bag'
+    session = GraphSession(domain_id=next_domain_id(), log_dir=str(root / 'logs'),
+                           record_to=str(bag))
+    try:
+        states = session.record(interfaces.JOINT_STATES, JointState)
+        session.start()
+        session.run_until_sim_time(RUN_S, timeout_s=60)
+    finally:
+        session.close()
+    return bag, len(states)
 
 
 def quat_angle(q):
     return 2.0 * math.atan2(q.z, q.w)
 
 
-def test_bag_has_tf_at_100_hz_and_the_urdf_latched(make_session, tmp_path):
-    bag = tmp_path / 'bag'
-    session = make_session(record_to=str(bag))
-    states_rec = session.record(interfaces.JOINT_STATES, JointState)
-    session.start()
-    session.run_until_sim_time(1.0, timeout_s=60)
-    session.close()
-    assert len(states_rec) > 900
+def test_bag_has_tf_at_100_hz_and_the_urdf_latched(recorded_run):
+    bag, received = recorded_run
+    assert received > 900
     arm = ArmParams()
     store = get_typestore(Stores.ROS2_JAZZY)
     with AnyReader([bag], default_typestore=store) as reader:
@@ -82,17 +90,17 @@ def test_bag_has_tf_at_100_hz_and_the_urdf_latched(make_session, tmp_path):
         assert abs(ey + arm.link2_length_m * math.sin(q1 + q2) - y) < 1e-12
 
 
-def test_bag_info_reads_what_ros2_bag_info_prints(make_session, tmp_path, cli):
+def test_bag_info_reads_what_ros2_bag_info_prints(recorded_run, tmp_path, cli):
     import json
-    bag = record_run(make_session, tmp_path, 0.5)
+    bag, _ = recorded_run
     res = cli('bag', 'info', str(bag), '--json')
     assert res.returncode == 0, res.stderr
     info = json.loads(res.stdout)
     topics = {t['name']: t for t in info['topics']}
     assert info['storage'] == 'mcap' and info['start_ns'] == 0
-    assert 0.5 <= info['duration_s'] < 0.6               # one time base: the graph's
+    assert RUN_S <= info['duration_s'] < RUN_S + 0.1     # one time base: the graph's
     states = topics[f'{interfaces.DEFAULT_NAMESPACE}/{interfaces.JOINT_STATES}']
-    assert states['type'] == 'sensor_msgs/msg/JointState' and states['count'] >= 500
+    assert states['type'] == 'sensor_msgs/msg/JointState' and states['count'] >= 1000
     assert states['offered_qos_profiles'][0]['reliability'] == 'reliable'
     assert topics['/robot_description']['offered_qos_profiles'][0]['durability'] == \
         'transient_local'
@@ -104,12 +112,12 @@ def test_bag_info_reads_what_ros2_bag_info_prints(make_session, tmp_path, cli):
         assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
 
 
-def test_replay_controller_identical_unchanged_and_reports_a_change(make_session, tmp_path,
+def test_replay_controller_identical_unchanged_and_reports_a_change(recorded_run, tmp_path,
                                                                     cli):
     """The regression check: the recorded run replayed through an unchanged controller
     gives the recorded PWM bit for bit; other gains depart, and where is reported."""
     import json
-    bag = record_run(make_session, tmp_path, 1.0)
+    bag, _ = recorded_run
     same = cli('bag', 'replay-controller', str(bag), '--json')
     assert same.returncode == 0, same.stderr
     out = json.loads(same.stdout)

@@ -28,11 +28,16 @@ def settle(make_session, mode, seconds=5.0):
     return steady_error_deg(stamps, pos, TARGET)
 
 
-def test_friction_compensation_leaves_less_steady_state_error_than_pid(make_session):
+@pytest.mark.xdist_group('default_lockstep_run')      # conftest.default_lockstep_run
+def test_friction_compensation_leaves_less_steady_state_error_than_pid(make_session,
+                                                                        default_lockstep_run):
     """Same settings, two runs: PID alone vs PID + friction compensation (the paper's
-    claim). Measured here: PID 0.81 / 0.12 deg, with compensation 0.10 / 0.07 deg."""
-    err_pid = settle(make_session, 'pid')
-    err_comp = settle(make_session, 'pid_friction')
+    claim; the default controller's run is the shared 5 s one). Measured here: PID 0.81 /
+    0.12 deg, with compensation 0.10 / 0.07 deg."""
+    from conftest import DEFAULT_RUN_S
+    err_pid = settle(make_session, 'pid', DEFAULT_RUN_S)
+    stamps, pos, _ = default_lockstep_run
+    err_comp = steady_error_deg(stamps, pos, TARGET)
     assert np.all(err_comp < err_pid), (err_comp, err_pid)
 
 

@@ -24,9 +24,15 @@ def run_graph(make_session, seconds, overrides=()):
     return stamps, pos, vel
 
 
-def test_lockstep_is_deterministic_and_equals_offline_simulation(make_session):
-    """Two runs give identical data, and both equal the offline loop of the same core."""
-    a = run_graph(make_session, 1.5)
+SHARED = pytest.mark.xdist_group('default_lockstep_run')     # conftest.default_lockstep_run
+
+
+@SHARED
+def test_lockstep_is_deterministic_and_equals_offline_simulation(make_session,
+                                                                  default_lockstep_run):
+    """Two runs give identical data, and both equal the offline loop of the same core
+    (the first is the shared 5 s default run, compared over the second's 1.5 s)."""
+    a = default_lockstep_run
     b = run_graph(make_session, 1.5)
     n = min(len(a[0]), len(b[0]))
     assert n >= 1500
@@ -55,14 +61,15 @@ def test_graph_equals_the_batch_simulator_on_the_same_settings(make_session):
     assert np.max(np.abs(pos - batch.position[0, :n])) <= 1e-9
 
 
-def test_setpoint_60_degrees_reached_on_both_joints(make_session):
+@SHARED
+def test_setpoint_60_degrees_reached_on_both_joints(default_lockstep_run):
     """The default controller (PID + friction compensation) settles within 0.2 deg.
 
     0.2 deg is under four encoder counts (6533 counts/rev: 0.055 deg each): the encoder
     quantises what the controller sees, and static friction holds the arm wherever the
     remaining torque falls below breakaway, so zero error is not physical.
     """
-    stamps, pos, _ = run_graph(make_session, 5.0)
+    stamps, pos, _ = default_lockstep_run
     err = steady_error_deg(stamps, pos, TARGET)
     assert np.all(err < 0.2), err
 
