@@ -16,6 +16,14 @@
   writers keep 3000 samples, 1.2 s of a 2500 steps/s loop), for a few small messages per
   writer and reader per second.
 
+  Participants, an announcement every 0.5 s (Fast DDS default: 3 s): a participant
+  learns of one started before it only from that one's next periodic announcement, so a
+  graph of several processes waited up to 3 s before every node saw every other
+  (measured, the time from starting the processes to a matched graph with the recorder:
+  realtime's three processes 3.7 s -> 1.7 s, six isolated ones 3.7 s -> 2.3 s; one
+  process, 1.2 s either way), and a restarted node as long before it saw the others.
+  The lease (20 s) is left as it is: a participant is declared gone as late as before.
+
   Readers, resource limits that let the history depth the node asked for hold: Fast DDS
   caps a reader at max_samples = 5000 whatever its depth (measured: a reader of depth
   100000 that took nothing kept 5000 of 20000 reliable samples; with these limits, all
@@ -23,6 +31,18 @@
   they fall behind for a moment; a reader of depth 1 still keeps one sample.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="twolink_participant" is_default_profile="true">
+    <rtps>
+      <builtin>
+        <discovery_config>
+          <leaseAnnouncement>
+            <sec>0</sec>
+            <nanosec>500000000</nanosec>
+          </leaseAnnouncement>
+        </discovery_config>
+      </builtin>
+    </rtps>
+  </participant>
   <data_writer profile_name="twolink_writer" is_default_profile="true">
     <times>
       <heartbeatPeriod>
