@@ -12,6 +12,12 @@ import sys
 import pytest
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+# An ordinary test is one busy core (test/wallclock.py lets one run beside a timing test):
+# the compiled batch (numba, parallel) would otherwise take every core, here and in the
+# commands a test starts, and so would BLAS in those commands (numpy is loaded in this
+# process before this file). Dask tests (marked multicore) use processes, not these.
+for _threads in ('NUMBA_NUM_THREADS', 'OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS'):
+    os.environ.setdefault(_threads, '1')
 # the graph's Fast DDS profile for anything this process starts, as every twolink process
 # has it (a test's own participant may be this process's first)
 from twolink_ros.fastdds import use_graph_profile  # noqa: E402
