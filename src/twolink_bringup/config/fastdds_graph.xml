@@ -13,7 +13,7 @@
   socket buffer to overflow) it would wait up to 3 s for the repair, longer than the
   lockstep timeout (2 s), and meanwhile a fast writer's history moves past the lost
   sample: gone for good. 50 ms repairs it while the writer still has it (the loop's
-  writers keep 3000 samples, 1.2 s of a 2500 steps/s loop), for a few small messages per
+  writers keep 10000 samples, 4 s of a 2500 steps/s loop), for a few small messages per
   writer and reader per second.
 
   Participants, an announcement every 0.5 s (Fast DDS default: 3 s): a participant

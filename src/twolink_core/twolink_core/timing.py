@@ -33,7 +33,7 @@ class LoopTiming(Config):
                                     lo=0.001, hi=60.0, unit='s')
     max_recorder_lag_steps: int = spec(200, 'lockstep flow control: the plant waits while '
                                        'a recorder is more than this many steps behind '
-                                       '(the writers keep 3000 messages per topic)',
+                                       '(the writers keep 1000 messages per topic)',
                                        lo=1, hi=900)
     realtime_priority: int = spec(50, 'realtime mode: SCHED_FIFO priority (1-99) of the '
                                   'process running the plant, the stand-in for the device '

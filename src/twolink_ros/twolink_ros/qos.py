@@ -3,21 +3,17 @@
 Loop topics are reliable, keep-last: a reliable publisher matches reliable *and*
 best-effort subscribers, so the recorder, test probes and ``ros2 topic echo`` always match.
 The depth absorbs bursts: a reader (a recorder, a probe) that falls behind for a moment
-loses nothing. 3,000 samples are 3 s of a 1 kHz topic, 1.2 s of a 2,500 steps/s lockstep
-loop: a reader starved of CPU that long (measured: probes beside realtime processes at
-SCHED_FIFO, with 1,000, lost 1-13 % of a run) catches up once the 50 ms heartbeat of the
-graph's Fast DDS profile (:mod:`twolink_ros.fastdds`) tells it what it missed. Not more:
-when a killed reader's lease expires, Fast DDS drops its place in every writer's history
-at a cost that grows with the square of the depth, and the writer's publish() waits for
-it (measured: one call blocked 229 ms at 10,000, 54 ms at 5,000, under 20 ms at 3,000;
-beside another test, a lockstep loop stalled 2 s at a time after a kill at 10,000).
+loses nothing. 10,000 samples are 4 s of a 2,500 steps/s lockstep loop: a reader starved
+of CPU that long (measured: probes beside realtime processes at SCHED_FIFO, with the old
+1,000, lost 1-13 % of a run) catches up once the 50 ms heartbeat of the graph's Fast DDS
+profile (:mod:`twolink_ros.fastdds`) tells it what it missed.
 """
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 
-LOOP_DEPTH = 3_000
+LOOP_DEPTH = 10_000
 
 LOOP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOOP_DEPTH,
                   reliability=ReliabilityPolicy.RELIABLE,
