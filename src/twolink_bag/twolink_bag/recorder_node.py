@@ -33,8 +33,10 @@ from twolink_core.cdr import CdrError
 from twolink_core.cdr import encode_clock
 from twolink_core.cdr import header_stamp_ns
 from twolink_core.parameter_file import NODE_SECTIONS
+from twolink_core.recording import PROGRESS_EVERY
 from twolink_core.recording import selects
 from twolink_ros import qos as ros_qos
+from twolink_ros.node_support import CountingPublisher
 from twolink_ros.node_support import NodeDiagnostics
 from twolink_ros.node_support import Throttled
 from twolink_ros.node_support import run_node
@@ -42,8 +44,6 @@ from twolink_ros.parameters import ConfigParameters
 from twolink_ros.rclpy_compat import take_waiting
 
 RECORDER_NODE = interfaces.RECORDER_NODE
-#: Progress is reported every this many joint_states messages written.
-PROGRESS_EVERY = 20
 READER_DEPTH = 100_000          # the reader never drops what the writer delivered
 
 
@@ -82,8 +82,10 @@ class RecorderNode(Node):
         self._states_topic = self._qualify(interfaces.JOINT_STATES)
         self._states_written = 0
         self._closing = False
-        self._progress_pub = self.create_publisher(ClockMsg, interfaces.RECORDER_PROGRESS,
-                                                   ros_qos.LOOP)
+        # counted: a report after the context shut down (the last sweep at exit) is
+        # dropped, not raised out of a timer callback
+        self._progress_pub = CountingPublisher(self.create_publisher(
+            ClockMsg, interfaces.RECORDER_PROGRESS, ros_qos.LOOP))
         self.create_timer(cfg.discovery_period_s, self._discover,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._discover()

@@ -10,6 +10,10 @@ from twolink_core.config import spec
 from twolink_core.errors import ParameterError
 
 COMPRESSIONS = ('none', 'zstd')
+#: The recorder publishes on ``recorder/progress`` the stamp of every this many joint_states
+#: it has written (a lockstep plant paces on it; a runner waits on it before it stops).
+PROGRESS_EVERY = 20
+
 
 @dataclass(frozen=True)
 class RecorderConfig(Config):

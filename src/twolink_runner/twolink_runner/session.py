@@ -41,6 +41,7 @@ from twolink_core.pacing import unmatched_writers
 from twolink_core.parameter_file import load_parameter_file
 from twolink_core.parameter_file import node_parameters
 from twolink_core.parameter_file import parse_override
+from twolink_core.timing import NS_PER_S
 from twolink_core.timing import LoopTiming
 from twolink_ros import qos
 from twolink_ros.messages import stamp_to_ns
@@ -48,6 +49,7 @@ from twolink_ros.rclpy_compat import RCLError
 from twolink_ros.rclpy_compat import take_waiting
 from twolink_runner.device import VirtualMcuProcess
 from twolink_runner.processes import Graph
+from twolink_runner.processes import eprint
 from twolink_runner.processes import set_discovery
 from twolink_runner.processes import wait_for_graph
 
@@ -174,6 +176,13 @@ class GraphSession:
         self.idle_at_ns: int | None = None              # plant/idle, once seen
         self.probe.create_subscription(ClockMsg, self.topic(interfaces.PLANT_IDLE),
                                        self._on_idle, qos.LATCHED)
+        #: the newest stamp the recorder reported written (recorder/progress)
+        self.recorded_to_ns: int | None = None
+        if record_to:
+            self.probe.create_subscription(ClockMsg, self.topic(interfaces.RECORDER_PROGRESS),
+                                           self._on_recorder_progress, qos.LOOP)
+        self.plant_period_ns = round(NS_PER_S / float(plant_parameter(
+            params_file, overrides, 'timing.plant_rate_hz', LoopTiming().plant_rate_hz)))
         self._clients: dict[str, Any] = {}
         self._closed = False
         atexit.register(self.close)          # never leave processes behind
@@ -206,6 +215,9 @@ class GraphSession:
 
     def _on_idle(self, msg: ClockMsg) -> None:
         self.idle_at_ns = stamp_to_ns(msg.clock)
+
+    def _on_recorder_progress(self, msg: ClockMsg) -> None:
+        self.recorded_to_ns = stamp_to_ns(msg.clock)
 
     # -- services ---------------------------------------------------------------------
     def client(self, srv_type: Any, relative: str, timeout_s: float = 30.0):
@@ -435,9 +447,11 @@ class GraphSession:
 
     def settle_last_step(self, timeout_s: float = 30.0) -> None:
         """Before :meth:`close`: with ``plant.stop_after_s`` (simulated plant), until the
-        plant says on ``plant/idle`` that its last step is out and answered; the nodes'
-        exits then wait for every reliable message to be acknowledged (the recorder's
-        among them), and the recorder takes what waits in its readers before it closes.
+        plant says on ``plant/idle`` that its last step is out and answered, then (with a
+        recorder of joint_states) until the recorder reports it has written that far; the
+        nodes' exits then wait for every reliable message to be acknowledged (the
+        recorder's among them), and the recorder takes what waits in its readers before
+        it closes.
         Without a stop time the loop runs until it is stopped: nothing to wait for. A
         node that died meanwhile does not end the wait (the bridge's watchdog answers for
         a dead controller); a dead plant, which will not go idle, does."""
@@ -450,6 +464,43 @@ class GraphSession:
         self.spin_until(lambda: self.idle_at_ns is not None or plant_dead(), timeout_s,
                         'the plant to go idle at plant.stop_after_s (plant/idle)',
                         allow_dead=True)
+        if self.idle_at_ns is not None and self.records_states():
+            self.wait_for_recorder_to_catch_up(self.idle_at_ns, timeout_s)
+
+    def records_states(self) -> bool:
+        """Whether this session's recorder records joint_states (and so reports progress)."""
+        if not self.record_to:
+            return False
+        from twolink_core.recording import RecorderConfig
+        from twolink_core.recording import selects
+        given = dict(parse_override(arg) for arg in self.recorder_args)
+        cfg = RecorderConfig.from_dict({k.split('.', 1)[1]: v for k, v in given.items()})
+        return selects(cfg, self.topic(interfaces.JOINT_STATES), '/')
+
+    def wait_for_recorder_to_catch_up(self, stamp_ns: int, timeout_s: float = 30.0) -> None:
+        """Until the recorder reports (recorder/progress, every
+        :data:`~twolink_core.recording.PROGRESS_EVERY` joint_states) that it has written the
+        loop's messages up to ``stamp_ns``, or it died. Stopping the nodes before then
+        loses what the recorder had not yet received: a node's exit waits only a moment for
+        acknowledgements (in realtime nothing paces the plant on the recorder; measured,
+        a starved recorder beside realtime processes kept 961 of 3001 /clock messages)."""
+        from twolink_core.recording import PROGRESS_EVERY
+        last_report_ns = stamp_ns - (PROGRESS_EVERY - 1) * self.plant_period_ns
+
+        def recorder_dead() -> bool:
+            return any(p.hosts(interfaces.RECORDER_NODE) for p in self.graph.dead())
+        try:
+            self.spin_until(lambda: (self.recorded_to_ns is not None
+                                     and self.recorded_to_ns >= last_report_ns)
+                            or recorder_dead(), timeout_s,
+                            f'the recorder to write the run up to {stamp_ns / 1e9:g} s '
+                            '(recorder/progress)', allow_dead=True)
+        except TimeoutError as err:
+            # it lost messages on the way (a reader more than a writer's history behind)
+            # and will not report that stamp: stop anyway, and say so
+            written = 'nothing' if self.recorded_to_ns is None else \
+                f'up to {self.recorded_to_ns / 1e9:g} s'
+            eprint(f'warning: {err} (it reported {written}): the bag may lack the end')
 
     def close(self) -> dict[str, int]:
         """Stop every process (the recorder last, so it has every message), then the
