@@ -29,12 +29,15 @@ def recorded_run(tmp_path_factory):
     from twolink_runner.session import GraphSession
     root = tmp_path_factory.mktemp('recorded_run')
     bag = root / 'bag'
+    # the plant stops at RUN_S: the bag spans exactly [0, RUN_S] of graph time (a loop
+    # left running while the session closes would add a moment of its own)
     session = GraphSession(domain_id=next_domain_id(), log_dir=str(root / 'logs'),
-                           record_to=str(bag))
+                           record_to=str(bag), overrides=[f'plant.stop_after_s:={RUN_S}'])
     try:
         states = session.record(interfaces.JOINT_STATES, JointState)
         session.start()
         session.run_until_sim_time(RUN_S, timeout_s=60)
+        session.settle_last_step()
     finally:
         session.close()
     return bag, len(states)
