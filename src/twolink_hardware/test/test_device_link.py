@@ -203,3 +203,19 @@ def test_virtual_mcu_unplug_replug_under_the_same_path():
         stop.set()
         thread.join()
         link.close()
+
+
+def test_a_link_removes_the_directory_it_made(tmp_path):
+    """The virtual MCU's pty link lives in a temporary directory of its own unless given a
+    path; closing it leaves nothing behind (a run used to leave one per device)."""
+    import os
+
+    from twolink_hardware.mcu_sim import PtyLink
+    made = PtyLink()
+    folder = os.path.dirname(made.link_path)
+    assert os.path.islink(made.link_path)
+    made.close()
+    assert not os.path.exists(folder)
+    given = PtyLink(str(tmp_path / 'tty'))
+    given.close()
+    assert tmp_path.exists() and not os.path.lexists(tmp_path / 'tty')

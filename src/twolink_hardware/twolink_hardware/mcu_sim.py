@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import os
 import random
+import shutil
 import signal
 import sys
 import tempfile
@@ -53,6 +54,7 @@ class PtyLink:
     sees an empty read), replug opens a new one under the same name."""
 
     def __init__(self, link_path: str | None = None) -> None:
+        self._dir: str | None = None          # made here: removed by close()
         if link_path is None:
             self._dir = tempfile.mkdtemp(prefix='twolink-mcu-')
             link_path = os.path.join(self._dir, 'tty')
@@ -120,6 +122,9 @@ class PtyLink:
         self.unplug()
         if os.path.lexists(self.link_path):
             os.unlink(self.link_path)
+        if self._dir is not None:
+            shutil.rmtree(self._dir, ignore_errors=True)
+            self._dir = None
 
 
 class VirtualMcu:
