@@ -75,7 +75,28 @@ def test_every_node_reports_and_a_controller_kill_is_an_error_until_it_is_back(
     assert 'no command on' in problems['driver_bridge: problems'].message
     # a new controller: back to OK
     session.graph.restart(interfaces.CONTROLLER_NODE)
-    wait_for(session, diag, lambda s: all(level(s.get(f'{n}: {t}', bad[
-        'driver_bridge: output'])) == OK for n in (interfaces.BRIDGE_NODE,
-                                                   interfaces.CONTROLLER_NODE)
-        for t in ('problems', 'output')), 60, 'OK again after the restart')
+    try:
+        wait_for(session, diag, lambda s: all(level(s.get(f'{n}: {t}', bad[
+            'driver_bridge: output'])) == OK for n in (interfaces.BRIDGE_NODE,
+                                                       interfaces.CONTROLLER_NODE)
+            for t in ('problems', 'output')), 60, 'OK again after the restart')
+    except TimeoutError as err:
+        # an open failure (a restarted controller that never got a reference): which
+        # writers count which readers tells a discovery fault from a delivery fault
+        raise TimeoutError(f'{err}; writers matched: {writer_matches(session)}') from None
+
+
+def writer_matches(session):
+    """Each loop node's writers and the subscriptions they have matched (its
+    ``~/matched_subscriptions`` answer), and the probe's subscriber counts."""
+    from std_srvs.srv import Trigger
+    out = {}
+    for node in (interfaces.TRAJECTORY_NODE, interfaces.BRIDGE_NODE):
+        try:
+            out[node] = session.call(Trigger, f'{node}/matched_subscriptions',
+                                     Trigger.Request(), 10).message
+        except (TimeoutError, RuntimeError) as err:          # no answer, a node died
+            out[node] = str(err)
+    out['probe'] = {t: session.probe.count_subscribers(session.topic(t))
+                    for t in (interfaces.REFERENCE, interfaces.ENCODER_STATES)}
+    return out
