@@ -337,11 +337,7 @@ class GraphSession:
         topics = [self.topic(t) for t in interfaces.RECORDED_TOPICS]
         if interfaces.CONTROLLER_NODE in self.skip_nodes:     # nobody publishes the terms
             topics.remove(self.topic(interfaces.CONTROLLER_TERMS))
-        from twolink_core.recording import RecorderConfig
-        from twolink_core.recording import selects
-        given = dict(parse_override(arg) for arg in self.recorder_args)
-        cfg = RecorderConfig.from_dict({k.split('.', 1)[1]: v for k, v in given.items()})
-        topics = [t for t in topics if selects(cfg, t, '/')]
+        topics = [t for t in topics if self.recorder_selects(t)]
 
         def subscribed(topic: str) -> bool:
             return any(i.node_name == interfaces.RECORDER_NODE
@@ -469,13 +465,16 @@ class GraphSession:
 
     def records_states(self) -> bool:
         """Whether this session's recorder records joint_states (and so reports progress)."""
-        if not self.record_to:
-            return False
+        return bool(self.record_to) and self.recorder_selects(
+            self.topic(interfaces.JOINT_STATES))
+
+    def recorder_selects(self, topic: str) -> bool:
+        """Whether this session's recorder, with its own arguments, records ``topic``."""
         from twolink_core.recording import RecorderConfig
         from twolink_core.recording import selects
         given = dict(parse_override(arg) for arg in self.recorder_args)
         cfg = RecorderConfig.from_dict({k.split('.', 1)[1]: v for k, v in given.items()})
-        return selects(cfg, self.topic(interfaces.JOINT_STATES), '/')
+        return selects(cfg, topic, '/')
 
     def wait_for_recorder_to_catch_up(self, stamp_ns: int, timeout_s: float = 30.0) -> None:
         """Until the recorder reports (recorder/progress, every
