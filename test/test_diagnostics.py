@@ -87,11 +87,12 @@ def test_every_node_reports_and_a_controller_kill_is_an_error_until_it_is_back(
 
 
 def writer_matches(session):
-    """Each loop node's writers and the subscriptions they have matched (its
+    """Each loop node's writers and readers and what they have matched (its
     ``~/matched_subscriptions`` answer), and the probe's subscriber counts."""
     from std_srvs.srv import Trigger
     out = {}
-    for node in (interfaces.TRAJECTORY_NODE, interfaces.BRIDGE_NODE):
+    for node in (interfaces.TRAJECTORY_NODE, interfaces.BRIDGE_NODE,
+                 interfaces.CONTROLLER_NODE):
         try:
             out[node] = session.call(Trigger, f'{node}/matched_subscriptions',
                                      Trigger.Request(), 10).message

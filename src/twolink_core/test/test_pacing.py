@@ -5,6 +5,7 @@ from twolink_core.pacing import LockstepStep
 from twolink_core.pacing import RealtimeClock
 from twolink_core.pacing import RecorderPacing
 from twolink_core.pacing import StartGate
+from twolink_core.pacing import missing_loop_ends
 from twolink_core.pacing import unmatched_writers
 
 
@@ -78,13 +79,40 @@ def test_command_watchdog_lockstep_and_realtime():
 
 
 def test_unmatched_writers_names_each_writer_short_of_the_known_readers():
-    reported = {'plant': {'/arm/joint_states': 2, '/clock': 3},
-                'controller': {'/arm/controller/terms': 0}}
+    reported = {'plant': {'writers': {'/arm/joint_states': 2, '/clock': 3}},
+                'controller': {'writers': {'/arm/controller/terms': 0}}}
     readers = {'/arm/joint_states': 3, '/clock': 3}
     assert unmatched_writers(reported, readers) == ['plant: /arm/joint_states (2/3)']
     readers['/arm/controller/terms'] = 1
     assert unmatched_writers(reported, readers) == [
         'controller: /arm/controller/terms (0/1)', 'plant: /arm/joint_states (2/3)']
     readers['/arm/joint_states'] = 2
-    reported['controller']['/arm/controller/terms'] = 1
+    reported['controller']['writers']['/arm/controller/terms'] = 1
     assert unmatched_writers(reported, readers) == []
+
+
+def test_unmatched_writers_names_each_reader_short_of_the_known_writers():
+    reported = {'controller': {'writers': {}, 'readers': {'/arm/reference': 0,
+                                                          '/arm/encoder/joint_states': 1}}}
+    writers = {'/arm/reference': 1, '/arm/encoder/joint_states': 1}
+    assert unmatched_writers(reported, {}, writers) == [
+        'controller: reads /arm/reference (0/1)']
+    reported['controller']['readers']['/arm/reference'] = 1
+    assert unmatched_writers(reported, {}, writers) == []
+
+
+def test_missing_loop_ends_names_each_wire_end_the_graph_lacks():
+    from twolink_core import interfaces as i
+    loop = i.LOOP_NODES
+    # the recorder reads the reference, so the topic "has both ends" without the
+    # controller's reader: the race this check closes
+    ends = {t: ({w}, set(r) | {i.RECORDER_NODE}) for t, (w, r) in i.LOOP_WIRING.items()}
+    assert missing_loop_ends(i.LOOP_WIRING, loop, ends) == []
+    ends[i.REFERENCE] = ({i.TRAJECTORY_NODE}, {i.RECORDER_NODE})
+    del ends[i.PWM[1]]
+    assert missing_loop_ends(i.LOOP_WIRING, loop, ends) == [
+        f'{i.REFERENCE}: read by {i.CONTROLLER_NODE}',
+        f'{i.PWM[1]}: written by {i.CONTROLLER_NODE}', f'{i.PWM[1]}: read by {i.BRIDGE_NODE}']
+    # a test standing in for the controller: its wires are the test's own
+    without = [n for n in loop if n != i.CONTROLLER_NODE]
+    assert missing_loop_ends(i.LOOP_WIRING, without, ends) == []

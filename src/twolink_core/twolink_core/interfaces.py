@@ -66,6 +66,19 @@ NODES = {
 LOOP_NODES = (BRIDGE_NODE, CONTROLLER_NODE, TRAJECTORY_NODE, PLANT_NODE)
 #: (package, executable, node name) of the loop, in start order.
 GRAPH = tuple((NODES[name][0], NODES[name][1], name) for name in LOOP_NODES)
+#: The loop's wiring: each loop topic's writer node and the loop nodes that read it (the
+#: recorder and probes read them too). Discovery is pairwise: a graph that shows each
+#: topic with *some* writer and reader (the recorder reads every one) can still lack the
+#: controller's reader of the reference, and what is sent before it matches is lost; so a
+#: loop starts only once every one of these ends is in the graph, by node name.
+LOOP_WIRING = {
+    CLOCK: (PLANT_NODE, (TRAJECTORY_NODE,)),
+    JOINT_STATES: (PLANT_NODE, (BRIDGE_NODE,)),
+    ENCODER_STATES: (BRIDGE_NODE, (CONTROLLER_NODE,)),
+    REFERENCE: (TRAJECTORY_NODE, (CONTROLLER_NODE,)),
+    **{topic: (CONTROLLER_NODE, (BRIDGE_NODE,)) for topic in PWM},
+    **{topic: (BRIDGE_NODE, (PLANT_NODE,)) for topic in VOLTAGE},
+}
 #: The executable that runs any set of nodes in one process under one executor (what a
 #: component container does): ``ros2 run twolink_bringup container --nodes a,b``.
 CONTAINER = ('twolink_bringup', 'container')

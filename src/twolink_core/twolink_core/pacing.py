@@ -3,8 +3,12 @@ them times and messages and act on what they answer). All times are monotonic se
 
 * :class:`StartGate`: the plant starts once asked to and once the graph has stayed
   matched for a settle time.
-* :func:`unmatched_writers`: the runner's start handshake: which node's writer has not yet
-  matched every reader the runner knows of (a sample it sent now would be lost to them).
+* :func:`missing_loop_ends`: the start handshake's first half: which end of the loop's
+  wiring (a node's writer or reader of a loop topic) the graph does not show yet.
+* :func:`unmatched_writers`: its second half: which node's writer has not yet matched
+  every reader the runner knows of (a sample it sent now would be lost to them), and
+  which node's reader has not yet matched every writer (a sample it got now would be
+  dropped: a reader takes nothing from a writer it has not matched).
 * :class:`LockstepStep`: a lockstep control step waits for one voltage per joint; after
   a watchdog limit the missing ones are taken as 0 V.
 * :class:`RecorderPacing`: a recorder that reports progress paces the lockstep plant (it
@@ -52,18 +56,47 @@ class StartGate:
         return True
 
 
-def unmatched_writers(reported: dict[str, dict[str, int]], readers: dict[str, int]
+def missing_loop_ends(wiring: dict[str, tuple[str, tuple[str, ...]]], nodes,
+                      ends: dict[str, tuple[set[str], set[str]]]) -> list[str]:
+    """``topic: written by node`` / ``topic: read by node`` for every end of ``wiring``
+    ({topic: (writer node, reader nodes)}, :data:`twolink_core.interfaces.LOOP_WIRING`)
+    that ``ends`` ({topic: (writer node names, reader node names)}, as the graph shows
+    them) lacks. Only the wires between two of ``nodes`` (the loop's nodes in this
+    arrangement) count: a test that stands in for a node, or a device for the plant, has
+    its own wires."""
+    nodes = set(nodes)
+    missing = []
+    for topic, (writer, readers) in wiring.items():
+        if writer not in nodes:
+            continue
+        writers_seen, readers_seen = ends.get(topic, (set(), set()))
+        if writer not in writers_seen:
+            missing.append(f'{topic}: written by {writer}')
+        missing.extend(f'{topic}: read by {reader}' for reader in readers
+                       if reader in nodes and reader not in readers_seen)
+    return missing
+
+
+def unmatched_writers(reported: dict[str, dict[str, dict[str, int]]],
+                      readers: dict[str, int], writers: dict[str, int] | None = None
                       ) -> list[str]:
     """``node: topic (matched/known)`` for every writer with fewer matched subscriptions
-    than the readers known on its topic (a topic nobody reads needs none). ``reported``:
-    {node: {topic: subscriptions its writer has matched}}; ``readers``: {topic: readers
-    known}."""
+    than the readers known on its topic (a topic nobody reads needs none), and
+    ``node: reads topic (matched/known)`` for every reader with fewer matched publishers
+    than the writers known on its topic. ``reported``: {node: {'writers': {topic: matched
+    subscriptions}, 'readers': {topic: matched publishers}}} (a node's
+    ``~/matched_subscriptions`` answer); ``readers``/``writers``: {topic: known}."""
+    writers = writers or {}
     short = []
-    for node, writers in sorted(reported.items()):
-        for topic, matched in sorted(writers.items()):
+    for node, ends in sorted(reported.items()):
+        for topic, matched in sorted(ends.get('writers', {}).items()):
             known = readers.get(topic, 0)
             if matched < known:
                 short.append(f'{node}: {topic} ({matched}/{known})')
+        for topic, matched in sorted(ends.get('readers', {}).items()):
+            known = writers.get(topic, 0)
+            if matched < known:
+                short.append(f'{node}: reads {topic} ({matched}/{known})')
     return short
 
 

@@ -281,7 +281,8 @@ def report_published(node: Node, publishers, flush_s: float = 1.0) -> None:
 
 
 #: the start handshake's service: a Trigger whose reply message is a JSON object of this
-#: node's loop writers, {topic: subscriptions matched}
+#: node's loop writers and of its readers, {'writers': {topic: subscriptions matched},
+#: 'readers': {topic: publishers matched}}
 MATCHED_SERVICE = '~/matched_subscriptions'
 
 
@@ -290,9 +291,10 @@ class CountingNode(Node):
     shutdown (``published: topic=count, ...``), so tests can check a bag against them.
 
     ``~/matched_subscriptions`` answers how many subscriptions each loop writer has
-    matched: a runner starts the loop only once every writer has matched every reader it
-    knows of (DDS matches a writer to a reader on its own discovery message, which can
-    come after the reader's side matched: what is sent in between is lost)."""
+    matched, and how many publishers each of its readers has: a runner starts the loop
+    only once every writer has matched every reader it knows of and every reader every
+    writer (DDS matches each side on its own discovery message, so one side can match
+    before the other: what is sent in between is lost)."""
 
     def __init__(self, name: str, **kwargs) -> None:
         self._published: list[CountingPublisher] = []
@@ -303,8 +305,9 @@ class CountingNode(Node):
     def _on_matched_request(self, request, response):
         import json
         response.success = True
-        response.message = json.dumps({p.topic_name: p.get_subscription_count()
-                                       for p in self._published})
+        response.message = json.dumps({
+            'writers': {p.topic_name: p.get_subscription_count() for p in self._published},
+            'readers': {s.topic_name: s.get_publisher_count() for s in self.subscriptions}})
         return response
 
     def create_counted_publisher(self, msg_type, topic: str, qos_profile) -> CountingPublisher:

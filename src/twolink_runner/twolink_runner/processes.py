@@ -282,16 +282,28 @@ class Supervisor:
 
 def wait_for_graph(probe, namespace: str, nodes: Sequence[str], timeout_s: float,
                    topics: Sequence[str] | None = None, spin=None) -> None:
-    """Spin ``probe`` until every node is up and every loop topic has both ends.
+    """Spin ``probe`` until every node is up, every loop topic has both ends, and every
+    end of the loop's wiring among ``nodes`` is in the graph by node name
+    (:data:`~twolink_core.interfaces.LOOP_WIRING`: the recorder reading the reference
+    does not stand for the controller reading it).
 
     ``spin(timeout_sec)`` processes the probe's callbacks (default: rclpy.spin_once).
     """
     import rclpy
+
+    from twolink_core.pacing import missing_loop_ends
     if spin is None:
         def spin(timeout_sec):
             rclpy.spin_once(probe, timeout_sec=timeout_sec)
     topics = list(topics if topics is not None else interfaces.LOOP_TOPICS)
     ns = namespace.rstrip('/')
+
+    def full(topic: str) -> str:
+        return topic if topic.startswith('/') else f'{ns}/{topic}'
+
+    def names(infos) -> set[str]:
+        return {i.node_name for i in infos if (i.node_namespace.rstrip('/') or '/')
+                == (ns or '/')}
     deadline = time.monotonic() + timeout_s
     missing: list[str] = []
     while time.monotonic() < deadline:
@@ -300,9 +312,13 @@ def wait_for_graph(probe, namespace: str, nodes: Sequence[str], timeout_s: float
                    probe.get_node_names_and_namespaces()}
         missing = [n for n in nodes if (ns or '/', n) not in present]
         for topic in topics:
-            full = f'{ns}/{topic}'
-            if probe.count_publishers(full) < 1 or probe.count_subscribers(full) < 1:
-                missing.append(full)
+            if probe.count_publishers(full(topic)) < 1 or \
+                    probe.count_subscribers(full(topic)) < 1:
+                missing.append(full(topic))
+        ends = {t: (names(probe.get_publishers_info_by_topic(full(t))),
+                    names(probe.get_subscriptions_info_by_topic(full(t))))
+                for t in interfaces.LOOP_WIRING}
+        missing += missing_loop_ends(interfaces.LOOP_WIRING, nodes, ends)
         if not missing:
             return
     raise TimeoutError('graph not ready after {:g} s: missing {}'.format(

@@ -372,9 +372,9 @@ class GraphSession:
 
     def wait_for_writer_matches(self, timeout_s: float) -> None:
         """Until every loop node's writers have matched every reader the probe knows of on
-        their topics (the probe's own and the recorder's among them): a writer matches a
-        new reader on its own discovery message, which can come later than the reader's
-        match, and samples sent in between are lost (seen: the first 2 of a run)."""
+        their topics (the probe's own and the recorder's among them), and its readers
+        every writer: each side of a pair matches on its own discovery message, and
+        samples sent before both have are lost (seen: the first 2 of a run)."""
         import json
         deadline = time.monotonic() + timeout_s
         short = ['no answer yet']
@@ -385,14 +385,16 @@ class GraphSession:
                 reply = self.call(Trigger, f'{node}/matched_subscriptions', Trigger.Request(),
                                   left)
                 reported[node] = json.loads(reply.message)
-            topics = {t for writers in reported.values() for t in writers}
-            short = unmatched_writers(reported, {t: self.probe.count_subscribers(t)
-                                                 for t in topics})
+            written = {t for ends in reported.values() for t in ends['writers']}
+            read = {t for ends in reported.values() for t in ends['readers']}
+            short = unmatched_writers(reported,
+                                      {t: self.probe.count_subscribers(t) for t in written},
+                                      {t: self.probe.count_publishers(t) for t in read})
             if not short:
                 return
             if time.monotonic() >= deadline:
-                raise TimeoutError(f'timed out after {timeout_s:g} s waiting for writers to '
-                                   f'match their readers: {", ".join(short)}')
+                raise TimeoutError(f'timed out after {timeout_s:g} s waiting for writers and '
+                                   f'readers to match: {", ".join(short)}')
             self._spin_once(0.01)
 
     def start_simulation(self, timeout_s: float = 30.0) -> None:
