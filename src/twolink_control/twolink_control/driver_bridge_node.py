@@ -6,7 +6,9 @@ and ``joint{1,2}/voltage`` (L298N output: duty clamped to [-255, 255], integer, 
 
 lockstep: after forwarding the encoder sample of a control step it waits for one PWM
 command per joint and answers each with exactly one voltage, so the plant can count them.
-realtime: every PWM command is converted and forwarded at once.
+realtime: every PWM command is converted and forwarded at once, and only the newest plant
+sample and command are read (samples a stall left behind are skipped; the encoder's velocity then
+spans the real interval).
 Watchdog (wall clock): no command within ``timing.command_timeout_s`` (realtime) or, after
 a control step's encoder sample, within ``timing.lockstep_timeout_s`` (lockstep) -> 0 V and
 a warning; while tripped, lockstep steps are answered with 0 V at once until commands
@@ -75,7 +77,7 @@ class DriverBridgeNode(CountingNode):
                            for t in interfaces.VOLTAGE]
         for j, topic in enumerate(interfaces.PWM):
             self.create_subscription(Float64, topic, lambda m, j=j: self._on_pwm(j, m),
-                                     qos.LOOP, raw=True)
+                                     qos.LOOP if self._lockstep else qos.LATEST, raw=True)
         self._answers = SampleAnswers()     # realtime: encoder sample -> command latency
         if self.timing.mode == 'realtime':        # the control path, just below the plant
             raise_process_priority(self, self.timing.realtime_priority - 10)
@@ -88,8 +90,11 @@ class DriverBridgeNode(CountingNode):
                                          self.timing, self._enc_pub, self._publish_voltage,
                                          self._answers, self._diagnostics)
             return
-        self.create_subscription(JointState, interfaces.JOINT_STATES, self._on_state, qos.LOOP,
-                                 raw=True)
+        # realtime: only the newest plant sample matters (as for the controller): a
+        # backlog after a stall is skipped, not replayed, so the watchdog's timer, queued
+        # behind it on the executor, is not held back by it either
+        self.create_subscription(JointState, interfaces.JOINT_STATES, self._on_state,
+                                 qos.LOOP if self._lockstep else qos.LATEST, raw=True)
         self._states = StampedInput(self, interfaces.JOINT_STATES, self._warn,
                                     self.timing.plant_period_ns,
                                     max_gap_steps=self.timing.max_gap_steps(

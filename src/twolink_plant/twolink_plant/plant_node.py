@@ -92,9 +92,11 @@ class PlantNode(CountingNode):
         self._stop_logged = False
         self.create_subscription(ClockMsg, interfaces.RECORDER_PROGRESS, self._on_progress,
                                  qos.LOOP, raw=True)
+        # realtime: the zero-order hold wants the newest voltage only; a backlog after a
+        # stall is skipped, not replayed as stale commands
         for j, topic in enumerate(interfaces.VOLTAGE):
             self.create_subscription(Float64, topic, lambda m, j=j: self._on_voltage(j, m),
-                                     qos.LOOP, raw=True)
+                                     qos.LOOP if self._lockstep else qos.LATEST, raw=True)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_service(Trigger, '~/start', self._on_start_request)
         self._start_timer = self.create_timer(0.02, self._try_start, clock=self._steady)

@@ -25,7 +25,7 @@ LOOP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOOP_DEPTH,
 CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOOP_DEPTH,
                    reliability=ReliabilityPolicy.RELIABLE,
                    durability=DurabilityPolicy.VOLATILE)
-#: A control input where only the newest sample matters (realtime controller): reliable,
+#: A realtime loop input, where only the newest sample matters (every loop reader): reliable,
 #: so it matches the loop's writers, but one deep, so a backlog is dropped, not replayed.
 LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                     reliability=ReliabilityPolicy.RELIABLE,
