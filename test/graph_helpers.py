@@ -9,6 +9,11 @@ from twolink_core.simulation import simulate
 from twolink_ros.messages import stamp_to_ns
 
 
+def figure(name, value):
+    """A measured figure, printed (``pytest -s`` shows them; never a pass mark)."""
+    print(f'FIGURE {name}={value}')
+
+
 def joint_state_arrays(messages):
     """(stamps_ns, position, velocity) arrays of recorded JointState messages."""
     stamps = np.array([stamp_to_ns(m.header.stamp) for m in messages], dtype=np.int64)

@@ -18,6 +18,7 @@ from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
 
 from graph_helpers import clean_starts
+from graph_helpers import figure
 from graph_helpers import get_parameters
 from graph_helpers import integral_of_a_fresh_pid
 from graph_helpers import joint_state_arrays
@@ -32,10 +33,6 @@ from twolink_runner.processes import graph_env
 
 pytestmark = pytest.mark.ros
 TERMS = interfaces.CONTROLLER_TERM_NAMES
-
-
-def figure(name, value):
-    print(f'FIGURE {name}={value}')
 
 
 def logs_of(session, name):
