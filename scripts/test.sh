@@ -31,5 +31,8 @@ workers="${TWOLINK_TEST_WORKERS:-auto}"
 if [ "$workers" = 1 ]; then
   python -m pytest "${args[@]}"
 else
-  python -m pytest -n "$workers" --dist loadgroup "${args[@]}"
+  # --max-worker-restart=0: a worker that crashes (a segfault) fails its test and the run
+  # ends; pytest-xdist 3.8.0 replacing a crashed worker under --dist loadgroup hangs
+  # forever (pytest-dev/pytest-xdist#1323, #1327; fixed after 3.8.0, the newest here)
+  python -m pytest -n "$workers" --dist loadgroup --max-worker-restart=0 "${args[@]}"
 fi
