@@ -170,9 +170,12 @@ class GraphSession:
         self.executor.add_node(self.probe)
         self.recorded: dict[str, Recorded] = {}
         self.sim_time_ns = -1
+        # /clock and the recorder's progress: only the newest matters here, so one deep
+        # (a probe that fell behind takes one message, not the 2,500 a second the plant
+        # sends, and in realtime its view of the time no longer lags seconds behind)
         if watch_clock:
             self.probe.create_subscription(ClockMsg, interfaces.CLOCK, self._on_clock,
-                                           qos.CLOCK)
+                                           qos.LATEST)
         self.idle_at_ns: int | None = None              # plant/idle, once seen
         self.probe.create_subscription(ClockMsg, self.topic(interfaces.PLANT_IDLE),
                                        self._on_idle, qos.LATCHED)
@@ -180,7 +183,7 @@ class GraphSession:
         self.recorded_to_ns: int | None = None
         if record_to:
             self.probe.create_subscription(ClockMsg, self.topic(interfaces.RECORDER_PROGRESS),
-                                           self._on_recorder_progress, qos.LOOP)
+                                           self._on_recorder_progress, qos.LATEST)
         self.plant_period_ns = round(NS_PER_S / float(plant_parameter(
             params_file, overrides, 'timing.plant_rate_hz', LoopTiming().plant_rate_hz)))
         self._clients: dict[str, Any] = {}
