@@ -11,8 +11,8 @@ DEFAULT_NAMESPACE = '/twolink'
 REFERENCE = 'reference'
 #: trajectory_msgs/JointTrajectory input of the trajectory generator (points to follow)
 JOINT_TRAJECTORY = 'joint_trajectory'
-#: sensor_msgs/JointState, plant -> bridge, recorder: true position, velocity, and effort =
-#: motor output torque at the joint [N*m].
+#: sensor_msgs/JointState, plant -> bridge, trajectory (its stamps are the graph's time),
+#: recorder: true position, velocity, and effort = motor output torque at the joint [N*m].
 JOINT_STATES = 'joint_states'
 #: sensor_msgs/JointState, bridge -> controller: encoder-quantised position [rad] and
 #: windowed velocity estimate [rad/s].
@@ -21,7 +21,8 @@ ENCODER_STATES = 'encoder/joint_states'
 PWM = tuple(f'{j}/pwm' for j in JOINT_NAMES)
 #: std_msgs/Float64 per joint, bridge -> plant: motor terminal voltage [V].
 VOLTAGE = tuple(f'{j}/voltage' for j in JOINT_NAMES)
-#: rosgraph_msgs/Clock, plant -> all: simulated time.
+#: rosgraph_msgs/Clock, plant -> ROS tools (use_sim_time), recorder: simulated time. Absolute,
+#: so shared by every graph of a domain: the loop itself follows joint_states' stamps.
 CLOCK = '/clock'
 #: std_msgs/Float64MultiArray, controller -> recorder: the command's parts, volts, rows in
 #: :data:`CONTROLLER_TERM_NAMES` order, one column per joint (layout dims term x joint).
@@ -72,8 +73,7 @@ GRAPH = tuple((NODES[name][0], NODES[name][1], name) for name in LOOP_NODES)
 #: controller's reader of the reference, and what is sent before it matches is lost; so a
 #: loop starts only once every one of these ends is in the graph, by node name.
 LOOP_WIRING = {
-    CLOCK: (PLANT_NODE, (TRAJECTORY_NODE,)),
-    JOINT_STATES: (PLANT_NODE, (BRIDGE_NODE,)),
+    JOINT_STATES: (PLANT_NODE, (BRIDGE_NODE, TRAJECTORY_NODE)),
     ENCODER_STATES: (BRIDGE_NODE, (CONTROLLER_NODE,)),
     REFERENCE: (TRAJECTORY_NODE, (CONTROLLER_NODE,)),
     **{topic: (CONTROLLER_NODE, (BRIDGE_NODE,)) for topic in PWM},

@@ -108,13 +108,14 @@ class PlantNode(CountingNode):
     # -- start-up -------------------------------------------------------------------
     def _graph_ready(self) -> bool:
         """Every loop topic has both ends, and this node's writers have matched every
-        subscription the graph knows of (so recorders and probes get step 0)."""
+        subscription the graph knows of (so recorders and probes get step 0; /clock is
+        no loop topic and may have no reader at all)."""
         for topic in interfaces.LOOP_TOPICS:
             if self.count_publishers(topic) < 1 or self.count_subscribers(topic) < 1:
                 return False
-        for pub, topic in ((self._state_pub, interfaces.JOINT_STATES),
-                           (self._clock_pub, interfaces.CLOCK)):
-            if pub.get_subscription_count() < max(1, self.count_subscribers(topic)):
+        for pub, topic, least in ((self._state_pub, interfaces.JOINT_STATES, 1),
+                                  (self._clock_pub, interfaces.CLOCK, 0)):
+            if pub.get_subscription_count() < max(least, self.count_subscribers(topic)):
                 return False
         return True
 

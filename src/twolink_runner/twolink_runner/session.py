@@ -31,11 +31,13 @@ from rclpy.qos import ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from twolink_core import interfaces
 from twolink_core.arrangement import default_arrangement
 from twolink_core.arrangement import parse_arrangement
+from twolink_core.cdr import CdrError
 from twolink_core.cdr import header_stamp_ns
 from twolink_core.pacing import unmatched_writers
 from twolink_core.parameter_file import load_parameter_file
@@ -170,12 +172,12 @@ class GraphSession:
         self.executor.add_node(self.probe)
         self.recorded: dict[str, Recorded] = {}
         self.sim_time_ns = -1
-        # /clock and the recorder's progress: only the newest matters here, so one deep
+        # the time and the recorder's progress: only the newest matters here, so one deep
         # (a probe that fell behind takes one message, not the 2,500 a second the plant
         # sends, and in realtime its view of the time no longer lags seconds behind)
-        if watch_clock:
-            self.probe.create_subscription(ClockMsg, interfaces.CLOCK, self._on_clock,
-                                           qos.LATEST)
+        if watch_clock:                 # the graph's own time (/clock is the domain's)
+            self.probe.create_subscription(JointState, self.topic(interfaces.JOINT_STATES),
+                                           self._on_clock, qos.LATEST, raw=True)
         self.idle_at_ns: int | None = None              # plant/idle, once seen
         self.probe.create_subscription(ClockMsg, self.topic(interfaces.PLANT_IDLE),
                                        self._on_idle, qos.LATCHED)
@@ -213,8 +215,11 @@ class GraphSession:
         """A probe publisher on a graph topic (for injecting messages)."""
         return self.probe.create_publisher(msg_type, self.topic(relative), qos_profile)
 
-    def _on_clock(self, msg: ClockMsg) -> None:
-        self.sim_time_ns = stamp_to_ns(msg.clock)
+    def _on_clock(self, msg: bytes) -> None:
+        try:
+            self.sim_time_ns = header_stamp_ns(msg)
+        except CdrError:
+            pass                          # not the plant's (a fuzzing test's): ignored
 
     def _on_idle(self, msg: ClockMsg) -> None:
         self.idle_at_ns = stamp_to_ns(msg.clock)
@@ -416,7 +421,8 @@ class GraphSession:
         self.call(Trigger, name, Trigger.Request(), timeout_s)
 
     def now_ns(self, clock_topic: str | None = None) -> int:
-        """Simulated time seen by the probe: a recorded stamped topic's, else /clock's."""
+        """Simulated time seen by the probe: a recorded stamped topic's, else the newest
+        joint_states stamp (``watch_clock``)."""
         if clock_topic is not None:
             return self.recorded[clock_topic].last_stamp_ns()
         return self.sim_time_ns
@@ -428,7 +434,8 @@ class GraphSession:
         """Spin until simulated time reaches ``seconds``.
 
         Time is read from a recorded stamped topic (default joint_states, which must be
-        recorded) or, with ``clock_topic=None``, from /clock (``watch_clock=True``).
+        recorded) or, with ``clock_topic=None``, from the newest joint_states stamp the
+        probe saw (``watch_clock=True``).
         ``idle_ends``: the plant's plant/idle (its stop time, ``seconds``) ends the wait
         too, for a clock that reports less often than every step (recorder/progress).
         """

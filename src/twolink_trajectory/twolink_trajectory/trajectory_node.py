@@ -1,13 +1,14 @@
 """Trajectory generator: step / set point, sinusoid, and the paper's Fig. 6-8 moves.
 
-Subscribes ``/clock`` (the plant's simulated time); at every trajectory step publishes
+Follows the simulated time of its own graph's plant: the stamps of ``joint_states``
+(relative, so in the graph's namespace; ``/clock`` is absolute, and a second graph in
+another namespace of the same domain publishes on it too); at every trajectory step publishes
 ``reference`` (sensor_msgs/JointState stamped with that time: desired position [rad],
 velocity [rad/s], and acceleration [rad/s^2] in ``effort``). ``trajectory.*`` can be changed
 while it runs. Parameters: ``timing.*`` (read-only), ``trajectory.*``.
 """
 from __future__ import annotations
 
-from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
@@ -20,7 +21,7 @@ from twolink_core.timing import NS_PER_S
 from twolink_core.trajectory import Trajectory
 from twolink_ros import qos
 from twolink_ros.messages import joint_state_bytes
-from twolink_ros.messages import parse_clock
+from twolink_ros.messages import parse_joint_state
 from twolink_ros.node_support import CountingNode
 from twolink_ros.node_support import NodeDiagnostics
 from twolink_ros.node_support import StampedInput
@@ -41,12 +42,14 @@ class TrajectoryNode(CountingNode):
         self.timing = cfg['timing']
         self.trajectory = Trajectory(cfg['trajectory'])
         self._pub = self.create_counted_publisher(JointState, interfaces.REFERENCE, qos.LOOP)
-        self.create_subscription(ClockMsg, interfaces.CLOCK, self._on_clock, qos.CLOCK,
+        # every step in lockstep (each trajectory step is published); realtime, the newest
+        self.create_subscription(JointState, interfaces.JOINT_STATES, self._on_clock,
+                                 qos.LOOP if self.timing.mode == 'lockstep' else qos.LATEST,
                                  raw=True)
         self._warn = Throttled(self)
         self._diagnostics = NodeDiagnostics(self, self._warn, None, self._published)
-        self._clock_input = StampedInput(self, interfaces.CLOCK, self._warn,
-                                         self.timing.plant_period_ns, field='clock',
+        self._clock_input = StampedInput(self, interfaces.JOINT_STATES, self._warn,
+                                         self.timing.plant_period_ns,
                                          max_gap_steps=self.timing.max_gap_steps(
                                              self.timing.plant_period_ns))
         self._points: PointTrajectory | None = None
@@ -87,7 +90,7 @@ class TrajectoryNode(CountingNode):
                                f'{self._points.end_s:.3f} s')
 
     def _on_clock(self, msg: bytes) -> None:
-        got = self._clock_input.accept(lambda: (parse_clock(msg), None))
+        got = self._clock_input.accept(lambda: (parse_joint_state(msg, need=())[0], None))
         if got is None:
             return
         self._clock_ns = got[1]
