@@ -129,7 +129,7 @@ def test_plant_killed_then_restarted_the_others_warn_and_resume(make_session):
     n_old = len(states)
     for node, topic in ((interfaces.BRIDGE_NODE, interfaces.JOINT_STATES),
                         (interfaces.CONTROLLER_NODE, interfaces.ENCODER_STATES),
-                        (interfaces.TRAJECTORY_NODE, interfaces.CLOCK)):
+                        (interfaces.TRAJECTORY_NODE, interfaces.JOINT_STATES)):
         wait_for_log(session, lambda node=node: logs_of(session, node), f'no {topic} for',
                      allow_dead=True)
     alive = {p.name for p in session.graph.nodes if p.alive()}
