@@ -207,7 +207,10 @@ def test_a_host_killed_the_other_warns_and_holds_safe(hosts, tmp_path, domain_id
     for pid in run.node_pids('b'):
         os.kill(pid, signal.SIGKILL)
     run.wait_for('b', 'respawned')
-    end = time.monotonic() + 30
+    # a hang detector, not a bound: beside a busy core the respawned process, at normal
+    # priority beside host a's realtime ones, took 20-41 s from the kill to its nodes
+    # (2.4 s on a quiet machine); 30 s here failed once
+    end = time.monotonic() + 150
     while 'commands resumed' not in run.log('a'):
         assert time.monotonic() < end, run.log('a')
         time.sleep(0.1)
