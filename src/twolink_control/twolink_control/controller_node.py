@@ -69,7 +69,7 @@ class ControllerNode(CountingNode):
             Float64MultiArray, interfaces.CONTROLLER_TERMS, qos.LOOP)
         # realtime: only the newest encoder sample matters; a backlog is skipped
         self.create_subscription(JointState, interfaces.ENCODER_STATES, self._on_encoder,
-                                 qos.LATEST if realtime else qos.LOOP, raw=True)
+                                 qos.loop_input(self.timing.mode), raw=True)
         self.create_subscription(JointState, interfaces.REFERENCE, self._on_reference,
                                  qos.LOOP, raw=True)
         self._refs = ReferenceBuffer(self.timing)

@@ -77,7 +77,7 @@ class DriverBridgeNode(CountingNode):
                            for t in interfaces.VOLTAGE]
         for j, topic in enumerate(interfaces.PWM):
             self.create_subscription(Float64, topic, lambda m, j=j: self._on_pwm(j, m),
-                                     qos.LOOP if self._lockstep else qos.LATEST, raw=True)
+                                     qos.loop_input(self.timing.mode), raw=True)
         self._answers = SampleAnswers()     # realtime: encoder sample -> command latency
         if self.timing.mode == 'realtime':        # the control path, just below the plant
             raise_process_priority(self, self.timing.realtime_priority - 10)
@@ -94,7 +94,7 @@ class DriverBridgeNode(CountingNode):
         # backlog after a stall is skipped, not replayed, so the watchdog's timer, queued
         # behind it on the executor, is not held back by it either
         self.create_subscription(JointState, interfaces.JOINT_STATES, self._on_state,
-                                 qos.LOOP if self._lockstep else qos.LATEST, raw=True)
+                                 qos.loop_input(self.timing.mode), raw=True)
         self._states = StampedInput(self, interfaces.JOINT_STATES, self._warn,
                                     self.timing.plant_period_ns,
                                     max_gap_steps=self.timing.max_gap_steps(

@@ -96,7 +96,7 @@ class PlantNode(CountingNode):
         # stall is skipped, not replayed as stale commands
         for j, topic in enumerate(interfaces.VOLTAGE):
             self.create_subscription(Float64, topic, lambda m, j=j: self._on_voltage(j, m),
-                                     qos.LOOP if self._lockstep else qos.LATEST, raw=True)
+                                     qos.loop_input(timing.mode), raw=True)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_service(Trigger, '~/start', self._on_start_request)
         self._start_timer = self.create_timer(0.02, self._try_start, clock=self._steady)

@@ -30,6 +30,15 @@ CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOOP_DEPTH,
 LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                     reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE)
+
+
+def loop_input(mode: str) -> QoSProfile:
+    """A loop node's input for ``timing.mode``: lockstep takes every sample (:data:`LOOP`);
+    realtime only the newest (:data:`LATEST`), so a backlog after a stall is skipped, not
+    replayed, and nothing queued behind it (a watchdog's timer) waits for it."""
+    return LOOP if mode == 'lockstep' else LATEST
+
+
 #: A state published once that late joiners must see (``plant/idle``): reliable, latched.
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE,

@@ -44,7 +44,7 @@ class TrajectoryNode(CountingNode):
         self._pub = self.create_counted_publisher(JointState, interfaces.REFERENCE, qos.LOOP)
         # every step in lockstep (each trajectory step is published); realtime, the newest
         self.create_subscription(JointState, interfaces.JOINT_STATES, self._on_clock,
-                                 qos.LOOP if self.timing.mode == 'lockstep' else qos.LATEST,
+                                 qos.loop_input(self.timing.mode),
                                  raw=True)
         self._warn = Throttled(self)
         self._diagnostics = NodeDiagnostics(self, self._warn, None, self._published)
