@@ -37,6 +37,7 @@ MULTICORE = 'multicore'
 BESIDE_LOAD = 'TWOLINK_BESIDE_LOAD'
 ALONE, SHARED, FREE = 'alone', 'shared', 'free'
 GROUP = 'timing'
+UNGROUPED = pytest.StashKey[str]()
 
 
 def pytest_configure(config):
@@ -47,12 +48,34 @@ def pytest_configure(config):
                             'never beside a wallclock test')
 
 
-@pytest.hookimpl(tryfirst=True)          # before xdist's, which reads the groups
-def pytest_collection_modifyitems(items):
-    """The timing-sensitive tests in one xdist group, one worker's queue."""
+@pytest.hookimpl(wrapper=True)           # around xdist's, which reads the groups
+def pytest_collection_modifyitems(config, items):
+    """The timing-sensitive tests in one xdist group, one worker's queue; then refuse to
+    run if ``--dist loadgroup`` did not group them. pytest-xdist 3.8.0 names a test's group
+    by rewriting ``item._nodeid``, which pytest 9.2 no longer reads
+    (pytest-dev/pytest-xdist#1386): the groups are then silently ignored, the timing tests
+    spread over every worker and wait for each other's room, and a group's session fixture
+    is made once per worker (requirements/constraints.txt pins pytest 9.1.1)."""
     for item in items:
         if item.get_closest_marker(MARK) or item.get_closest_marker(MULTICORE):
             item.add_marker(pytest.mark.xdist_group(GROUP))
+    yield
+    if not hasattr(config, 'workerinput') or not config.getvalue('loadgroup'):
+        return
+    for item in items:
+        if item.get_closest_marker('xdist_group') is not None and '@' not in item.nodeid:
+            item.stash[UNGROUPED] = (
+                f'--dist loadgroup did not group this test: pytest {pytest.__version__} with '
+                'this pytest-xdist ignores xdist_group (pytest-dev/pytest-xdist#1386); '
+                'install requirements/constraints.txt')
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    """A test that should have run in its group fails at once, saying why (an error raised
+    at a worker's collection would only show as xdist's INTERNALERROR)."""
+    if UNGROUPED in item.stash:
+        pytest.fail(item.stash[UNGROUPED], pytrace=False)
 
 
 def room_use(item, beside_load: bool) -> str:
