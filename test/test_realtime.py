@@ -35,9 +35,9 @@ def readable_by_rosbags(bag, ros1_bag):
 def test_setpoint_experiment_in_realtime_reports_like_lockstep(cli, tmp_path, domain_id):
     import os
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
-    # 3 s runs: every mode settles within 1.2 s (measured in realtime), and the error is
-    # taken at the end, with time left after a hiccup of a loaded machine
-    res = cli('experiment', 'setpoint', '--seconds', '3', '--set', 'timing.mode:=realtime',
+    # 2 s runs: every mode settles within 1.2 s (measured in realtime); the error, taken
+    # at the end, is a figure, and each realtime second keeps both cores busy
+    res = cli('experiment', 'setpoint', '--seconds', '2', '--set', 'timing.mode:=realtime',
               '--out', str(tmp_path), '--json', env=env, timeout=300)
     assert res.returncode == 0, res.stderr
     summary = json.loads(res.stdout)
@@ -49,7 +49,7 @@ def test_setpoint_experiment_in_realtime_reports_like_lockstep(cli, tmp_path, do
         print(f'FIGURE realtime_setpoint_{mode}_deg={errors[0]:.3f}/{errors[1]:.3f}')
         # how close a realtime loop holds is a figure, not a pass mark: it depends on how
         # much of its 1 kHz the machine delivers (on this 2-core VM, one realtime graph
-        # alone keeps both cores busy; measured idle, 1,441-2,717 of 3,000 samples
+        # alone keeps both cores busy; measured idle in 3 s runs, 1,441-2,717 of 3,000 samples
         # reached the controller and the compensated modes held within 0.03-0.7 deg, and
         # beside another test 3.7 deg). benchmarks/graph_speed.py prints it beside a bare
         # loop's jitter; the control itself is checked bit for bit in lockstep
@@ -57,8 +57,8 @@ def test_setpoint_experiment_in_realtime_reports_like_lockstep(cli, tmp_path, do
     logs = (tmp_path / 'setpoint_pid_friction' / 'logs')
     text = ''.join(p.read_text() for p in logs.iterdir())
     assert 'realtime stats' in text and 'Traceback' not in text
-    for mode in modes:
-        readable_by_rosbags(tmp_path / f'setpoint_{mode}' / 'bag', tmp_path / f'{mode}.bag')
+    # one mode's bag: the three record the same topics through the same writers
+    readable_by_rosbags(tmp_path / 'setpoint_pid_friction' / 'bag', tmp_path / 'ros1.bag')
     # the report as a user sees it: headless Chromium, no console errors, every plot
     # drawn, and the animated arm at the recorded pose of the time its slider shows
     from report_browser import check_report
