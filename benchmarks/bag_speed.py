@@ -100,7 +100,7 @@ def recorder_rate(rates, seconds: float, domain: int) -> list[tuple[float, int, 
                                 'recorder.regex:=/bench'], env=env, stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL)
         code = f'''
-import time, rclpy
+import time, rclpy, rclpy.duration
 from sensor_msgs.msg import JointState
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 rclpy.init()
@@ -109,8 +109,12 @@ pub = n.create_publisher(JointState, '/bench', QoSProfile(depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE))
 while pub.get_subscription_count() == 0:
     rclpy.spin_once(n, timeout_sec=0.05)
-time.sleep(0.5)
 msg = JointState(name=['joint1', 'joint2'], position=[0.0, 0.0], velocity=[0.0, 0.0])
+# one message acknowledged: the recorder's reader has matched this writer too (a match
+# seen from the writer's side alone can still drop the first burst); it is counted
+pub.publish(msg)
+if not pub.wait_for_all_acked(rclpy.duration.Duration(seconds=30)):
+    raise SystemExit('the recorder did not acknowledge a message in 30 s')
 period, count, start = 1.0 / {rate}, int({rate} * {seconds}), time.perf_counter()
 for k in range(count):
     msg.header.stamp.nanosec = k
@@ -118,7 +122,7 @@ for k in range(count):
     while time.perf_counter() < start + (k + 1) * period:
         pass
 pub.wait_for_all_acked()
-print(count)
+print(count + 1)
 '''
         sent = int(subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
                                   text=True, timeout=120).stdout.strip() or 0)
