@@ -58,21 +58,21 @@ def offline_with_switch(n_steps, switch_step, before, after):
 
 
 def test_runtime_mode_switch_and_refused_values(make_session):
-    """5 s under PID alone, then switch the running controller to PID + friction
-    compensation through the parameter service: joint 1's error shrinks at once, and the
-    run equals the offline simulation switched at the same control step. Invalid values
-    are refused with a reason and change nothing."""
+    """Invalid values are refused with a reason and change nothing; then 5 s under PID
+    alone, and the running controller switched to PID + friction compensation through the
+    parameter service: joint 1's error shrinks at once, and the run equals the offline
+    simulation switched at the same control step."""
     from std_msgs.msg import Float64MultiArray
 
     from twolink_core.control import ControllerConfig
     session = make_session(overrides=['controller.mode:=pid'])
     states = session.record(interfaces.JOINT_STATES, JointState)
     terms = session.record(interfaces.CONTROLLER_TERMS, Float64MultiArray)
-    session.start()
-    session.run_until_sim_time(5.0, timeout_s=120)
-    stamps, pos, _ = joint_state_arrays(states.messages)
-    err_pid = steady_error_deg(stamps, pos, TARGET)
-
+    # the refusals while the plant waits at t = 0 (the controller's parameter service is
+    # the same before and during the run): during the run, a lockstep loop that nothing
+    # holds ran on for 26 s of calls beside a busy core, and the 1 kHz probe fell behind
+    # and lost a quarter of its samples
+    session.start(start_simulation=False)
     for bad, needle in (({'controller.joint1.p': -1.0}, 'controller.joint1.p'),
                         ({'controller.mode': 'magic'}, 'controller.mode'),
                         ({'controller.joint2.i': math.nan}, 'controller.joint2.i'),
@@ -83,6 +83,10 @@ def test_runtime_mode_switch_and_refused_values(make_session):
         assert not result.successful and needle in result.reason, (bad, result.reason)
     assert get_parameters(session, CTRL, ['controller.mode', 'controller.joint1.p']) == \
         ['pid', pytest.approx(10 * 12 / 255 * 180 / math.pi)]
+    session.start_simulation()
+    session.run_until_sim_time(5.0, timeout_s=120)
+    stamps, pos, _ = joint_state_arrays(states.messages)
+    err_pid = steady_error_deg(stamps, pos, TARGET)
 
     assert set_parameters(session, CTRL, {'controller.mode': 'pid_friction'})[0].successful
     # one terms message per control step from step 0; the compensator's term is exactly 0
