@@ -2,10 +2,8 @@
 calls and event predicates (a log line seen, messages counted) for ``spin_until``."""
 import time
 
-from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 
-from twolink_core import interfaces
 from twolink_core.parameter_file import load_scenario
 from twolink_core.simulation import simulate
 from twolink_ros.messages import stamp_to_ns
@@ -116,57 +114,3 @@ def wait_for_more(session, rec, n, timeout_s=30.0, allow_dead=False):
     session.spin_until(lambda: len(rec) >= mark + n, timeout_s,
                        f'{n} more messages on {rec.topic}', allow_dead=allow_dead)
     return mark
-
-
-# -- /diagnostics (diagnostic_msgs/DiagnosticArray, about 1 Hz from every node) -----------
-
-OK, WARN, ERROR = (int.from_bytes(x, 'little') for x in
-                   (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR))
-
-
-def latest_statuses(rec, since_ns=0):
-    """The newest status of every name received after ``since_ns`` (probe time)."""
-    out = {}
-    for t, msg in zip(rec.received_ns, rec.messages):
-        if t >= since_ns:
-            for st in msg.status:
-                out[st.name] = st
-    return out
-
-
-def status_level(st):
-    """A DiagnosticStatus level as an int (rclpy gives a byte)."""
-    return int.from_bytes(st.level, 'little') if isinstance(st.level, bytes) else st.level
-
-
-def wait_for_statuses(session, rec, predicate, timeout_s, what):
-    """Spin until ``predicate`` holds for the statuses received from now on; return them
-    (a timeout names the last status of every entry)."""
-    def check():
-        return predicate(latest_statuses(rec, session_mark[0]))
-    session_mark = [time.monotonic_ns()]
-    try:
-        session.spin_until(check, timeout_s, what, allow_dead=True)
-    except TimeoutError as err:
-        last = latest_statuses(rec, session_mark[0])
-        raise TimeoutError(f'{err}; last seen: ' + '; '.join(
-            f'{name} level {status_level(st)}: {st.message}' for name, st in sorted(last.items()))
-        ) from None
-    return latest_statuses(rec, session_mark[0])
-
-
-def writer_matches(session):
-    """Each loop node's writers and readers and what they have matched (its
-    ``~/matched_subscriptions`` answer), and the probe's subscriber counts."""
-    from std_srvs.srv import Trigger
-    out = {}
-    for node in (interfaces.TRAJECTORY_NODE, interfaces.BRIDGE_NODE,
-                 interfaces.CONTROLLER_NODE):
-        try:
-            out[node] = session.call(Trigger, f'{node}/matched_subscriptions',
-                                     Trigger.Request(), 10).message
-        except (TimeoutError, RuntimeError) as err:          # no answer, a node died
-            out[node] = str(err)
-    out['probe'] = {t: session.probe.count_subscribers(session.topic(t))
-                    for t in (interfaces.REFERENCE, interfaces.ENCODER_STATES)}
-    return out

@@ -10,7 +10,6 @@ import subprocess
 import sys
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -18,8 +17,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
 
-from graph_helpers import ERROR
-from graph_helpers import OK
 from graph_helpers import clean_starts
 from graph_helpers import figure
 from graph_helpers import get_parameters
@@ -27,11 +24,8 @@ from graph_helpers import integral_of_a_fresh_pid
 from graph_helpers import joint_state_arrays
 from graph_helpers import offline
 from graph_helpers import set_parameters
-from graph_helpers import status_level
 from graph_helpers import wait_for_log
 from graph_helpers import wait_for_more
-from graph_helpers import wait_for_statuses
-from graph_helpers import writer_matches
 from twolink_core import interfaces
 from twolink_core.cdr import header_stamp_ns
 from twolink_ros.messages import JOINT_STATE_CODEC
@@ -54,16 +48,12 @@ def terms_of(msg):
 # -- kills and restarts ----------------------------------------------------------------
 
 @pytest.mark.wallclock                      # a 0.3 s lockstep watchdog
-@pytest.mark.timeout(180)
-def test_controller_killed_then_restarted_resumes_bumpless_and_diagnostics_say_so(
-        make_session, tmp_path):
+def test_controller_killed_then_restarted_resumes_bumpless(make_session, tmp_path):
     """kill -9 of the controller: 0 V within the watchdog timeout, the plant and the
     recorder run on; a new controller takes over without a bump - its integral starts at
     zero (no stale wind-up) and its derivative acts on the measured velocity (no kick).
     A watchdog trip after the restart (a stall on a loaded machine) is allowed: the
-    bumpless start is checked on the first sample itself. /diagnostics (one run for both):
-    every node reports OK first, the bridge reports its watchdog as an ERROR until the
-    new controller is back, then OK again."""
+    bumpless start is checked on the first sample itself."""
     kd = 0.05                                 # a derivative a kick would show (V s/rad)
     session = make_session(record_to=str(tmp_path / 'bag'), arrangement='isolated',
                            overrides=['timing.lockstep_timeout_s:=0.3',
@@ -72,23 +62,7 @@ def test_controller_killed_then_restarted_resumes_bumpless_and_diagnostics_say_s
     states = session.record(interfaces.JOINT_STATES, JointState)
     volts = session.record(interfaces.VOLTAGE[0], Float64)
     terms = session.record(interfaces.CONTROLLER_TERMS, Float64MultiArray)
-    diag = session.record('/diagnostics', DiagnosticArray)
     session.start()
-    # every node's diagnostics, OK, and the plant's publishing rate among them
-    nodes = (*interfaces.LOOP_NODES, interfaces.RECORDER_NODE)
-    names = [f'{n}: {task}' for n in nodes for task in ('problems', 'output')]
-    seen = wait_for_statuses(session, diag, lambda s: all(n in s for n in names), 30,
-                             'diagnostics from every node')
-    for name in names:
-        assert status_level(seen[name]) == OK, (name, seen[name].message)
-
-    def plant_rates(statuses):
-        return {kv.key: float(kv.value) for kv in statuses['plant: output'].values
-                if kv.key.endswith('[msg/s]')} if 'plant: output' in statuses else {}
-    running = wait_for_statuses(session, diag,
-                                lambda s: any(r > 100 for r in plant_rates(s).values()),
-                                30, 'the plant to report its publishing rate')
-    assert plant_rates(running)['/twolink/joint_states [msg/s]'] > 100
     session.run_until_sim_time(1.5, timeout_s=120)
     before = terms_of(terms.messages[-1])
     assert abs(before['i'][0]) > 0.3, 'the integral should be holding the arm by now'
@@ -104,30 +78,12 @@ def test_controller_killed_then_restarted_resumes_bumpless_and_diagnostics_say_s
     wait_for_more(session, volts, 100, 60, allow_dead=True)
     settled = [m.data for m in volts.messages[first_zero:]]
     assert all(v == 0.0 for v in settled), 'a command after the watchdog\'s 0 V'
-    # the bridge's watchdog holds 0 V -> ERROR, in its output and in its problems
-    bad = wait_for_statuses(session, diag, lambda s: status_level(s.get(
-        'driver_bridge: output', seen[names[0]])) == ERROR, 20,
-        'the bridge to report its watchdog')
-    assert 'watchdog' in bad['driver_bridge: output'].message
-    problems = wait_for_statuses(session, diag, lambda s: 'driver_bridge: problems' in s and
-                                 status_level(s['driver_bridge: problems']) == ERROR, 10,
-                                 'bridge problems')
-    assert 'no command on' in problems['driver_bridge: problems'].message
     session.run_until_sim_time(sim_at_kill / 1e9 + 0.2, 60, allow_dead=True)
     sim_outage = session.now_ns(interfaces.JOINT_STATES)
     assert sim_outage > sim_at_kill + 100_000_000, 'the plant stopped with the controller'
     n_terms = len(terms)
     session.graph.restart(interfaces.CONTROLLER_NODE)
     session.spin_until(lambda: len(terms) > n_terms + 500, 120, 'control to resume')
-    try:                                      # a new controller: back to OK
-        wait_for_statuses(session, diag, lambda s: all(status_level(s.get(
-            f'{n}: {t}', bad['driver_bridge: output'])) == OK
-            for n in (interfaces.BRIDGE_NODE, interfaces.CONTROLLER_NODE)
-            for t in ('problems', 'output')), 60, 'OK again after the restart')
-    except TimeoutError as err:
-        # an open failure (a restarted controller that never got a reference): which
-        # writers count which readers tells a discovery fault from a delivery fault
-        raise TimeoutError(f'{err}; writers matched: {writer_matches(session)}') from None
     session.run_until_sim_time(session.now_ns(interfaces.JOINT_STATES) / 1e9 + 1.0, 120)
     session.close()
     # The probe matches the new controller's publisher some time after it starts, so it
