@@ -163,6 +163,11 @@ def test_a_dead_node_does_not_end_the_graph_and_respawn_brings_it_back(domain_id
         proc, pids = _start_up(['--duration', '3', '--set', 'timing.lockstep_timeout_s:=0.3'],
                                tmp_path / 'a', env)
         children += pids.values()
+        # mid-run: `twolink up` says "running" when it sees the graph matched, and the
+        # plant starts when its own gate sees the loop matched, a moment later; a
+        # controller killed in between leaves a plant that waits for it (seen once)
+        assert _wait_for(tmp_path / 'a' / 'plant.log', 'starting the simulation'), \
+            'the plant did not start'
         os.kill(pids['controller'], signal.SIGKILL)
         _, err = proc.communicate(timeout=120)
         assert proc.returncode == 0, err
