@@ -126,9 +126,13 @@ def _shared_rooms(config):
     return _rooms[0]
 
 
-@pytest.hookimpl(hookwrapper=True)
+@pytest.hookimpl(hookwrapper=True, tryfirst=True)   # outside pytest-timeout's timer
 def pytest_runtest_protocol(item, nextitem):
-    """Hold the room as the test needs it for its set-up, call and tear-down."""
+    """Hold the room as the test needs it for its set-up, call and tear-down. The wait for
+    the room is not the test's time: beside a busy core every wallclock test holds it
+    alone, one after another on their worker, and an ordinary test on the other worker
+    once waited through them for more than its 120 s (pytest-timeout's timer had started
+    before this wrapper, and its failure outside any test crashed the worker)."""
     rooms = _shared_rooms(item.config)
     use = room_use(item, bool(os.environ.get(BESIDE_LOAD)))
     if rooms is not None:
