@@ -14,6 +14,7 @@ from sensor_msgs.msg import JointState
 from graph_helpers import joint_state_arrays
 from graph_helpers import offline
 from twolink_core import interfaces
+from twolink_ros.node_support import StopSignals
 from twolink_runner.processes import Supervisor
 from twolink_runner.processes import executable_path
 from twolink_runner.processes import graph_env
@@ -81,6 +82,70 @@ def test_an_error_in_a_callback_ends_the_process_in_every_arrangement(domain_id,
                          text=True, timeout=60, env=graph_env(domain_id))
     assert res.returncode == 1
     assert 'ValueError: a bug in a callback' in res.stderr and 'Traceback' in res.stderr
+
+
+STOPPING_NODE = textwrap.dedent('''
+    import rclpy
+    from std_msgs.msg import Float64
+    from twolink_ros import qos
+    from twolink_ros.node_support import CountingNode, run_nodes
+
+    class Stops(CountingNode):
+        def __init__(self):
+            super().__init__('stops')
+            self.pub = self.create_counted_publisher(Float64, 'x', qos.LOOP)
+            self.create_timer(0.01, self.tick)
+            self.ticks = 0
+
+        def tick(self):
+            self.ticks += 1
+            if self.ticks == 1:
+                print('spinning', flush=True)
+
+        def destroy_node(self):
+            print(f'context ok at destroy: {rclpy.ok()}', flush=True)
+            super().destroy_node()
+
+    run_nodes([Stops], ['x'])
+''')
+
+
+def test_a_signal_ends_the_spin_with_the_context_up_for_the_last_flush(domain_id,
+                                                                        tmp_path):
+    """SIGINT and SIGTERM stop the spin, and the nodes are destroyed (their publishers
+    waiting for acknowledgements) before the context shuts down: with rclpy's own
+    handler the context was down first and no writer could flush."""
+    script = tmp_path / 'stopping.py'
+    script.write_text(STOPPING_NODE)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True,
+                                env=graph_env(domain_id))
+        try:
+            assert proc.stdout.readline().strip() == 'spinning'
+            proc.send_signal(sig)
+            out, _ = proc.communicate(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        assert proc.returncode == 0, out
+        assert 'context ok at destroy: True' in out, out
+        assert 'published: /x=0' in out and 'could not wait' not in out, out
+
+
+def test_stop_signals_note_the_first_and_hand_on_the_second():
+    seconds = []
+    stop = StopSignals(on_second=seconds.append).install()
+    try:
+        assert not stop
+        os.kill(os.getpid(), signal.SIGTERM)
+        assert stop.requested == 'SIGTERM' and seconds == []
+        os.kill(os.getpid(), signal.SIGINT)
+        assert seconds == [signal.SIGINT]
+    finally:
+        stop.restore()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 class FakeProcess:

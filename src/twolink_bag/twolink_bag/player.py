@@ -8,7 +8,6 @@ the end until every subscriber has acknowledged every reliable message
 (``Publisher.wait_for_all_acked``); a timeout of either names the topics."""
 from __future__ import annotations
 
-import signal
 import time
 
 import rclpy
@@ -27,6 +26,7 @@ from twolink_bag.play import schedule
 from twolink_bag.recorder_node import get_message
 from twolink_core.cdr import encode_clock
 from twolink_ros.fastdds import use_graph_profile
+from twolink_ros.node_support import StopSignals
 
 
 def play(path: str, options: PlayOptions, report=print) -> int:
@@ -38,9 +38,7 @@ def play(path: str, options: PlayOptions, report=print) -> int:
     # default took a play of 300 messages from 1.5 s to 4.4 s)
     use_graph_profile()
     rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    stop = {'now': False}
-    old = signal.signal(signal.SIGINT, lambda *_: stop.update(now=True))
-    signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
+    stop = StopSignals().install()
     node = rclpy.create_node('twolink_bag_player')
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -64,14 +62,14 @@ def play(path: str, options: PlayOptions, report=print) -> int:
         wait_for_subscribers(node, executor, publishers, options, stop, report)
         if options.delay_s > 0.0:
             until = time.monotonic() + options.delay_s
-            while not stop['now'] and time.monotonic() < until:
+            while not stop and time.monotonic() < until:
                 executor.spin_once(timeout_sec=min(0.05, until - time.monotonic()))
         began = time.monotonic()
         next_clock = 0.0
         sent = 0
         bag_ns = start_ns + int(options.start_offset_s * 1e9)
         for offset, topic, log_ns, raw in schedule(path, list(publishers), options):
-            while not stop['now']:
+            while not stop:
                 now = time.monotonic() - began
                 if clock_pub is not None and now >= next_clock:
                     # the bag's time now: the next message's, less the wait still ahead
@@ -82,7 +80,7 @@ def play(path: str, options: PlayOptions, report=print) -> int:
                 if wait <= 0:
                     break
                 time.sleep(min(wait, 0.01))
-            if stop['now']:
+            if stop:
                 break
             publishers[topic].publish(raw)
             bag_ns = log_ns
@@ -90,18 +88,18 @@ def play(path: str, options: PlayOptions, report=print) -> int:
         wait_for_acks(publishers, topics, options.wait_for_all_acked_s, stop, report)
         return sent
     finally:
-        signal.signal(signal.SIGINT, old)
+        stop.restore()
         node.destroy_node()
         rclpy.try_shutdown()
 
 
-def wait_for_subscribers(node, executor, publishers: dict, options: PlayOptions, stop: dict,
+def wait_for_subscribers(node, executor, publishers: dict, options: PlayOptions, stop: StopSignals,
                          report) -> None:
     """Until every publisher has matched ``--wait-for-subscribers`` readers and every
     reader the graph shows on its topic; on the timeout, one line naming the topics."""
     gate = SubscriberWait(options.wait_for_subscribers, options.subscriber_timeout_s,
                           time.monotonic())
-    while not stop['now']:
+    while not stop:
         counts = {topic: (pub.get_subscription_count(), node.count_subscribers(topic))
                   for topic, pub in publishers.items()}
         verdict = gate.poll(counts, time.monotonic())
@@ -115,7 +113,7 @@ def wait_for_subscribers(node, executor, publishers: dict, options: PlayOptions,
         executor.spin_once(timeout_sec=0.01)
 
 
-def wait_for_acks(publishers: dict, topics, timeout_s: float, stop: dict, report) -> None:
+def wait_for_acks(publishers: dict, topics, timeout_s: float, stop: StopSignals, report) -> None:
     """Until every subscriber acknowledged every reliable message (0: no bound, < 0: no
     wait); on the timeout, one line naming the topics still unacknowledged."""
     from rclpy.duration import Duration
@@ -124,7 +122,7 @@ def wait_for_acks(publishers: dict, topics, timeout_s: float, stop: dict, report
     reliable = {t.name for t in topics if t.reliable}
     pending = [name for name in publishers if name in reliable]
     deadline = time.monotonic() + timeout_s
-    while pending and not stop['now']:
+    while pending and not stop:
         left = 0.1 if timeout_s == 0.0 else min(0.1, deadline - time.monotonic())
         if left <= 0.0:
             report(f'after {timeout_s:g} s, messages not acknowledged by every '

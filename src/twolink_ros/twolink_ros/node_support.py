@@ -21,6 +21,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from twolink_core.errors import ParameterError
@@ -123,8 +124,50 @@ class WaitingMessageSweep:
                     sub.callback(msg)
 
 
-def spin_nodes(executor, nodes, context) -> None:
-    """Spin until the context shuts down, in bounded turns: the EventsExecutor runs its C++
+class StopSignals:
+    """SIGINT and SIGTERM as a request to stop, with the context left up.
+
+    rclpy's own handler shuts the context down at the signal, before the nodes are
+    destroyed: a publisher then cannot wait for its readers' acknowledgements (rcl
+    refuses, "publisher's context is invalid"), so the last messages a recorder had not
+    yet acknowledged were lost at every stop. With rclpy's handler off
+    (``SignalHandlerOptions.NO``), these handlers only set :attr:`requested`; the spin
+    loop ends, each node flushes and is destroyed, then the context is shut down. A second
+    signal while stopping calls ``on_second`` (default: exit at once, status 130), as a
+    second Ctrl-C does in ``ros2 run``."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, on_second: Callable[[int], None] | None = None) -> None:
+        self.requested: str | None = None          #: the first signal's name, once seen
+        self._on_second = on_second or (lambda _sig: os._exit(130))
+        self._previous = {}
+
+    def install(self) -> StopSignals:
+        """Handle the signals from now on (main thread only)."""
+        for sig in self.SIGNALS:
+            self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def restore(self) -> None:
+        """Give the signals back to the handlers they had before :meth:`install`."""
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+
+    def _handle(self, sig: int, _frame) -> None:
+        if self.requested is not None:
+            self._on_second(sig)
+            return
+        self.requested = signal.Signals(sig).name
+
+    def __bool__(self) -> bool:
+        return self.requested is not None
+
+
+def spin_nodes(executor, nodes, context, stop: StopSignals | None = None) -> None:
+    """Spin until ``stop`` is requested or the context shuts down, in bounded turns (a
+    signal is seen within one turn): the EventsExecutor runs its C++
     event loop for :data:`SPIN_TIMEOUT_S` per turn (waiting on a future that never
     completes: this rclpy's ``spin()`` takes no timeout, and one Python turn per callback
     would cost a fifth of the loop). A message rclpy itself fails
@@ -133,7 +176,7 @@ def spin_nodes(executor, nodes, context) -> None:
     warn = Throttled(nodes[0])
     events = not isinstance(executor, SingleThreadedExecutor)
     never = Future()                  # bounds the EventsExecutor's run to a timeout
-    while context.ok():
+    while context.ok() and not stop:
         try:
             if events:
                 executor.spin_until_future_complete(never, timeout_sec=SPIN_TIMEOUT_S)
@@ -168,11 +211,11 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     process ends with that status without the interpreter's teardown, and a middleware
     shutdown that stalls is cut short after :data:`EXIT_STALL_S` (plus a second a node).
     An exception from a callback still propagates (a traceback, status 1)."""
-    # rclpy's signal handler shuts the context down (which ends the spin loop) and then
-    # calls Python's; the default one would raise KeyboardInterrupt inside any callback.
-    signal.signal(signal.SIGINT, lambda *_: None)
+    # a signal only ends the spin loop (StopSignals): the context stays up until every
+    # node has flushed its last messages and been destroyed
+    stop = StopSignals().install()
     use_graph_profile()                 # `ros2 run` too, not only under a runner
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     context = rclpy.get_default_context()
     nodes: list[Node] = []
     status = 0
@@ -183,7 +226,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         for node in nodes:
             executor.add_node(node)
         WaitingMessageSweep(nodes)
-        spin_nodes(executor, nodes, context)
+        spin_nodes(executor, nodes, context, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RCLError:
@@ -267,15 +310,24 @@ class CountingPublisher:
 
 
 def report_published(node: Node, publishers, flush_s: float = 1.0) -> None:
-    """At shutdown: give reliable readers (a recorder) up to ``flush_s`` to acknowledge
-    the last messages, then log ``published: <topic>=<count>, ...`` (tests compare it
-    with bag counts). Never called from a callback: waiting there would stall the loop."""
+    """At shutdown: give reliable readers (a recorder) up to ``flush_s`` in all to
+    acknowledge the last messages, then log ``published: <topic>=<count>, ...`` (tests
+    compare it with bag counts); a writer still unacknowledged then is named. Never
+    called from a callback: waiting there would stall the loop."""
     from rclpy.duration import Duration
+    deadline = time.monotonic() + flush_s
+    unacked = []
     for pub in publishers:
+        left = max(0.0, deadline - time.monotonic())
         try:
-            pub.wait_for_all_acked(Duration(seconds=flush_s))
-        except Exception:               # context already shut down: nothing to flush
+            if not pub.wait_for_all_acked(Duration(seconds=left)):
+                unacked.append(pub.topic_name)
+        except RCLError as err:         # context shut down (not by our signals): no flush
+            node.get_logger().warning(f'could not wait for acknowledgements: {err}')
             break
+    if unacked:
+        node.get_logger().warning(f'not acknowledged within {flush_s:g} s: '
+                                  + ', '.join(unacked))
     counts = ', '.join(f'{p.topic_name}={p.count}' for p in publishers)
     node.get_logger().info(f'published: {counts}')
 
