@@ -115,8 +115,10 @@ class DriverBridgeNode(CountingNode):
         verdict, stamp, values = got
         if verdict == 'restart':
             self._warn.warn('jump', f'{interfaces.JOINT_STATES} time went back to '
-                            f'{stamp / 1e9:g} s: plant restarted, resetting the encoder')
+                            f'{stamp / 1e9:g} s: plant restarted, resetting the encoder '
+                            'and the watchdog')
             self.encoder.reset()
+            self._watchdog.reset()
         q, qd = self.encoder.measure(*values['position'],
                                      step=stamp // self.timing.plant_period_ns)
         self._enc_pub.publish(joint_state_bytes(stamp, q, qd))

@@ -72,10 +72,15 @@ def test_command_watchdog_lockstep_and_realtime():
     assert dog.command(0, 1.1) == 'forward' and dog.check(3.1) == [1]
     assert dog.control_step(4.0) == [1]                   # tripped: answered at once
     assert dog.command(1, 4.1) == 'resumed'
+    assert dog.check(6.2) == [0]                          # joint 0 trips again
+    dog.reset()                                           # the plant restarted
+    assert dog.control_step(7.0) == [] and dog.command(0, 7.1) == 'forward'
     rt = CommandWatchdog(lockstep=False, timeout_s=0.25)
     assert rt.check(100.0) == []                          # not armed before a command
     assert rt.command(0, 1.0) == 'forward' and rt.check(1.2) == [] and rt.check(1.3) == [0]
     assert rt.check(1.4) == [] and rt.command(0, 1.5) == 'resumed'
+    rt.reset()
+    assert rt.check(100.0) == []                          # disarmed until a command
 
 
 def test_unmatched_writers_names_each_writer_short_of_the_known_readers():

@@ -279,6 +279,17 @@ class CommandWatchdog:
         self.awaiting_since = 0.0
         self.last_command: list[float | None] = [None] * joints
 
+    def reset(self) -> None:
+        """A new timeline (the plant restarted at t = 0): nothing tripped or awaited from
+        the old one, and in realtime not armed until the next command. A trip left over
+        from the old timeline would answer the new plant's first steps with 0 V at once,
+        ahead of the controller's commands (which the watchdog then drops as 'resumed' and
+        'unsolicited'), and the restarted run would no longer be the offline one."""
+        joints = len(self.tripped)
+        self.tripped = [False] * joints
+        self.awaiting = [False] * joints
+        self.last_command = [None] * joints
+
     def control_step(self, now: float) -> list[int]:
         """Lockstep: a control step's sample went out; returns the tripped joints, to be
         answered with 0 V at once (the others now await a command)."""
