@@ -74,7 +74,7 @@ def test_every_node_reports_and_a_controller_kill_is_an_error_until_it_is_back(
                         level(s['driver_bridge: problems']) == ERROR, 10, 'bridge problems')
     assert 'no command on' in problems['driver_bridge: problems'].message
     # a new controller: back to OK
-    session.graph.restart(interfaces.CONTROLLER_NODE)
+    session.restart(interfaces.CONTROLLER_NODE)
     try:
         wait_for(session, diag, lambda s: all(level(s.get(f'{n}: {t}', bad[
             'driver_bridge: output'])) == OK for n in (interfaces.BRIDGE_NODE,

@@ -82,7 +82,7 @@ def test_controller_killed_then_restarted_resumes_bumpless(make_session, tmp_pat
     sim_outage = session.now_ns(interfaces.JOINT_STATES)
     assert sim_outage > sim_at_kill + 100_000_000, 'the plant stopped with the controller'
     n_terms = len(terms)
-    session.graph.restart(interfaces.CONTROLLER_NODE)
+    session.restart(interfaces.CONTROLLER_NODE)
     session.spin_until(lambda: len(terms) > n_terms + 500, 120, 'control to resume')
     session.run_until_sim_time(session.now_ns(interfaces.JOINT_STATES) / 1e9 + 1.0, 120)
     session.close()
@@ -135,7 +135,7 @@ def test_plant_killed_then_restarted_the_others_warn_and_resume(make_session):
     alive = {p.name for p in session.graph.nodes if p.alive()}
     assert alive == {interfaces.BRIDGE_NODE, interfaces.CONTROLLER_NODE,
                      interfaces.TRAJECTORY_NODE}
-    session.graph.restart(interfaces.PLANT_NODE)
+    session.restart(interfaces.PLANT_NODE)
     session.start_simulation(timeout_s=60)
     session.spin_until(lambda: len(states) > n_old + 1000, 120, 'the new plant to run')
     session.close()

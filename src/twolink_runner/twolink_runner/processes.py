@@ -280,14 +280,42 @@ class Supervisor:
         return events
 
 
+def _full_topic(namespace: str, topic: str) -> str:
+    ns = namespace.rstrip('/')
+    return topic if topic.startswith('/') else f'{ns}/{topic}'
+
+
+def _in_namespace(info, namespace: str) -> bool:
+    return (info.node_namespace.rstrip('/') or '/') == (namespace.rstrip('/') or '/')
+
+
+def loop_endpoint_gids(probe, namespace: str, nodes: Sequence[str]) -> set[bytes]:
+    """GIDs of the loop endpoints (:data:`~twolink_core.interfaces.LOOP_WIRING`) of
+    ``nodes`` that ``probe``'s graph shows now: taken before a killed process is started
+    again, they tell its old endpoints, which stay in every participant's graph until the
+    participant lease (20 s) runs out, from the new process's."""
+    gids = set()
+    for topic, (writer, readers) in interfaces.LOOP_WIRING.items():
+        full = _full_topic(namespace, topic)
+        for infos, owners in ((probe.get_publishers_info_by_topic(full), (writer,)),
+                              (probe.get_subscriptions_info_by_topic(full), readers)):
+            gids |= {bytes(i.endpoint_gid) for i in infos
+                     if i.node_name in nodes and i.node_name in owners
+                     and _in_namespace(i, namespace)}
+    return gids
+
+
 def wait_for_graph(probe, namespace: str, nodes: Sequence[str], timeout_s: float,
-                   topics: Sequence[str] | None = None, spin=None) -> None:
+                   topics: Sequence[str] | None = None, spin=None,
+                   stale_gids: frozenset[bytes] | set[bytes] = frozenset()) -> None:
     """Spin ``probe`` until every node is up, every loop topic has both ends, and every
     end of the loop's wiring among ``nodes`` is in the graph by node name
     (:data:`~twolink_core.interfaces.LOOP_WIRING`: the recorder reading the reference
     does not stand for the controller reading it).
 
     ``spin(timeout_sec)`` processes the probe's callbacks (default: rclpy.spin_once).
+    ``stale_gids``: endpoints of a killed process (:func:`loop_endpoint_gids`), which do
+    not count as the ends of its restarted successor.
     """
     import rclpy
 
@@ -299,11 +327,11 @@ def wait_for_graph(probe, namespace: str, nodes: Sequence[str], timeout_s: float
     ns = namespace.rstrip('/')
 
     def full(topic: str) -> str:
-        return topic if topic.startswith('/') else f'{ns}/{topic}'
+        return _full_topic(namespace, topic)
 
     def names(infos) -> set[str]:
-        return {i.node_name for i in infos if (i.node_namespace.rstrip('/') or '/')
-                == (ns or '/')}
+        return {i.node_name for i in infos if _in_namespace(i, namespace)
+                and bytes(i.endpoint_gid) not in stale_gids}
     deadline = time.monotonic() + timeout_s
     missing: list[str] = []
     while time.monotonic() < deadline:

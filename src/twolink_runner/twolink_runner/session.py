@@ -52,6 +52,7 @@ from twolink_ros.rclpy_compat import take_waiting
 from twolink_runner.device import VirtualMcuProcess
 from twolink_runner.processes import Graph
 from twolink_runner.processes import eprint
+from twolink_runner.processes import loop_endpoint_gids
 from twolink_runner.processes import set_discovery
 from twolink_runner.processes import wait_for_graph
 
@@ -404,6 +405,30 @@ class GraphSession:
                 raise TimeoutError(f'timed out after {timeout_s:g} s waiting for writers and '
                                    f'readers to match: {", ".join(short)}')
             self._spin_once(0.01)
+
+    def loop_endpoints_of(self, name: str) -> set[bytes]:
+        """The loop endpoints (GIDs) of the process hosting node ``name``, as the probe sees
+        them now: take them before that process is started again (:meth:`restart`)."""
+        return loop_endpoint_gids(self.probe, self.namespace, self.graph.node(name).nodes)
+
+    def wait_for_restarted(self, stale_gids: set[bytes], timeout_s: float = 60.0) -> None:
+        """Until a restarted process's loop endpoints are in the graph (its old ones,
+        ``stale_gids``, which stay there for the participant lease, do not count) and every
+        writer and reader of the loop has matched the other side: a plant released before
+        its readers have matched its writer loses its first steps to them (seen: a
+        restarted run answered with 0 V for two steps, no longer the offline run)."""
+        wait_for_graph(self.probe, self.namespace, self.loop_nodes(), timeout_s,
+                       spin=self._spin_once, stale_gids=stale_gids)
+        self.wait_for_writer_matches(timeout_s)
+
+    def restart(self, name: str, timeout_s: float = 60.0):
+        """Start the process hosting node ``name`` again (after it died or was killed) and
+        wait until the graph has matched it (:meth:`wait_for_restarted`); a restarted plant
+        then waits for :meth:`start_simulation`."""
+        stale = self.loop_endpoints_of(name)
+        proc = self.graph.restart(name)
+        self.wait_for_restarted(stale, timeout_s)
+        return proc
 
     def start_simulation(self, timeout_s: float = 30.0) -> None:
         """Call the plant's ``~/start`` service (the serial bridge's, against a device),

@@ -183,12 +183,20 @@ def run_up(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, session.request_stop)
 
+    stale: dict[str, set[bytes]] = {}      # process -> its loop endpoints when it exited
+
     def supervise() -> None:
-        """Report exits, respawn, and release a respawned plant (it waits for ~/start)."""
+        """Report exits, respawn, and release a respawned plant (it waits for ~/start)
+        once the graph has matched it."""
         for event in supervisor.poll():
             eprint(f'twolink up: {event.text}')
-            if event.kind == 'respawned' and event.process.hosts(interfaces.PLANT_NODE):
-                session.start_simulation()
+            name = event.process.nodes[0]
+            if event.kind == 'exited':
+                stale[event.process.name] = session.loop_endpoints_of(name)
+            elif event.kind == 'respawned':
+                session.wait_for_restarted(stale.pop(event.process.name, set()))
+                if event.process.hosts(interfaces.PLANT_NODE):
+                    session.start_simulation()
         if args.hardware is not None or not session.runs_here(interfaces.PLANT_NODE):
             return                     # the device, or another host's plant, keeps time
         plant = session.graph.node(interfaces.PLANT_NODE)
