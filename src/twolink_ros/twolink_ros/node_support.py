@@ -142,6 +142,9 @@ class StopSignals:
         self.requested: str | None = None          #: the first signal's name, once seen
         self._on_second = on_second or (lambda _sig: os._exit(130))
         self._previous = {}
+        #: called once at the first signal (the spin loop completes the future its
+        #: executor turn waits on: a turn busy with a lockstep loop does not end otherwise)
+        self.on_request: Callable[[], None] | None = None
 
     def install(self) -> StopSignals:
         """Handle the signals from now on (main thread only)."""
@@ -160,6 +163,8 @@ class StopSignals:
             self._on_second(sig)
             return
         self.requested = signal.Signals(sig).name
+        if self.on_request is not None:
+            self.on_request()
 
     def __bool__(self) -> bool:
         return self.requested is not None
@@ -176,6 +181,10 @@ def spin_nodes(executor, nodes, context, stop: StopSignals | None = None) -> Non
     warn = Throttled(nodes[0])
     events = not isinstance(executor, SingleThreadedExecutor)
     never = Future()                  # bounds the EventsExecutor's run to a timeout
+    if stop is not None:
+        # the EventsExecutor's turn does not end at its timeout while events keep coming
+        # (a lockstep loop in one process): a signal completes the future it waits on
+        stop.on_request = lambda: never.done() or never.set_result(None)
     while context.ok() and not stop:
         try:
             if events:
