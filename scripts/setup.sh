@@ -43,8 +43,9 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   echo "$want" > "$stamp"
 fi
 
-# the tests build the firmware core for the host (gcc, make) and cross-compile the LPC1768
-# port (gcc-arm-none-eabi with newlib), and open the report in Debian's chromium (driven
+# the tests build the firmware core for the host (gcc, make), cross-compile the LPC1768
+# port (gcc-arm-none-eabi with newlib), run the core on an emulated Cortex-M3
+# (qemu-system-arm's mps2-an385), and open the report in Debian's chromium (driven
 # by playwright, which may not download a browser): Debian packages, installed here when
 # missing
 if [ "$role" != runtime ]; then
@@ -53,6 +54,7 @@ if [ "$role" != runtime ]; then
   command -v gcc >/dev/null 2>&1 || missing+=(gcc libc6-dev)
   command -v arm-none-eabi-gcc >/dev/null 2>&1 ||
     missing+=(gcc-arm-none-eabi libnewlib-arm-none-eabi)
+  command -v qemu-system-arm >/dev/null 2>&1 || missing+=(qemu-system-arm)
   command -v chromium >/dev/null 2>&1 || missing+=(chromium)
   if [ "${#missing[@]}" -gt 0 ]; then
     echo "setup: installing ${missing[*]} (apt)"

@@ -1,6 +1,7 @@
 """The firmware's portable C core (``firmware/core``) built for the host and loaded with
 ctypes: the virtual MCU runs the code that gets flashed, and the tests compare its frames
-with the Python codec's.
+with the Python codec's and its control law with the kernel's. The same core
+cross-compiled for a Cortex-M3 runs in QEMU (:func:`run_in_qemu`).
 
 The library is built on first use with the host's C compiler (``make -C firmware host``)
 into ``firmware/build/host``; ``TWOLINK_FIRMWARE_DIR`` points elsewhere.
@@ -11,8 +12,10 @@ import ctypes
 import os
 from pathlib import Path
 import shutil
+import struct
 import subprocess
 
+from twolink_core import kernel
 from twolink_core.errors import InputError
 
 FIRMWARE_ID_SIZE = 16
@@ -163,3 +166,211 @@ class FirmwareDevice:
     @property
     def status(self) -> int:
         return self._lib.tl_device_status(self._buf)
+
+
+# -- the control law on the device (firmware/core/tl_control.c) ---------------------------
+
+def _doubles(n: int):
+    return ctypes.c_double * n
+
+
+class ControlConfig(ctypes.Structure):
+    """``tl_control_config``: the controller's rows, as :mod:`twolink_core.kernel` builds
+    them (control_row, plant_row of the controller's model, gain_row, the curves' rows)."""
+    _fields_ = [('ctrl', _doubles(len(kernel.CONTROL_FIELDS))),
+                ('model', _doubles(len(kernel.PLANT_FIELDS))),
+                ('gains', _doubles(len(kernel.GAIN_FIELDS)) * 2),
+                ('comp', _doubles(len(kernel.STRIBECK_FIELDS)) * 2)]
+
+    @classmethod
+    def of(cls, config, robot) -> ControlConfig:
+        """The rows of a :class:`~twolink_core.control.ControllerConfig` with the
+        controller's :class:`~twolink_core.params.RobotParams`, as ArmController uses them."""
+        k = cls()
+        k.set_rows(control_rows(config, robot))
+        return k
+
+    def set_rows(self, rows) -> None:
+        ctrl, model, g1, g2, c1, c2 = rows
+        self.ctrl[:] = ctrl
+        self.model[:] = model
+        self.gains[0][:], self.gains[1][:] = g1, g2
+        self.comp[0][:], self.comp[1][:] = c1, c2
+
+
+#: ``tl_control_output``'s fields, two doubles each (ControlOutput's, and pwm in counts)
+CONTROL_OUTPUT_FIELDS = ('pwm', 'voltage', 'p', 'i', 'd', 'friction', 'feedforward', 'error')
+
+
+class _JointCommand(ctypes.Structure):
+    """``tl_joint_command``, in kernel.control_joint's order."""
+    _fields_ = [(name, ctypes.c_double) for name in (
+        'pwm_counts', 'volts', 'p', 'i_term', 'd', 'friction', 'error', 'u_pid', 'unsat')]
+
+
+class _ControlOutput(ctypes.Structure):
+    _fields_ = [(name, _doubles(2)) for name in CONTROL_OUTPUT_FIELDS]
+
+
+class _Controller(ctypes.Structure):
+    _fields_ = [('config', ControlConfig), ('i_term', _doubles(2)), ('has_output', ctypes.c_int),
+                ('last', _ControlOutput)]
+
+
+def control_rows(config, robot) -> tuple:
+    """(ctrl, model, gains1, gains2, comp1, comp2): the rows the device's controller takes,
+    the ones :class:`~twolink_core.control.ArmController` builds."""
+    return (kernel.control_row(config, robot), kernel.plant_row(robot),
+            kernel.gain_row(config.joint1), kernel.gain_row(config.joint2),
+            config.compensator.joint1.row, config.compensator.joint2.row)
+
+
+def _control_library() -> ctypes.CDLL:
+    lib = library()
+    if not hasattr(lib, '_tl_control_ready'):
+        c = ctypes.c_double
+        cp = ctypes.POINTER(ctypes.c_double)
+        sigs = {
+            'tl_control_joint': (None, [cp, cp, cp, c, c, c, c, c, c, c,
+                                        ctypes.POINTER(_JointCommand)]),
+            'tl_feedforward_volts': (None, [cp, cp, c, c, c, c, c, c, cp, cp]),
+            'tl_controller_size': (ctypes.c_ulong, []),
+            'tl_controller_init': (None, [ctypes.c_void_p, ctypes.POINTER(ControlConfig)]),
+            'tl_controller_reset': (None, [ctypes.c_void_p]),
+            'tl_controller_set_config': (None, [ctypes.c_void_p,
+                                                ctypes.POINTER(ControlConfig)]),
+            'tl_controller_update': (ctypes.POINTER(_ControlOutput),
+                                     [ctypes.c_void_p, cp, cp, cp, cp, cp, c]),
+        }
+        for name, (restype, argtypes) in sigs.items():
+            fn = getattr(lib, name)
+            fn.restype, fn.argtypes = restype, argtypes
+        if lib.tl_controller_size() != ctypes.sizeof(_Controller):
+            raise FirmwareBuildError(f'tl_controller is {lib.tl_controller_size()} bytes, '
+                                     f'its binding {ctypes.sizeof(_Controller)}: '
+                                     'firmware.py and tl_control.h disagree')
+        lib._tl_control_ready = True
+    return lib
+
+
+def c_control_joint(ctrl, gains, comp, i_term, dt, q_d, qd_d, q_meas, qd_meas,
+                    ff_volts) -> tuple:
+    """``tl_control_joint`` on the rows: the tuple :func:`twolink_core.kernel.control_joint`
+    returns."""
+    lib = _control_library()
+    out = _JointCommand()
+    lib.tl_control_joint(_doubles(len(ctrl))(*ctrl), _doubles(len(gains))(*gains),
+                         _doubles(len(comp))(*comp), i_term, dt, q_d, qd_d, q_meas, qd_meas,
+                         ff_volts, ctypes.byref(out))
+    return tuple(getattr(out, name) for name, _ in _JointCommand._fields_)
+
+
+def c_feedforward_volts(ctrl, model, q1, q2, qd1, qd2, qdd1, qdd2) -> tuple[float, float]:
+    """``tl_feedforward_volts``: :func:`twolink_core.kernel.feedforward_volts` in C."""
+    lib = _control_library()
+    ff1, ff2 = ctypes.c_double(), ctypes.c_double()
+    lib.tl_feedforward_volts(_doubles(len(ctrl))(*ctrl), _doubles(len(model))(*model), q1, q2,
+                             qd1, qd2, qdd1, qdd2, ctypes.byref(ff1), ctypes.byref(ff2))
+    return ff1.value, ff2.value
+
+
+class DeviceController:
+    """The firmware's two-joint controller (``tl_controller``), built for the host: the
+    same calls as :class:`~twolink_core.control.ArmController` (update, reset,
+    set_config), its output a dict {field: (joint1, joint2)} of
+    :data:`CONTROL_OUTPUT_FIELDS`."""
+
+    def __init__(self, config, robot) -> None:
+        self._lib = _control_library()
+        self.robot = robot
+        self._state = _Controller()
+        self._lib.tl_controller_init(ctypes.byref(self._state),
+                                     ctypes.byref(ControlConfig.of(config, robot)))
+
+    def set_config(self, config) -> None:
+        self._lib.tl_controller_set_config(ctypes.byref(self._state),
+                                           ctypes.byref(ControlConfig.of(config, self.robot)))
+
+    def reset(self) -> None:
+        self._lib.tl_controller_reset(ctypes.byref(self._state))
+
+    @property
+    def i_term(self) -> tuple[float, float]:
+        return tuple(self._state.i_term)
+
+    def update(self, q_d, qd_d, qdd_d, q_meas, qd_meas, dt_s: float) -> dict:
+        pair = _doubles(2)
+        out = self._lib.tl_controller_update(ctypes.byref(self._state), pair(*q_d),
+                                             pair(*qd_d), pair(*qdd_d), pair(*q_meas),
+                                             pair(*qd_meas), dt_s).contents
+        return {name: tuple(getattr(out, name)) for name in CONTROL_OUTPUT_FIELDS}
+
+
+# -- vector files for the control law's test programs (firmware/test/control_vectors.c) ----
+
+def double_hex(x: float) -> str:
+    """The 16 hex digits of a double's IEEE-754 bits (exact, and read by strtoull)."""
+    return struct.pack('>d', x).hex()
+
+
+def hex_double(text: str) -> float:
+    return struct.unpack('>d', bytes.fromhex(text))[0]
+
+
+def control_vector_line(kind: str, values=()) -> str:
+    """One record of a control_vectors file: ``config``/``set`` with the rows of
+    :func:`control_rows`, ``sample`` with (q_d, qd_d, qdd_d, q_meas, qd_meas, dt), or
+    ``reset``."""
+    flat = []
+    for v in values:
+        flat.extend(v) if isinstance(v, (tuple, list)) else flat.append(v)
+    return ' '.join([kind] + [double_hex(float(x)) for x in flat]) + '\n'
+
+
+def parse_control_outputs(text: str) -> list[dict]:
+    """The ``out`` lines of control_vectors, each {field: (joint1, joint2)}."""
+    rows = []
+    for line in text.splitlines():
+        if not line.startswith('out '):
+            continue
+        values = [hex_double(h) for h in line.split()[1:]]
+        rows.append({name: (values[2 * i], values[2 * i + 1])
+                     for i, name in enumerate(CONTROL_OUTPUT_FIELDS)})
+    return rows
+
+
+# -- QEMU: the core on an emulated Cortex-M3 (firmware/mps2_an385) ---------------------------
+
+def build_qemu_programs() -> Path:
+    """Cross-compile the semihosted test programs for mps2-an385 (``make qemu``); returns
+    their directory."""
+    root = firmware_dir()
+    if shutil.which('arm-none-eabi-gcc') is None:
+        raise FirmwareBuildError('the Cortex-M3 build needs arm-none-eabi-gcc '
+                                 '(scripts/setup.sh installs it)')
+    done = subprocess.run(['make', '-s', '-C', str(root), 'qemu'], capture_output=True,
+                          text=True, check=False)
+    if done.returncode != 0:
+        raise FirmwareBuildError(f'make -C {root} qemu failed:\n{done.stderr.strip()}')
+    return root / 'build' / 'mps2_an385'
+
+
+def run_in_qemu(program: Path, args=(), icount: bool = False,
+                timeout_s: float = 60.0) -> subprocess.CompletedProcess:
+    """Run a semihosted program in ``qemu-system-arm -M mps2-an385``
+    (``firmware/mps2_an385/run.sh``): its stdout, and its exit status as QEMU's.
+    ``icount``: one instruction per virtual ns (SysTick then counts instructions)."""
+    if shutil.which('qemu-system-arm') is None:
+        raise FirmwareBuildError('running the Cortex-M3 build needs qemu-system-arm '
+                                 '(scripts/setup.sh installs it)')
+    argv = [str(firmware_dir() / 'mps2_an385' / 'run.sh')] + (['--icount'] if icount else [])
+    proc = subprocess.Popen(argv + [str(program), *map(str, args)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()                                    # run.sh exec'd QEMU: its own pid
+        out, err = proc.communicate()
+        raise FirmwareBuildError(f'{program.name} did not end in QEMU within '
+                                 f'{timeout_s:g} s:\n{err.strip()}') from None
+    return subprocess.CompletedProcess(argv, proc.returncode, out, err)
