@@ -136,6 +136,7 @@ def test_a_signal_ends_the_spin_with_the_context_up_for_the_last_flush(domain_id
 
 def test_stop_signals_note_the_first_and_hand_on_the_second():
     seconds = []
+    before = signal.getsignal(signal.SIGINT)     # an xdist worker ignores SIGINT
     stop = StopSignals(on_second=seconds.append).install()
     try:
         assert not stop
@@ -145,7 +146,7 @@ def test_stop_signals_note_the_first_and_hand_on_the_second():
         assert seconds == [signal.SIGINT]
     finally:
         stop.restore()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
 
 
 class FakeProcess:
