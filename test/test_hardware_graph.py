@@ -221,7 +221,7 @@ def test_one_percent_corrupted_bytes_rejected_counted_loop_keeps_running(make_se
 
 def test_wrong_protocol_version_refused_at_start_exit_2(tmp_path, domain_id):
     from twolink_runner.device import VirtualMcuProcess
-    mcu = VirtualMcuProcess(log_dir=str(tmp_path), extra_args=['--protocol-version', '2'])
+    mcu = VirtualMcuProcess(log_dir=str(tmp_path), extra_args=['--protocol-version', '1'])
     port = mcu.start()
     try:
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
@@ -234,7 +234,7 @@ def test_wrong_protocol_version_refused_at_start_exit_2(tmp_path, domain_id):
         mcu.stop()
     fatal = [line for line in done.stderr.splitlines() if '[FATAL]' in line]
     assert done.returncode == 2, done.stderr
-    assert len(fatal) == 1 and 'device protocol version 2, host speaks 1' in fatal[0], fatal
+    assert len(fatal) == 1 and 'device protocol version 1, host speaks 2' in fatal[0], fatal
 
 
 def test_estop_zero_at_once_reported_and_latched(make_session, tmp_path):

@@ -13,6 +13,12 @@ double tl_clamp(double x, double lo, double hi)
     return y < hi ? y : hi;
 }
 
+double tl_pwm_duty(double pwm_counts, double limit)
+{
+    double x = tl_clamp(pwm_counts, -limit, limit);
+    return copysign(floor(fabs(x) + 0.5), x) + 0.0;
+}
+
 /* kernel.stribeck_magnitude: g(v) = Fc + (Fs - Fc) exp(-|v|/vs) for the side of v */
 static double stribeck_magnitude(double v, const double *c)
 {

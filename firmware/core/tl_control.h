@@ -62,6 +62,9 @@ typedef struct {
 } tl_controller;
 
 double tl_clamp(double x, double lo, double hi);
+/* kernel.pwm_duty: the signed integer duty the timer can make, clamped to +-limit and
+ * rounded half away from zero */
+double tl_pwm_duty(double pwm_counts, double limit);
 double tl_stribeck(double v, const double *c);
 void tl_pid_update(const double *g, double i_term, double error, double dt, double error_dot,
                    double offset, double *out, double *i_new, double *p, double *d,

@@ -1,5 +1,6 @@
 /* The firmware's portable core: protocol handling, command watchdog, e-stop latch,
- * quadrature decoding and the PWM/direction mapping. A board port feeds it received
+ * quadrature decoding, the PWM/direction mapping and, with LOCATION device, the control
+ * loop itself (tl_control.h) on reference points the host streams ahead. A board port feeds it received
  * bytes, encoder pin levels, the e-stop input and the time, calls tl_device_tick from a
  * timer, sends what tl_device_take_tx returns and writes tl_device_bridge outputs to its
  * pins. The virtual MCU (twolink mcu-sim) loads this same code as a shared library. */
@@ -9,9 +10,14 @@
 #include <stdbool.h>
 #include <stdint.h>
 
+#include "tl_control.h"
 #include "tl_protocol.h"
 
-#define TL_TX_CAPACITY 512u
+#define TL_TX_CAPACITY 1024u
+/* reference points held ahead: 256 ms at 1 kHz (the host's lead is less) */
+#define TL_REF_CAPACITY 256u
+/* longest velocity window, in samples */
+#define TL_VELOCITY_WINDOW_MAX 64u
 
 /* quadrature decoder of one encoder: 4 counts per line, overflow-safe 32-bit count */
 typedef struct {
@@ -39,8 +45,33 @@ typedef struct {
     char firmware_id[TL_FIRMWARE_ID_SIZE];
 } tl_device_config;
 
+/* The loop on the device (LOCATION device): the law's configuration, the encoder's
+ * scale and velocity window, and the reference points queued ahead. */
+typedef struct {
+    uint8_t sections;               /* CONFIG sections received, a bit each (tl_device.c) */
+    tl_control_config law;
+    tl_controller controller;
+    double rad_per_count;
+    int32_t home_counts[2];         /* counts of the home pose (counts are relative to it) */
+    uint16_t window;                /* velocity window, samples */
+    double period_s;                /* control period (the STATE stream's) */
+    int32_t history[TL_VELOCITY_WINDOW_MAX + 1][2];   /* counts, oldest at history_head */
+    uint16_t history_head;
+    uint16_t history_len;
+    tl_ref refs[TL_REF_CAPACITY];
+    uint16_t ref_head;
+    uint16_t ref_len;
+    tl_ref current;                 /* the reference point in force */
+    bool has_current;
+    uint16_t watchdog_ms;           /* no host frame for this long: 0 PWM, latched */
+    uint32_t last_frame_us;
+    uint32_t refs_dropped;          /* points refused: queue full or out of order */
+} tl_device_loop;
+
 typedef struct {
     tl_device_config config;
+    uint8_t location;               /* TL_LOCATION_* */
+    tl_device_loop loop;
     uint32_t boot_id;
     bool streaming;                 /* after a matching HELLO; the device never speaks first */
     bool armed;
@@ -77,6 +108,9 @@ int32_t tl_device_count(const tl_device *d, int joint);
 uint16_t tl_device_status(const tl_device *d);
 int16_t tl_device_pwm(const tl_device *d, int joint);
 uint32_t tl_device_frames_ok(const tl_device *d);
+uint8_t tl_device_location(const tl_device *d);
+/* reference points queued ahead now (device loop) */
+uint16_t tl_device_refs_queued(const tl_device *d);
 size_t tl_device_size(void);
 
 #endif

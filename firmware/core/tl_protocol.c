@@ -88,6 +88,11 @@ int tl_payload_size(uint8_t type)
     case TL_MSG_ENABLE:
     case TL_MSG_DISABLE:
     case TL_MSG_CLEAR_FAULT: return 0;
+    case TL_MSG_TERMS: return TL_TERMS_SIZE;
+    case TL_MSG_CONFIG: return TL_CONFIG_SIZE;
+    case TL_MSG_CONFIG_ACK: return TL_CONFIG_ACK_SIZE;
+    case TL_MSG_LOCATION: return TL_LOCATION_SIZE;
+    case TL_MSG_REF: return TL_REF_SIZE;
     default: return -1;
     }
 }
@@ -153,6 +158,36 @@ static uint32_t get32(const uint8_t *p)
            ((uint32_t)p[3] << 24);
 }
 
+/* doubles as their IEEE-754 bits, little-endian (the M3's and x86's own order) */
+static void put64f(uint8_t *p, double v)
+{
+    uint64_t bits;
+    memcpy(&bits, &v, sizeof bits);
+    put32(p, (uint32_t)bits);
+    put32(p + 4, (uint32_t)(bits >> 32));
+}
+static double get64f(const uint8_t *p)
+{
+    uint64_t bits = (uint64_t)get32(p) | ((uint64_t)get32(p + 4) << 32);
+    double v;
+    memcpy(&v, &bits, sizeof v);
+    return v;
+}
+static void put_pairs(uint8_t *p, const double *const *pairs, int n)
+{
+    for (int k = 0; k < n; ++k) {
+        put64f(p + 16 * k, pairs[k][0]);
+        put64f(p + 16 * k + 8, pairs[k][1]);
+    }
+}
+static void get_pairs(const uint8_t *p, double *const *pairs, int n)
+{
+    for (int k = 0; k < n; ++k) {
+        pairs[k][0] = get64f(p + 16 * k);
+        pairs[k][1] = get64f(p + 16 * k + 8);
+    }
+}
+
 void tl_pack_hello(const tl_hello *m, uint8_t *out) { put32(out, m->schema_hash); }
 void tl_unpack_hello(const uint8_t *in, tl_hello *m) { m->schema_hash = get32(in); }
 
@@ -212,4 +247,79 @@ void tl_unpack_state(const uint8_t *in, tl_state *m)
     m->pwm[1] = (int16_t)get16(in + 16);
     m->status = get16(in + 18);
     m->rx_errors = get16(in + 20);
+}
+
+void tl_pack_terms(const tl_terms *m, uint8_t *out)
+{
+    const double *pairs[7] = {m->pwm, m->p, m->i, m->d, m->friction, m->feedforward,
+                              m->error};
+    put32(out, m->mcu_time_us);
+    put32(out + 4, m->ref_time_us);
+    put16(out + 8, m->flags);
+    put_pairs(out + 10, pairs, 7);
+}
+
+void tl_unpack_terms(const uint8_t *in, tl_terms *m)
+{
+    double *pairs[7] = {m->pwm, m->p, m->i, m->d, m->friction, m->feedforward, m->error};
+    m->mcu_time_us = get32(in);
+    m->ref_time_us = get32(in + 4);
+    m->flags = get16(in + 8);
+    get_pairs(in + 10, pairs, 7);
+}
+
+void tl_pack_config(const tl_config *m, uint8_t *out)
+{
+    out[0] = m->section;
+    out[1] = m->joint;
+    for (unsigned k = 0; k < TL_CONFIG_VALUES; ++k)
+        put64f(out + 2 + 8 * k, m->values[k]);
+}
+
+void tl_unpack_config(const uint8_t *in, tl_config *m)
+{
+    m->section = in[0];
+    m->joint = in[1];
+    for (unsigned k = 0; k < TL_CONFIG_VALUES; ++k)
+        m->values[k] = get64f(in + 2 + 8 * k);
+}
+
+void tl_pack_config_ack(const tl_config_ack *m, uint8_t *out)
+{
+    out[0] = m->section;
+    out[1] = m->joint;
+    out[2] = m->result;
+}
+
+void tl_unpack_config_ack(const uint8_t *in, tl_config_ack *m)
+{
+    m->section = in[0];
+    m->joint = in[1];
+    m->result = in[2];
+}
+
+void tl_pack_location(const tl_location *m, uint8_t *out)
+{
+    out[0] = m->location;
+    put16(out + 1, m->watchdog_ms);
+}
+
+void tl_unpack_location(const uint8_t *in, tl_location *m)
+{
+    m->location = in[0];
+    m->watchdog_ms = get16(in + 1);
+}
+
+void tl_pack_ref(const tl_ref *m, uint8_t *out)
+{
+    const double *pairs[3] = {m->q, m->qd, m->qdd};
+    put32(out, m->t_us);
+    put_pairs(out + 4, pairs, 3);
+}
+
+void tl_unpack_ref(const uint8_t *in, tl_ref *m)
+{
+    double *pairs[3] = {m->q, m->qd, m->qdd};
+    m->t_us = get32(in);
+    get_pairs(in + 4, pairs, 3);
 }

@@ -1,14 +1,17 @@
-/* twolink device protocol, version 1 (docs/protocol.md): the one C definition of the
+/* twolink device protocol, version 2 (docs/protocol.md): the one C definition of the
  * framing (COBS, 0x00 delimiter, CRC-16/CCITT-FALSE) and the message layouts. The Python
  * codec (twolink_core.device_protocol) holds the same layouts; TL_SCHEMA is hashed on both
- * sides and compared in the handshake, and golden frames are tested byte for byte. */
+ * sides and compared in the handshake, and golden frames are tested byte for byte.
+ * Version 2 adds the loop on the device: CONFIG rows of the control law, LOCATION (who
+ * closes the loop), REF points streamed ahead, and TERMS, the device's command and its
+ * parts at every control tick. */
 #ifndef TL_PROTOCOL_H
 #define TL_PROTOCOL_H
 
 #include <stddef.h>
 #include <stdint.h>
 
-#define TL_PROTOCOL_VERSION 1u
+#define TL_PROTOCOL_VERSION 2u
 
 /* message types */
 #define TL_MSG_HELLO 0x01u
@@ -18,12 +21,19 @@
 #define TL_MSG_ENABLE 0x20u
 #define TL_MSG_DISABLE 0x21u
 #define TL_MSG_CLEAR_FAULT 0x22u
+#define TL_MSG_TERMS 0x12u
+#define TL_MSG_CONFIG 0x30u
+#define TL_MSG_CONFIG_ACK 0x31u
+#define TL_MSG_LOCATION 0x32u
+#define TL_MSG_REF 0x33u
 
-/* Layouts, little-endian, no padding: u32 u16 i32 i16 u8, c16 = 16 bytes of text. */
+/* Layouts, little-endian, no padding: u32 u16 i32 i16 u8, c16 = 16 bytes of text, f64 =
+ * an IEEE-754 double, f64*N = N of them. */
 #define TL_SCHEMA                                                                    \
-    "twolink-device/1;HELLO=01:u32;HELLO_ACK=02:u32,u32,u16,u16,c16;"                 \
+    "twolink-device/2;HELLO=01:u32;HELLO_ACK=02:u32,u32,u16,u16,c16;"                 \
     "CMD=10:u32,i16,i16,u8;STATE=11:u32,u16,i32,i32,i16,i16,u16,u16;"                 \
-    "ENABLE=20:;DISABLE=21:;CLEAR_FAULT=22:"
+    "ENABLE=20:;DISABLE=21:;CLEAR_FAULT=22:;TERMS=12:u32,u32,u16,f64*14;"             \
+    "CONFIG=30:u8,u8,f64*9;CONFIG_ACK=31:u8,u8,u8;LOCATION=32:u8,u16;REF=33:u32,f64*6"
 
 #define TL_HEADER_SIZE 4u    /* version u8, type u8, sequence u16 */
 #define TL_CRC_SIZE 2u
@@ -31,8 +41,13 @@
 #define TL_HELLO_ACK_SIZE 28u
 #define TL_CMD_SIZE 9u
 #define TL_STATE_SIZE 22u
+#define TL_TERMS_SIZE 122u
+#define TL_CONFIG_SIZE 74u
+#define TL_CONFIG_ACK_SIZE 3u
+#define TL_LOCATION_SIZE 3u
+#define TL_REF_SIZE 52u
 #define TL_FIRMWARE_ID_SIZE 16u
-#define TL_MAX_PAYLOAD 28u
+#define TL_MAX_PAYLOAD 122u
 #define TL_MAX_RAW (TL_HEADER_SIZE + TL_MAX_PAYLOAD + TL_CRC_SIZE)
 /* COBS adds at most one byte per 254 plus the leading code byte; then the delimiter */
 #define TL_MAX_FRAME (TL_MAX_RAW + TL_MAX_RAW / 254u + 2u)
@@ -41,6 +56,32 @@
 #define TL_STATUS_WATCHDOG 0x0001u  /* no valid CMD for the watchdog time: latched */
 #define TL_STATUS_ESTOP 0x0002u     /* e-stop input seen: latched */
 #define TL_STATUS_DISARMED 0x0004u  /* outputs off until ENABLE */
+#define TL_STATUS_DEVICE 0x0008u    /* the device closes the loop (LOCATION device) */
+#define TL_STATUS_UNDERRUN 0x0010u  /* device loop: no reference point due: holding */
+
+/* LOCATION: who closes the loop */
+#define TL_LOCATION_HOST 0u         /* the host sends PWM (CMD), as in version 1 */
+#define TL_LOCATION_DEVICE 1u       /* the device runs the law on REF points */
+
+/* CONFIG sections (values: the kernel's rows, see tl_control.h) */
+#define TL_SECTION_CONTROL 1u       /* control row */
+#define TL_SECTION_MODEL 2u         /* the controller's model row (feedforward) */
+#define TL_SECTION_GAINS 3u         /* one joint's gains row */
+#define TL_SECTION_CURVE 4u         /* one joint's compensator curve row */
+#define TL_SECTION_ENCODER 5u       /* rad_per_count, home counts 1 and 2, velocity window
+                                       in samples, sample period s */
+#define TL_SECTION_LOCATION 16u     /* CONFIG_ACK of a LOCATION */
+#define TL_CONFIG_VALUES 9u
+
+/* CONFIG_ACK results */
+#define TL_CONFIG_OK 0u
+#define TL_CONFIG_UNKNOWN 1u        /* no such section or joint */
+#define TL_CONFIG_INVALID 2u        /* a value not finite or out of its range */
+#define TL_CONFIG_INCOMPLETE 3u     /* LOCATION device before every section was set */
+
+/* TERMS flags */
+#define TL_TERMS_UNDERRUN 0x0001u   /* this tick held the last reference */
+#define TL_TERMS_NO_REFERENCE 0x0002u /* no reference point yet: 0 output */
 
 /* CMD enable flags */
 #define TL_ENABLE_JOINT1 0x01u
@@ -71,6 +112,35 @@ typedef struct {
     int16_t pwm[2];
     uint8_t enable;
 } tl_cmd;
+
+typedef struct {
+    uint32_t mcu_time_us;
+    uint32_t ref_time_us;           /* the reference point used (0 if none) */
+    uint16_t flags;                 /* TL_TERMS_* */
+    double pwm[2], p[2], i[2], d[2], friction[2], feedforward[2], error[2];
+} tl_terms;
+
+typedef struct {
+    uint8_t section;
+    uint8_t joint;
+    double values[TL_CONFIG_VALUES];
+} tl_config;
+
+typedef struct {
+    uint8_t section;
+    uint8_t joint;
+    uint8_t result;
+} tl_config_ack;
+
+typedef struct {
+    uint8_t location;
+    uint16_t watchdog_ms;           /* device loop: no host frame for this long trips it */
+} tl_location;
+
+typedef struct {
+    uint32_t t_us;                  /* device time at which the point applies */
+    double q[2], qd[2], qdd[2];
+} tl_ref;
 
 typedef struct {
     uint32_t mcu_time_us;
@@ -116,5 +186,15 @@ void tl_pack_cmd(const tl_cmd *m, uint8_t *out);
 void tl_unpack_cmd(const uint8_t *in, tl_cmd *m);
 void tl_pack_state(const tl_state *m, uint8_t *out);
 void tl_unpack_state(const uint8_t *in, tl_state *m);
+void tl_pack_terms(const tl_terms *m, uint8_t *out);
+void tl_unpack_terms(const uint8_t *in, tl_terms *m);
+void tl_pack_config(const tl_config *m, uint8_t *out);
+void tl_unpack_config(const uint8_t *in, tl_config *m);
+void tl_pack_config_ack(const tl_config_ack *m, uint8_t *out);
+void tl_unpack_config_ack(const uint8_t *in, tl_config_ack *m);
+void tl_pack_location(const tl_location *m, uint8_t *out);
+void tl_unpack_location(const uint8_t *in, tl_location *m);
+void tl_pack_ref(const tl_ref *m, uint8_t *out);
+void tl_unpack_ref(const uint8_t *in, tl_ref *m);
 
 #endif

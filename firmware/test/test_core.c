@@ -1,4 +1,5 @@
 /* Host unit tests of the firmware core (make -C firmware test; run by the test command). */
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -130,7 +131,7 @@ static void test_device_silent_until_hello_then_streams(void)
     for (uint32_t t = 0; t < 5000; t += 1000)
         tl_device_tick(&d, t);
     CHECK(tl_device_take_tx(&d, out, sizeof out) == 0);
-    hello(&d, 2, tl_schema_hash(), 5000);                   /* wrong version: ACK only */
+    hello(&d, 1, tl_schema_hash(), 5000);                   /* a version-1 host: ACK only */
     tl_device_tick(&d, 5000);
     CHECK(tl_device_take_tx(&d, out, sizeof out) > 0 && !d.streaming);
     hello(&d, TL_PROTOCOL_VERSION, tl_schema_hash() ^ 1u, 6000);   /* wrong schema */
@@ -204,6 +205,125 @@ static void test_garbage_resynchronises(void)
     CHECK(d.streaming);
 }
 
+/* the CONFIG_ACK results and the last TERMS among the frames the device queued */
+static int take_acks(tl_device *d, uint8_t *results, int cap, tl_terms *terms, int *n_terms)
+{
+    static uint8_t out[TL_TX_CAPACITY];
+    uint16_t n = tl_device_take_tx(d, out, sizeof out);
+    int acks = 0;
+    size_t start = 0;
+    *n_terms = 0;
+    for (size_t i = 0; i < n; ++i) {
+        if (out[i] != 0)
+            continue;
+        tl_header h;
+        uint8_t payload[TL_MAX_PAYLOAD];
+        if (tl_frame_decode(out + start, i - start, &h, payload) == 0) {
+            if (h.type == TL_MSG_CONFIG_ACK && acks < cap) {
+                tl_config_ack a;
+                tl_unpack_config_ack(payload, &a);
+                results[acks++] = a.result;
+            } else if (h.type == TL_MSG_TERMS) {
+                tl_unpack_terms(payload, terms);
+                ++*n_terms;
+            }
+        }
+        start = i + 1;
+    }
+    return acks;
+}
+
+static void config(tl_device *d, uint8_t section, uint8_t joint, const double *v, int n,
+                   uint32_t now)
+{
+    tl_config c;
+    memset(&c, 0, sizeof c);
+    c.section = section;
+    c.joint = joint;
+    memcpy(c.values, v, (size_t)n * sizeof(double));
+    uint8_t p[TL_CONFIG_SIZE];
+    tl_pack_config(&c, p);
+    send(d, TL_PROTOCOL_VERSION, TL_MSG_CONFIG, p, now);
+}
+
+static void location(tl_device *d, uint8_t where, uint16_t watchdog_ms, uint32_t now)
+{
+    tl_location m = {where, watchdog_ms};
+    uint8_t p[TL_LOCATION_SIZE];
+    tl_pack_location(&m, p);
+    send(d, TL_PROTOCOL_VERSION, TL_MSG_LOCATION, p, now);
+}
+
+static void ref(tl_device *d, uint32_t t_us, double q1, double qd1, uint32_t now)
+{
+    tl_ref r = {t_us, {q1, 0.0}, {qd1, 0.0}, {0.0, 0.0}};
+    uint8_t p[TL_REF_SIZE];
+    tl_pack_ref(&r, p);
+    send(d, TL_PROTOCOL_VERSION, TL_MSG_REF, p, now);
+}
+
+static void test_device_loop_configured_then_follows_holds_and_trips(void)
+{
+    tl_device d;
+    tl_device_config cfg;
+    uint8_t acks[16];
+    tl_terms terms;
+    int n_terms;
+    tl_device_default_config(&cfg);
+    tl_device_init(&d, &cfg, 1u, 0);
+    hello(&d, TL_PROTOCOL_VERSION, tl_schema_hash(), 0);
+    location(&d, TL_LOCATION_DEVICE, 200, 0);               /* nothing configured yet */
+    CHECK(take_acks(&d, acks, 16, &terms, &n_terms) == 1 && acks[0] == TL_CONFIG_INCOMPLETE);
+    /* a pure P law: 10 V/rad, 12 V over 255 counts */
+    const double ctrl[6] = {TL_MODE_PID, TL_SOURCE_MEASURED, 0.1, 0.01, 12.0 / 255.0, 0.0};
+    const double model[9] = {1, 1, 1, 1, 1, 1, 1, 1, 0.01};
+    const double gains[7] = {10.0, 0.0, 0.0, 12.0, -12.0, TL_ANTIWINDUP_NONE, INFINITY};
+    const double curve[8] = {0, 0, 0, 1, 0, 0, 0, 1};
+    const double encoder[5] = {0.001, 0.0, 0.0, 10.0, 0.001};
+    const double bad[7] = {NAN, 0, 0, 12, -12, 0, 1};
+    config(&d, TL_SECTION_CONTROL, 0, ctrl, 6, 0);
+    config(&d, TL_SECTION_MODEL, 0, model, 9, 0);
+    for (uint8_t j = 0; j < 2; ++j) {
+        config(&d, TL_SECTION_GAINS, j, gains, 7, 0);
+        config(&d, TL_SECTION_CURVE, j, curve, 8, 0);
+    }
+    config(&d, TL_SECTION_ENCODER, 0, encoder, 5, 0);
+    config(&d, TL_SECTION_GAINS, 0, bad, 7, 0);             /* not finite: refused */
+    config(&d, 9, 0, ctrl, 6, 0);                           /* no such section */
+    location(&d, TL_LOCATION_DEVICE, 200, 0);
+    CHECK(take_acks(&d, acks, 16, &terms, &n_terms) == 10);
+    for (int k = 0; k < 7; ++k)
+        CHECK(acks[k] == TL_CONFIG_OK);
+    CHECK(acks[7] == TL_CONFIG_INVALID && acks[8] == TL_CONFIG_UNKNOWN);
+    CHECK(acks[9] == TL_CONFIG_OK && (d.status & TL_STATUS_DEVICE) && !d.armed);
+    send(&d, TL_PROTOCOL_VERSION, TL_MSG_ENABLE, NULL, 0);
+    cmd(&d, 100, 100, 0);
+    CHECK(d.pwm[0] == 0);                                   /* CMD does not drive it */
+    ref(&d, 1000, 0.1, 0.0, 500);
+    ref(&d, 2000, 0.2, 0.0, 500);
+    ref(&d, 1500, 0.3, 0.0, 500);                           /* out of order: dropped */
+    CHECK(tl_device_refs_queued(&d) == 2 && d.loop.refs_dropped == 1);
+    tl_device_tick(&d, 1000);                               /* 10 * 0.1 V = 21.25 counts */
+    take_acks(&d, acks, 16, &terms, &n_terms);
+    CHECK(d.pwm[0] == 21 && d.pwm[1] == 0 && n_terms == 1);
+    CHECK(terms.ref_time_us == 1000 && terms.flags == 0 && terms.p[0] == 10.0 * 0.1);
+    tl_device_tick(&d, 2000);
+    CHECK(d.pwm[0] == 43 && !(d.status & TL_STATUS_UNDERRUN));
+    tl_device_tick(&d, 3000);                               /* no point due: hold 0.2 */
+    take_acks(&d, acks, 16, &terms, &n_terms);
+    CHECK(d.pwm[0] == 43 && (d.status & TL_STATUS_UNDERRUN));
+    CHECK(terms.flags == TL_TERMS_UNDERRUN && terms.ref_time_us == 2000);
+    ref(&d, 4000, 0.2, 0.0, 3500);                          /* points again: resumes */
+    tl_device_tick(&d, 4000);
+    CHECK(!(d.status & TL_STATUS_UNDERRUN) && d.armed);
+    tl_device_tick(&d, 3500 + 199000);                      /* 199 ms after the last frame */
+    CHECK(d.armed);
+    tl_device_tick(&d, 3500 + 200000);                      /* 200 ms: the watchdog */
+    CHECK(!d.armed && d.pwm[0] == 0 && (d.status & TL_STATUS_WATCHDOG));
+    location(&d, TL_LOCATION_HOST, 0, 203600);              /* back to host PWM */
+    CHECK(!(d.status & TL_STATUS_DEVICE) && tl_device_location(&d) == TL_LOCATION_HOST);
+}
+
 int main(void)
 {
     test_crc_check_value();
@@ -215,6 +335,7 @@ int main(void)
     test_watchdog_latches_until_clear_fault_and_enable();
     test_estop_latches();
     test_garbage_resynchronises();
+    test_device_loop_configured_then_follows_holds_and_trips();
     if (failures) {
         fprintf(stderr, "%d check(s) failed\n", failures);
         return 1;

@@ -1,11 +1,13 @@
-"""The device protocol (version 1) between the host and the arm's microcontroller.
+"""The device protocol (version 2) between the host and the arm's microcontroller.
 
 The firmware's C core (``firmware/core/tl_protocol.h``) is the other implementation of
 the same frames; :data:`SCHEMA` is the text both sides hash into the handshake's schema
 hash, and golden frames are tested byte for byte against the C codec. A frame is
 ``COBS(header + payload + CRC-16/CCITT-FALSE) + 0x00``; the header is {protocol version
 u8, message type u8, sequence u16}; payloads are fixed-size little-endian. Any garbage
-resynchronises at the next 0x00. See ``docs/protocol.md``.
+resynchronises at the next 0x00. Version 2 adds the loop on the device (CONFIG rows,
+LOCATION, REF points, TERMS); a version-1 peer is refused in the handshake. See
+``docs/protocol.md``.
 """
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ from cobs import cobs
 
 from twolink_core.errors import InputError
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 HEADER = struct.Struct('<BBH')
 CRC = struct.Struct('<H')
 DELIMITER = b'\x00'
@@ -27,7 +29,8 @@ PWM_MAX = 255
 
 
 class MsgType(enum.IntEnum):
-    """Message types; HELLO, CMD, ENABLE, DISABLE, CLEAR_FAULT go host -> device."""
+    """Message types; HELLO, CMD, ENABLE, DISABLE, CLEAR_FAULT, CONFIG, LOCATION and REF go
+    host -> device."""
     HELLO = 0x01
     HELLO_ACK = 0x02
     CMD = 0x10
@@ -35,6 +38,11 @@ class MsgType(enum.IntEnum):
     ENABLE = 0x20
     DISABLE = 0x21
     CLEAR_FAULT = 0x22
+    TERMS = 0x12
+    CONFIG = 0x30
+    CONFIG_ACK = 0x31
+    LOCATION = 0x32
+    REF = 0x33
 
 
 class Status(enum.IntFlag):
@@ -42,6 +50,44 @@ class Status(enum.IntFlag):
     WATCHDOG = 0x0001
     ESTOP = 0x0002
     DISARMED = 0x0004
+    DEVICE = 0x0008          #: the device closes the loop (not latched)
+    UNDERRUN = 0x0010        #: device loop: no reference point due, holding (not latched)
+
+
+class Location(enum.IntEnum):
+    """Who closes the loop (LOCATION)."""
+    HOST = 0                 #: the host sends PWM in CMD, as in version 1
+    DEVICE = 1               #: the device runs the control law on REF points
+
+
+class Section(enum.IntEnum):
+    """CONFIG sections: the kernel's rows (:mod:`twolink_core.kernel`), nine values a
+    message, unused ones 0."""
+    CONTROL = 1              #: control_row
+    MODEL = 2                #: plant_row of the controller's model (feedforward)
+    GAINS = 3                #: gain_row of one joint
+    CURVE = 4                #: the compensator curve row of one joint
+    ENCODER = 5              #: rad_per_count, home counts 1 and 2, window samples, period s
+    LOCATION = 16            #: in CONFIG_ACK: the answer to a LOCATION
+
+
+class ConfigResult(enum.IntEnum):
+    """CONFIG_ACK results."""
+    OK = 0
+    UNKNOWN = 1              #: no such section or joint
+    INVALID = 2              #: a value not finite or out of its range
+    INCOMPLETE = 3           #: LOCATION device before every section was set
+
+
+class TermsFlags(enum.IntFlag):
+    """TERMS flags."""
+    UNDERRUN = 0x0001        #: this tick held the last reference
+    NO_REFERENCE = 0x0002    #: no reference point yet: 0 output
+
+
+CONFIG_VALUES = 9
+#: TERMS pairs (joint 1, joint 2), in order
+TERMS_PAIRS = ('pwm', 'p', 'i', 'd', 'friction', 'feedforward', 'error')
 
 
 ENABLE_BOTH = 0x03
@@ -57,19 +103,29 @@ LAYOUTS: dict[MsgType, tuple[str, tuple[str, ...]]] = {
     MsgType.ENABLE: ('<', ()),
     MsgType.DISABLE: ('<', ()),
     MsgType.CLEAR_FAULT: ('<', ()),
+    MsgType.TERMS: ('<IIH14d', ('mcu_time_us', 'ref_time_us', 'flags')
+                    + tuple(f'{name}{j}' for name in TERMS_PAIRS for j in (1, 2))),
+    MsgType.CONFIG: ('<BB9d', ('section', 'joint')
+                     + tuple(f'v{k}' for k in range(1, CONFIG_VALUES + 1))),
+    MsgType.CONFIG_ACK: ('<BBB', ('section', 'joint', 'result')),
+    MsgType.LOCATION: ('<BH', ('location', 'watchdog_ms')),
+    MsgType.REF: ('<I6d', ('t_us', 'q1', 'q2', 'qd1', 'qd2', 'qdd1', 'qdd2')),
 }
 _STRUCTS = {t: struct.Struct(fmt) for t, (fmt, _) in LAYOUTS.items()}
-_SCHEMA_CODES = {'I': 'u32', 'H': 'u16', 'i': 'i32', 'h': 'i16', 'B': 'u8', '16s': 'c16'}
+_SCHEMA_CODES = {'I': 'u32', 'H': 'u16', 'i': 'i32', 'h': 'i16', 'B': 'u8', '16s': 'c16',
+                 'd': 'f64'}
 
 
 def _schema_text() -> str:
+    import re
     parts = [f'twolink-device/{PROTOCOL_VERSION}']
     for t, (fmt, _) in LAYOUTS.items():
-        codes, rest = [], fmt[1:]
-        while rest:
-            token = '16s' if rest.startswith('16s') else rest[0]
-            codes.append(_SCHEMA_CODES[token])
-            rest = rest[len(token):]
+        codes = []
+        for count, code in re.findall(r'(\d*)([a-zA-Z])', fmt[1:]):
+            if code == 's':
+                codes.append(_SCHEMA_CODES[count + code])
+            else:
+                codes.append(_SCHEMA_CODES[code] + (f'*{count}' if count else ''))
         parts.append(f'{t.name}={t.value:02x}:{",".join(codes)}')
     return ';'.join(parts)
 
@@ -154,7 +210,7 @@ class FrameReader:
     """Splits a byte stream at 0x00 and decodes each frame; bad frames are counted in
     :attr:`rejected` and skipped, so garbage costs at most the frame it hits."""
 
-    MAX_FRAME = 64          # longer runs without a delimiter are garbage
+    MAX_FRAME = 160         # longer runs without a delimiter are garbage (TERMS: 130)
 
     def __init__(self) -> None:
         self._buffer = bytearray()

@@ -135,6 +135,12 @@ def test_the_feedforward_on_the_host_is_the_kernels_bit_for_bit(ctrl, model, q, 
     assert same_bits(firmware.c_feedforward_volts(*args), kernel.feedforward_volts(*args))
 
 
+@settings(max_examples=300, deadline=None)
+@given(pwm=st.one_of(st.floats(-400.0, 400.0), st.sampled_from([0.5, -0.5, 254.5, -0.0])))
+def test_the_duty_the_device_drives_is_the_kernels(pwm):
+    assert bits(firmware.c_pwm_duty(pwm, 255.0)) == bits(kernel.pwm_duty(pwm, 255.0))
+
+
 def recorded_run(mode: str, trajectory: dict, seconds: float = 2.0):
     """Every control sample of an offline closed-loop run (ArmController's own inputs and
     output), recorded as the controller saw it."""

@@ -87,7 +87,8 @@ def test_watchdog_zeroes_the_pwm_within_50_ms():
 
 
 @pytest.mark.parametrize('device,needle', [
-    ({'protocol_version': 2}, 'device protocol version 2, host speaks 1'),
+    ({'protocol_version': 1}, 'device protocol version 1, host speaks 2'),
+    ({'protocol_version': 3}, 'device protocol version 3, host speaks 2'),
 ])
 def test_mismatch_is_refused_naming_both_sides(device, needle):
     bench = Bench(**device)

@@ -26,6 +26,15 @@ GOLDEN_FIELDS = {
                                     counts2=0, pwm1=0, pwm2=0, status=0, rx_errors=0)),
     'enable': (T.ENABLE, 3, {}), 'disable': (T.DISABLE, 4, {}),
     'clear_fault': (T.CLEAR_FAULT, 5, {}),
+    'terms': (T.TERMS, 6, dict(mcu_time_us=1000, ref_time_us=999, flags=1,
+                               **{f'{n}{j}': (-1.5 if j == 1 else 2.0 ** -1074) * (k + 1)
+                                  for k, n in enumerate(proto.TERMS_PAIRS) for j in (1, 2)})),
+    'config': (T.CONFIG, 7, dict(section=3, joint=1, v1=28.0, v2=0.5, v3=0.05, v4=12.0,
+                                 v5=-12.0, v6=1.0, v7=float('inf'), v8=0.0, v9=-0.0)),
+    'config_ack': (T.CONFIG_ACK, 8, dict(section=16, joint=1, result=3)),
+    'location': (T.LOCATION, 9, dict(location=1, watchdog_ms=1000)),
+    'ref': (T.REF, 10, dict(t_us=0xFFFFFFFF, q1=-1.5707963267948966, q2=0.0,
+                            qd1=1e-300, qd2=-2.5, qdd1=1e300, qdd2=3.0)),
 }
 
 
@@ -83,7 +92,19 @@ state_fields = st.fixed_dictionaries({
 cmd_fields = st.fixed_dictionaries({
     'host_time_us': st.integers(0, 2 ** 32 - 1), 'pwm1': st.integers(-32768, 32767),
     'pwm2': st.integers(-32768, 32767), 'enable': st.integers(0, 255)})
+doubles = st.floats(allow_nan=False)
+ref_fields = st.fixed_dictionaries({'t_us': st.integers(0, 2 ** 32 - 1), **{
+    name: doubles for name in proto.LAYOUTS[T.REF][1][1:]}})
+terms_fields = st.fixed_dictionaries({
+    'mcu_time_us': st.integers(0, 2 ** 32 - 1), 'ref_time_us': st.integers(0, 2 ** 32 - 1),
+    'flags': st.integers(0, 65535), **{name: doubles for name in proto.LAYOUTS[T.TERMS][1][3:]}})
+config_fields = st.fixed_dictionaries({
+    'section': st.integers(0, 255), 'joint': st.integers(0, 255),
+    **{name: doubles for name in proto.LAYOUTS[T.CONFIG][1][2:]}})
 messages = st.one_of(
+    st.tuples(st.just(T.REF), st.integers(0, 65535), ref_fields),
+    st.tuples(st.just(T.TERMS), st.integers(0, 65535), terms_fields),
+    st.tuples(st.just(T.CONFIG), st.integers(0, 65535), config_fields),
     st.tuples(st.just(T.STATE), st.integers(0, 65535), state_fields),
     st.tuples(st.just(T.CMD), st.integers(0, 65535), cmd_fields),
     st.tuples(st.sampled_from([T.ENABLE, T.DISABLE, T.CLEAR_FAULT]), st.integers(0, 65535),

@@ -97,7 +97,7 @@ def library() -> ctypes.CDLL:
 def c_frame_encode(version: int, msg_type: int, sequence: int, payload: bytes) -> bytes:
     """The C codec's frame for a packed payload (tests compare it with the Python one)."""
     lib = library()
-    out = (ctypes.c_uint8 * 64)()
+    out = (ctypes.c_uint8 * 256)()
     n = lib.tl_frame_encode(version, msg_type, sequence, payload, out, len(out))
     return bytes(out[:n])
 
@@ -106,7 +106,7 @@ def c_frame_decode(frame: bytes) -> tuple[int, tuple[int, int, int], bytes]:
     """(error code, (version, type, sequence), payload) from the C codec."""
     lib = library()
     header = (ctypes.c_uint8 * 4)()
-    payload = (ctypes.c_uint8 * 32)()
+    payload = (ctypes.c_uint8 * 128)()        # TL_MAX_PAYLOAD and more
     code = lib.tl_frame_decode(frame, len(frame), header, payload)
     h = bytes(header)
     return code, (h[0], h[1], h[2] | h[3] << 8), bytes(payload)
@@ -234,6 +234,7 @@ def _control_library() -> ctypes.CDLL:
             'tl_control_joint': (None, [cp, cp, cp, c, c, c, c, c, c, c,
                                         ctypes.POINTER(_JointCommand)]),
             'tl_feedforward_volts': (None, [cp, cp, c, c, c, c, c, c, cp, cp]),
+            'tl_pwm_duty': (c, [c, c]),
             'tl_controller_size': (ctypes.c_ulong, []),
             'tl_controller_init': (None, [ctypes.c_void_p, ctypes.POINTER(ControlConfig)]),
             'tl_controller_reset': (None, [ctypes.c_void_p]),
@@ -272,6 +273,12 @@ def c_feedforward_volts(ctrl, model, q1, q2, qd1, qd2, qdd1, qdd2) -> tuple[floa
     lib.tl_feedforward_volts(_doubles(len(ctrl))(*ctrl), _doubles(len(model))(*model), q1, q2,
                              qd1, qd2, qdd1, qdd2, ctypes.byref(ff1), ctypes.byref(ff2))
     return ff1.value, ff2.value
+
+
+def c_pwm_duty(pwm_counts: float, limit: float) -> float:
+    """``tl_pwm_duty``: :func:`twolink_core.kernel.pwm_duty` in C (the duty the device
+    drives)."""
+    return _control_library().tl_pwm_duty(pwm_counts, limit)
 
 
 class DeviceController:
