@@ -81,8 +81,13 @@ def test_every_runtime_parameter_is_accepted_and_takes_effect(ros, node_name):
         section = {'controller': 'controller', 'trajectory_generator': 'trajectory'}[node_name]
         default = NODE_SECTIONS[node_name][section]
         tried = 0
+        from twolink_core.config import field_meta
         for name, (_, field) in flatten(default, section + '.').items():
             current = node.get_parameter(name).value
+            if field_meta(field).get('read_only'):          # a start-up choice
+                result = node.set_parameters([Parameter(name, value=current)])[0]
+                assert not result.successful and 'read-only' in result.reason, name
+                continue
             current = tuple(current) if isinstance(current, list) else current
             new = changed_value(current, field)
             result = node.set_parameters([Parameter(name, value=new)])[0]

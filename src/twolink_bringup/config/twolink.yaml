@@ -118,10 +118,13 @@
           fv_neg: 3.575256641616337
           vs_neg: 0.0317649923862968
       feedforward_gain: 1.0
+      location: host
+      device_watchdog_s: 1.0
     trajectory:
       kind: step
       start_time_s: 0.0
       duration_s: 1.0
+      lead_s: 0.0
       joint1:
         initial_rad: -1.5707963267948966
         target_rad: -0.5235987755982989

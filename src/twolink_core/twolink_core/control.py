@@ -51,6 +51,8 @@ from twolink_core.units import RAD_PER_DEG
 
 MODES = ('pid', 'pid_friction', 'pid_friction_feedforward')
 VELOCITY_SOURCES = ('measured', 'desired', 'hybrid')
+#: Where the loop closes: this host's controller node, or the microcontroller
+LOCATIONS = ('host', 'device')
 
 
 def table_to_volts(table: PwmFrictionTable, supply_voltage_v: float,
@@ -106,6 +108,15 @@ class ControllerConfig(Config):
     compensator: CompensatorConfig = spec(CompensatorConfig(), 'Friction compensator')
     feedforward_gain: float = spec(1.0, 'Scale of the inverse-dynamics feedforward '
                                    '(mode pid_friction_feedforward)', lo=0.0, hi=2.0)
+    location: str = spec('host', 'Where the loop closes: host (this node computes every '
+                         'sample) or device (the microcontroller runs this law on '
+                         'reference points streamed ahead by trajectory.lead_s; needs '
+                         'the bridge\'s driver.backend serial)', choices=LOCATIONS,
+                         read_only=True)
+    device_watchdog_s: float = spec(1.0, 'location device: no frame from the host for this '
+                                    'long stops the motors (latched); longer than '
+                                    'trajectory.lead_s, so that a host stall within the '
+                                    'lead is ridden out', lo=0.01, hi=60.0, unit='s')
 
     def gains(self, index: int) -> PidGains:
         """PID gains of joint ``index``."""

@@ -86,6 +86,139 @@ class DeviceSample:
     last_cmd_sequence: int
 
 
+@dataclass(frozen=True)
+class DeviceTerms:
+    """One TERMS: the device loop's command and its parts at one tick."""
+    mcu_time_us: int                    #: as sent (u32)
+    ref_time_us: int
+    flags: proto.TermsFlags
+    values: dict                        #: {name: (joint1, joint2)}, :data:`TERMS_PAIRS`
+
+
+def law_sections(controller, robot) -> list[tuple[proto.Section, int, tuple]]:
+    """The CONFIG sections of the control law (section, joint, values): the rows
+    :class:`~twolink_core.control.ArmController` computes with (the bridge adds
+    :func:`encoder_section`)."""
+    ctrl = kernel.control_row(controller, robot)
+    model = kernel.plant_row(robot)
+    gains = (kernel.gain_row(controller.joint1), kernel.gain_row(controller.joint2))
+    curves = (controller.compensator.joint1.row, controller.compensator.joint2.row)
+    return ([(proto.Section.CONTROL, 0, ctrl), (proto.Section.MODEL, 0, model)]
+            + [(proto.Section.GAINS, j, gains[j]) for j in (0, 1)]
+            + [(proto.Section.CURVE, j, curves[j]) for j in (0, 1)])
+
+
+#: the longest velocity window the device keeps, in samples (TL_VELOCITY_WINDOW_MAX)
+DEVICE_WINDOW_MAX = 64
+
+
+def encoder_section(rad_per_count: float, home_counts, window_steps: int,
+                    period_s: float) -> tuple[proto.Section, int, tuple]:
+    """The ENCODER section: the scale and home counts (angles as
+    :class:`DeviceTimeline` makes them) and the velocity window of
+    :class:`~twolink_core.encoder.Encoder`."""
+    if window_steps > DEVICE_WINDOW_MAX:
+        raise ParameterError('robot.encoder.velocity_window_s', window_steps * period_s,
+                             f'the device keeps at most {DEVICE_WINDOW_MAX} samples '
+                             f'({DEVICE_WINDOW_MAX * period_s:g} s) for controller.location '
+                             'device')
+    return (proto.Section.ENCODER, 0, (rad_per_count, float(home_counts[0]),
+                                       float(home_counts[1]), float(window_steps), period_s))
+
+
+def config_fields(section: proto.Section, joint: int, values) -> dict:
+    """CONFIG's payload fields for one section (unused values 0)."""
+    padded = tuple(float(v) for v in values) + (0.0,) * (proto.CONFIG_VALUES - len(values))
+    return {'section': int(section), 'joint': joint,
+            **{f'v{k + 1}': v for k, v in enumerate(padded)}}
+
+
+class DeviceLoopSetup:
+    """The device loop's configuration, as a handshake: every CONFIG section, each until
+    its CONFIG_ACK (resent after :attr:`RESEND_S`), then LOCATION device; ready once that
+    is acknowledged. A section or location the device refuses ends it in
+    :attr:`refusal`, one line naming the section, the joint and the reason. While ready,
+    :meth:`update` sends only the sections that changed (the device takes them at its
+    next tick, integrals kept)."""
+
+    RESEND_S = 0.1
+
+    def __init__(self, sections, watchdog_ms: int) -> None:
+        self.sections = {(int(sec), joint): tuple(values) for sec, joint, values in sections}
+        self.watchdog_ms = watchdog_ms
+        self.state = 'idle'                  # configuring, locating, ready, refused
+        self.refusal = ''
+        self._unacked: dict[tuple[int, int], float] = {}
+
+    @property
+    def ready(self) -> bool:
+        return self.state == 'ready'
+
+    def start(self, now_s: float) -> list[tuple[proto.MsgType, dict]]:
+        """After a handshake: every section again (a device reset has lost them)."""
+        self.state, self.refusal = 'configuring', ''
+        self._unacked = dict.fromkeys(self.sections, now_s)
+        return [(proto.MsgType.CONFIG, config_fields(sec, joint, values))
+                for (sec, joint), values in self.sections.items()]
+
+    def update(self, sections, now_s: float) -> list[tuple[proto.MsgType, dict]]:
+        """New rows (a parameter change): CONFIG for each section that changed."""
+        changed = {(int(sec), joint): tuple(values) for sec, joint, values in sections
+                   if self.sections.get((int(sec), joint)) != tuple(values)}
+        self.sections.update(changed)
+        if self.state in ('idle', 'refused'):
+            return []
+        for key in changed:
+            self._unacked[key] = now_s
+        return [(proto.MsgType.CONFIG, config_fields(sec, joint, values))
+                for (sec, joint), values in changed.items()]
+
+    def poll(self, now_s: float) -> list[tuple[proto.MsgType, dict]]:
+        """What to resend: unacknowledged sections (or the LOCATION) after RESEND_S."""
+        out = []
+        for key, sent in list(self._unacked.items()):
+            if now_s - sent < self.RESEND_S:
+                continue
+            self._unacked[key] = now_s
+            out.append(self._message(key))
+        return out
+
+    def _message(self, key) -> tuple[proto.MsgType, dict]:
+        if key[0] == proto.Section.LOCATION:
+            return proto.MsgType.LOCATION, {'location': int(proto.Location.DEVICE),
+                                            'watchdog_ms': self.watchdog_ms}
+        return proto.MsgType.CONFIG, config_fields(key[0], key[1], self.sections[key])
+
+    def acknowledged(self, section: int, joint: int, result: int,
+                     now_s: float) -> list[tuple[proto.MsgType, dict]]:
+        """A CONFIG_ACK; returns what to send next (the LOCATION once all are in)."""
+        key = (section, joint if section != proto.Section.LOCATION else
+               int(proto.Location.DEVICE))
+        if key not in self._unacked:
+            return []                              # a repeated answer
+        del self._unacked[key]
+        if result != proto.ConfigResult.OK:
+            name = proto.Section(section).name.lower() if section in \
+                proto.Section._value2member_map_ else f'section {section}'
+            why = proto.ConfigResult(result).name.lower() if result in \
+                proto.ConfigResult._value2member_map_ else f'result {result}'
+            self.state = 'refused'
+            self.refusal = (f'the device refused CONFIG {name}'
+                            + (f' joint {joint + 1}' if section in (proto.Section.GAINS,
+                                                                    proto.Section.CURVE)
+                               else '') + f': {why}')
+            self._unacked.clear()
+            return []
+        if self.state == 'configuring' and not self._unacked:
+            self.state = 'locating'
+            key = (int(proto.Section.LOCATION), int(proto.Location.DEVICE))
+            self._unacked[key] = now_s
+            return [self._message(key)]
+        if self.state == 'locating' and section == proto.Section.LOCATION:
+            self.state = 'ready'
+        return []
+
+
 class Unwrap:
     """A counter of ``bits`` bits (two's complement) as an unbounded integer."""
 
@@ -137,6 +270,10 @@ class DeviceLink:
         self._last_hello = -1e9
         self._want_active = False
         self.events: list[str] = []
+        self.loop: DeviceLoopSetup | None = None     #: controller.location device
+        self.terms: list[DeviceTerms] = []
+        self._outbox = bytearray()                   # frames decided while receiving
+        self._now_s = 0.0
         self._new_boot()
 
     def _new_boot(self) -> None:
@@ -151,6 +288,43 @@ class DeviceLink:
         events, self.events = self.events, []
         return events
 
+    def take_terms(self) -> list[DeviceTerms]:
+        terms, self.terms = self.terms, []
+        return terms
+
+    def take_outbox(self) -> bytes:
+        """Frames decided while receiving (the device loop's configuration)."""
+        out, self._outbox = bytes(self._outbox), bytearray()
+        return out
+
+    def _frames(self, messages) -> bytes:
+        return b''.join(self._frame(t, **fields) for t, fields in messages)
+
+    # -- the device loop ----------------------------------------------------------------
+    def set_loop(self, sections, watchdog_ms: int, now_s: float) -> bytes:
+        """Close the loop on the device with these CONFIG sections: configured at once if
+        the device is connected, else after the handshake; later calls send what
+        changed."""
+        if self.loop is None:
+            self.loop = DeviceLoopSetup(sections, watchdog_ms)
+            if self.state in (LinkState.INACTIVE, LinkState.ACTIVE):
+                return self._frames(self.loop.start(now_s))
+            return b''
+        return self._frames(self.loop.update(sections, now_s))
+
+    @property
+    def device_loop(self) -> bool:
+        """Whether the device closes the loop now (its LOCATION acknowledged)."""
+        return self.loop is not None and self.loop.ready
+
+    def reference(self, t_us: int, q, qd, qdd) -> bytes:
+        """REF: a reference point for device time ``t_us`` (device loop ready only)."""
+        if not self.device_loop or self.state in (LinkState.DISCONNECTED,
+                                                  LinkState.HANDSHAKING):
+            return b''
+        return self._frame(proto.MsgType.REF, t_us=t_us & 0xFFFFFFFF, q1=q[0], q2=q[1],
+                           qd1=qd[0], qd2=qd[1], qdd1=qdd[0], qdd2=qdd[1])
+
     # -- lifecycle ------------------------------------------------------------------
     def connected(self, now_s: float) -> bytes:
         """The port is open: start the handshake."""
@@ -163,17 +337,24 @@ class DeviceLink:
         self.state = LinkState.DISCONNECTED
 
     def poll(self, now_s: float) -> bytes:
-        """HELLO again while the device has not answered (it may have missed it)."""
+        """HELLO again while the device has not answered (it may have missed it); the
+        device loop's unacknowledged configuration again."""
+        self._now_s = now_s
         if self.state is LinkState.HANDSHAKING and \
                 now_s - self._last_hello >= self.hello_interval_s:
             self._last_hello = now_s
             return self._frame(proto.MsgType.HELLO, schema_hash=proto.SCHEMA_HASH)
+        if self.loop is not None and self.state is not LinkState.DISCONNECTED:
+            return self._frames(self.loop.poll(now_s))
         return b''
 
     def activate(self) -> bytes:
-        """ENABLE, unless the encoder reference is lost (then nothing is sent)."""
+        """ENABLE, unless the encoder reference is lost or a device loop is not yet set
+        up (then nothing is sent)."""
         if self.reference_lost or self.state in (LinkState.DISCONNECTED,
                                                  LinkState.HANDSHAKING):
+            return b''
+        if self.loop is not None and not self.loop.ready:
             return b''
         self._want_active = True
         return self._frame(proto.MsgType.ENABLE)
@@ -218,6 +399,20 @@ class DeviceLink:
             elif frame.type is proto.MsgType.STATE and self.state not in (
                     LinkState.DISCONNECTED, LinkState.HANDSHAKING):
                 samples.append(self._on_state(frame))
+            elif frame.type is proto.MsgType.TERMS and self.device_loop:
+                self.terms.append(DeviceTerms(
+                    frame.mcu_time_us, frame.ref_time_us, proto.TermsFlags(frame.flags),
+                    {name: (frame.fields[f'{name}1'], frame.fields[f'{name}2'])
+                     for name in proto.TERMS_PAIRS}))
+            elif frame.type is proto.MsgType.CONFIG_ACK and self.loop is not None:
+                was = self.loop.state
+                self._outbox += self._frames(self.loop.acknowledged(
+                    frame.section, frame.joint, frame.result, self._now_s))
+                if self.loop.state == 'refused' and was != 'refused':
+                    self.events.append(self.loop.refusal)
+                elif self.loop.state == 'ready' and was != 'ready':
+                    self.events.append('the device closes the loop (location device, '
+                                       f'watchdog {self.loop.watchdog_ms} ms)')
         return samples
 
     def _on_hello_ack(self, frame: proto.Frame) -> None:
@@ -241,6 +436,8 @@ class DeviceLink:
         self.boot_id = info.boot_id
         self.info = info
         self.state = LinkState.INACTIVE
+        if self.loop is not None:                # configure (again) before arming
+            self._outbox += self._frames(self.loop.start(self._now_s))
         self.events.append(f'handshake: {info.firmware_id}, boot id {info.boot_id:08x}, '
                            f'{info.stream_rate_hz} Hz, watchdog {info.watchdog_ms} ms')
 
@@ -293,6 +490,16 @@ class DeviceTimeline:
         rpc = self.encoder.params.rad_per_count
         self.home_counts = tuple(kernel.encoder_counts(q, rpc) - c
                                  for q, c in zip(home_position_rad, counts))
+
+    def device_time_us(self, stamp_ns: int) -> int | None:
+        """The device time (u32 microseconds) of a graph stamp on this boot's timeline,
+        or None before the first sample placed or for a stamp before this boot."""
+        if self._boot is None:
+            return None
+        step = stamp_ns // self.period_ns - self._base_step
+        if step < 0:
+            return None
+        return (self._first_us + step * self.period_ns // 1000) & 0xFFFFFFFF
 
     def place(self, sample: DeviceSample, boot_id: int, host_s: float
               ) -> tuple[int, tuple[float, float], tuple[float, float]] | None:

@@ -87,7 +87,7 @@ class TermsFlags(enum.IntFlag):
 
 CONFIG_VALUES = 9
 #: TERMS pairs (joint 1, joint 2), in order
-TERMS_PAIRS = ('pwm', 'p', 'i', 'd', 'friction', 'feedforward', 'error')
+TERMS_PAIRS = ('voltage', 'p', 'i', 'd', 'friction', 'feedforward', 'error')
 
 
 ENABLE_BOTH = 0x03

@@ -75,6 +75,10 @@ class TrajectoryConfig(Config):
                                hi=1.0e6, unit='s')
     duration_s: float = spec(MOVE_DURATION_S, 'move: duration of the quintic', lo=0.0,
                              lo_open=True, hi=1.0e6, unit='s')
+    lead_s: float = spec(0.0, 'Publish each reference this far ahead of the graph\'s time '
+                         '(for controller.location device, which streams it to the '
+                         'device\'s queue of 256 points; 0: at its own time, as the host '
+                         'controller needs)', lo=0.0, hi=0.25, unit='s')
     joint1: JointTrajectoryConfig = spec(_joint_defaults(REST_POSE_RAD[0]), 'Joint 1')
     joint2: JointTrajectoryConfig = spec(_joint_defaults(REST_POSE_RAD[1]), 'Joint 2')
     position_limit_rad: float = spec(2.0 * math.pi, 'joint_trajectory input: points beyond '

@@ -32,13 +32,16 @@ class Bench:
     def to_device(self, data: bytes) -> None:
         self.device.receive(data, self.now_us)
 
-    def run(self, ms: int, command=None) -> None:
+    def run(self, ms: int, command=None, each_ms=None) -> None:
         for _ in range(ms):
             self.now_us += 1000
             self.device.tick(self.now_us)
             self.samples += self.link.receive(self.device.take_tx())
+            self.to_device(self.link.take_outbox() + self.link.poll(self.now_us / 1e6))
             if command is not None and self.link.may_drive:
                 self.to_device(self.link.command(*command, self.now_us))
+            if each_ms is not None:
+                each_ms(self)
 
 
 def test_unwrap_and_backoff():
@@ -220,3 +223,73 @@ def test_a_link_removes_the_directory_it_made(tmp_path):
     given = PtyLink(str(tmp_path / 'tty'))
     given.close()
     assert tmp_path.exists() and not os.path.lexists(tmp_path / 'tty')
+
+
+# -- the loop on the device (protocol version 2) ---------------------------------------------
+
+def device_loop_bench(controller=None, watchdog_ms=300):
+    from twolink_core.control import ControllerConfig
+    from twolink_core.device_link import encoder_section
+    from twolink_core.device_link import law_sections
+    from twolink_core.params import RobotParams
+    robot = RobotParams()
+    controller = controller or ControllerConfig(mode='pid_friction_feedforward')
+    bench = Bench()
+    home = (-1000, 2000)
+    sections = law_sections(controller, robot) + [
+        encoder_section(robot.encoder.rad_per_count, home, 10, 0.001)]
+    assert bench.link.set_loop(sections, watchdog_ms, 0.0) == b''    # after the handshake
+    return bench, robot, controller, home
+
+
+def test_device_loop_configures_then_computes_what_the_host_would_bit_for_bit():
+    from twolink_core.control import ArmController
+    bench, robot, controller, home = device_loop_bench()
+    bench.run(10)
+    assert bench.link.device_loop and bench.link.loop.state == 'ready'
+    assert any('closes the loop' in e for e in bench.link.take_events())
+    assert bench.samples[-1].status & proto.Status.DEVICE
+    bench.to_device(bench.link.activate())
+    q_meas = tuple(c * robot.encoder.rad_per_count for c in home)   # the counts stay 0
+
+    def point(t_us):
+        t = t_us / 1e6
+        return ((-1.2 + 0.3 * math.sin(t), 0.4 * math.cos(t)),
+                (0.3 * math.cos(t), -0.4 * math.sin(t)),
+                (-0.3 * math.sin(t), -0.4 * math.cos(t)))
+
+    def stream(b):                              # 20 ms ahead, one point a tick
+        b.to_device(b.link.reference(b.now_us + 20_000, *point(b.now_us + 20_000)))
+    for t_us in range(bench.now_us + 1000, bench.now_us + 21_000, 1000):
+        bench.to_device(bench.link.reference(t_us, *point(t_us)))
+    bench.run(100, each_ms=stream)
+    assert bench.link.state is LinkState.ACTIVE
+    terms = [t for t in bench.link.take_terms() if t.ref_time_us]
+    assert len(terms) >= 90
+    host = ArmController(controller, robot, 0.001)
+    for t in terms:
+        out = host.update(*point(t.ref_time_us), q_meas, (0.0, 0.0))
+        assert t.flags == 0 and t.mcu_time_us == t.ref_time_us
+        for name in ('voltage', 'p', 'i', 'd', 'friction', 'feedforward', 'error'):
+            assert t.values[name] == getattr(out, name), (t.mcu_time_us, name)
+    # the host stops streaming: 20 ms on the points queued, then the device holds the
+    # last point at rest, then the watchdog
+    bench.run(50)
+    held = [bool(t.flags & proto.TermsFlags.UNDERRUN) for t in bench.link.take_terms()]
+    assert held == [False] * 20 + [True] * 30
+    assert bench.link.state is LinkState.ACTIVE
+    assert bench.samples[-1].status & proto.Status.UNDERRUN and bench.link.may_drive
+    bench.run(300)
+    assert bench.samples[-1].status & proto.Status.WATCHDOG and not bench.link.may_drive
+
+
+def test_device_loop_refusal_names_the_section_and_joint():
+    bench, *_ = device_loop_bench()
+    bench.run(10)
+    sections = [(sec, j, tuple(math.nan if (sec == proto.Section.GAINS and j == 1 and k == 0)
+                               else v for k, v in enumerate(values)))
+                for (sec, j), values in bench.link.loop.sections.items()]
+    bench.to_device(bench.link.set_loop(sections, 300, bench.now_us / 1e6))
+    bench.run(5)
+    assert bench.link.loop.state == 'refused'
+    assert bench.link.loop.refusal == 'the device refused CONFIG gains joint 2: invalid'

@@ -54,6 +54,7 @@ class TrajectoryNode(CountingNode):
                                              self.timing.plant_period_ns))
         self._points: PointTrajectory | None = None
         self._clock_ns = 0
+        self._published_ns = -1             # the newest reference stamp sent (lead > 0)
         self.create_subscription(JointTrajectory, interfaces.JOINT_TRAJECTORY,
                                  self._on_joint_trajectory, qos.LOOP)
         self.get_logger().info(f'trajectory {cfg["trajectory"].kind}, '
@@ -82,23 +83,45 @@ class TrajectoryNode(CountingNode):
             self._warn.reject(interfaces.JOINT_TRAJECTORY, err)
             return
         stamp_ns = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
-        start_ns = max(stamp_ns, self._clock_ns) if stamp_ns else self._clock_ns
+        # with a lead, the references up to the newest one sent stand: start after it
+        now_ns = self._clock_ns if self._published_ns < 0 else max(
+            self._clock_ns, self._published_ns + self._reference_period_ns)
+        start_ns = max(stamp_ns, now_ns) if stamp_ns else now_ns
         start_s = start_ns / NS_PER_S
         self._points = PointTrajectory(start_s, self._sample(start_s), points)
         self.get_logger().info(f'joint_trajectory: {len(points)} point(s), '
                                f'{self._points.kind}, from {start_s:.3f} s to '
                                f'{self._points.end_s:.3f} s')
 
+    @property
+    def _reference_period_ns(self) -> int:
+        return self.timing.plant_period_ns * self.timing.trajectory_divisor
+
+    def _publish(self, stamp: int) -> None:
+        s = self._sample(stamp / NS_PER_S)
+        self._pub.publish(joint_state_bytes(stamp, s.position, s.velocity, s.acceleration))
+
     def _on_clock(self, msg: bytes) -> None:
         got = self._clock_input.accept(lambda: (parse_joint_state(msg, need=())[0], None))
         if got is None:
             return
-        self._clock_ns = got[1]
-        if not self.timing.is_trajectory_step(got[1] // self.timing.plant_period_ns):
+        verdict, stamp = got[0], got[1]
+        self._clock_ns = stamp
+        lead_ns = int(round(self._params.configs['trajectory'].lead_s * NS_PER_S))
+        if lead_ns <= 0:
+            self._published_ns = -1
+            if self.timing.is_trajectory_step(stamp // self.timing.plant_period_ns):
+                self._publish(stamp)
             return
-        stamp = got[1]
-        s = self._sample(stamp / NS_PER_S)
-        self._pub.publish(joint_state_bytes(stamp, s.position, s.velocity, s.acceleration))
+        # ahead by the lead: every reference step up to stamp + lead, each once; after a
+        # restart or a stall that left them behind, from the current step on
+        period = self._reference_period_ns
+        first = self._published_ns + period
+        if verdict == 'restart' or self._published_ns < 0 or first < stamp:
+            first = -(-stamp // period) * period
+        for ref_ns in range(first, stamp + lead_ns + 1, period):
+            self._publish(ref_ns)
+            self._published_ns = ref_ns
 
 
 def main(args=None) -> int:
