@@ -281,7 +281,7 @@ static void control_tick(tl_device *d, uint32_t now_us, tl_terms *t)
                                                               ref.qdd, q, qd, l->period_s);
             for (int j = 0; j < 2; ++j) {
                 d->pwm[j] = (int16_t)tl_pwm_duty(o->pwm_counts[j], TL_PWM_MAX);
-                t->pwm[j] = o->pwm_counts[j];
+                t->volts[j] = o->volts[j];
                 t->p[j] = o->p[j];
                 t->i[j] = o->i[j];
                 t->d[j] = o->d[j];

@@ -251,7 +251,7 @@ void tl_unpack_state(const uint8_t *in, tl_state *m)
 
 void tl_pack_terms(const tl_terms *m, uint8_t *out)
 {
-    const double *pairs[7] = {m->pwm, m->p, m->i, m->d, m->friction, m->feedforward,
+    const double *pairs[7] = {m->volts, m->p, m->i, m->d, m->friction, m->feedforward,
                               m->error};
     put32(out, m->mcu_time_us);
     put32(out + 4, m->ref_time_us);
@@ -261,7 +261,7 @@ void tl_pack_terms(const tl_terms *m, uint8_t *out)
 
 void tl_unpack_terms(const uint8_t *in, tl_terms *m)
 {
-    double *pairs[7] = {m->pwm, m->p, m->i, m->d, m->friction, m->feedforward, m->error};
+    double *pairs[7] = {m->volts, m->p, m->i, m->d, m->friction, m->feedforward, m->error};
     m->mcu_time_us = get32(in);
     m->ref_time_us = get32(in + 4);
     m->flags = get16(in + 8);

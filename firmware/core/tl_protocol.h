@@ -117,7 +117,7 @@ typedef struct {
     uint32_t mcu_time_us;
     uint32_t ref_time_us;           /* the reference point used (0 if none) */
     uint16_t flags;                 /* TL_TERMS_* */
-    double pwm[2], p[2], i[2], d[2], friction[2], feedforward[2], error[2];
+    double volts[2], p[2], i[2], d[2], friction[2], feedforward[2], error[2];
 } tl_terms;
 
 typedef struct {
