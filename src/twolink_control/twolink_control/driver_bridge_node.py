@@ -11,8 +11,9 @@ sample and command are read (samples a stall left behind are skipped; the encode
 spans the real interval).
 Watchdog (wall clock): no command within ``timing.command_timeout_s`` (realtime) or, after
 a control step's encoder sample, within ``timing.lockstep_timeout_s`` (lockstep) -> 0 V and
-a warning; while tripped, lockstep steps are answered with 0 V at once until commands
-return.
+a warning; while tripped, lockstep steps are answered with 0 V until commands return,
+at most one a plant period of wall time (:class:`twolink_core.pacing.TrippedPace`: the
+simulation runs on in real time, not as fast as the CPU allows).
 The watchdog is :class:`twolink_core.pacing.CommandWatchdog`.
 ``driver.backend: serial`` replaces the plant by the device on ``driver.port``
 (:mod:`twolink_control.serial_backend`; realtime only): the device's watchdog and e-stop
@@ -39,6 +40,7 @@ from twolink_core.health import OK
 from twolink_core.loopstats import SampleAnswers
 from twolink_core.motor import pwm_to_voltage
 from twolink_core.pacing import CommandWatchdog
+from twolink_core.pacing import TrippedPace
 from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_ros import qos
 from twolink_ros.messages import MessageError
@@ -103,6 +105,11 @@ class DriverBridgeNode(CountingNode):
                                          if self._lockstep else self.timing.command_timeout_s)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.005, self._check_watchdog, clock=steady)
+        # lockstep, tripped: 0 V answers paced at the plant period of wall time
+        self._pace = TrippedPace(self.timing.plant_period_s)
+        self._pace_timer = self.create_timer(self.timing.plant_period_s, self._answer_owed,
+                                             clock=steady)
+        self._pace_timer.cancel()
 
 
     def _publish_voltage(self, joint: int, volts: float) -> None:
@@ -119,6 +126,7 @@ class DriverBridgeNode(CountingNode):
                             'and the watchdog')
             self.encoder.reset()
             self._watchdog.reset()
+            self._pace.clear()
         q, qd = self.encoder.measure(*values['position'],
                                      step=stamp // self.timing.plant_period_ns)
         self._enc_pub.publish(joint_state_bytes(stamp, q, qd))
@@ -126,8 +134,17 @@ class DriverBridgeNode(CountingNode):
         if control_step and not self._lockstep:
             self._answers.sample_sent(time.monotonic())
         if self._lockstep and control_step:
-            for j in self._watchdog.control_step(time.monotonic()):
-                self._publish_voltage(j, 0.0)           # answer at once while tripped
+            now = time.monotonic()
+            for j in self._pace.request(self._watchdog.control_step(now), now):
+                self._publish_voltage(j, 0.0)           # answered by us while tripped
+            if self._pace.owed:
+                self._pace_timer.reset()
+
+    def _answer_owed(self) -> None:
+        for j in self._pace.due(time.monotonic()):
+            self._publish_voltage(j, 0.0)
+        if not self._pace.owed:
+            self._pace_timer.cancel()
 
     def _on_pwm(self, joint: int, msg: bytes) -> None:
         try:
@@ -145,7 +162,7 @@ class DriverBridgeNode(CountingNode):
         if verdict == 'resumed':
             self.get_logger().info(f'{interfaces.PWM[joint]}: commands resumed')
             self._warn.rearm(f'watchdog{joint}')     # the next trip is a new one: log it
-            if self._lockstep:
+            if self._lockstep and not self._pace.take(joint):
                 return              # that step was already answered with 0 V
         elif verdict == 'unsolicited':
             self._warn.warn(f'unsolicited{joint}', f'{interfaces.PWM[joint]}: command '

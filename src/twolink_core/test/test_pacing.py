@@ -121,3 +121,16 @@ def test_missing_loop_ends_names_each_wire_end_the_graph_lacks():
     # a test standing in for the controller: its wires are the test's own
     without = [n for n in loop if n != i.CONTROLLER_NODE]
     assert missing_loop_ends(i.LOOP_WIRING, without, ends) == []
+
+
+def test_tripped_pace_answers_once_a_period_and_hands_owed_steps_to_commands():
+    from twolink_core.pacing import TrippedPace
+    pace = TrippedPace(0.001)
+    assert pace.request([0, 1], 10.0) == [0, 1]
+    assert pace.request([0, 1], 10.0002) == [] and pace.owed == [0, 1]
+    assert pace.due(10.0005) == []                        # not yet
+    assert pace.take(1) and pace.owed == [0]              # a command came in time
+    assert pace.due(10.001) == [0] and pace.owed == []
+    assert pace.request([0], 10.0015) == [] and pace.due(10.002) == [0]
+    pace.clear()
+    assert pace.request([1], 10.0021) == [1]

@@ -20,11 +20,14 @@ them times and messages and act on what they answer). All times are monotonic se
   timeout goes to 0 V.
 * :class:`CommandWatchdog`: the bridge's watchdog (lockstep: per control step; realtime:
   per joint, armed by its first command).
+* :class:`TrippedPace`: lockstep with that watchdog tripped: its 0 V answers at most one
+  per plant period of wall time.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 from dataclasses import field
+import math
 
 
 class StartGate:
@@ -259,6 +262,51 @@ class InputHold:
         """Joints with a non-zero voltage older than the timeout."""
         return [j for j, at in enumerate(self.received_at)
                 if voltages[j] != 0.0 and at is not None and now - at > self.timeout_s]
+
+
+class TrippedPace:
+    """Lockstep with the bridge's watchdog tripped (the controller gone): the bridge
+    answers each control step with 0 V itself, and unpaced the plant would step as fast as
+    the CPU allows, flooding every reader of the loop (seen beside a busy core: the
+    trajectory generator fell dozens of steps behind and lost samples, and a restarted
+    controller was not in the graph after 60 s). So these answers go out at most one per
+    ``period_s`` of wall time: the simulation runs on in real time while nothing controls
+    it. :meth:`request` answers now or owes; :meth:`due` pays what is owed once the period
+    has passed; :meth:`take` hands a joint's owed step to a command that came in time."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self.owed: list[int] = []
+        self._next = -math.inf
+
+    def request(self, joints: list[int], now: float) -> list[int]:
+        """A control step whose ``joints`` the watchdog answers: those to answer now."""
+        if not joints:
+            return []
+        if now >= self._next and not self.owed:
+            self._next = now + self.period_s
+            return list(joints)
+        self.owed = sorted(set(self.owed) | set(joints))
+        return []
+
+    def due(self, now: float) -> list[int]:
+        """The owed answers, once their time has come."""
+        if not self.owed or now < self._next:
+            return []
+        out, self.owed = self.owed, []
+        self._next = now + self.period_s
+        return out
+
+    def take(self, joint: int) -> bool:
+        """Whether ``joint``'s step was owed (then the caller answers it, not the pace)."""
+        if joint in self.owed:
+            self.owed.remove(joint)
+            return True
+        return False
+
+    def clear(self) -> None:
+        self.owed = []
+        self._next = -math.inf
 
 
 class CommandWatchdog:
