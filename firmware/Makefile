@@ -53,7 +53,8 @@ build/mps2_an385/%.elf: test/%.c $(CORE) $(HDRS) mps2_an385/vectors.c mps2_an385
 	@mkdir -p $(@D)
 	$(ARM)gcc $(CFLAGS_PORT) $(QEMU_FLAGS) -o $@ mps2_an385/vectors.c $< $(CORE) -lm
 
-qemu: build/mps2_an385/test_core.elf build/mps2_an385/control_vectors.elf
+qemu: build/mps2_an385/test_core.elf build/mps2_an385/control_vectors.elf \
+      build/mps2_an385/device_tick.elf
 
 qemu-test: build/mps2_an385/test_core.elf
 	mps2_an385/run.sh build/mps2_an385/test_core.elf

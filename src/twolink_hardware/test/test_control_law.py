@@ -259,3 +259,20 @@ def test_one_control_update_fits_the_tick_on_a_cortex_m3(m3_programs, tmp_path):
     print(f'FIGURE m3_update_instructions_max={worst}')
     print(f'FIGURE m3_update_share_of_1ms_tick_at_96MHz={worst / TICK_BUDGET_CYCLES:.1%}')
     assert 0 < worst < TICK_BUDGET_CYCLES
+
+
+@pytest.mark.parametrize('mode', ['pid_friction', 'pid_friction_feedforward'])
+def test_the_device_loops_whole_tick_fits_the_1_ms_budget_on_a_cortex_m3(m3_programs, mode):
+    """firmware/test/device_tick.c: tl_device_tick with the loop on the device (measure,
+    reference, law, duty, STATE and TERMS framed) and the receipt of a tick's host frames
+    (REF and a keepalive), instructions counted in QEMU over 200 ticks."""
+    done = firmware.run_in_qemu(m3_programs / 'device_tick.elf', ['200', mode], icount=True)
+    assert done.returncode == 0, done.stderr
+    counts = {kind: [int(line.split()[1]) for line in done.stdout.splitlines()
+                     if line.startswith(f'{kind}_instructions ')] for kind in ('tick', 'rx')}
+    assert len(counts['tick']) == len(counts['rx']) == 200
+    worst = max(counts['tick']) + max(counts['rx'])
+    print(f'FIGURE m3_device_tick_{mode}_instructions_median='
+          f'{statistics.median(counts["tick"]):.0f}+rx {statistics.median(counts["rx"]):.0f}')
+    print(f'FIGURE m3_device_tick_{mode}_share_of_1ms_at_96MHz={worst / TICK_BUDGET_CYCLES:.1%}')
+    assert worst < TICK_BUDGET_CYCLES
