@@ -90,7 +90,7 @@ class DriverBridgeNode(CountingNode):
                                      'needs timing.mode realtime (a device has its own clock)')
             self._serial = SerialBackend(self, cfg['driver'], self.encoder, self.driver,
                                          self.timing, self._enc_pub, self._publish_voltage,
-                                         self._answers, self._diagnostics)
+                                         self._answers, self._diagnostics, self._warn)
             return
         # realtime: only the newest plant sample matters (as for the controller): a
         # backlog after a stall is skipped, not replayed, so the watchdog's timer, queued
@@ -121,12 +121,17 @@ class DriverBridgeNode(CountingNode):
             return                                    # rejected, or a step seen already
         verdict, stamp, values = got
         if verdict == 'restart':
+            # a new lockstep timeline (t = 0) starts the watchdog afresh too: a trip left
+            # from the old run would answer its first steps; realtime, and a resync after
+            # a gap, keep it (a reset would disarm it with the controller perhaps gone)
+            fresh = self._lockstep and stamp == 0
             self._warn.warn('jump', f'{interfaces.JOINT_STATES} time went back to '
-                            f'{stamp / 1e9:g} s: plant restarted, resetting the encoder '
-                            'and the watchdog')
+                            f'{stamp / 1e9:g} s: plant restarted, resetting the encoder'
+                            + (' and the watchdog' if fresh else ''))
             self.encoder.reset()
-            self._watchdog.reset()
-            self._pace.clear()
+            if fresh:
+                self._watchdog.reset()
+                self._pace.clear()
         q, qd = self.encoder.measure(*values['position'],
                                      step=stamp // self.timing.plant_period_ns)
         self._enc_pub.publish(joint_state_bytes(stamp, q, qd))

@@ -328,8 +328,9 @@ class CommandWatchdog:
         self.last_command: list[float | None] = [None] * joints
 
     def reset(self) -> None:
-        """A new timeline (the plant restarted at t = 0): nothing tripped or awaited from
-        the old one, and in realtime not armed until the next command. A trip left over
+        """A new lockstep timeline (the plant restarted at t = 0): nothing tripped or
+        awaited from the old one (in realtime it would also disarm the watchdog until the
+        next command, so the bridge does not call it there). A trip left over
         from the old timeline would answer the new plant's first steps with 0 V at once,
         ahead of the controller's commands (which the watchdog then drops as 'resumed' and
         'unsolicited'), and the restarted run would no longer be the offline one."""
