@@ -123,6 +123,47 @@ def test_setpoint_and_tracking_through_the_virtual_mcu_recorded_and_analysed(
             assert all(np.isfinite(rmse)), (rmse, mcu_log(session))
 
 
+def test_the_loop_on_the_device_holds_the_set_point_and_rides_out_host_stalls(
+        make_session, tmp_path):
+    """controller.location device: the virtual MCU's firmware core runs the law on points
+    the host streams 0.25 s ahead. The topic contract stays (controller/terms and pwm from
+    what the device reports). A 0.2 s host stall (SIGSTOP of the control process) is
+    ridden out on the queued points; a 0.6 s one runs past them: the device holds the
+    last point (underrun) and resumes, and its 1 s watchdog does not trip."""
+    from std_msgs.msg import Float64MultiArray
+    session, states, _ = hardware_session(make_session, tmp_path,
+                                          ['controller.location:=device'],
+                                          watch_voltage=False)
+    terms = session.record(interfaces.CONTROLLER_TERMS, Float64MultiArray)
+    session.start(timeout_s=60)
+    session.run_until_sim_time(3.0, timeout_s=60)
+    stamps, pos, _ = joint_state_arrays(states.messages)
+    err = steady_error_deg(stamps, pos, TARGET)
+    figure('device_loop_setpoint_error_deg', f'{err[0]:.3f}/{err[1]:.3f}')
+    assert np.all(err < 0.5), err                  # the device closed the loop
+    assert 'the device closes the loop' in bridge_log(session)
+    assert len(terms) > 1000                         # reported from the device
+    pid = session.graph.node(BRIDGE).pid
+    marks = {}
+    for stall_s in (0.2, 0.6):
+        before = states.last_stamp_ns()
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(stall_s)                          # the fault itself: a host stall
+        os.kill(pid, signal.SIGCONT)
+        session.run_until_sim_time(before / 1e9 + stall_s + 1.0, timeout_s=30)
+        marks[stall_s] = before
+    controller_log = open(session.graph.node(interfaces.CONTROLLER_NODE).log_path).read()
+    session.close()
+    assert 'watchdog tripped' not in mcu_log(session), mcu_log(session)
+    assert 'fault: device disarmed' not in bridge_log(session)
+    assert 'reference underrun' in controller_log          # the 0.6 s stall, past the lead
+    stamps, pos, _ = joint_state_arrays(states.messages)
+    after = stamps > marks[0.2]
+    held = steady_error_deg(stamps[after], pos[after], TARGET)
+    figure('device_loop_error_after_stalls_deg', f'{held[0]:.3f}/{held[1]:.3f}')
+    assert np.all(held < 0.5), held                   # held the set point through both
+
+
 def test_unplug_mid_run_zero_volts_reconnect_and_drive_again(make_session, tmp_path):
     session, states, voltage = hardware_session(make_session, tmp_path)
     session.start(timeout_s=60)

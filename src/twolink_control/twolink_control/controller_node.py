@@ -15,6 +15,13 @@ takes the newest one at or before the sample (at most a trajectory step older th
 one lockstep would use). Gains, compensator and ``controller.mode`` can be changed while it runs;
 invalid values are refused with the reason. Parameters: ``robot.*``, ``timing.*``
 (read-only), ``controller.*``.
+
+``controller.location: device`` (with the bridge's serial backend): the microcontroller
+runs this law. The node then computes nothing: it publishes the law's rows on
+``controller/device_config`` (latched; again at every parameter change, which the device
+takes at its next tick with the integrals kept) and republishes what the device reports
+on ``device/terms`` as ``controller/terms`` and ``joint{1,2}/pwm``, warning while the
+device holds for want of reference points (the host fell behind ``trajectory.lead_s``).
 """
 from __future__ import annotations
 
@@ -27,9 +34,15 @@ from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
 
 from twolink_core import interfaces
+from twolink_core import kernel
 from twolink_core.cdr import Float64MultiArrayEncoder
 from twolink_core.cdr import encode_float64
 from twolink_core.control import ArmController
+from twolink_core.device_link import law_sections
+from twolink_core.device_link import pack_law
+from twolink_core.device_link import unpack_terms
+from twolink_core.device_protocol import TermsFlags
+from twolink_core.errors import InputError
 from twolink_core.health import OK
 from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_core.sampling import ReferenceBuffer
@@ -67,11 +80,19 @@ class ControllerNode(CountingNode):
                           for t in interfaces.PWM]
         self._terms_pub = self.create_counted_publisher(
             Float64MultiArray, interfaces.CONTROLLER_TERMS, qos.LOOP)
-        # realtime: only the newest encoder sample matters; a backlog is skipped
-        self.create_subscription(JointState, interfaces.ENCODER_STATES, self._on_encoder,
-                                 qos.loop_input(self.timing.mode), raw=True)
-        self.create_subscription(JointState, interfaces.REFERENCE, self._on_reference,
-                                 qos.LOOP, raw=True)
+        self._on_device = cfg['controller'].location == 'device'
+        if self._on_device:
+            self._law_pub = self.create_publisher(Float64MultiArray, interfaces.DEVICE_CONFIG,
+                                                  qos.LATCHED)
+            self.create_subscription(Float64MultiArray, interfaces.DEVICE_TERMS,
+                                     self._on_device_terms, qos.LOOP)
+            self._publish_law()
+        else:
+            # realtime: only the newest encoder sample matters; a backlog is skipped
+            self.create_subscription(JointState, interfaces.ENCODER_STATES, self._on_encoder,
+                                     qos.loop_input(self.timing.mode), raw=True)
+            self.create_subscription(JointState, interfaces.REFERENCE, self._on_reference,
+                                     qos.LOOP, raw=True)
         self._refs = ReferenceBuffer(self.timing)
         self._sample_clock = SampleClock(self.timing, max_gap_s=self.timing.command_timeout_s)
         #: lockstep: a sample waits for its own reference (up to the watchdog's patience);
@@ -94,11 +115,43 @@ class ControllerNode(CountingNode):
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         if self.timing.mode == 'realtime':        # the control path, just below the plant
             raise_process_priority(self, self.timing.realtime_priority - 10)
+        where = ' on the device' if self._on_device else ''
         self.get_logger().info(f'controller mode {cfg["controller"].mode}, '
-                               f'{self.timing.control_rate_hz:g} Hz')
+                               f'{self.timing.control_rate_hz:g} Hz{where}')
 
     def _on_params(self, configs) -> None:
         self.controller.set_config(configs['controller'])
+        if self._on_device:
+            self._publish_law()
+
+    # -- controller.location device ---------------------------------------------------
+    def _publish_law(self) -> None:
+        cfg = self._params.configs
+        msg = Float64MultiArray()
+        msg.data = pack_law(law_sections(cfg['controller'], cfg['robot']),
+                            int(round(cfg['controller'].device_watchdog_s * 1000.0)))
+        self._law_pub.publish(msg)
+
+    def _on_device_terms(self, msg: Float64MultiArray) -> None:
+        try:
+            _, flags, _, values = unpack_terms(msg.data)
+        except InputError as err:
+            self._warn.reject(interfaces.DEVICE_TERMS, err)
+            return
+        if flags & TermsFlags.UNDERRUN:
+            self._warn.warn('underrun', 'the device holds the last reference point: '
+                            'reference underrun (the host fell behind trajectory.lead_s)')
+        if flags & TermsFlags.NO_REFERENCE:
+            self._warn.warn('noref', 'the device has no reference point yet: 0 output')
+        terms = []
+        for name in interfaces.CONTROLLER_TERM_NAMES:
+            terms.extend(values[name])
+        self._terms_pub.publish(self._terms.encode(terms))
+        volts_per_count = kernel.control_row(self._params.configs['controller'],
+                                             self._params.configs['robot'])[
+            kernel.C_VOLTS_PER_COUNT]
+        for j in (0, 1):
+            self._pwm_pubs[j].publish(encode_float64(values['voltage'][j] / volts_per_count))
 
     def _on_reference(self, msg: bytes) -> None:
         got = self._reference.accept(lambda: parse_joint_state(msg, optional=('effort',)))
@@ -183,7 +236,8 @@ class ControllerNode(CountingNode):
 
     def _status(self) -> tuple[int, str, dict]:
         """``/diagnostics`` output task."""
-        return OK, f'controller {self._params.configs["controller"].mode}', {}
+        where = ' on the device' if self._on_device else ''
+        return OK, f'controller {self._params.configs["controller"].mode}{where}', {}
 
 
 def main(args=None) -> int:

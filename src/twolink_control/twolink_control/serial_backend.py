@@ -11,6 +11,13 @@ sample are in. Services: ``~/start`` (with ``driver.autostart`` false: publish f
 the graph's time starting at 0), ``~/enable`` (clear a latched fault and arm) and
 ``~/rehome`` (the arm is at ``driver.home_position_rad`` now); a ``<node>: device`` task in
 the node's ``/diagnostics``.
+
+With ``controller.location`` device the controller node sends the control law's rows on
+``controller/device_config``; from the first such message this backend closes the loop on
+the device: it adds the encoder's section, configures the device
+(:meth:`SerialDevice.set_loop`), streams every ``reference`` point to it in device time,
+ignores ``joint{1,2}/pwm`` and publishes what the device reports on ``device/terms``
+(stamped like the samples) for the controller node to republish.
 """
 from __future__ import annotations
 
@@ -18,12 +25,19 @@ import time
 
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from twolink_core import interfaces
 from twolink_core.cdr import encode_clock
 from twolink_core.device_link import DeviceTimeline
 from twolink_core.device_link import LinkState
+from twolink_core.device_link import encoder_section
+from twolink_core.device_link import pack_terms
+from twolink_core.device_link import unpack_law
+from twolink_core.device_protocol import Status
+from twolink_core.errors import InputError
+from twolink_core.errors import ParameterError
 from twolink_core.health import ERROR
 from twolink_core.health import OK
 from twolink_core.health import WARN
@@ -31,14 +45,16 @@ from twolink_core.motor import duty_to_voltage
 from twolink_core.motor import pwm_to_duty
 from twolink_hardware.serial_device import SerialDevice
 from twolink_ros import qos
+from twolink_ros.messages import MessageError
 from twolink_ros.messages import joint_state_bytes
+from twolink_ros.messages import parse_joint_state
 
 
 class SerialBackend:
     """Publishers, services and the :class:`SerialDevice` of a serial driver bridge."""
 
     def __init__(self, node, config, encoder, driver, timing, encoder_pub, publish_voltage,
-                 answers, diagnostics) -> None:
+                 answers, diagnostics, warn) -> None:
         self.node = node
         self.config = config
         self.driver = driver
@@ -59,7 +75,17 @@ class SerialBackend:
         self.device = SerialDevice(config, timing.plant_rate_hz, timing.command_timeout_s,
                                    self._on_sample,
                                    self._on_event, self._on_fatal, self._on_link_lost,
-                                   alive=node.context.ok)
+                                   alive=node.context.ok, on_terms=self._on_terms)
+        self.encoder = encoder
+        self._warn = warn
+        self._law: tuple[list, int] | None = None     # the device loop's rows and watchdog
+        self._placed: dict[int, int] = {}             # device u32 us -> graph stamp
+        self._terms_pub = node.create_counted_publisher(
+            Float64MultiArray, interfaces.DEVICE_TERMS, qos.LOOP)
+        node.create_subscription(Float64MultiArray, interfaces.DEVICE_CONFIG,
+                                 self._on_device_config, qos.LATCHED)
+        node.create_subscription(JointState, interfaces.REFERENCE, self._on_reference,
+                                 qos.LOOP, raw=True)
         node.create_service(Trigger, '~/start', self._srv_start)
         node.create_service(Trigger, '~/enable', self._srv_enable)
         node.create_service(Trigger, '~/rehome', self._srv_rehome)
@@ -79,6 +105,9 @@ class SerialBackend:
             return                    # not newer, or shutting down (publishers are gone)
         stamp, q, qd = placed
         self._last_counts, self._last_sample = sample.counts, sample
+        self._placed[sample.mcu_time_us & 0xFFFFFFFF] = stamp
+        if len(self._placed) > 64:
+            del self._placed[next(iter(self._placed))]
         self._clock_pub.publish(encode_clock(stamp))
         state = joint_state_bytes(stamp, q, qd)
         self._state_pub.publish(state)
@@ -87,6 +116,50 @@ class SerialBackend:
             self._answers.sample_sent(time.monotonic())
         for j in (0, 1):
             self._publish_voltage(j, duty_to_voltage(sample.pwm[j], self.driver))
+
+    def _on_terms(self, terms, boot_id) -> None:
+        """TERMS of the device loop -> ``device/terms``, stamped like their samples."""
+        if not self._started or not self.node.context.ok():
+            return
+        for t in terms:
+            stamp = self._placed.get(t.mcu_time_us)
+            if stamp is None:
+                continue                  # its STATE was not placed (not newer, or before start)
+            ref = self.timeline.stamp_ns_of(t.ref_time_us) if t.ref_time_us else -1
+            msg = Float64MultiArray()
+            msg.data = pack_terms(stamp, t, -1 if ref is None else ref)
+            self._terms_pub.publish(msg)
+
+    # -- executor thread: the device loop --------------------------------------------
+    def _on_device_config(self, msg) -> None:
+        try:
+            sections, watchdog_ms = unpack_law(msg.data)
+            sections = sections + [self._encoder_section()]
+        except (InputError, ParameterError) as err:
+            self.node.get_logger().error(f'device loop: {err}; the device keeps what it had')
+            return
+        if self._law is None:
+            self.node.get_logger().info('controller.location device: the device closes the '
+                                        'loop; commands on joint{1,2}/pwm are ignored')
+        self._law = (sections, watchdog_ms)
+        self.device.set_loop(sections, watchdog_ms)
+
+    def _encoder_section(self):
+        return encoder_section(self.encoder.params.rad_per_count, self.timeline.home_counts,
+                               self.encoder.window_steps, self.timing.plant_period_s)
+
+    def _on_reference(self, raw: bytes) -> None:
+        if self._law is None:
+            return                          # the host's controller takes the references
+        try:
+            stamp, v = parse_joint_state(raw, optional=('effort',))
+        except MessageError as err:
+            self._warn.reject(interfaces.REFERENCE, err)
+            return
+        t_us = self.timeline.device_time_us(stamp)
+        if t_us is not None:
+            self.device.reference(t_us, v['position'], v['velocity'],
+                                  v['effort'] or (0.0, 0.0))
 
     def _on_event(self, level: str, text: str) -> None:
         log = self.node.get_logger()       # one call site per severity (rclpy's rule)
@@ -107,7 +180,10 @@ class SerialBackend:
 
     # -- executor thread --------------------------------------------------------------
     def command(self, joint: int, pwm_counts: float) -> None:
-        """One joint's PWM; the CMD goes out when both joints have one."""
+        """One joint's PWM; the CMD goes out when both joints have one (ignored while
+        the device closes the loop)."""
+        if self._law is not None:
+            return
         self._pending[joint] = pwm_to_duty(pwm_counts, self.driver)
         self._answers.command(joint, time.monotonic())
         if len(self._pending) == 2:
@@ -131,6 +207,9 @@ class SerialBackend:
     def _srv_rehome(self, request, response):
         self.timeline.rehome(self._last_counts, self.config.home_position_rad)
         self.device.rehome()
+        if self._law is not None:           # the device measures from the new home too
+            self._law = (self._law[0][:-1] + [self._encoder_section()], self._law[1])
+            self.device.set_loop(*self._law)
         response.success = True
         response.message = (f'counts {self._last_counts} are now '
                             f'{self.config.home_position_rad} rad; call ~/enable to drive')
@@ -148,7 +227,12 @@ class SerialBackend:
             level, text = ERROR, f'latched: {sample.status!r}'
         else:
             level, text = WARN, link.state.value
+        if level == OK and sample is not None and sample.status & Status.UNDERRUN:
+            level, text = WARN, 'device loop: reference underrun, holding the last point'
+        if link.loop is not None and link.loop.state == 'refused':
+            level, text = ERROR, link.loop.refusal
         values = {'state': link.state.value,
+                  'location': 'device' if link.device_loop else 'host',
                   'boot_id': f'{link.boot_id:08x}' if link.boot_id is not None else '',
                   'firmware': link.info.firmware_id if link.info else '',
                   'frames_rejected': str(link.reader.rejected),

@@ -108,6 +108,65 @@ def law_sections(controller, robot) -> list[tuple[proto.Section, int, tuple]]:
             + [(proto.Section.CURVE, j, curves[j]) for j in (0, 1)])
 
 
+def pack_law(sections, watchdog_ms: int) -> list[float]:
+    """The ``controller/device_config`` message's data: the device watchdog [ms], then per
+    section: section, joint, count of values, the values."""
+    data = [float(watchdog_ms)]
+    for sec, joint, values in sections:
+        data += [float(int(sec)), float(joint), float(len(values)), *map(float, values)]
+    return data
+
+
+def unpack_law(data) -> tuple[list[tuple[proto.Section, int, tuple]], int]:
+    """(sections, watchdog_ms) of :func:`pack_law`'s data; a malformed message is an
+    :class:`~twolink_core.errors.InputError` naming what is wrong."""
+    data = list(data)
+    if not data or not (1.0 <= data[0] <= 65535.0):
+        raise InputError(f'{DEVICE_CONFIG_FIELD}: the watchdog (ms) must come first, '
+                         f'1 to 65535, got {data[:1]}')
+    sections, k = [], 1
+    while k < len(data):
+        if k + 3 > len(data):
+            raise InputError(f'{DEVICE_CONFIG_FIELD}: a section header cut short at {k}')
+        sec, joint, n = (int(x) for x in data[k:k + 3])
+        if sec not in proto.Section._value2member_map_ or joint not in (0, 1) or \
+                not 0 < n <= proto.CONFIG_VALUES or k + 3 + n > len(data):
+            raise InputError(f'{DEVICE_CONFIG_FIELD}: bad section header {data[k:k + 3]} '
+                             f'at {k}')
+        sections.append((proto.Section(sec), joint, tuple(data[k + 3:k + 3 + n])))
+        k += 3 + n
+    return sections, int(data[0])
+
+
+DEVICE_CONFIG_FIELD = 'controller/device_config.data'
+
+
+def pack_terms(stamp_ns: int, terms: DeviceTerms, ref_stamp_ns: int) -> list[float]:
+    """The ``device/terms`` message's data: the tick's graph stamp [ns], its flags, the
+    reference point's graph stamp [ns] (-1: none), then the TERMS pairs (joint 1, 2) in
+    :data:`~twolink_core.device_protocol.TERMS_PAIRS` order."""
+    data = [float(stamp_ns), float(int(terms.flags)), float(ref_stamp_ns)]
+    for name in proto.TERMS_PAIRS:
+        data += list(terms.values[name])
+    return data
+
+
+def unpack_terms(data) -> tuple[int, proto.TermsFlags, int, dict]:
+    """(stamp_ns, flags, ref_stamp_ns, {name: (joint1, joint2)}) of :func:`pack_terms`."""
+    data = list(data)
+    want = 3 + 2 * len(proto.TERMS_PAIRS)
+    if len(data) != want:
+        raise InputError(f'device/terms.data: {len(data)} values, expected {want}')
+    values = {name: (data[3 + 2 * k], data[4 + 2 * k])
+              for k, name in enumerate(proto.TERMS_PAIRS)}
+    return int(data[0]), proto.TermsFlags(int(data[1])), int(data[2]), values
+
+
+#: the trajectory's lead with controller.location device (unless trajectory.lead_s is
+#: given): the device queues 256 points, 0.256 s at 1 kHz; 0.25 s rides out host stalls
+#: up to 0.25 s without a hold
+DEVICE_LEAD_S = 0.25
+
 #: the longest velocity window the device keeps, in samples (TL_VELOCITY_WINDOW_MAX)
 DEVICE_WINDOW_MAX = 64
 
@@ -474,6 +533,7 @@ class DeviceTimeline:
         self.home_counts = tuple(kernel.encoder_counts(q, rpc) for q in home_position_rad)
         self._boot: int | None = None
         self._first_us = 0
+        self._last_us = 0
         self._base_step = 0
         self._last_step = -1
         self._last_host_s = 0.0
@@ -490,6 +550,16 @@ class DeviceTimeline:
         rpc = self.encoder.params.rad_per_count
         self.home_counts = tuple(kernel.encoder_counts(q, rpc) - c
                                  for q, c in zip(home_position_rad, counts))
+
+    def stamp_ns_of(self, t_us: int) -> int | None:
+        """The graph stamp of a device time (u32 microseconds, as TERMS carry it) near the
+        newest sample placed; None before the first."""
+        if self._boot is None:
+            return None
+        delta = ((t_us - self._last_us) + (1 << 31)) % (1 << 32) - (1 << 31)
+        step = self._base_step + (self._last_us + delta - self._first_us) * 1000 \
+            // self.period_ns
+        return step * self.period_ns
 
     def device_time_us(self, stamp_ns: int) -> int | None:
         """The device time (u32 microseconds) of a graph stamp on this boot's timeline,
@@ -515,6 +585,7 @@ class DeviceTimeline:
         if step <= self._last_step:
             return None
         self._last_step, self._last_host_s = step, host_s
+        self._last_us = sample.mcu_time_us
         q, qd = self.encoder.measure_counts(sample.counts[0] + self.home_counts[0],
                                             sample.counts[1] + self.home_counts[1], step)
         return step * self.period_ns, q, qd

@@ -28,6 +28,13 @@ CLOCK = '/clock'
 #: :data:`CONTROLLER_TERM_NAMES` order, one column per joint (layout dims term x joint).
 CONTROLLER_TERMS = 'controller/terms'
 CONTROLLER_TERM_NAMES = ('error', 'p', 'i', 'd', 'friction', 'feedforward', 'voltage')
+#: std_msgs/Float64MultiArray, latched, controller -> bridge with controller.location
+#: device: the control law's CONFIG rows for the device
+#: (:func:`twolink_core.device_link.pack_law`).
+DEVICE_CONFIG = 'controller/device_config'
+#: std_msgs/Float64MultiArray, bridge -> controller with controller.location device: what
+#: the device reports at every control tick (:func:`twolink_core.device_link.pack_terms`).
+DEVICE_TERMS = 'device/terms'
 
 #: rosgraph_msgs/Clock, recorder -> plant: the newest joint_states stamp the recorder has
 #: written. A lockstep plant never runs more than ``timing.max_recorder_lag_steps`` ahead

@@ -9,6 +9,13 @@ ros2_control hardware component writes every cycle, and after ``hold_s`` without
 one it sends 0 (the sim bridge's command watchdog). So the device's 50 ms watchdog
 guards the link and this process, not the controller's sample-to-sample jitter.
 
+With the loop on the device (:meth:`SerialDevice.set_loop`, ``controller.location``
+device) the device's own controller drives: CMD carries no command, only keeps the link
+alive (one a STATE, as before), the host streams REF points (:meth:`reference`) and
+TERMS come back (``on_terms``); the device is armed as soon as it has taken its
+configuration (:class:`~twolink_core.device_link.DeviceLoopSetup`), again after every
+handshake.
+
 Activation policy: the device is armed with the first controller command after the first
 handshake (ENABLE goes out just before that CMD, so the 50 ms watchdog starts when
 commands flow, not at start-up). After a reconnection to the same boot id, the next
@@ -46,7 +53,8 @@ class SerialDevice:
                  on_event: Callable[[str, str], None],
                  on_fatal: Callable[[str], None],
                  on_link_lost: Callable[[], None],
-                 alive: Callable[[], bool] = lambda: True) -> None:
+                 alive: Callable[[], bool] = lambda: True,
+                 on_terms: Callable[[list, int], None] | None = None) -> None:
         self.config = config
         self.stream_rate_hz = stream_rate_hz
         self.hold_s = hold_s
@@ -57,6 +65,7 @@ class SerialDevice:
         self.link = DeviceLink()
         self._on_sample, self._on_event = on_sample, on_event
         self._on_fatal, self._on_link_lost = on_fatal, on_link_lost
+        self._on_terms = on_terms or (lambda terms, boot: None)
         self._alive = alive
         self._port: SerialPort | None = None
         self._lock = threading.Lock()
@@ -113,10 +122,22 @@ class SerialDevice:
                 self._port.close()
                 self._port = None
 
-    def command(self, duty1: int, duty2: int) -> bool:
-        """Send a CMD if the link may drive; False otherwise (nothing is sent)."""
+    def set_loop(self, sections, watchdog_ms: int) -> None:
+        """Close the loop on the device with these CONFIG sections (again with new rows:
+        only what changed goes out)."""
         with self._lock:
-            if self._port is None:
+            self._write(self.link.set_loop(sections, watchdog_ms, time.monotonic()))
+
+    def reference(self, t_us: int, q, qd, qdd) -> None:
+        """A reference point for device time ``t_us`` (the device loop)."""
+        with self._lock:
+            self._write(self.link.reference(t_us, q, qd, qdd))
+
+    def command(self, duty1: int, duty2: int) -> bool:
+        """Send a CMD if the link may drive; False otherwise (nothing is sent, and never
+        with the loop on the device)."""
+        with self._lock:
+            if self._port is None or self.link.loop is not None:
                 return False
             if self._arm_with is not None and self.link.state is LinkState.INACTIVE:
                 arm = self.link.clear_fault() if self._arm_with == 'clear' else \
@@ -133,6 +154,10 @@ class SerialDevice:
     def _answer_missed_cycle(self, now: float) -> None:
         """A STATE arrived and its cycle had no command: resend the last one (0 once it
         is older than ``hold_s``). Called with the lock held."""
+        if self.link.loop is not None:
+            if self.link.may_drive:                    # the device drives: a keepalive
+                self._write(self.link.command(0, 0, time.monotonic_ns() // 1000))
+            return
         if self._commanded_since_state:
             self._commanded_since_state = False
             return
@@ -197,6 +222,16 @@ class SerialDevice:
         self._on_event('warn', f'device lost ({why}): outputs 0 V, reconnecting')
         self._on_link_lost()
 
+    def _arm_device_loop(self) -> None:
+        """With the loop on the device: arm once it has its configuration (the first
+        command arms in host mode). Called with the lock held."""
+        if self._arm_with is None or not self.link.device_loop or \
+                self.link.state is not LinkState.INACTIVE:
+            return
+        arm = self.link.clear_fault() if self._arm_with == 'clear' else self.link.activate()
+        self._arm_with = None
+        self._write(arm)
+
     def _after_handshake(self) -> None:
         boot = self.link.boot_id
         if self.link.reference_lost:
@@ -225,6 +260,8 @@ class SerialDevice:
                     return
                 if before is LinkState.HANDSHAKING and self.link.state is LinkState.INACTIVE:
                     self._after_handshake()
+                self._write(self.link.take_outbox())     # the device loop's configuration
+                self._arm_device_loop()
                 if samples:
                     self.last_sample_s = now
                     self._answer_missed_cycle(now)
@@ -234,6 +271,7 @@ class SerialDevice:
                     self.last_sample_s = now
                 self._write(self.link.poll(now))
                 events = self.link.take_events()
+                terms = self.link.take_terms()
                 boot = self.link.boot_id
             try:
                 for text in events:
@@ -241,6 +279,8 @@ class SerialDevice:
                     self._on_event(level, text)
                 for sample in samples:
                     self._on_sample(sample, boot)
+                if terms:
+                    self._on_terms(terms, boot)
             except Exception:                    # a callback's bug must not end the I/O
                 if self._stop.is_set() or not self._alive():
                     return                        # shutting down: the node is gone

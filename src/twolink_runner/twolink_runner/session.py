@@ -39,6 +39,7 @@ from twolink_core.arrangement import default_arrangement
 from twolink_core.arrangement import parse_arrangement
 from twolink_core.cdr import CdrError
 from twolink_core.cdr import header_stamp_ns
+from twolink_core.errors import ParameterError
 from twolink_core.pacing import unmatched_writers
 from twolink_core.parameter_file import load_parameter_file
 from twolink_core.parameter_file import node_parameters
@@ -92,17 +93,36 @@ class Recorded:
 
 
 def plant_parameter(params_file: str | None, overrides: Sequence[str], name: str,
-                    default: Any) -> str:
-    """A plant parameter of a run, as text: the last override, else the file's, else
-    ``default``."""
+                    default: Any, node: str = interfaces.PLANT_NODE) -> str:
+    """A parameter of a run's ``node`` (the plant by default), as text: the last override,
+    else the file's, else ``default``."""
     for item in reversed(list(overrides)):
         given, sep, value = str(item).partition(':=')
         if sep and given == name:
             return value.strip()
     if params_file:
         data = load_parameter_file(params_file)
-        return str(node_parameters(data, interfaces.PLANT_NODE).get(name, default))
+        return str(node_parameters(data, node).get(name, default))
     return str(default)
+
+
+def device_loop_overrides(params_file: str | None, overrides: Sequence[str],
+                          hardware: str | None) -> list[str]:
+    """With ``controller.location`` device: the trajectory's lead (default
+    :data:`~twolink_core.device_link.DEVICE_LEAD_S` unless given); without hardware that
+    location is refused (nothing would run the law)."""
+    from twolink_core.device_link import DEVICE_LEAD_S
+    location = plant_parameter(params_file, overrides, 'controller.location', 'host',
+                               interfaces.CONTROLLER_NODE)
+    if location != 'device':
+        return []
+    if hardware is None:
+        raise ParameterError('controller.location', location,
+                             'needs a device (--hardware): the simulated plant has none '
+                             'to run the law')
+    lead = plant_parameter(params_file, overrides, 'trajectory.lead_s', '',
+                           interfaces.TRAJECTORY_NODE)
+    return [] if lead not in ('', '0.0', '0') else [f'trajectory.lead_s:={DEVICE_LEAD_S}']
 
 
 def loop_mode(params_file: str | None, overrides: Sequence[str]) -> str:
@@ -130,6 +150,7 @@ class GraphSession:
         # local_nodes: the loop nodes this host runs (None: all); the others are expected
         # from other hosts on the same domain and namespace, and waited for
         self.mcu: VirtualMcuProcess | None = None
+        overrides = [*overrides, *device_loop_overrides(params_file, overrides, hardware)]
         if hardware is not None:
             port = hardware
             if hardware == 'sim':

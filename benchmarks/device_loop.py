@@ -1,0 +1,101 @@
+#!/usr/bin/env python3
+"""Benchmark of where the loop closes (``controller.location`` host or device) against
+``twolink mcu-sim`` (the firmware core on a pty, the plant behind it), realtime, 0.5 Hz
+tracking with the model feedforward. Printed figures beside baselines measured in the
+same run (never a pass/fail test):
+
+* baseline: a bare Python 1 ms sleep loop (share of periods over 2 ms, p99, max), at the
+  start and at the end;
+* tracking RMSE per joint, host and device location, without stalls;
+* host stalls (SIGSTOP of the host's control process: bridge, controller and trajectory)
+  of 50, 200 and 500 ms in the middle of the tracking, each location: the device's
+  watchdog trips (the virtual MCU's log), underrun ticks (device: from device/terms),
+  and the RMSE of the whole run beside the run without stalls.
+
+Host location: the device's watchdog is its default 50 ms, so a stall longer than that
+trips it (a latched stop: the rest of that run is at 0 V). Device location: its watchdog
+is ``controller.device_watchdog_s`` (1 s) and the trajectory runs ``trajectory.lead_s``
+(0.25 s) ahead.
+
+Run with the workspace sourced: ``python benchmarks/device_loop.py [--seconds S]``.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import tempfile
+import time
+
+import numpy as np
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from graph_speed import bare_loop
+from graph_speed import show_bare
+from twolink_core import interfaces
+from twolink_core.device_link import unpack_terms
+from twolink_core.device_protocol import TermsFlags
+from twolink_core.trajectory import Trajectory
+from twolink_core.trajectory import TrajectoryConfig
+from twolink_runner.session import GraphSession
+
+DOMAIN = 95
+STALLS_S = (0.0, 0.05, 0.2, 0.5)
+
+
+def run(location: str, stall_s: float, seconds: float) -> dict:
+    log_dir = tempfile.mkdtemp(prefix=f'twolink-loop-{location}-')
+    overrides = ['trajectory.kind:=sinusoid', 'controller.mode:=pid_friction_feedforward',
+                 f'controller.location:={location}']
+    session = GraphSession(overrides=overrides, domain_id=DOMAIN, log_dir=log_dir,
+                           hardware='sim')
+    try:
+        states = session.record(interfaces.JOINT_STATES, JointState)
+        device_terms = session.record(interfaces.DEVICE_TERMS, Float64MultiArray) \
+            if location == 'device' else None
+        session.start(timeout_s=60)
+        session.run_until_sim_time(seconds / 2, timeout_s=60 + 3 * seconds)
+        if stall_s > 0.0:
+            pid = session.graph.node(interfaces.BRIDGE_NODE).pid
+            os.kill(pid, signal.SIGSTOP)
+            time.sleep(stall_s)                    # the fault itself: a host stall
+            os.kill(pid, signal.SIGCONT)
+        session.run_until_sim_time(seconds, timeout_s=60 + 3 * seconds)
+        underruns = 0
+        if device_terms is not None:
+            underruns = sum(1 for m in device_terms.messages
+                            if unpack_terms(m.data)[1] & TermsFlags.UNDERRUN)
+    finally:
+        session.close()
+    stamps = np.array([m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec
+                       for m in states.messages])
+    pos = np.array([list(m.position) for m in states.messages])
+    traj = Trajectory(TrajectoryConfig(kind='sinusoid'))
+    ref = np.array([traj.sample(t / 1e9).position for t in stamps])
+    keep = stamps >= 1e9                           # after the first second
+    rmse = np.degrees(np.sqrt(np.mean((ref[keep] - pos[keep]) ** 2, axis=0)))
+    trips = open(session.mcu.log_path).read().count('watchdog tripped')
+    return {'rmse_deg': rmse, 'trips': trips, 'underruns': underruns}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--seconds', type=float, default=6.0)
+    args = parser.parse_args()
+    show_bare('baseline (bare 1 ms sleep loop)', bare_loop(2.0))
+    rows = {}
+    for location in ('host', 'device'):
+        for stall in STALLS_S:
+            rows[location, stall] = got = run(location, stall, args.seconds)
+            print(f'{location:6s} stall {stall * 1000:4.0f} ms: RMSE '
+                  f'{got["rmse_deg"][0]:.2f} / {got["rmse_deg"][1]:.2f} deg, watchdog trips '
+                  f'{got["trips"]}, underrun ticks {got["underruns"]}', flush=True)
+    show_bare('baseline again', bare_loop(2.0))
+    host, device = rows['host', 0.0]['rmse_deg'], rows['device', 0.0]['rmse_deg']
+    print(f'device / host RMSE without stalls: {device[0] / host[0]:.2f} / '
+          f'{device[1] / host[1]:.2f}')
+
+
+if __name__ == '__main__':
+    main()
