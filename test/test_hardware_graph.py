@@ -164,12 +164,21 @@ def test_the_loop_on_the_device_holds_the_set_point_and_rides_out_host_stalls(
     assert np.all(held < 0.5), held                   # held the set point through both
 
 
-def test_unplug_mid_run_zero_volts_reconnect_and_drive_again(make_session, tmp_path):
-    session, states, voltage = hardware_session(make_session, tmp_path)
+LOCATIONS = pytest.mark.parametrize('location', ['host', 'device'])
+
+
+@LOCATIONS
+def test_unplug_mid_run_zero_volts_reconnect_and_drive_again(make_session, tmp_path,
+                                                             location):
+    """Longer than the device's watchdog: 50 ms with the loop on the host, 1 s
+    (controller.device_watchdog_s) with it on the device, which rides out shorter
+    outages on its queued reference points and then holds."""
+    session, states, voltage = hardware_session(
+        make_session, tmp_path, [f'controller.location:={location}'])
     session.start(timeout_s=60)
     session.run_until_sim_time(1.5, timeout_s=30)
     n_before = len(states)
-    session.mcu.send('unplug 600')
+    session.mcu.send('unplug 600' if location == 'host' else 'unplug 1500')
     wait_for_log(session, lambda: bridge_log(session), 'device lost')
     mark = len(voltage)
     wait_for_log(session, lambda: bridge_log(session), 'handshake:', count=2)  # replugged
@@ -180,8 +189,10 @@ def test_unplug_mid_run_zero_volts_reconnect_and_drive_again(make_session, tmp_p
     assert np.any(np.abs(volts(voltage, len(voltage) - 200)) > 0.0)   # driving again
 
 
-def test_mcu_reset_latches_reference_lost_until_rehome(make_session, tmp_path):
-    session, states, voltage = hardware_session(make_session, tmp_path)
+@LOCATIONS
+def test_mcu_reset_latches_reference_lost_until_rehome(make_session, tmp_path, location):
+    session, states, voltage = hardware_session(
+        make_session, tmp_path, [f'controller.location:={location}'])
     session.start(timeout_s=60)
     session.run_until_sim_time(1.0, timeout_s=30)
     session.mcu.send('reset')

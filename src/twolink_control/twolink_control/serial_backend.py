@@ -175,6 +175,8 @@ class SerialBackend:
         self.node.get_logger().error(f'device: {text}; not driving (restart to retry)')
 
     def _on_link_lost(self) -> None:
+        if self._law is not None:
+            return        # the device drives on its queued points until its own watchdog
         for j in (0, 1):
             self._publish_voltage(j, 0.0)     # the device's watchdog zeroes its PWM
 
