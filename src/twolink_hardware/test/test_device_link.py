@@ -293,3 +293,30 @@ def test_device_loop_refusal_names_the_section_and_joint():
     bench.run(5)
     assert bench.link.loop.state == 'refused'
     assert bench.link.loop.refusal == 'the device refused CONFIG gains joint 2: invalid'
+
+
+def test_a_gain_change_reaches_the_running_device_with_the_integral_kept():
+    """DeviceLoopSetup.update: only the changed section goes out; the device takes it at
+    its next tick (tl_controller_set_config: integrals kept, limited to the new span)."""
+    from dataclasses import replace
+
+    from twolink_core.device_link import law_sections
+    bench, robot, controller, home = device_loop_bench()
+    bench.run(10)
+    bench.to_device(bench.link.activate())
+    for t_us in range(bench.now_us + 1000, bench.now_us + 300_000, 1000):
+        bench.to_device(bench.link.reference(t_us, (0.5, 0.5), (0.0, 0.0), (0.0, 0.0)))
+    bench.run(100)                                   # a steady error: the integral grows
+    last = bench.link.take_terms()[-1].values
+    stiffer = replace(controller, joint1=replace(controller.joint1, p=controller.joint1.p * 2))
+    frames = bench.link.set_loop(law_sections(stiffer, robot) + [
+        next((s, j, v) for (s, j), v in bench.link.loop.sections.items()
+             if s == proto.Section.ENCODER)], 300, bench.now_us / 1e6)
+    assert proto.FrameReader().feed(frames)[0].fields['section'] == proto.Section.GAINS
+    assert len(proto.FrameReader().feed(frames)) == 1
+    bench.to_device(frames)
+    bench.run(2)
+    after = bench.link.take_terms()[0].values
+    assert after['p'][0] == pytest.approx(2 * last['p'][0], rel=0.01)    # joint 1 only
+    assert after['p'][1] == pytest.approx(last['p'][1], rel=0.01)
+    assert abs(after['i'][0] - last['i'][0]) < 0.01               # no jump of the integral
