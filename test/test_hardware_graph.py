@@ -250,9 +250,11 @@ def wait_for_device_statuses(session, diagnostics, n=2, timeout_s=30.0):
     session.spin_until(lambda: count() >= n, timeout_s, f'{n} device statuses')
 
 
+@LOCATIONS
 def test_one_percent_corrupted_bytes_rejected_counted_loop_keeps_running(make_session,
-                                                                         tmp_path):
-    session, states, voltage = hardware_session(make_session, tmp_path)
+                                                                         tmp_path, location):
+    session, states, voltage = hardware_session(
+        make_session, tmp_path, [f'controller.location:={location}'])
     diagnostics = session.record('/diagnostics', DiagnosticArray)
     session.start(timeout_s=60)
     session.run_until_sim_time(1.0, timeout_s=30)
@@ -289,8 +291,10 @@ def test_wrong_protocol_version_refused_at_start_exit_2(tmp_path, domain_id):
     assert len(fatal) == 1 and 'device protocol version 1, host speaks 2' in fatal[0], fatal
 
 
-def test_estop_zero_at_once_reported_and_latched(make_session, tmp_path):
-    session, states, voltage = hardware_session(make_session, tmp_path)
+@LOCATIONS
+def test_estop_zero_at_once_reported_and_latched(make_session, tmp_path, location):
+    session, states, voltage = hardware_session(
+        make_session, tmp_path, [f'controller.location:={location}'])
     diagnostics = session.record('/diagnostics', DiagnosticArray)
     session.start(timeout_s=60)
     session.run_until_sim_time(1.0, timeout_s=30)
