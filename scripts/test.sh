@@ -19,6 +19,8 @@ cd "$root"
 source scripts/env.sh
 echo "test: ruff check (lint)"
 ruff check --quiet src test benchmarks
+echo "test: lint-imports (layer contracts in pyproject.toml)"
+lint-imports --no-cache
 if [ "$load" = 1 ]; then
   python3 -c 'while True: pass' &
   load_pid=$!

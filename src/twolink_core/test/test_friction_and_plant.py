@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from twolink_core import motor
+from twolink_core.dynamics import plant_row
 from twolink_core.friction import lugre_rates
 from twolink_core.friction import stribeck
 from twolink_core.friction import stribeck_scalar
@@ -172,7 +173,7 @@ def test_compiled_plant_step_equals_scalar_plant(model):
         return kernel.plant_substep(p, fr1, fr2, on, h, v1, v2, q1, q2, qd1, qd2)[:4]
     rng = np.random.default_rng(3)
     robot = RobotParams(friction=FrictionParams(model=model))
-    p = np.array(kernel.plant_row(robot))
+    p = np.array(plant_row(robot))
     fr1 = np.array(kernel.stribeck_row(robot.friction.joint1))
     fr2 = np.array(kernel.stribeck_row(robot.friction.joint2))
     for q0 in rng.uniform(-1.5, 1.5, (6, 2)):
@@ -214,7 +215,7 @@ def test_a_joint_stopped_at_a_reversal_leaves_its_neighbours_momentum():
     that joint alone, so the other keeps M_ik qd_k + M_ii qd_i; a locked neighbour keeps
     its zero (its friction held it)."""
     from twolink_core import kernel
-    p = kernel.plant_row(RobotParams())
+    p = plant_row(RobotParams())
     q2 = 0.3
     m11 = p[kernel.P_A] + 2.0 * p[kernel.P_B] * math.cos(q2)
     m12 = p[kernel.P_D] + p[kernel.P_B] * math.cos(q2)

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twolink_core import kernel
+from twolink_core.dynamics import plant_row
 from twolink_core.encoder import Encoder
 from twolink_core.errors import ParameterError
 from twolink_core.metrics import tracking_figures
@@ -87,7 +88,7 @@ def warm_up() -> float:
     start = time.perf_counter()
     simulate_batch([Scenario(duration_s=0.002)])
     robot = RobotParams()
-    kernel.plant_step(kernel.plant_row(robot), kernel.stribeck_row(robot.friction.joint1),
+    kernel.plant_step(plant_row(robot), kernel.stribeck_row(robot.friction.joint1),
                       kernel.stribeck_row(robot.friction.joint2), True, 1, 1e-3, 0.0, 0.0,
                       0.0, 0.0, 0.0, 0.0)
     return time.perf_counter() - start
@@ -124,7 +125,7 @@ def simulate_batch(scenarios: Sequence[Scenario], record_period_s: float | None 
     n_rec = (n_steps + every - 1) // every
     final_from = max(0, n_steps - int(round(final_window_s / dt)))
     n = len(scenarios)
-    plant = np.array([kernel.plant_row(s.robot) for s in scenarios])
+    plant = np.array([plant_row(s.robot) for s in scenarios])
     fric = np.array([[kernel.stribeck_row(s.robot.friction.joint1),
                       kernel.stribeck_row(s.robot.friction.joint2)] for s in scenarios])
     ctrl = np.array([kernel.control_row(s.controller, s.believed_robot) for s in scenarios])
@@ -132,7 +133,7 @@ def simulate_batch(scenarios: Sequence[Scenario], record_period_s: float | None 
                        kernel.gain_row(s.controller.joint2)] for s in scenarios])
     comp = np.array([[kernel.stribeck_row(s.controller.compensator.joint1),
                       kernel.stribeck_row(s.controller.compensator.joint2)] for s in scenarios])
-    models = np.array([kernel.plant_row(s.believed_robot) for s in scenarios])
+    models = np.array([plant_row(s.believed_robot) for s in scenarios])
     q_init = np.array([s.plant.initial_position_rad for s in scenarios], dtype=float)
     drive = np.array([[s.robot.driver.pwm_max_counts, s.robot.driver.supply_voltage_v]
                       for s in scenarios], dtype=float)

@@ -36,9 +36,13 @@ from dataclasses import dataclass
 import math
 
 from twolink_core import kernel
+from twolink_core.codes import LOCATIONS
+from twolink_core.codes import MODES
+from twolink_core.codes import VELOCITY_SOURCES
 from twolink_core.config import Config
 from twolink_core.config import spec
 from twolink_core.dynamics import ArmModel
+from twolink_core.dynamics import plant_row
 from twolink_core.errors import ParameterError
 from twolink_core.params import DriverParams
 from twolink_core.params import PwmFrictionTable
@@ -48,11 +52,6 @@ from twolink_core.pid import Pid
 from twolink_core.pid import PidGains
 from twolink_core.pid import PidTerms
 from twolink_core.units import RAD_PER_DEG
-
-MODES = ('pid', 'pid_friction', 'pid_friction_feedforward')
-VELOCITY_SOURCES = ('measured', 'desired', 'hybrid')
-#: Where the loop closes: this host's controller node, or the microcontroller
-LOCATIONS = ('host', 'device')
 
 
 def table_to_volts(table: PwmFrictionTable, supply_voltage_v: float,
@@ -150,7 +149,7 @@ class ArmController:
         self.dt_s = dt_s
         self.robot = robot
         self.model = ArmModel.from_params(robot.arm, robot.motor)
-        self._model_row = kernel.plant_row(robot)
+        self._model_row = plant_row(robot)
         self._pids = (Pid(config.joint1), Pid(config.joint2))
         self.set_config(config)
         self.last: ControlOutput | None = None

@@ -19,6 +19,7 @@ from twolink_core import device_protocol as proto
 from twolink_core import kernel
 from twolink_core.config import Config
 from twolink_core.config import spec
+from twolink_core.dynamics import plant_row
 from twolink_core.errors import InputError
 from twolink_core.errors import ParameterError
 from twolink_core.trajectory import REST_POSE_RAD
@@ -100,7 +101,7 @@ def law_sections(controller, robot) -> list[tuple[proto.Section, int, tuple]]:
     :class:`~twolink_core.control.ArmController` computes with (the bridge adds
     :func:`encoder_section`)."""
     ctrl = kernel.control_row(controller, robot)
-    model = kernel.plant_row(robot)
+    model = plant_row(robot)
     gains = (kernel.gain_row(controller.joint1), kernel.gain_row(controller.joint2))
     curves = (controller.compensator.joint1.row, controller.compensator.joint2.row)
     return ([(proto.Section.CONTROL, 0, ctrl), (proto.Section.MODEL, 0, model)]

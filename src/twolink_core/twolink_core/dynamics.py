@@ -238,3 +238,15 @@ def integrate(model: ArmModel, q0: ArrayLike, qd0: ArrayLike, tau: NDArray | Cal
         qs.append(q)
         qds.append(qd)
     return np.stack(qs), np.stack(qds)
+
+
+def plant_row(robot) -> tuple:
+    """The kernel's plant row (:data:`twolink_core.kernel.PLANT_FIELDS`) of a
+    :class:`~twolink_core.params.RobotParams`: the lumped inertias and gravity moments of
+    eq. (15)-(24) with the rotor armature, the motor line and the stick velocity."""
+    m = ArmModel.from_params(robot.arm, robot.motor)
+    a = m.m1 * m.lg1 ** 2 + m.I1 + m.m2 * (m.l1 ** 2 + m.lg2 ** 2) + m.I2 + m.armature1
+    d = m.m2 * m.lg2 ** 2 + m.I2
+    return (a, m.m2 * m.l1 * m.lg2, d, d + m.armature2, (m.m1 * m.lg1 + m.m2 * m.l1) * m.g,
+            m.m2 * m.lg2 * m.g, robot.motor.torque_per_volt, robot.motor.back_emf_v_s_rad,
+            robot.friction.stick_velocity_rad_s)

@@ -47,6 +47,7 @@ from twolink_core.dynamics import gravity
 from twolink_core.dynamics import gravity_at
 from twolink_core.dynamics import gravity_moments
 from twolink_core.dynamics import mass_matrix
+from twolink_core.dynamics import plant_row
 from twolink_core.errors import ParameterError
 from twolink_core.params import RobotParams
 from twolink_core.params import StribeckParams
@@ -441,7 +442,7 @@ def run_offline(program: IdentificationProgram, scenario, max_s: float | None = 
     voltage = (0.0, 0.0)
     compiled = robot.friction.model != 'lugre'
     if compiled:
-        row = kernel.plant_row(robot)
+        row = plant_row(robot)
         fr1, fr2 = (kernel.stribeck_row(robot.friction.joint1),
                     kernel.stribeck_row(robot.friction.joint2))
         stribeck_on = robot.friction.model == 'stribeck'

@@ -16,8 +16,10 @@ fastmath; the tests still check).
 
 Parameters travel as rows (tuples in Python, arrays in the batch) whose fields are named
 by the integer constants below; codes (control mode, velocity source, anti-windup,
-trajectory kind) are named constants too. The rows are built from the core's config
-objects by the ``*_row`` functions, the one place where a config becomes numbers.
+trajectory kind) are named constants too, indices into :mod:`twolink_core.codes` (the
+kernel imports no other module of the core). The rows are built from the core's config
+objects by the ``*_row`` functions here, the one place where a config becomes numbers,
+and the plant row by :func:`twolink_core.dynamics.plant_row` (it needs the arm model).
 """
 from __future__ import annotations
 
@@ -25,6 +27,11 @@ import importlib.util
 import math
 
 import numpy as np
+
+from twolink_core.codes import ANTI_WINDUP
+from twolink_core.codes import MODES
+from twolink_core.codes import TRAJECTORY_KINDS
+from twolink_core.codes import VELOCITY_SOURCES
 
 # numba is pinned in the requirements and optional here; it is imported only when a
 # compiled function is first called (:func:`compile_kernel`): the nodes call the plain
@@ -99,11 +106,11 @@ FS_POS, FC_POS, FV_POS, VS_POS, FS_NEG, FC_NEG, FV_NEG, VS_NEG = range(len(STRIB
 #: PID gains row.
 GAIN_FIELDS = ('p', 'i', 'd', 'u_clamp_max', 'u_clamp_min', 'antiwindup', 'tracking_time')
 G_P, G_I, G_D, G_U_MAX, G_U_MIN, G_ANTIWINDUP, G_TRACKING_TIME = range(len(GAIN_FIELDS))
-#: Anti-windup codes (the order of :data:`twolink_core.pid.ANTI_WINDUP`).
+#: Anti-windup codes (the order of :data:`twolink_core.codes.ANTI_WINDUP`).
 ANTIWINDUP_NONE, ANTIWINDUP_BACK_CALCULATION, ANTIWINDUP_CONDITIONAL = 0, 1, 2
-#: Controller modes (the order of :data:`twolink_core.control.MODES`).
+#: Controller modes (the order of :data:`twolink_core.codes.MODES`).
 MODE_PID, MODE_PID_FRICTION, MODE_PID_FRICTION_FEEDFORWARD = 0, 1, 2
-#: Compensator velocity sources (the order of :data:`twolink_core.control.VELOCITY_SOURCES`).
+#: Compensator velocity sources (the order of :data:`twolink_core.codes.VELOCITY_SOURCES`).
 SOURCE_MEASURED, SOURCE_DESIRED, SOURCE_HYBRID = 0, 1, 2
 #: Trajectory row: kind, start, duration, then per joint initial, target, amplitude,
 #: frequency, offset, phase.
@@ -112,7 +119,7 @@ JOINT_TRAJECTORY_FIELDS = ('initial', 'target', 'amplitude', 'frequency', 'offse
 T_KIND, T_START, T_DURATION = range(3)
 T_INITIAL, T_TARGET, T_AMPLITUDE, T_FREQUENCY, T_OFFSET, T_PHASE = range(6)
 T_JOINT = len(JOINT_TRAJECTORY_FIELDS)
-#: Trajectory kinds (the order of :data:`twolink_core.trajectory.KINDS`).
+#: Trajectory kinds (the order of :data:`twolink_core.codes.TRAJECTORY_KINDS`).
 KIND_STEP, KIND_SINUSOID, KIND_MOVE = 0, 1, 2
 #: Controller row: what the controller of one arm is, besides its gains and curves.
 CONTROL_FIELDS = ('mode', 'velocity_source', 'dead_zone', 'band', 'volts_per_count',
@@ -123,17 +130,6 @@ C_MODE, C_SOURCE, C_DEAD_ZONE, C_BAND, C_VOLTS_PER_COUNT, C_FF_PER_NM = range(
 
 # -- rows from the core's config objects ---------------------------------------------------
 
-def plant_row(robot) -> tuple:
-    """The plant row of a :class:`~twolink_core.params.RobotParams`."""
-    from twolink_core.dynamics import ArmModel
-    m = ArmModel.from_params(robot.arm, robot.motor)
-    a = m.m1 * m.lg1 ** 2 + m.I1 + m.m2 * (m.l1 ** 2 + m.lg2 ** 2) + m.I2 + m.armature1
-    d = m.m2 * m.lg2 ** 2 + m.I2
-    return (a, m.m2 * m.l1 * m.lg2, d, d + m.armature2, (m.m1 * m.lg1 + m.m2 * m.l1) * m.g,
-            m.m2 * m.lg2 * m.g, robot.motor.torque_per_volt, robot.motor.back_emf_v_s_rad,
-            robot.friction.stick_velocity_rad_s)
-
-
 def stribeck_row(curve) -> tuple:
     """The eq. (42) row of a :class:`~twolink_core.params.StribeckParams`."""
     return tuple(float(getattr(curve, name)) for name in STRIBECK_FIELDS)
@@ -141,15 +137,13 @@ def stribeck_row(curve) -> tuple:
 
 def gain_row(gains) -> tuple:
     """The gains row of a :class:`~twolink_core.pid.PidGains`."""
-    from twolink_core.pid import ANTI_WINDUP
     return (gains.p, gains.i, gains.d, gains.u_clamp_max, gains.u_clamp_min,
             float(ANTI_WINDUP.index(gains.antiwindup_strategy)), gains.tracking_time_s)
 
 
 def trajectory_row(traj) -> tuple:
     """The trajectory row of a :class:`~twolink_core.trajectory.TrajectoryConfig`."""
-    from twolink_core.trajectory import KINDS
-    row = [float(KINDS.index(traj.kind)), traj.start_time_s, traj.duration_s]
+    row = [float(TRAJECTORY_KINDS.index(traj.kind)), traj.start_time_s, traj.duration_s]
     for j in (traj.joint1, traj.joint2):
         row += [j.initial_rad, j.target_rad, j.amplitude_rad, j.frequency_hz, j.offset_rad,
                 j.phase_rad]
@@ -159,8 +153,6 @@ def trajectory_row(traj) -> tuple:
 def control_row(config, robot) -> tuple:
     """The controller row of a :class:`~twolink_core.control.ControllerConfig` with the
     controller's model of the robot (bridge scale, motor for the feedforward)."""
-    from twolink_core.control import MODES
-    from twolink_core.control import VELOCITY_SOURCES
     comp = config.compensator
     ff = config.feedforward_gain / robot.motor.torque_per_volt \
         if MODES.index(config.mode) == MODE_PID_FRICTION_FEEDFORWARD else 0.0

@@ -17,14 +17,12 @@ from dataclasses import dataclass
 import math
 
 from twolink_core import kernel
+from twolink_core.codes import ANTI_WINDUP
 from twolink_core.config import Config
 from twolink_core.config import spec
 from twolink_core.errors import ParameterError
 from twolink_core.params import DriverParams
 from twolink_core.units import DEG_PER_RAD
-
-ANTI_WINDUP = ('none', 'back_calculation', 'conditional_integration')
-
 
 # Table 3 (Kp 10 counts/deg, Ki 0.05 and Kd 0.05 per sample) at the default 1 kHz control
 # rate on the default bridge; PaperPidGains.to_si gives the same for any rate and bridge.

@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike
 
 from twolink_core import kernel
 from twolink_core.dynamics import ArmModel
+from twolink_core.dynamics import plant_row
 from twolink_core.errors import ParameterError
 from twolink_core.friction import lugre_rates
 from twolink_core.params import RobotParams
@@ -68,7 +69,7 @@ class Plant:
         self._fric = (fr.joint1, fr.joint2)
         self._sigma0 = fr.lugre.sigma0_nm_rad
         self._sigma1 = fr.lugre.sigma1_nm_s_rad
-        self._row = kernel.plant_row(robot)
+        self._row = plant_row(robot)
         self._fric_rows = (kernel.stribeck_row(fr.joint1), kernel.stribeck_row(fr.joint2))
         self.reset(position, velocity)
 

@@ -16,12 +16,12 @@ from dataclasses import dataclass
 import math
 
 from twolink_core import kernel
+from twolink_core.codes import TRAJECTORY_KINDS as KINDS
 from twolink_core.config import Config
 from twolink_core.config import spec
 from twolink_core.errors import ParameterError
 from twolink_core.units import RAD_PER_DEG
 
-KINDS = ('step', 'sinusoid', 'move')
 #: The paper's set point: a 60 degree step of each joint (Fig. 14-15).
 SETPOINT_STEP_RAD = 60.0 * RAD_PER_DEG
 #: Rest pose of the unpowered vertical arm: hanging down, q = (-90 deg, 0). The paper's

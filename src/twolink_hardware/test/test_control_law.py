@@ -16,9 +16,9 @@ from hypothesis import strategies as st
 import pytest
 
 from twolink_core import kernel
-from twolink_core.control import MODES
-from twolink_core.control import VELOCITY_SOURCES
-from twolink_core.pid import ANTI_WINDUP
+from twolink_core.codes import ANTI_WINDUP
+from twolink_core.codes import MODES
+from twolink_core.codes import VELOCITY_SOURCES
 from twolink_core.simulation import LoopStep
 from twolink_core.simulation import Scenario
 from twolink_hardware import firmware

@@ -16,6 +16,7 @@ import struct
 import subprocess
 
 from twolink_core import kernel
+from twolink_core.dynamics import plant_row
 from twolink_core.errors import InputError
 
 FIRMWARE_ID_SIZE = 16
@@ -220,7 +221,7 @@ class _Controller(ctypes.Structure):
 def control_rows(config, robot) -> tuple:
     """(ctrl, model, gains1, gains2, comp1, comp2): the rows the device's controller takes,
     the ones :class:`~twolink_core.control.ArmController` builds."""
-    return (kernel.control_row(config, robot), kernel.plant_row(robot),
+    return (kernel.control_row(config, robot), plant_row(robot),
             kernel.gain_row(config.joint1), kernel.gain_row(config.joint2),
             config.compensator.joint1.row, config.compensator.joint2.row)
 

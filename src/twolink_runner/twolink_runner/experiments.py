@@ -28,7 +28,7 @@ from twolink_analysis.paper import table_curve
 from twolink_core import dynamics as dyn
 from twolink_core import interfaces
 from twolink_core.cdr import header_stamp_ns
-from twolink_core.control import MODES
+from twolink_core.codes import MODES
 from twolink_core.parameter_file import build_scenario
 from twolink_core.params import PwmFrictionTable
 from twolink_core.timing import NS_PER_S
