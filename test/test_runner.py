@@ -14,7 +14,7 @@ from sensor_msgs.msg import JointState
 from graph_helpers import joint_state_arrays
 from graph_helpers import offline
 from twolink_core import interfaces
-from twolink_ros.node_support import StopSignals
+from twolink_ros.process import StopSignals
 from twolink_runner.processes import Supervisor
 from twolink_runner.processes import executable_path
 from twolink_runner.processes import graph_env
@@ -54,7 +54,7 @@ def test_container_refuses_a_bad_node_list(domain_id):
 RAISING_NODES = textwrap.dedent('''
     import sys
     from rclpy.node import Node
-    from twolink_ros.node_support import run_nodes
+    from twolink_ros.process import run_nodes
 
     class Fine(Node):
         def __init__(self):
@@ -88,7 +88,8 @@ STOPPING_NODE = textwrap.dedent('''
     import rclpy
     from std_msgs.msg import Float64
     from twolink_ros import qos
-    from twolink_ros.node_support import CountingNode, run_nodes
+    from twolink_ros.node_support import CountingNode
+    from twolink_ros.process import run_nodes
 
     class Stops(CountingNode):
         def __init__(self):

@@ -26,7 +26,7 @@ from twolink_bag.play import schedule
 from twolink_bag.recorder_node import get_message
 from twolink_core.cdr import encode_clock
 from twolink_ros.fastdds import use_graph_profile
-from twolink_ros.node_support import StopSignals
+from twolink_ros.process import StopSignals
 
 
 def play(path: str, options: PlayOptions, report=print) -> int:

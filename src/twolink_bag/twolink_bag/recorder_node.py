@@ -39,8 +39,8 @@ from twolink_ros import qos as ros_qos
 from twolink_ros.node_support import CountingPublisher
 from twolink_ros.node_support import NodeDiagnostics
 from twolink_ros.node_support import Throttled
-from twolink_ros.node_support import run_node
 from twolink_ros.parameters import ConfigParameters
+from twolink_ros.process import run_node
 from twolink_ros.rclpy_compat import take_waiting
 
 RECORDER_NODE = interfaces.RECORDER_NODE

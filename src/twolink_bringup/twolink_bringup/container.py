@@ -16,8 +16,8 @@ import importlib
 import sys
 
 from twolink_core import interfaces
-from twolink_ros.node_support import EXIT_BAD_PARAMETER
-from twolink_ros.node_support import run_nodes
+from twolink_ros.process import EXIT_BAD_PARAMETER
+from twolink_ros.process import run_nodes
 
 
 def node_class(name: str):

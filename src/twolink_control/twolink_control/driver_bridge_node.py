@@ -51,9 +51,9 @@ from twolink_ros.node_support import CountingNode
 from twolink_ros.node_support import NodeDiagnostics
 from twolink_ros.node_support import StampedInput
 from twolink_ros.node_support import Throttled
-from twolink_ros.node_support import raise_process_priority
-from twolink_ros.node_support import run_node
 from twolink_ros.parameters import ConfigParameters
+from twolink_ros.process import raise_process_priority
+from twolink_ros.process import run_node
 
 
 class DriverBridgeNode(CountingNode):
