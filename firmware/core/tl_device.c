@@ -154,7 +154,6 @@ static uint8_t apply_config(tl_device *d, const tl_config *c)
         break;
     case TL_SECTION_ENCODER: {
         const double *v = c->values;
-        /* a tracking time may be inf (gains), nothing else may: checked per section */
         if (!all_finite(v, 5) || !(v[0] > 0.0) || !(v[3] >= 1.0) ||
             v[3] > TL_VELOCITY_WINDOW_MAX || !(v[4] > 0.0) ||
             fabs(v[1]) > 2147483647.0 || fabs(v[2]) > 2147483647.0)

@@ -127,6 +127,9 @@ class ControllerNode(CountingNode):
     # -- controller.location device ---------------------------------------------------
     def _publish_law(self) -> None:
         cfg = self._params.configs
+        # the bridge scale the device divides by too (kernel.control_joint's pwm)
+        self._volts_per_count = kernel.control_row(cfg['controller'], cfg['robot'])[
+            kernel.C_VOLTS_PER_COUNT]
         msg = Float64MultiArray()
         msg.data = pack_law(law_sections(cfg['controller'], cfg['robot']),
                             int(round(cfg['controller'].device_watchdog_s * 1000.0)))
@@ -147,11 +150,9 @@ class ControllerNode(CountingNode):
         for name in interfaces.CONTROLLER_TERM_NAMES:
             terms.extend(values[name])
         self._terms_pub.publish(self._terms.encode(terms))
-        volts_per_count = kernel.control_row(self._params.configs['controller'],
-                                             self._params.configs['robot'])[
-            kernel.C_VOLTS_PER_COUNT]
         for j in (0, 1):
-            self._pwm_pubs[j].publish(encode_float64(values['voltage'][j] / volts_per_count))
+            self._pwm_pubs[j].publish(encode_float64(values['voltage'][j]
+                                                     / self._volts_per_count))
 
     def _on_reference(self, msg: bytes) -> None:
         got = self._reference.accept(lambda: parse_joint_state(msg, optional=('effort',)))

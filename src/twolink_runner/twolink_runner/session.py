@@ -92,8 +92,8 @@ class Recorded:
         return header_stamp_ns(self.raw[-1]) if self.raw else -1
 
 
-def plant_parameter(params_file: str | None, overrides: Sequence[str], name: str,
-                    default: Any, node: str = interfaces.PLANT_NODE) -> str:
+def run_parameter(params_file: str | None, overrides: Sequence[str], name: str,
+                  default: Any, node: str = interfaces.PLANT_NODE) -> str:
     """A parameter of a run's ``node`` (the plant by default), as text: the last override,
     else the file's, else ``default``."""
     for item in reversed(list(overrides)):
@@ -112,7 +112,7 @@ def device_loop_overrides(params_file: str | None, overrides: Sequence[str],
     :data:`~twolink_core.device_link.DEVICE_LEAD_S` unless given); without hardware that
     location is refused (nothing would run the law)."""
     from twolink_core.device_link import DEVICE_LEAD_S
-    location = plant_parameter(params_file, overrides, 'controller.location', 'host',
+    location = run_parameter(params_file, overrides, 'controller.location', 'host',
                                interfaces.CONTROLLER_NODE)
     if location != 'device':
         return []
@@ -120,14 +120,15 @@ def device_loop_overrides(params_file: str | None, overrides: Sequence[str],
         raise ParameterError('controller.location', location,
                              'needs a device (--hardware): the simulated plant has none '
                              'to run the law')
-    lead = plant_parameter(params_file, overrides, 'trajectory.lead_s', '',
+    lead = run_parameter(params_file, overrides, 'trajectory.lead_s', '',
                            interfaces.TRAJECTORY_NODE)
-    return [] if lead not in ('', '0.0', '0') else [f'trajectory.lead_s:={DEVICE_LEAD_S}']
+    # 0 (the file's default) leaves the device no points ahead: it means the default here
+    return [] if float(lead or 0.0) > 0.0 else [f'trajectory.lead_s:={DEVICE_LEAD_S}']
 
 
 def loop_mode(params_file: str | None, overrides: Sequence[str]) -> str:
     """``timing.mode`` of a run: the last override, else the file's, else the default."""
-    return plant_parameter(params_file, overrides, 'timing.mode', LoopTiming().mode)
+    return run_parameter(params_file, overrides, 'timing.mode', LoopTiming().mode)
 
 
 class GraphSession:
@@ -172,7 +173,7 @@ class GraphSession:
         # the runner's start handshake checks every writer's matches itself, so the
         # plant's own settle time (for autostart without a runner) is not needed
         extra = [] if autostart else ['plant.autostart:=false', 'plant.startup_settle_s:=0.0']
-        self.stops_idle = hardware is None and float(plant_parameter(
+        self.stops_idle = hardware is None and float(run_parameter(
             params_file, overrides, 'plant.stop_after_s', 0.0)) > 0.0
         self.graph = Graph(params_file=params_file, namespace=namespace,
                            overrides=list(overrides) + extra, domain_id=self.domain_id,
@@ -208,7 +209,7 @@ class GraphSession:
         if record_to:
             self.probe.create_subscription(ClockMsg, self.topic(interfaces.RECORDER_PROGRESS),
                                            self._on_recorder_progress, qos.LATEST)
-        self.plant_period_ns = round(NS_PER_S / float(plant_parameter(
+        self.plant_period_ns = round(NS_PER_S / float(run_parameter(
             params_file, overrides, 'timing.plant_rate_hz', LoopTiming().plant_rate_hz)))
         self._clients: dict[str, Any] = {}
         self._closed = False
