@@ -57,6 +57,20 @@ def wait_for_zero_volts(session, voltage, n=100, timeout_s=30.0):
     assert np.all(volts(voltage, mark) == 0.0)
 
 
+def wait_for_a_zero_volt(session, voltage, since, timeout_s=30.0):
+    """Spin until one 0 V has arrived since message ``since`` (each look reads only the
+    messages that are new to it: the topic runs at 1 kHz)."""
+    looked = [since]
+
+    def zero_seen():
+        messages = voltage.messages
+        if any(m.data == 0.0 for m in messages[looked[0]:]):
+            return True
+        looked[0] = len(messages)
+        return False
+    session.spin_until(zero_seen, timeout_s, f'0 V on the voltage topic since message {since}')
+
+
 def bridge_log(session):
     return open(session.graph.node(BRIDGE).log_path).read()
 
@@ -184,7 +198,9 @@ def test_unplug_mid_run_zero_volts_reconnect_and_drive_again(make_session, tmp_p
     wait_for_log(session, lambda: bridge_log(session), 'handshake:', count=2)  # replugged
     assert n_before > 1000
     assert 'watchdog tripped' in mcu_log(session)  # the MCU zeroed its PWM meanwhile
-    assert np.any(volts(voltage, mark - 5) == 0.0)   # the bridge published 0 V
+    # the bridge publishes 0 V: on the host, at the loss; on the device, in the first
+    # samples after the replug (they report the tripped PWM, after the handshake's log)
+    wait_for_a_zero_volt(session, voltage, since=mark - 5)
     session.run_until_sim_time(states.last_stamp_ns() / 1e9 + 1.0, timeout_s=30)
     assert np.any(np.abs(volts(voltage, len(voltage) - 200)) > 0.0)   # driving again
 

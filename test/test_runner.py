@@ -32,6 +32,11 @@ def test_every_arrangement_equals_the_offline_simulation(make_session, arrangeme
     states = session.record(interfaces.JOINT_STATES, JointState)
     session.start()
     assert len(session.graph.nodes) == len(session.processes())
+    if arrangement == 'isolated':
+        # a node that stops answering can show where it is (a service timeout asks for
+        # its stacks), and being asked mid-run leaves the run as it was
+        stacks = session.stacks_of(interfaces.CONTROLLER_NODE)
+        assert 'in spin_nodes' in stacks and 'in run_nodes' in stacks, stacks
     session.run_until_sim_time(1.0, timeout_s=120)
     session.close()
     stamps, pos, vel = joint_state_arrays(states.messages)

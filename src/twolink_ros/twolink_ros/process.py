@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from collections.abc import Sequence
+import faulthandler
 import os
 import signal
 import sys
@@ -32,6 +33,10 @@ from twolink_ros.rclpy_compat import raised_in_take
 from twolink_ros.rclpy_compat import take_waiting
 
 EXIT_BAD_PARAMETER = 2
+#: ``kill -USR1 <pid>`` of a node process writes every thread's Python stack to its
+#: stderr (its log under a runner): a node that stops answering can show where it is
+#: (:meth:`twolink_runner.session.GraphSession.call` asks for it on a service timeout)
+STACK_DUMP_SIGNAL = signal.SIGUSR1
 
 
 #: Executors a process can spin its nodes with (``TWOLINK_EXECUTOR`` picks one).
@@ -183,6 +188,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     # a signal only ends the spin loop (StopSignals): the context stays up until every
     # node has flushed its last messages and been destroyed
     stop = StopSignals().install()
+    faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True)
     use_graph_profile()                 # `ros2 run` too, not only under a runner
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     context = rclpy.get_default_context()

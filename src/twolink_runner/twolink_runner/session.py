@@ -280,8 +280,36 @@ class GraphSession:
             except TimeoutError:
                 client.remove_pending_request(future)
                 if not idempotent or time.monotonic() >= deadline:
+                    stacks = self.stacks_of(relative.split('/')[0])
                     raise TimeoutError(f'timed out after {timeout_s:g} s waiting for the '
-                                       f'reply of {self.topic(relative)}') from None
+                                       f'reply of {self.topic(relative)}'
+                                       + (f'; its process\'s threads:\n{stacks}'
+                                          if stacks else '')) from None
+
+    def stacks_of(self, name: str, timeout_s: float = 3.0) -> str:
+        """Every thread's Python stack in the process here hosting node ``name``
+        (:data:`~twolink_ros.process.STACK_DUMP_SIGNAL`, written to its log), or '' when
+        no live process here hosts it or none came within ``timeout_s``."""
+        from twolink_ros.process import STACK_DUMP_SIGNAL
+        try:
+            proc = self.graph.node(name)
+        except KeyError:
+            return ''
+        if not proc.alive() or proc.log_path is None:
+            return ''
+        start = os.path.getsize(proc.log_path)
+        os.kill(proc.pid, STACK_DUMP_SIGNAL)
+        end, text, size = time.monotonic() + timeout_s, '', -1
+        while time.monotonic() < end:
+            with open(proc.log_path, errors='replace') as log:
+                log.seek(start)
+                text = log.read()
+            # a file, not the middleware: the dump is whole once it stops growing
+            if 'most recent call first' in text and len(text) == size:
+                break
+            size = len(text)
+            time.sleep(0.05)
+        return text if 'most recent call first' in text else ''
 
     # -- life cycle -------------------------------------------------------------------
     def request_stop(self, *_args) -> None:
