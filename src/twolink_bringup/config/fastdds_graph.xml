@@ -22,7 +22,14 @@
   (measured, the time from starting the processes to a matched graph with the recorder:
   realtime's three processes 3.7 s -> 1.7 s, six isolated ones 3.7 s -> 2.3 s; one
   process, 1.2 s either way), and a restarted node as long before it saw the others.
-  The lease (20 s) is left as it is: a participant is declared gone as late as before.
+  The lease, 3 s (Fast DDS default: 20 s): a process killed with kill -9 stays a matched
+  reliable reader of every writer for the lease, and each publish() to it costs more as
+  its unacknowledged samples pile up (measured, an isolated realtime graph after kill -9
+  of the controller: the bridge, at SCHED_FIFO, used 3.7-5.2 s of CPU in every 5 s until
+  the lease ran out, a whole core starving the respawned controller, which took 20-47 s
+  to start on two hosts; with 3 s, 1.1-1.5 s in every 5 s, as before the kill). Six
+  announcements fit in a lease: a participant is declared gone only after 3 s without
+  one (the longest outage and stall the tests make is 1 s).
 
   Readers, resource limits that let the history depth the node asked for hold: Fast DDS
   caps a reader at max_samples = 5000 whatever its depth (measured: a reader of depth
@@ -35,6 +42,10 @@
     <rtps>
       <builtin>
         <discovery_config>
+          <leaseDuration>
+            <sec>3</sec>
+            <nanosec>0</nanosec>
+          </leaseDuration>
           <leaseAnnouncement>
             <sec>0</sec>
             <nanosec>500000000</nanosec>

@@ -8,8 +8,9 @@ of CPU that long (measured: probes beside realtime processes at SCHED_FIFO, with
 1,000, lost 1-13 % of a run) catches up once the 50 ms heartbeat of the graph's Fast DDS
 profile (:mod:`twolink_ros.fastdds`) tells it what it missed. The price, measured: when a
 killed reader's lease expires, Fast DDS drops its place in each writer's history at a cost
-that grows with the square of the depth, and one publish() waits for it (about 229 ms at
-10,000; 54 ms at 5,000; under 20 ms at 3,000). 3,000 was tried and let probes lose more.
+that grows with the square of the samples it held, and one publish() waits for it (about
+229 ms at 10,000; 54 ms at 5,000; under 20 ms at 3,000): the graph's 3 s lease keeps that
+to at most 3 s of samples. A depth of 3,000 was tried and let probes lose more.
 """
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import HistoryPolicy

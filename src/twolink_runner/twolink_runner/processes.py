@@ -293,7 +293,7 @@ def loop_endpoint_gids(probe, namespace: str, nodes: Sequence[str]) -> set[bytes
     """GIDs of the loop endpoints (:data:`~twolink_core.interfaces.LOOP_WIRING`) of
     ``nodes`` that ``probe``'s graph shows now: taken before a killed process is started
     again, they tell its old endpoints, which stay in every participant's graph until the
-    participant lease (20 s) runs out, from the new process's."""
+    participant lease (3 s, the graph's Fast DDS profile) runs out, from the new process's."""
     gids = set()
     for topic, (writer, readers) in interfaces.LOOP_WIRING.items():
         full = _full_topic(namespace, topic)
