@@ -30,6 +30,7 @@ HOST_A = 'plant,driver_bridge,recorder'
 HOST_B = 'controller,trajectory'
 BRIDGE_STATS = re.compile(r'realtime stats: samples=(\d+) unanswered=(\d+) '
                           r'latency_p50_ms=([\d.]+) latency_p99_ms=([\d.]+)')
+PROGRESS = re.compile(r'^  sim +([\d.]+) s ', re.MULTILINE)    # `twolink up --duration`
 
 
 @pytest.fixture
@@ -71,6 +72,16 @@ class Run:
             assert self.procs[host].poll() is None, self.output(host)
             time.sleep(0.05)
 
+    def wait_for_sim(self, host, seconds, timeout_s=90.0):
+        """Until the host's `twolink up` reports simulated time past ``seconds`` (its
+        progress line, about once a second of wall time)."""
+        end = time.monotonic() + timeout_s
+        while not any(float(s) >= seconds for s in PROGRESS.findall(self.output(host))):
+            assert time.monotonic() < end, f'host {host}: sim not at {seconds} s:\n' \
+                                            f'{self.output(host)}'
+            assert self.procs[host].poll() is None, self.output(host)
+            time.sleep(0.05)
+
     def node_pids(self, host):
         """Pids of the node processes `twolink up` reported on a host."""
         line = self.output(host).split('graph matched and running (')[1].split(')')[0]
@@ -98,10 +109,9 @@ def test_lockstep_across_hosts_equals_offline_through_a_1_s_link_outage(hosts, t
     on where it stopped: the recorded run equals the offline simulation bit for bit."""
     run = Run(hosts, tmp_path, domain_id, 'lockstep', 4.0)
     run.wait_for('a', 'graph matched')
-    run.wait_for('a', 'sim    0.')
-    time.sleep(1.5)
+    run.wait_for_sim('a', 1.0)                  # mid-run (4 s); not a wall-clock wait
     hosts.link(False)
-    time.sleep(1.0)
+    time.sleep(1.0)                             # the fault itself: 1 s without the link
     hosts.link(True)
     run.finish()
     js = run.bag_data().find(interfaces.JOINT_STATES)
