@@ -43,10 +43,10 @@ def hosts():
 class Run:
     """`twolink up` on both hosts, with logs and the bag in ``folder``."""
 
-    def __init__(self, hosts, folder, domain_id, mode, duration_s, extra_b=()):
+    def __init__(self, hosts, folder, domain_id, mode, duration_s, extra_b=(), extra=()):
         self.hosts, self.folder = hosts, folder
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
-        common = ['twolink', 'up', '--network', '--mode', mode]
+        common = ['twolink', 'up', '--network', '--mode', mode, *extra]
         if duration_s is not None:
             common += ['--duration', str(duration_s)]
         self.bag = str(folder / 'bag')
@@ -209,7 +209,12 @@ def test_a_host_killed_the_other_warns_and_holds_safe(hosts, tmp_path, domain_id
     host a runs on; host b's `twolink up --respawn` starts them again and control
     resumes. Then kill -9 of host a's nodes: host b's controller warns that its inputs
     stopped and stays up, sending nothing."""
-    run = Run(hosts, tmp_path, domain_id, 'realtime', None, extra_b=['--respawn'])
+    # normal scheduling: at SCHED_FIFO, host a's plant took a core or more in publish()
+    # after the kill, and the respawned process, at normal priority, then took 20-47 s
+    # to start beside a busy core (30-63 s a test; 15-17 s without FIFO). What this test
+    # is about, the warning, the hold and the respawn, needs no realtime priority
+    run = Run(hosts, tmp_path, domain_id, 'realtime', None, extra_b=['--respawn'],
+              extra=['--set', 'timing.realtime_priority:=0'])
     run.wait_for('a', 'graph matched')
     run.wait_for('b', 'graph matched')
     time.sleep(1.5)
@@ -217,9 +222,7 @@ def test_a_host_killed_the_other_warns_and_holds_safe(hosts, tmp_path, domain_id
     for pid in run.node_pids('b'):
         os.kill(pid, signal.SIGKILL)
     run.wait_for('b', 'respawned')
-    # a hang detector, not a bound: beside a busy core the respawned process, at normal
-    # priority beside host a's realtime ones, took 20-41 s from the kill to its nodes
-    # (2.4 s on a quiet machine); 30 s here failed once
+    # a hang detector, not a bound (the respawn's time is the figure below)
     end = time.monotonic() + 150
     while 'commands resumed' not in run.log('a'):
         assert time.monotonic() < end, run.log('a')
@@ -228,6 +231,9 @@ def test_a_host_killed_the_other_warns_and_holds_safe(hosts, tmp_path, domain_id
     zero_after_s = zero_volts_after(log_a, killed_at)    # a figure (see the outage test)
     assert run.procs['a'].poll() is None and 'exited' not in run.output('a')
     figure('multi_host_killed_host_0v_after_s', round(zero_after_s, 3))
+    resumed = [line for line in log_a.splitlines() if 'commands resumed' in line]
+    figure('multi_host_kill_to_respawned_control_s',
+           round(float(resumed[0].split('[')[2].split(']')[0]) - killed_at, 3))
     # now host a's nodes: host b's controller warns, and its process stays up
     time.sleep(1.0)
     for pid in run.node_pids('a'):
