@@ -127,6 +127,10 @@ def test_bad_bags_give_one_line_status_2_and_no_output(tmp_path, cli):
 
 
 @pytest.mark.ros
+# a hang detector as long as the command's own timeout: 17 s alone, but 10,000 lockstep
+# round trips through the command's probe beside a realtime test at SCHED_FIFO took
+# 76-101 s (the suite's default 120 s was too near)
+@pytest.mark.timeout(400)
 def test_friction_bench_experiment_recovers_table2(tmp_path, cli, domain_id):
     """Through the graph: Fs, Fc, Fv within 5 % of the plant (Table 2); vs flagged as not
     identifiable from an open-loop sweep."""
