@@ -26,8 +26,8 @@
   reliable reader of every writer for the lease, and each publish() to it costs more as
   its unacknowledged samples pile up (measured, an isolated realtime graph after kill -9
   of the controller: the bridge, at SCHED_FIFO, used 3.7-5.2 s of CPU in every 5 s until
-  the lease ran out, a whole core starving the respawned controller, which took 20-47 s
-  to start on two hosts; with 3 s, 1.1-1.5 s in every 5 s, as before the kill). Six
+  the lease ran out, a core taken from every other process; with 3 s, 1.1-1.5 s in
+  every 5 s, as before the kill). Six
   announcements fit in a lease: a participant is declared gone only after 3 s without
   one (the longest outage and stall the tests make is 1 s).
 
