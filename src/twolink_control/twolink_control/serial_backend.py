@@ -78,7 +78,9 @@ class SerialBackend:
                                    alive=node.context.ok, on_terms=self._on_terms)
         self.encoder = encoder
         self._warn = warn
-        self._law: tuple[list, int] | None = None     # the device loop's rows and watchdog
+        #: the device loop's rows from the controller node and its watchdog [ms]; the
+        #: encoder's section is added at every send (it changes at a re-home)
+        self._law: tuple[list, int] | None = None
         self._placed: dict[int, int] = {}             # device u32 us -> graph stamp
         self._terms_pub = node.create_counted_publisher(
             Float64MultiArray, interfaces.DEVICE_TERMS, qos.LOOP)
@@ -133,16 +135,16 @@ class SerialBackend:
     # -- executor thread: the device loop --------------------------------------------
     def _on_device_config(self, msg) -> None:
         try:
-            sections, watchdog_ms = unpack_law(msg.data)
-            sections = sections + [self._encoder_section()]
+            law = unpack_law(msg.data)
+            sections = law[0] + [self._encoder_section()]
         except (InputError, ParameterError) as err:
             self.node.get_logger().error(f'device loop: {err}; the device keeps what it had')
             return
         if self._law is None:
             self.node.get_logger().info('controller.location device: the device closes the '
                                         'loop; commands on joint{1,2}/pwm are ignored')
-        self._law = (sections, watchdog_ms)
-        self.device.set_loop(sections, watchdog_ms)
+        self._law = law
+        self.device.set_loop(sections, law[1])
 
     def _encoder_section(self):
         return encoder_section(self.encoder.params.rad_per_count, self.timeline.home_counts,
@@ -210,8 +212,7 @@ class SerialBackend:
         self.timeline.rehome(self._last_counts, self.config.home_position_rad)
         self.device.rehome()
         if self._law is not None:           # the device measures from the new home too
-            self._law = (self._law[0][:-1] + [self._encoder_section()], self._law[1])
-            self.device.set_loop(*self._law)
+            self.device.set_loop(self._law[0] + [self._encoder_section()], self._law[1])
         response.success = True
         response.message = (f'counts {self._last_counts} are now '
                             f'{self.config.home_position_rad} rad; call ~/enable to drive')

@@ -109,6 +109,10 @@ def law_sections(controller, robot) -> list[tuple[proto.Section, int, tuple]]:
             + [(proto.Section.CURVE, j, curves[j]) for j in (0, 1)])
 
 
+#: the message field :func:`unpack_law` names in its refusals
+DEVICE_CONFIG_FIELD = 'controller/device_config.data'
+
+
 def pack_law(sections, watchdog_ms: int) -> list[float]:
     """The ``controller/device_config`` message's data: the device watchdog [ms], then per
     section: section, joint, count of values, the values."""
@@ -137,9 +141,6 @@ def unpack_law(data) -> tuple[list[tuple[proto.Section, int, tuple]], int]:
         sections.append((proto.Section(sec), joint, tuple(data[k + 3:k + 3 + n])))
         k += 3 + n
     return sections, int(data[0])
-
-
-DEVICE_CONFIG_FIELD = 'controller/device_config.data'
 
 
 def pack_terms(stamp_ns: int, terms: DeviceTerms, ref_stamp_ns: int) -> list[float]:

@@ -139,11 +139,7 @@ class SerialDevice:
         with self._lock:
             if self._port is None or self.link.loop is not None:
                 return False
-            if self._arm_with is not None and self.link.state is LinkState.INACTIVE:
-                arm = self.link.clear_fault() if self._arm_with == 'clear' else \
-                    self.link.activate()
-                self._arm_with = None
-                self._write(arm)
+            self._arm()
             if not (self.link.may_drive or self.link.arming):
                 return False
             self._last_command = (duty1, duty2, time.monotonic())
@@ -219,18 +215,25 @@ class SerialDevice:
                 self._resume_boot is not None else None
             self.link.disconnected()
         self.reconnects += 1
-        self._on_event('warn', f'device lost ({why}): outputs 0 V, reconnecting')
+        meanwhile = 'outputs 0 V' if self.link.loop is None else \
+            'the device drives on its queued points until its watchdog'
+        self._on_event('warn', f'device lost ({why}): {meanwhile}, reconnecting')
         self._on_link_lost()
 
-    def _arm_device_loop(self) -> None:
-        """With the loop on the device: arm once it has its configuration (the first
-        command arms in host mode). Called with the lock held."""
-        if self._arm_with is None or not self.link.device_loop or \
-                self.link.state is not LinkState.INACTIVE:
+    def _arm(self) -> None:
+        """Send the pending arming (ENABLE, or CLEAR after a reconnection to the same
+        boot) if the link is inactive. Called with the lock held."""
+        if self._arm_with is None or self.link.state is not LinkState.INACTIVE:
             return
         arm = self.link.clear_fault() if self._arm_with == 'clear' else self.link.activate()
         self._arm_with = None
         self._write(arm)
+
+    def _arm_device_loop(self) -> None:
+        """With the loop on the device: arm once it has its configuration (the first
+        command arms in host mode). Called with the lock held."""
+        if self.link.device_loop:
+            self._arm()
 
     def _after_handshake(self) -> None:
         boot = self.link.boot_id
