@@ -100,6 +100,16 @@ def log_shows(read, needle, count=1, every_s=0.02):
     return check
 
 
+def wait_for_text(read, needle, timeout_s):
+    """Without a session to spin (processes of another host): until ``read()`` (their
+    logs or output) shows ``needle``, a line a node writes being the event; read every
+    0.1 s."""
+    end = time.monotonic() + timeout_s
+    while needle not in read():
+        assert time.monotonic() < end, f'no {needle!r} within {timeout_s:g} s:\n{read()}'
+        time.sleep(0.1)
+
+
 def wait_for_log(session, read, needle, timeout_s=30.0, count=1, allow_dead=False):
     """Spin until a node's log shows ``needle`` (``count`` times)."""
     session.spin_until(log_shows(read, needle, count), timeout_s,

@@ -18,6 +18,7 @@ from graph_helpers import clean_starts
 from graph_helpers import figure
 from graph_helpers import integral_of_a_fresh_pid
 from graph_helpers import offline
+from graph_helpers import wait_for_text
 from twolink_core import interfaces
 from twolink_runner.netns import TwoHosts
 from twolink_runner.netns import available
@@ -217,16 +218,13 @@ def test_a_host_killed_the_other_warns_and_holds_safe(hosts, tmp_path, domain_id
               extra=['--set', 'timing.realtime_priority:=0'])
     run.wait_for('a', 'graph matched')
     run.wait_for('b', 'graph matched')
-    time.sleep(1.5)
+    wait_for_text(lambda: run.log('b'), 'first control sample', 30.0)   # the loop closed
     killed_at = time.time()
     for pid in run.node_pids('b'):
         os.kill(pid, signal.SIGKILL)
     run.wait_for('b', 'respawned')
     # a hang detector, not a bound (the respawn's time is the figure below)
-    end = time.monotonic() + 150
-    while 'commands resumed' not in run.log('a'):
-        assert time.monotonic() < end, run.log('a')
-        time.sleep(0.1)
+    wait_for_text(lambda: run.log('a'), 'commands resumed', 150.0)
     log_a = run.log('a')
     zero_after_s = zero_volts_after(log_a, killed_at)    # a figure (see the outage test)
     assert run.procs['a'].poll() is None and 'exited' not in run.output('a')
@@ -235,14 +233,11 @@ def test_a_host_killed_the_other_warns_and_holds_safe(hosts, tmp_path, domain_id
     figure('multi_host_kill_to_respawned_control_s',
            round(float(resumed[0].split('[')[2].split(']')[0]) - killed_at, 3))
     # now host a's nodes: host b's controller warns, and its process stays up
-    time.sleep(1.0)
     for pid in run.node_pids('a'):
         os.kill(pid, signal.SIGKILL)
     run.wait_for('a', 'exited')
-    end = time.monotonic() + 10
-    while 'no encoder/joint_states for' not in run.log('b').rsplit('respawn', 1)[-1]:
-        assert time.monotonic() < end, run.log('b')
-        time.sleep(0.1)
+    wait_for_text(lambda: run.log('b').rsplit('respawn', 1)[-1],
+                  'no encoder/joint_states for', 10.0)
     assert 'exited' not in run.output('b').rsplit('respawned', 1)[-1]
     for proc in run.procs.values():
         proc.send_signal(signal.SIGINT)
