@@ -45,9 +45,9 @@ fi
 
 # the tests build the firmware core for the host (gcc, make), cross-compile the LPC1768
 # port (gcc-arm-none-eabi with newlib), run the core on an emulated Cortex-M3
-# (qemu-system-arm's mps2-an385), and open the report in Debian's chromium (driven
-# by playwright, which may not download a browser): Debian packages, installed here when
-# missing
+# (qemu-system-arm's mps2-an385), open the report in Debian's chromium (driven by
+# playwright, which may not download a browser), and a node that stops answering shows
+# its native stacks through gdb: Debian packages, installed here when missing
 if [ "$role" != runtime ]; then
   missing=()
   command -v make >/dev/null 2>&1 || missing+=(make)
@@ -56,6 +56,7 @@ if [ "$role" != runtime ]; then
     missing+=(gcc-arm-none-eabi libnewlib-arm-none-eabi)
   command -v qemu-system-arm >/dev/null 2>&1 || missing+=(qemu-system-arm)
   command -v chromium >/dev/null 2>&1 || missing+=(chromium)
+  command -v gdb >/dev/null 2>&1 || missing+=(gdb)
   if [ "${#missing[@]}" -gt 0 ]; then
     echo "setup: installing ${missing[*]} (apt)"
     sudo_cmd=()

@@ -50,6 +50,7 @@ from twolink_ros import qos
 from twolink_ros.messages import stamp_to_ns
 from twolink_ros.rclpy_compat import RCLError
 from twolink_ros.rclpy_compat import take_waiting
+from twolink_runner import stacks
 from twolink_runner.device import VirtualMcuProcess
 from twolink_runner.processes import Graph
 from twolink_runner.processes import eprint
@@ -288,8 +289,9 @@ class GraphSession:
 
     def stacks_of(self, name: str, timeout_s: float = 3.0) -> str:
         """Every thread's Python stack in the process here hosting node ``name``
-        (:data:`~twolink_ros.process.STACK_DUMP_SIGNAL`, written to its log), or '' when
-        no live process here hosts it or none came within ``timeout_s``."""
+        (:data:`~twolink_ros.process.STACK_DUMP_SIGNAL`, written to its log) and, where
+        gdb is installed, their native stacks (:mod:`twolink_runner.stacks`); '' when no
+        live process here hosts it or nothing came."""
         from twolink_ros.process import STACK_DUMP_SIGNAL
         try:
             proc = self.graph.node(name)
@@ -297,19 +299,9 @@ class GraphSession:
             return ''
         if not proc.alive() or proc.log_path is None:
             return ''
-        start = os.path.getsize(proc.log_path)
-        os.kill(proc.pid, STACK_DUMP_SIGNAL)
-        end, text, size = time.monotonic() + timeout_s, '', -1
-        while time.monotonic() < end:
-            with open(proc.log_path, errors='replace') as log:
-                log.seek(start)
-                text = log.read()
-            # a file, not the middleware: the dump is whole once it stops growing
-            if 'most recent call first' in text and len(text) == size:
-                break
-            size = len(text)
-            time.sleep(0.05)
-        return text if 'most recent call first' in text else ''
+        python = stacks.python_stacks(proc.pid, proc.log_path, timeout_s, STACK_DUMP_SIGNAL)
+        native = stacks.native_stacks(proc.pid)
+        return python + (f'native stacks (gdb):\n{native}\n' if native else '')
 
     # -- life cycle -------------------------------------------------------------------
     def request_stop(self, *_args) -> None:
