@@ -281,17 +281,18 @@ class GraphSession:
             except TimeoutError:
                 client.remove_pending_request(future)
                 if not idempotent or time.monotonic() >= deadline:
-                    stacks = self.stacks_of(relative.split('/')[0])
+                    stacks = self.stacks_of(relative.split('/')[0], native=True)
                     raise TimeoutError(f'timed out after {timeout_s:g} s waiting for the '
                                        f'reply of {self.topic(relative)}'
                                        + (f'; its process\'s threads:\n{stacks}'
                                           if stacks else '')) from None
 
-    def stacks_of(self, name: str, timeout_s: float = 3.0) -> str:
+    def stacks_of(self, name: str, timeout_s: float = 3.0, native: bool = False) -> str:
         """Every thread's Python stack in the process here hosting node ``name``
-        (:data:`~twolink_ros.process.STACK_DUMP_SIGNAL`, written to its log) and, where
-        gdb is installed, their native stacks (:mod:`twolink_runner.stacks`); '' when no
-        live process here hosts it or nothing came."""
+        (:data:`~twolink_ros.process.STACK_DUMP_SIGNAL`, written to its log) and, with
+        ``native`` and gdb installed, their native stacks (:mod:`twolink_runner.stacks`;
+        gdb stops the process for a second or two: a lockstep run then trips its
+        timeout); '' when no live process here hosts it or nothing came."""
         from twolink_ros.process import STACK_DUMP_SIGNAL
         try:
             proc = self.graph.node(name)
@@ -300,8 +301,8 @@ class GraphSession:
         if not proc.alive() or proc.log_path is None:
             return ''
         python = stacks.python_stacks(proc.pid, proc.log_path, timeout_s, STACK_DUMP_SIGNAL)
-        native = stacks.native_stacks(proc.pid)
-        return python + (f'native stacks (gdb):\n{native}\n' if native else '')
+        frames = stacks.native_stacks(proc.pid) if native else ''
+        return python + (f'native stacks (gdb):\n{frames}\n' if frames else '')
 
     # -- life cycle -------------------------------------------------------------------
     def request_stop(self, *_args) -> None:
