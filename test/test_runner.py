@@ -203,6 +203,25 @@ def test_supervisor_reports_once_and_respawns_after_the_delay():
     assert sup.poll() == [] and sup.respawns == 1
 
 
+def test_supervisor_respawns_only_once_the_dead_process_has_left_the_graph():
+    now, gone = [0.0], [False]
+    graph = FakeGraph()
+    asked = []
+
+    def predecessor_gone(proc):
+        asked.append(proc.pid)
+        return gone[0]
+    sup = Supervisor(graph, respawn=True, respawn_delay_s=1.0, clock=lambda: now[0],
+                     predecessor_gone=predecessor_gone)
+    graph.nodes[1].dead = True
+    assert [e.kind for e in sup.poll()] == ['exited']
+    now[0] = 2.5                                   # the delay has passed, its lease not
+    assert sup.poll() == [] and asked == [2]
+    gone[0] = True
+    events = sup.poll()
+    assert [e.kind for e in events] == ['respawned'] and events[0].process.pid == 12
+
+
 def _start_up(args, log_dir, env):
     proc = subprocess.Popen(['twolink', 'up', '--isolated', '--log-dir', str(log_dir), *args],
                             stderr=subprocess.PIPE, text=True, env=env)

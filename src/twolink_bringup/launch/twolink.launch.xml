@@ -18,7 +18,7 @@
   <arg name="bag" default="" description="recorder output (default bags/twolink_TIME)"/>
   <arg name="isolated" default="false" description="one process per node"/>
   <arg name="respawn" default="false" description="restart a process that exits"/>
-  <arg name="respawn_delay" default="1.0" description="seconds before a respawn"/>
+  <arg name="respawn_delay" default="4.0" description="seconds before a respawn: longer than the graph's 3 s DDS lease, so the dead process has left the graph (one started sooner takes its participant id and ports, and now and then never works)"/>
 
   <group unless="$(var isolated)">
     <!-- no name: a __node remap would rename every node in the container -->

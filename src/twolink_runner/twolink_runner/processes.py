@@ -9,6 +9,7 @@ SIGTERM, then SIGKILL).
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from collections.abc import Sequence
 from dataclasses import dataclass
 from dataclasses import field
@@ -247,14 +248,19 @@ class Supervisor:
     reported once and the others keep running (the bridge's watchdog then holds the
     motors at 0 V); with ``respawn`` it is started again ``respawn_delay_s`` after it
     exited (launch's ``respawn`` / ``respawn_delay``), its nodes afresh (a new controller
-    starts from a clean state: bumpless). ``poll`` is called from the runner's loop."""
+    starts from a clean state: bumpless), and not before ``predecessor_gone(process)``
+    says the dead process has left the graph (:meth:`GraphSession.predecessor_gone
+    <twolink_runner.session.GraphSession.predecessor_gone>` says why). ``poll`` is called
+    from the runner's loop."""
 
     def __init__(self, graph: Graph, respawn: bool = False, respawn_delay_s: float = 1.0,
-                 clock=time.monotonic) -> None:
+                 clock=time.monotonic,
+                 predecessor_gone: Callable[[NodeProcess], bool] | None = None) -> None:
         self.graph = graph
         self.respawn = respawn
         self.respawn_delay_s = respawn_delay_s
         self._clock = clock
+        self._gone = predecessor_gone or (lambda _proc: True)
         self._exited: dict[str, float] = {}         # group -> when it was seen dead
         self.deaths = 0
         self.respawns = 0
@@ -271,7 +277,8 @@ class Supervisor:
                         else '; the other nodes keep running')
                 events.append(ProcessEvent('exited', proc, f'{proc.name} (pid {proc.pid}) '
                                            f'exited with status {proc.popen.returncode}{then}'))
-            elif self.respawn and now - self._exited[proc.name] >= self.respawn_delay_s:
+            elif self.respawn and now - self._exited[proc.name] >= self.respawn_delay_s \
+                    and self._gone(proc):
                 del self._exited[proc.name]
                 new = self.graph.restart(proc.nodes[0])
                 self.respawns += 1
@@ -287,6 +294,18 @@ def _full_topic(namespace: str, topic: str) -> str:
 
 def _in_namespace(info, namespace: str) -> bool:
     return (info.node_namespace.rstrip('/') or '/') == (namespace.rstrip('/') or '/')
+
+
+def present_loop_gids(probe, namespace: str) -> set[bytes]:
+    """GIDs of every endpoint on the loop's topics that ``probe``'s graph shows now,
+    whatever node (if any) it names."""
+    gids = set()
+    for topic in interfaces.LOOP_WIRING:
+        full = _full_topic(namespace, topic)
+        for infos in (probe.get_publishers_info_by_topic(full),
+                      probe.get_subscriptions_info_by_topic(full)):
+            gids |= {bytes(i.endpoint_gid) for i in infos}
+    return gids
 
 
 def loop_endpoint_gids(probe, namespace: str, nodes: Sequence[str]) -> set[bytes]:

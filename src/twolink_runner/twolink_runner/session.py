@@ -55,6 +55,7 @@ from twolink_runner.device import VirtualMcuProcess
 from twolink_runner.processes import Graph
 from twolink_runner.processes import eprint
 from twolink_runner.processes import loop_endpoint_gids
+from twolink_runner.processes import present_loop_gids
 from twolink_runner.processes import set_discovery
 from twolink_runner.processes import wait_for_graph
 
@@ -464,11 +465,27 @@ class GraphSession:
                        spin=self._spin_once, stale_gids=stale_gids)
         self.wait_for_writer_matches(timeout_s)
 
+    def predecessor_gone(self, stale_gids: set[bytes]) -> bool:
+        """Whether a dead process's loop endpoints (``stale_gids``, taken when it died) have
+        left the probe's graph: its participant's lease has run out.
+
+        A process started before then takes the dead one's participant id, so its ports,
+        while every other participant still holds the dead participant at those ports;
+        measured, a controller killed with kill -9 and started again at once, in one
+        isolated lockstep graph beside a busy core: 4 of 95 restarts never worked (the new
+        controller constructed, then no sample and no service reply; or its node name, or
+        the bridge's, gone from the probe's graph), at a 3 s and at a 10 s lease; started
+        once its predecessor had left the graph, 1 of 124 (README: the cause left open)."""
+        return not (stale_gids & present_loop_gids(self.probe, self.namespace))
+
     def restart(self, name: str, timeout_s: float = 60.0):
-        """Start the process hosting node ``name`` again (after it died or was killed) and
-        wait until the graph has matched it (:meth:`wait_for_restarted`); a restarted plant
-        then waits for :meth:`start_simulation`."""
+        """Start the process hosting node ``name`` again (after it died or was killed),
+        once the dead one has left the graph (:meth:`predecessor_gone`: up to the 3 s
+        lease), and wait until the graph has matched it (:meth:`wait_for_restarted`); a
+        restarted plant then waits for :meth:`start_simulation`."""
         stale = self.loop_endpoints_of(name)
+        self.spin_until(lambda: self.predecessor_gone(stale), timeout_s,
+                        f'the dead process of {name} to leave the graph', allow_dead=True)
         proc = self.graph.restart(name)
         self.wait_for_restarted(stale, timeout_s)
         return proc

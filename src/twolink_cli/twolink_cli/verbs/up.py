@@ -44,7 +44,9 @@ def add_parsers(subparsers) -> None:
                     help='start a process that exited again (launch\'s respawn); default: '
                     'report it and keep the others running')
     up.add_argument('--respawn-delay', type=finite_float, default=1.0, metavar='S',
-                    help='seconds between an exit and the respawn (default 1)')
+                    help='seconds at least between an exit and the respawn, which also '
+                    'waits for the dead process to leave the graph (its DDS lease, 3 s) '
+                    '(default 1)')
     up.set_defaults(func=run_up)
 
 
@@ -177,13 +179,14 @@ def run_up(args: argparse.Namespace) -> int:
             raise CliError(str(err)) from None
         eprint(f'twolink up: live view on ws://{args.foxglove_host}:{live.port} (Foxglove: '
                'Open connection > Foxglove WebSocket)')
+    stale: dict[str, set[bytes]] = {}      # process -> its loop endpoints when it exited
     supervisor = Supervisor(session.graph, respawn=args.respawn,
-                            respawn_delay_s=args.respawn_delay)
+                            respawn_delay_s=args.respawn_delay,
+                            predecessor_gone=lambda proc: session.predecessor_gone(
+                                stale.get(proc.name, set())))
     started = time.monotonic()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, session.request_stop)
-
-    stale: dict[str, set[bytes]] = {}      # process -> its loop endpoints when it exited
 
     def supervise() -> None:
         """Report exits, respawn, and release a respawned plant (it waits for ~/start)
