@@ -3,8 +3,8 @@
   Fast DDS profile of every twolink process (nodes, runner, probe, player): each sets
   FASTRTPS_DEFAULT_PROFILES_FILE to this file before it starts ROS, unless you set your own.
   ROS QoS (reliability, history, depth, durability) still comes from the nodes; this file
-  only sets what ROS QoS has no word for. (The transports, UDP without shared memory, are
-  set beside it through FASTDDS_BUILTIN_TRANSPORTS: twolink_ros/fastdds.py says why.)
+  only sets what ROS QoS has no word for. The transports stay Fast DDS's defaults (shared
+  memory on one host, UDP between hosts): twolink_ros/fastdds.py says what was tried.
 
   Writers, a 50 ms heartbeat: a reliable writer repairs a lost sample only after the
   reader learns of it, from a heartbeat (Fast DDS default: every 3 s) or from a later

@@ -1,9 +1,13 @@
 """The graph's Fast DDS settings: the profile ``twolink_bringup/config/fastdds_graph.xml``
-(what ROS QoS has no word for: a 50 ms writer heartbeat, reader resource limits that
-honour the depth; see the file's comment) and UDP without shared memory
-(:data:`TRANSPORTS`). Every twolink process sets them before ROS starts, unless the user
-chose their own. No rclpy here: the command line imports this before it knows whether it
-will start ROS at all."""
+(what ROS QoS has no word for: a 50 ms writer heartbeat, a 3 s participant lease, reader
+resource limits that honour the depth; see the file's comment). Every twolink process
+points Fast DDS at it before ROS starts, unless the user named their own. The transports
+are Fast DDS's defaults: shared memory between processes on one host, UDP otherwise.
+(Until 2026-12-20 every process also set ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` to keep
+off shared memory; measured then, the Fast DDS 2.14 of these wheels ignores it: the same
+threads, shared-memory receive threads among them, and the same 6 UDP datagrams in 3 s
+of a 1 kHz JointState stream between two processes, set or not.) No rclpy here: the
+command line imports this before it knows whether it will start ROS at all."""
 from __future__ import annotations
 
 import os
@@ -11,11 +15,6 @@ import os
 #: Fast DDS reads its XML profile from the first of these that is set (2.x, 3.x names)
 PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 PROFILE_NAME = 'fastdds_graph.xml'
-#: Fast DDS's built-in transports: UDP only, no shared memory. After kill -9 of a process
-#: on the same host, the shared-memory transport stalled the other processes' publish()
-#: while it gave up on the dead reader's port (measured: up to 212 ms a call, 2 s gaps in
-#: a lockstep loop, a bridge's 0 V 3.4 s late; with UDP never more than 5 ms)
-TRANSPORTS_VARIABLE, TRANSPORTS = 'FASTDDS_BUILTIN_TRANSPORTS', 'UDPv4'
 
 
 def graph_profile_file() -> str:
@@ -27,12 +26,10 @@ def graph_profile_file() -> str:
 
 def use_graph_profile(env=None) -> None:
     """Point Fast DDS at :func:`graph_profile_file` in ``env`` (a dict; default
-    ``os.environ``, before this process starts ROS) unless a profile is named already,
-    and give it UDP without shared memory (:data:`TRANSPORTS`) unless the user chose.
+    ``os.environ``, before this process starts ROS) unless a profile is named already.
     Without twolink_bringup installed (a core-only install), Fast DDS keeps its
     defaults."""
     env = os.environ if env is None else env
-    env.setdefault(TRANSPORTS_VARIABLE, TRANSPORTS)
     if any(env.get(name) for name in PROFILE_VARIABLES):
         return
     try:
