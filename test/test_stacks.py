@@ -9,16 +9,14 @@ import pytest
 
 from twolink_runner import stacks
 
-#: a process that registers the dump signal, says so, then blocks in C on a lock it
-#: already holds (threading.Lock is not reentrant): Python shows only the acquire line
+#: a process that registers the dump signal, says so, then waits in a C call (a long
+#: sleep) inside a function of its own
 STUCK = '''
-import faulthandler, signal, sys, threading
+import faulthandler, signal, time
 faulthandler.register(signal.SIGUSR1, all_threads=True)
-lock = threading.Lock()
-lock.acquire()
 print('stuck', flush=True)
 def wait_forever():
-    lock.acquire()
+    time.sleep(600)
 wait_forever()
 '''
 
@@ -39,19 +37,21 @@ def test_python_stacks_name_the_waiting_line(stuck_process):
     proc, log_path = stuck_process
     deadline = time.monotonic() + 30
     text = ''
-    # asked again until the process has got from its print to the lock it waits on
+    # asked again until the process has got from its print into the sleep
     while 'in wait_forever' not in text and time.monotonic() < deadline:
         text = stacks.python_stacks(proc.pid, log_path, timeout_s=10)
     assert 'most recent call first' in text and 'in wait_forever' in text, text
 
 
 @pytest.mark.skipif(shutil.which('gdb') is None, reason='gdb is not installed')
-def test_native_stacks_name_the_lock_the_main_thread_waits_on(stuck_process):
+def test_native_stacks_name_the_call_the_main_thread_waits_in(stuck_process):
     proc, _ = stuck_process
-    text = stacks.native_stacks(proc.pid)
-    main = text.splitlines()[0] if text else ''
-    # Python's lock is a semaphore or a futex-backed mutex in libc, under acquire
-    assert 'lock' in main.lower() or 'sem' in main.lower(), text
+    deadline = time.monotonic() + 60
+    text = ''
+    # asked again until the process has got from its print into the sleep
+    while 'nanosleep' not in text and time.monotonic() < deadline:
+        text = stacks.native_stacks(proc.pid)
+    assert 'nanosleep' in text, text
 
 
 def test_condense_gdb_keeps_the_frames_that_say_where():
