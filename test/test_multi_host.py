@@ -135,9 +135,12 @@ def test_realtime_link_outage_gives_0_v_then_resumes_bumpless(hosts, tmp_path, d
     run = Run(hosts, tmp_path, domain_id, 'realtime', 9.0)
     run.wait_for('a', 'graph matched')
     run.wait_for('b', 'graph matched')
-    # realtime: simulated time is the wall clock's, and so is the fault's schedule (the
-    # runner's own view of /clock, at normal priority beside the loop's, lags seconds)
-    time.sleep(2.5)                                   # the set point is held by then
+    # the event: the loop closed (the controller's first sample from a clean state); then
+    # the fault's schedule, in wall-clock time as realtime's simulated time is (the
+    # runner's own view of /clock, at normal priority beside the loop's, lags seconds):
+    # 2 s of control, for the arm to reach its set point, then 1 s without the link
+    wait_for_text(lambda: run.log('b'), 'first control sample', 60.0)
+    time.sleep(2.0)                                   # the fault's schedule, not a wait
     hosts.link(False)
     down_ns = time.time_ns()
     time.sleep(1.0)
@@ -158,7 +161,7 @@ def test_realtime_link_outage_gives_0_v_then_resumes_bumpless(hosts, tmp_path, d
     starts = clean_starts(log_b)
     assert len(starts) >= 2, log_b
     stamp, terms = starts[-1]
-    assert stamp > 2_000_000_000
+    assert stamp > starts[0][0] + 2_000_000_000       # a start after the outage
     from twolink_core.pid import PidGains
     kd = PidGains().d
     for j in (0, 1):
