@@ -5,6 +5,8 @@
 #   make qemu-test  the core's unit tests cross-compiled for the Cortex-M3 (mps2-an385) and
 #                   run in qemu-system-arm (semihosting: output and exit status)
 #   make qemu       those and build/mps2_an385/control_vectors.elf
+#   make mps2       build/mps2_an385/twolink.elf: the firmware for QEMU's mps2-an385 in the
+#                   node graph (twolink up --hardware qemu), size printed
 CORE := core/tl_protocol.c core/tl_device.c core/tl_control.c
 HDRS := core/tl_protocol.h core/tl_device.h core/tl_control.h
 # The control law must give the Python kernel's doubles bit for bit: no contraction of
@@ -14,7 +16,7 @@ CFLAGS_COMMON := -std=c99 -Wall -Wextra -Werror -pedantic -Icore $(FP_FLAGS)
 # the board port casts the stack top into the vector table: ISO C's -pedantic forbids it
 CFLAGS_PORT := -std=c99 -Wall -Wextra -Werror -Icore $(FP_FLAGS)
 
-.PHONY: host test lpc1768 qemu qemu-test clean
+.PHONY: host test lpc1768 mps2 qemu qemu-test clean
 host: build/host/libtwolink_fw.so build/host/test_core build/host/control_vectors
 
 build/host/libtwolink_fw.so: $(CORE) $(HDRS)
@@ -52,6 +54,16 @@ QEMU_FLAGS := -mcpu=cortex-m3 -mthumb -O2 --specs=rdimon.specs -Tmps2_an385/semi
 build/mps2_an385/%.elf: test/%.c $(CORE) $(HDRS) mps2_an385/vectors.c mps2_an385/semihost.ld
 	@mkdir -p $(@D)
 	$(ARM)gcc $(CFLAGS_PORT) $(QEMU_FLAGS) -o $@ mps2_an385/vectors.c $< $(CORE) -lm
+
+# The graph port for mps2-an385 (main.c: host protocol on UART0, the plant on UART1)
+mps2: build/mps2_an385/twolink.elf
+	$(ARM)size $<
+
+build/mps2_an385/twolink.elf: $(CORE) $(HDRS) mps2_an385/main.c mps2_an385/startup.c mps2_an385/board.ld
+	@mkdir -p $(@D)
+	$(ARM)gcc $(CFLAGS_PORT) $(ARM_FLAGS) -Tmps2_an385/board.ld -nostartfiles \
+	    --specs=nano.specs --specs=nosys.specs -Wl,--gc-sections -o $@ \
+	    mps2_an385/startup.c mps2_an385/main.c $(CORE) -lm
 
 qemu: build/mps2_an385/test_core.elf build/mps2_an385/control_vectors.elf \
       build/mps2_an385/device_tick.elf
