@@ -363,6 +363,20 @@ def build_qemu_programs() -> Path:
     return root / 'build' / 'mps2_an385'
 
 
+def build_board_firmware() -> Path:
+    """Cross-compile the firmware's graph port for mps2-an385 (``make mps2``: host
+    protocol on UART0, the plant channel on UART1); returns the ELF."""
+    root = firmware_dir()
+    if shutil.which('arm-none-eabi-gcc') is None:
+        raise FirmwareBuildError('the Cortex-M3 build needs arm-none-eabi-gcc '
+                                 '(scripts/setup.sh installs it)')
+    done = subprocess.run(['make', '-s', '-C', str(root), 'build/mps2_an385/twolink.elf'],
+                          capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise FirmwareBuildError(f'make -C {root} mps2 failed:\n{done.stderr.strip()}')
+    return root / 'build' / 'mps2_an385' / 'twolink.elf'
+
+
 def run_in_qemu(program: Path, args=(), icount: bool = False,
                 timeout_s: float = 60.0) -> subprocess.CompletedProcess:
     """Run a semihosted program in ``qemu-system-arm -M mps2-an385``

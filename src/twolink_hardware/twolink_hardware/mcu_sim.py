@@ -311,16 +311,19 @@ class VirtualMcu:
                 time.sleep(delay)
 
 
-def _stdin_commands(mcu: VirtualMcu, stop: threading.Event) -> None:
+def read_fault_commands(board, stop: threading.Event) -> None:
+    """Apply the fault switches read from stdin, one per line, to ``board`` (a
+    :class:`VirtualMcu` or another board with ``command`` and ``log``) until ``quit`` or
+    EOF, then set ``stop``."""
     for line in sys.stdin:
         if line.strip() == 'quit':
             break
         try:
-            done = mcu.command(line)
+            done = board.command(line)
             if done:
-                mcu.log(f'fault: {done}')
+                board.log(f'fault: {done}')
         except (ValueError, IndexError) as err:
-            mcu.log(f'ignored {line.strip()!r}: {err}')
+            board.log(f'ignored {line.strip()!r}: {err}')
     stop.set()
 
 
@@ -348,7 +351,8 @@ def serve_forever(scenario: Scenario, faults: Faults, stream_rate_hz: int,
     print(link.link_path, flush=True)
     stop = threading.Event()
     if read_stdin:
-        threading.Thread(target=_stdin_commands, args=(mcu, stop), daemon=True).start()
+        threading.Thread(target=read_fault_commands, args=(mcu, stop),
+                         daemon=True).start()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     take_timer_priority(mcu, priority)
     started = time.monotonic()
@@ -366,22 +370,16 @@ def serve_forever(scenario: Scenario, faults: Faults, stream_rate_hz: int,
     return 0
 
 
-def add_arguments(parser) -> None:
-    """``twolink mcu-sim``'s options (also ``python -m twolink_hardware.mcu_sim``)."""
+def add_board_arguments(parser) -> None:
+    """The options every virtual board takes (this one and
+    :mod:`twolink_hardware.qemu_mcu`): the plant, the watchdog, the e-stop, the device
+    path, the seed, stdin and the priority."""
     parser.add_argument('--params', metavar='FILE', help='parameter file: the plant behind '
                         'the virtual MCU (robot.*, plant.*, timing.plant_rate_hz)')
     parser.add_argument('--set', action='append', default=[], metavar='NAME:=VALUE',
                         help='parameter override (repeatable)')
-    parser.add_argument('--rate', type=int, default=None, metavar='HZ',
-                        help='STATE stream rate (default: timing.plant_rate_hz)')
     parser.add_argument('--watchdog-ms', type=int, default=50,
                         help='command watchdog of the firmware (default 50)')
-    parser.add_argument('--corrupt-rate', type=float, default=0.0, metavar='P',
-                        help='per byte, both directions: flip one bit')
-    parser.add_argument('--drop-rate', type=float, default=0.0, metavar='P',
-                        help='per byte, both directions: lose it')
-    parser.add_argument('--protocol-version', type=int, default=None, metavar='N',
-                        help='claim this protocol version (tests a mismatch)')
     parser.add_argument('--estop', action='store_true', help='start with the e-stop pressed')
     parser.add_argument('--link', metavar='PATH', default=None,
                         help='the device path to create (default: a fresh temporary one)')
@@ -391,7 +389,29 @@ def add_arguments(parser) -> None:
     parser.add_argument('--realtime-priority', type=int, default=0, metavar='N',
                         help='run the tick loop with SCHED_FIFO priority N, as its own '
                         'board would not share the host\'s CPU (default 0: normal; '
-                        '--hardware sim uses one above the host\'s)')
+                        '--hardware sim and qemu use one above the host\'s)')
+
+
+def check_board_arguments(args) -> None:
+    """Refuse a watchdog or priority out of range (ValueError, naming the option)."""
+    if not 1 <= args.watchdog_ms <= 60000:
+        raise ValueError(f'--watchdog-ms must be in [1, 60000], got {args.watchdog_ms}')
+    if not 0 <= args.realtime_priority <= 99:
+        raise ValueError(f'--realtime-priority must be in [0, 99], got '
+                         f'{args.realtime_priority}')
+
+
+def add_arguments(parser) -> None:
+    """``twolink mcu-sim``'s options (also ``python -m twolink_hardware.mcu_sim``)."""
+    add_board_arguments(parser)
+    parser.add_argument('--rate', type=int, default=None, metavar='HZ',
+                        help='STATE stream rate (default: timing.plant_rate_hz)')
+    parser.add_argument('--corrupt-rate', type=float, default=0.0, metavar='P',
+                        help='per byte, both directions: flip one bit')
+    parser.add_argument('--drop-rate', type=float, default=0.0, metavar='P',
+                        help='per byte, both directions: lose it')
+    parser.add_argument('--protocol-version', type=int, default=None, metavar='N',
+                        help='claim this protocol version (tests a mismatch)')
 
 
 def run(args) -> int:
@@ -403,11 +423,7 @@ def run(args) -> int:
             raise ValueError(f'--{name.replace("_", "-")} must be in [0, 1], got {value}')
     if args.rate is not None and not 1 <= args.rate <= 10000:
         raise ValueError(f'--rate must be in [1, 10000] Hz, got {args.rate}')
-    if not 1 <= args.watchdog_ms <= 60000:
-        raise ValueError(f'--watchdog-ms must be in [1, 60000], got {args.watchdog_ms}')
-    if not 0 <= args.realtime_priority <= 99:
-        raise ValueError(f'--realtime-priority must be in [0, 99], got '
-                         f'{args.realtime_priority}')
+    check_board_arguments(args)
     scenario = build_scenario(args.params, args.set)
     rate = args.rate or int(round(scenario.timing.plant_rate_hz))
     faults = Faults(args.corrupt_rate, args.drop_rate, args.protocol_version, args.estop)
@@ -415,19 +431,24 @@ def run(args) -> int:
                          read_stdin=not args.no_stdin, priority=args.realtime_priority)
 
 
-def main(argv: list[str] | None = None) -> int:
+def command_main(prog: str, doc: str, add_args, run_args, argv=None) -> int:
+    """A board's command line: parse with ``add_args``, call ``run_args``; a bad option or
+    parameter is one line and exit status 2."""
     import argparse
 
     from twolink_core.errors import InputError
-    parser = argparse.ArgumentParser(prog='twolink mcu-sim', description=__doc__.split(
-        '\n\n')[0])
-    add_arguments(parser)
+    parser = argparse.ArgumentParser(prog=prog, description=doc.split('\n\n')[0])
+    add_args(parser)
     args = parser.parse_args(argv)
     try:
-        return run(args)
+        return run_args(args)
     except (ValueError, InputError) as err:
-        print(f'twolink mcu-sim: error: {err}', file=sys.stderr)
+        print(f'{prog}: error: {err}', file=sys.stderr)
         return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    return command_main('twolink mcu-sim', __doc__, add_arguments, run, argv)
 
 
 if __name__ == '__main__':

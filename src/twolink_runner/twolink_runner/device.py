@@ -1,4 +1,6 @@
 """The virtual microcontroller as a process the runner starts and ends: ``--hardware sim``
+(the firmware core on the host, :mod:`twolink_hardware.mcu_sim`), ``--hardware qemu``
+(the firmware cross-compiled, on an emulated Cortex-M3: :mod:`twolink_hardware.qemu_mcu`),
 and the hardware tests."""
 from __future__ import annotations
 
@@ -13,22 +15,28 @@ import time
 #: the virtual MCU's tick loop runs above the host's realtime threads (a board of its own
 #: never waits for the host's CPU); see twolink_hardware.mcu_sim.take_timer_priority
 MCU_PRIORITY = 60
+#: ``--hardware`` values that start a virtual MCU: the module that serves it
+BOARDS = {'sim': 'twolink_hardware.mcu_sim', 'qemu': 'twolink_hardware.qemu_mcu'}
 
 
 class VirtualMcuProcess:
-    """``python -m twolink_hardware.mcu_sim`` with a parameter file and overrides; its
-    first stdout line is the device path; fault commands go to its stdin."""
+    """``python -m twolink_hardware.mcu_sim`` (or ``qemu_mcu``: ``board``, a key of
+    :data:`BOARDS`) with a parameter file and overrides; its first stdout line is the
+    device path; fault commands go to its stdin."""
 
     def __init__(self, params_file: str | None = None, overrides: Sequence[str] = (),
-                 log_dir: str | None = None, extra_args: Sequence[str] = ()) -> None:
-        self.argv = [sys.executable, '-m', 'twolink_hardware.mcu_sim',
+                 log_dir: str | None = None, extra_args: Sequence[str] = (),
+                 board: str = 'sim') -> None:
+        module = BOARDS[board]
+        self.argv = [sys.executable, '-m', module,
                      '--realtime-priority', str(MCU_PRIORITY)]
         if params_file:
             self.argv += ['--params', params_file]
         for item in overrides:
             self.argv += ['--set', item]
         self.argv += list(extra_args)
-        self.log_path = os.path.join(log_dir, 'mcu_sim.log') if log_dir else os.devnull
+        log_name = f'{module.rsplit(".", 1)[1]}.log'
+        self.log_path = os.path.join(log_dir, log_name) if log_dir else os.devnull
         self.popen: subprocess.Popen | None = None
         self.device_path = ''
 

@@ -51,6 +51,7 @@ from twolink_ros.messages import stamp_to_ns
 from twolink_ros.rclpy_compat import RCLError
 from twolink_ros.rclpy_compat import take_waiting
 from twolink_runner import stacks
+from twolink_runner.device import BOARDS
 from twolink_runner.device import VirtualMcuProcess
 from twolink_runner.processes import Graph
 from twolink_runner.processes import eprint
@@ -149,15 +150,17 @@ class GraphSession:
                  local_nodes: Sequence[str] | None = None,
                  static_peers: str | None = None) -> None:
         # hardware: the device on a port (a path or pyserial URL) replaces the plant node,
-        # in realtime; 'sim' starts a virtual MCU for it (with mcu_args; ended by close())
+        # in realtime; 'sim' and 'qemu' start a virtual MCU for it (the firmware core on
+        # this host, or cross-compiled in QEMU; with mcu_args; ended by close())
         # local_nodes: the loop nodes this host runs (None: all); the others are expected
         # from other hosts on the same domain and namespace, and waited for
         self.mcu: VirtualMcuProcess | None = None
         overrides = [*overrides, *device_loop_overrides(params_file, overrides, hardware)]
         if hardware is not None:
             port = hardware
-            if hardware == 'sim':
-                self.mcu = VirtualMcuProcess(params_file, overrides, log_dir, mcu_args)
+            if hardware in BOARDS:
+                self.mcu = VirtualMcuProcess(params_file, overrides, log_dir, mcu_args,
+                                             board=hardware)
                 port = self.mcu.start()
             overrides = [*overrides, 'timing.mode:=realtime', 'driver.backend:=serial',
                          f'driver.port:={port}'] + ([] if autostart else
@@ -616,7 +619,7 @@ class GraphSession:
             codes.update(self.graph.stop(timeout_s=30.0))
             self.graph.nodes = others + recorders
         if self.mcu is not None:
-            codes[f'mcu_sim[{self.mcu.pid}]'] = self.mcu.stop()
+            codes[f'{self.hardware}_mcu[{self.mcu.pid}]'] = self.mcu.stop()
         # every node waited for its reliable readers' acknowledgements before it exited:
         # what it sent is in the probe's readers now; take it (no spin for a guessed time)
         self._take_recorded()

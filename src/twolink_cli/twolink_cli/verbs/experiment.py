@@ -35,7 +35,9 @@ def add_parsers(subparsers) -> None:
                        help='processes as groups, as for twolink up')
     e.add_argument('--hardware', metavar='PORT', default=None,
                    help='run against the device on PORT (a path or pyserial URL) instead '
-                   'of the plant node, in realtime; "sim": a virtual MCU (twolink mcu-sim)')
+                   'of the plant node, in realtime; "sim": a virtual MCU (twolink mcu-sim); '
+                   '"qemu": the firmware on an emulated Cortex-M3 (mps2-an385), '
+                   'experimental')
     e.add_argument('--plan', action='append', default=[], metavar='NAME:=VALUE',
                    help='friction-id: a setting of the identification plan, e.g. '
                    'speeds:=16, max_speed_rad_s:=[0.6,1.2], joints:=[2] (repeatable; see '

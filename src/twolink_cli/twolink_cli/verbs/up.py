@@ -70,7 +70,9 @@ def add_graph_options(parser: argparse.ArgumentParser) -> None:
                         '(a network without multicast); implies --network')
     parser.add_argument('--hardware', metavar='PORT', default=None,
                         help='drive the device on PORT (a path or pyserial URL) instead of '
-                        'the plant node, in realtime; "sim": start a virtual MCU for it')
+                        'the plant node, in realtime; "sim": start a virtual MCU for it; '
+                        '"qemu": the firmware on an emulated Cortex-M3 (mps2-an385), '
+                        'experimental (README)')
     where = parser.add_mutually_exclusive_group()
     where.add_argument('--isolated', action='store_true',
                        help='one process per node (for fault isolation); default: the '
