@@ -25,7 +25,7 @@ TOPIC = '/bench/joint_states'
 def write_bag(path: Path, n: int) -> None:
     from twolink_bag.bagio import BagWriter
     from twolink_bag.bagio import make_qos
-    from twolink_core.cdr import encode_joint_state
+    from twolink_core.wire.cdr import encode_joint_state
     writer = BagWriter(str(path))
     writer.add_topic(TOPIC, JS, [make_qos(True, depth=1000)])
     for k in range(n):

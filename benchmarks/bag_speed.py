@@ -46,7 +46,7 @@ def make_bag(path: Path, minutes: float) -> int:
         writer.add_topic(t, JS, [make_qos(True, depth=1000)])
     for t in f_topics:
         writer.add_topic(t, F64, [make_qos(True, depth=1000)])
-    from twolink_core.cdr import joint_state_layout
+    from twolink_core.wire.cdr import joint_state_layout
     _, arrays = joint_state_layout(bytes(template))
     for k in range(n):
         stamp = k * 1_000_000

@@ -4,7 +4,7 @@
 Prints figures only (no pass/fail). Simulated arm-seconds per wall second at 1 kHz:
 
 * MuJoCo ``mj_step`` (RK4, 1 ms) on an MJCF model of this arm, built from the same
-  :class:`~twolink_core.dynamics.ArmModel` (masses, centres of mass, inertias, rotor
+  :class:`~twolink_core.model.dynamics.ArmModel` (masses, centres of mass, inertias, rotor
   armature; the motor's back-EMF as joint damping): alone with a constant command, and with
   a Python PID computing the command every step (what a Python user's loop costs);
   ``mujoco.rollout`` (C loop, no Python per step) for the batch when available;
@@ -26,13 +26,13 @@ import time
 
 import numpy as np
 
-from twolink_core import batch
-from twolink_core.dynamics import ArmModel
-from twolink_core.params import FrictionParams
-from twolink_core.params import RobotParams
-from twolink_core.plant import Plant
-from twolink_core.simulation import Scenario
-from twolink_core.trajectory import TrajectoryConfig
+from twolink_core.control.trajectory import TrajectoryConfig
+from twolink_core.model.dynamics import ArmModel
+from twolink_core.model.params import FrictionParams
+from twolink_core.model.params import RobotParams
+from twolink_core.model.plant import Plant
+from twolink_core.sim import batch
+from twolink_core.sim.simulation import Scenario
 
 
 def mjcf(robot: RobotParams, with_damping: bool = True) -> str:

@@ -4,7 +4,7 @@
 Prints figures only (no pass/fail): simulated arm-seconds per wall second of one study
 (a Monte Carlo of the 0.5 Hz sinusoid, compiled batch) run
 
-* here: :class:`~twolink_core.study.LocalChunks`, every chunk on every core (the baseline);
+* here: :class:`~twolink_core.studies.study.LocalChunks`, every chunk on every core (the baseline);
 * on ``local:N`` (N worker processes on this machine, one thread each, started and warmed
   up before the clock starts) with the same chunks;
 
@@ -20,10 +20,10 @@ import time
 
 import numpy as np
 
-from twolink_core import study
-from twolink_core.cluster import DaskChunks
-from twolink_core.simulation import Scenario
-from twolink_core.trajectory import TrajectoryConfig
+from twolink_core.control.trajectory import TrajectoryConfig
+from twolink_core.sim.simulation import Scenario
+from twolink_core.studies import study
+from twolink_core.studies.cluster import DaskChunks
 
 
 def same_rows(a, b) -> bool:

@@ -34,10 +34,10 @@ from std_msgs.msg import Float64MultiArray
 from graph_speed import bare_loop
 from graph_speed import show_bare
 from twolink_core import interfaces
-from twolink_core.device_link import unpack_terms
-from twolink_core.device_protocol import TermsFlags
-from twolink_core.trajectory import Trajectory
-from twolink_core.trajectory import TrajectoryConfig
+from twolink_core.control.trajectory import Trajectory
+from twolink_core.control.trajectory import TrajectoryConfig
+from twolink_core.device.loop_setup import unpack_terms
+from twolink_core.device.protocol import TermsFlags
 from twolink_runner.session import GraphSession
 
 DOMAIN = 95

@@ -29,7 +29,7 @@ from sensor_msgs.msg import JointState
 
 from graph_speed import bare_loop
 from twolink_core import interfaces
-from twolink_core.trajectory import TrajectoryConfig
+from twolink_core.control.trajectory import TrajectoryConfig
 from twolink_runner.session import GraphSession
 
 DOMAIN = 96

@@ -33,8 +33,8 @@ from std_msgs.msg import Float64
 from twolink_analysis.analysis import analyze
 from twolink_analysis.bagread import read_bag
 from twolink_core import interfaces
-from twolink_core.cdr import header_stamp_ns
-from twolink_core.timing import LoopTiming
+from twolink_core.timing.rates import LoopTiming
+from twolink_core.wire.cdr import header_stamp_ns
 from twolink_runner.session import GraphSession
 
 DOMAIN = 97

@@ -12,9 +12,9 @@ import time
 
 import numpy as np
 
-from twolink_core import study
-from twolink_core import tuning
-from twolink_core.simulation import Scenario
+from twolink_core.sim.simulation import Scenario
+from twolink_core.studies import study
+from twolink_core.studies import tuning
 
 
 def main() -> None:

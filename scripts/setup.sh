@@ -76,6 +76,6 @@ source .venv/bin/activate
   echo "setup: colcon build failed; see ros2_ws/log/latest_build" >&2; exit 1; }
 echo "setup: compiling the batch kernel into numba's cache (once; later runs load it)"
 # shellcheck disable=SC1091
-(source scripts/env.sh && python -m twolink_core.batch) || {
+(source scripts/env.sh && python -m twolink_core.sim.batch) || {
   echo "setup: compiling the batch kernel failed" >&2; exit 1; }
 echo "setup: done. In a shell: source .venv/bin/activate && source ros2_ws/install/setup.bash"

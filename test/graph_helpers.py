@@ -5,7 +5,7 @@ import time
 import numpy as np
 
 from twolink_core.parameter_file import load_scenario
-from twolink_core.simulation import simulate
+from twolink_core.sim.simulation import simulate
 from twolink_ros.messages import stamp_to_ns
 
 
@@ -76,8 +76,8 @@ def integral_of_a_fresh_pid(terms, joint, kd, dt_s=1e-3):
     """The integral term a PID with a clean state computes from a logged first sample
     (its error, and the measured rate its derivative term shows): a stale integral or an
     error-difference derivative would not give the logged value."""
-    from twolink_core.pid import Pid
-    from twolink_core.pid import PidGains
+    from twolink_core.control.pid import Pid
+    from twolink_core.control.pid import PidGains
     rate = terms['d'][joint] / kd if kd else 0.0
     offset = terms['friction'][joint] + terms['feedforward'][joint]
     fresh = Pid(PidGains(d=kd))

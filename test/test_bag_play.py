@@ -8,8 +8,8 @@ import pytest
 
 from twolink_bag.bagio import BagWriter
 from twolink_bag.bagio import make_qos
-from twolink_core.cdr import decode_clock
-from twolink_core.cdr import encode_joint_state
+from twolink_core.wire.cdr import decode_clock
+from twolink_core.wire.cdr import encode_joint_state
 
 pytestmark = pytest.mark.ros
 JS = 'sensor_msgs/msg/JointState'

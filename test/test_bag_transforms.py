@@ -10,8 +10,8 @@ from rosbags.typesys import get_typestore
 from sensor_msgs.msg import JointState
 
 from twolink_core import interfaces
-from twolink_core import kinematics
-from twolink_core.params import ArmParams
+from twolink_core.model import kinematics
+from twolink_core.model.params import ArmParams
 
 pytestmark = [pytest.mark.ros, pytest.mark.xdist_group('bag_transforms')]
 

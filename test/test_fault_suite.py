@@ -27,7 +27,7 @@ from graph_helpers import set_parameters
 from graph_helpers import wait_for_log
 from graph_helpers import wait_for_more
 from twolink_core import interfaces
-from twolink_core.cdr import header_stamp_ns
+from twolink_core.wire.cdr import header_stamp_ns
 from twolink_ros.messages import JOINT_STATE_CODEC
 from twolink_runner.processes import graph_env
 
@@ -93,8 +93,8 @@ def test_controller_killed_then_restarted_resumes_bumpless(make_session, tmp_pat
     # the measured velocity (an error-difference derivative would kick).
     stamp, first = clean_starts(logs_of(session, interfaces.CONTROLLER_NODE))[-1]
     assert stamp > sim_at_kill
-    from twolink_core.pid import Pid
-    from twolink_core.pid import PidGains
+    from twolink_core.control.pid import Pid
+    from twolink_core.control.pid import PidGains
     for j in (0, 1):
         rate = first['d'][j] / kd                          # = qd_ref - qd_measured
         assert abs(rate) < 20.0, f'derivative kick: {first["d"][j]:.3g} V'
@@ -222,7 +222,7 @@ def fuzz_float(rng):
 def genuine(raw):
     """Whether a recorded joint_states came from the plant (the probe also hears its own
     fuzz: those carry frame_id 'fuzz')."""
-    from twolink_core.cdr import CdrError
+    from twolink_core.wire.cdr import CdrError
     try:
         return JOINT_STATE_CODEC.decode(raw).frame_id == ''
     except CdrError:
@@ -495,7 +495,7 @@ def test_graphs_in_other_domains_and_namespaces_are_invisible_and_stay_on_loopba
     """Two graphs, different domains and namespaces: neither probe sees the other's
     nodes, each run equals its own offline run; no packet leaves the loopback interface
     while they run (a SUBNET talker, as a control, shows the count would see DDS)."""
-    from twolink_core.control import ControllerConfig
+    from twolink_core.control.controller import ControllerConfig
     other = domain_id + 100                   # test domains are 1..100
     tx0 = _tx_packets()
     a = make_session(namespace='/arm_a', overrides=['controller.mode:=pid'])

@@ -10,7 +10,7 @@ from graph_helpers import joint_state_arrays
 from graph_helpers import set_parameters
 from graph_helpers import steady_error_deg
 from twolink_core import interfaces
-from twolink_core.trajectory import TrajectoryConfig
+from twolink_core.control.trajectory import TrajectoryConfig
 
 pytestmark = pytest.mark.ros
 
@@ -45,7 +45,7 @@ def offline_with_switch(n_steps, switch_step, before, after):
     """Offline positions of the default scenario, controller ``before`` until the control
     step ``switch_step``, ``after`` from it on (what a parameter change does in the graph)."""
     from twolink_core.parameter_file import load_scenario
-    from twolink_core.simulation import LoopStep
+    from twolink_core.sim.simulation import LoopStep
     scenario = load_scenario(duration_s=n_steps / 1000.0)
     loop = LoopStep(scenario.replace(controller=before))
     position = np.zeros((n_steps, 2))
@@ -64,7 +64,7 @@ def test_runtime_mode_switch_and_refused_values(make_session):
     simulation switched at the same control step."""
     from std_msgs.msg import Float64MultiArray
 
-    from twolink_core.control import ControllerConfig
+    from twolink_core.control.controller import ControllerConfig
     session = make_session(overrides=['controller.mode:=pid'])
     states = session.record(interfaces.JOINT_STATES, JointState)
     terms = session.record(interfaces.CONTROLLER_TERMS, Float64MultiArray)

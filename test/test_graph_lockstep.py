@@ -7,7 +7,7 @@ from graph_helpers import joint_state_arrays
 from graph_helpers import offline
 from graph_helpers import steady_error_deg
 from twolink_core import interfaces
-from twolink_core.trajectory import TrajectoryConfig
+from twolink_core.control.trajectory import TrajectoryConfig
 
 pytestmark = pytest.mark.ros
 
@@ -50,8 +50,8 @@ OVERRIDES = ('trajectory.kind:=sinusoid', 'controller.mode:=pid_friction_feedfor
 
 def test_graph_equals_the_batch_simulator_on_the_same_settings(make_session):
     """`twolink simulate`'s compiled loop, fed the graph's overrides, is the graph's run."""
-    from twolink_core.batch import simulate_batch
     from twolink_core.parameter_file import build_scenario
+    from twolink_core.sim.batch import simulate_batch
     stamps, pos, _ = run_graph(make_session, 1.2, OVERRIDES)
     n = len(stamps)
     assert n >= 1200
@@ -79,8 +79,8 @@ def test_analyze_computes_the_batch_metrics_of_the_same_run(make_session, tmp_pa
     gives exactly (bit for bit) the batch simulator's RMSE, maximum error and PWM
     saturation share for the same settings."""
     from twolink_analysis.analysis import analyze
-    from twolink_core.batch import simulate_batch
     from twolink_core.parameter_file import build_scenario
+    from twolink_core.sim.batch import simulate_batch
     overrides = ['trajectory.kind:=sinusoid', 'controller.mode:=pid']
     session = make_session(overrides=overrides + ['plant.stop_after_s:=1.5'],
                            record_to=str(tmp_path / 'bag'))

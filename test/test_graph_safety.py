@@ -15,8 +15,8 @@ from graph_helpers import joint_state_arrays
 from graph_helpers import offline
 from graph_helpers import wait_for_log
 from twolink_core import interfaces
-from twolink_core.cdr import decode_float64
-from twolink_core.cdr import header_stamp_ns
+from twolink_core.wire.cdr import decode_float64
+from twolink_core.wire.cdr import header_stamp_ns
 from twolink_runner.processes import executable_path
 from twolink_runner.processes import graph_env
 
@@ -161,7 +161,7 @@ def test_bad_message_flood_is_rejected_and_does_not_disturb_the_loop(make_sessio
 
 def test_two_graphs_in_different_namespaces_do_not_cross_talk(make_session):
     """/arm_a runs PID alone, /arm_b the default: each equals its own offline run."""
-    from twolink_core.control import ControllerConfig
+    from twolink_core.control.controller import ControllerConfig
     a = make_session(namespace='/arm_a', overrides=['controller.mode:=pid'])
     b = make_session(namespace='/arm_b')
     rec_a = a.record(interfaces.JOINT_STATES, JointState)

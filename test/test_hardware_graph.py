@@ -20,7 +20,7 @@ from graph_helpers import steady_error_deg
 from graph_helpers import wait_for_log
 from graph_helpers import wait_for_more
 from twolink_core import interfaces
-from twolink_core.trajectory import TrajectoryConfig
+from twolink_core.control.trajectory import TrajectoryConfig
 
 pytestmark = [pytest.mark.ros, pytest.mark.wallclock]   # the virtual MCU keeps time
 

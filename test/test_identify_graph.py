@@ -1,11 +1,11 @@
 """The identification program through the node graph: what it sees and sends equals the
-offline run (twolink_core.identification.run_offline) bit for bit, and its bad input is
+offline run (twolink_core.ident.program.run_offline) bit for bit, and its bad input is
 refused before anything runs."""
 import numpy as np
 import pytest
 
-from twolink_core import identification as ident
 from twolink_core import interfaces
+from twolink_core.ident import program as ident_program
 from twolink_core.parameter_file import build_scenario
 from twolink_runner.experiments import _program_driver
 
@@ -14,8 +14,8 @@ pytestmark = pytest.mark.ros
 
 def test_the_program_through_the_graph_equals_the_offline_run(make_session):
     scenario = build_scenario(None, [])
-    plan = ident.IdentificationPlan()
-    program = ident.IdentificationProgram(plan, scenario.believed_robot,
+    plan = ident_program.IdentificationPlan()
+    program = ident_program.IdentificationProgram(plan, scenario.believed_robot,
                                           scenario.timing.control_period_s)
     record = {'time': [], 'position': [], 'voltage': []}
     session = make_session(skip_nodes=(interfaces.CONTROLLER_NODE,))
@@ -24,7 +24,7 @@ def test_the_program_through_the_graph_equals_the_offline_run(make_session):
     n = 4000                              # a hold, the first breakaway ramp and the next
     session.spin_until(lambda: len(record['time']) >= n, 120, 'program samples')
     session.close()
-    offline = ident.run_offline(ident.IdentificationProgram(
+    offline = ident_program.run_offline(ident_program.IdentificationProgram(
         plan, scenario.believed_robot, scenario.timing.control_period_s), scenario,
         max_s=n / 1000.0 + 0.5)
     assert np.array_equal(np.array(record['time'][:n]), offline.time[:n])

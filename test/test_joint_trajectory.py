@@ -13,10 +13,10 @@ from trajectory_msgs.msg import JointTrajectoryPoint
 
 from graph_helpers import joint_state_arrays
 from twolink_core import interfaces
-from twolink_core.point_trajectory import PointTrajectory
-from twolink_core.point_trajectory import validate
-from twolink_core.trajectory import Trajectory
-from twolink_core.trajectory import TrajectoryConfig
+from twolink_core.control.point_trajectory import PointTrajectory
+from twolink_core.control.point_trajectory import validate
+from twolink_core.control.trajectory import Trajectory
+from twolink_core.control.trajectory import TrajectoryConfig
 
 pytestmark = pytest.mark.ros
 START_S = 0.5

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from websockets.sync.client import connect
 
-from twolink_core.kinematics import forward
-from twolink_core.params import ArmParams
+from twolink_core.model.kinematics import forward
+from twolink_core.model.params import ArmParams
 
 pytestmark = pytest.mark.ros
 LAYOUT = (Path(__file__).parents[1] / 'src' / 'twolink_bringup' / 'config'

@@ -162,7 +162,7 @@ def test_realtime_link_outage_gives_0_v_then_resumes_bumpless(hosts, tmp_path, d
     assert len(starts) >= 2, log_b
     stamp, terms = starts[-1]
     assert stamp > starts[0][0] + 2_000_000_000       # a start after the outage
-    from twolink_core.pid import PidGains
+    from twolink_core.control.pid import PidGains
     kd = PidGains().d
     for j in (0, 1):
         assert integral_of_a_fresh_pid(terms, j, kd) == pytest.approx(terms['i'][j],

@@ -9,7 +9,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 
-from twolink_core.cdr import decode_float64
+from twolink_core.wire.cdr import decode_float64
 from twolink_ros import rclpy_compat
 
 pytestmark = pytest.mark.ros

@@ -64,7 +64,7 @@ def test_setpoint_experiment_in_realtime_reports_like_lockstep(cli, tmp_path, do
     from report_browser import check_report
 
     from twolink_analysis.bagread import read_bag
-    from twolink_core.params import ArmParams
+    from twolink_core.model.params import ArmParams
     arm = ArmParams()
     states = read_bag(str(tmp_path / 'setpoint_pid_friction' / 'bag')).find('joint_states')
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import yourdfpy
 
-from twolink_core import kinematics
+from twolink_core.model import kinematics
+from twolink_core.model.urdf import urdf_text
 from twolink_core.parameter_file import build_scenario
-from twolink_core.urdf import urdf_text
 
 VARIANTS = [
     [],

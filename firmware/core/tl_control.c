@@ -1,5 +1,5 @@
 /* The controller's law on the device (see tl_control.h): each function is the kernel
- * function of the same name in twolink_core/kernel.py, operation for operation. Keep
+ * function of the same name in twolink_core/loop/kernel.py, operation for operation. Keep
  * them so: change both, and test/test_control_law.py shows whether they still agree. */
 #include "tl_control.h"
 

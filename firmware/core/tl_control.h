@@ -1,9 +1,9 @@
 /* The controller's law on the device: eq. (41) PID with saturation and anti-windup, the
  * eq. (42) friction compensator and the inverse-dynamics feedforward, for both joints.
  *
- * A line-for-line C transliteration of twolink_core.kernel (clamp, stribeck_magnitude,
+ * A line-for-line C transliteration of twolink_core.loop.kernel (clamp, stribeck_magnitude,
  * stribeck, pid_update, compensator, control_joint, inverse_dynamics, feedforward_volts)
- * and of twolink_core.control.ArmController.update. Compiled with -ffp-contract=off and
+ * and of twolink_core.control.controller.ArmController.update. Compiled with -ffp-contract=off and
  * without -ffast-math, every operation is the one Python performs, in the same order: on
  * the host (glibc's libm, as CPython's math) it gives the kernel's doubles bit for bit; on
  * the Cortex-M3 (soft-float, newlib's libm) only exp, sin and cos may differ in the last
@@ -28,7 +28,7 @@ enum { TL_G_P, TL_G_I, TL_G_D, TL_G_U_CLAMP_MAX, TL_G_U_CLAMP_MIN, TL_G_ANTIWIND
 /* kernel.CONTROL_FIELDS: the controller besides its gains and curves */
 enum { TL_C_MODE, TL_C_VELOCITY_SOURCE, TL_C_DEAD_ZONE, TL_C_BAND, TL_C_VOLTS_PER_COUNT,
        TL_C_FEEDFORWARD_PER_NM, TL_CONTROL_FIELDS };
-/* codes, in the order of twolink_core.pid.ANTI_WINDUP, control.MODES and
+/* codes, in the order of twolink_core.control.pid.ANTI_WINDUP, control.MODES and
  * control.VELOCITY_SOURCES */
 enum { TL_ANTIWINDUP_NONE, TL_ANTIWINDUP_BACK_CALCULATION,
        TL_ANTIWINDUP_CONDITIONAL_INTEGRATION };

@@ -8,7 +8,7 @@
  * integrals kept, as a gain change on the host); LOCATION device (once every section is
  * set) disarms, clears the queue and makes the device close the loop. At every STATE
  * tick it then measures (counts + home counts, the windowed velocity of
- * twolink_core.encoder), takes the newest REF point due, runs tl_controller_update and,
+ * twolink_core.model.encoder), takes the newest REF point due, runs tl_controller_update and,
  * armed, drives its duty; TERMS reports the command and its parts. With no point due
  * (the host stalled past its lead) it holds the last point's position at zero velocity
  * (TL_STATUS_UNDERRUN) until points come again; no host frame at all for the LOCATION's
@@ -234,7 +234,7 @@ static void control_tick(tl_device *d, uint32_t now_us, tl_terms *t)
     double q[2], qd[2];
     for (int j = 0; j < 2; ++j)
         counts[j] = (int32_t)((uint32_t)d->encoder[j].count + (uint32_t)l->home_counts[j]);
-    /* twolink_core.encoder.Encoder.measure_counts on a regular tick: the oldest sample
+    /* twolink_core.model.encoder.Encoder.measure_counts on a regular tick: the oldest sample
      * kept is window samples back (fewer while the window fills) */
     uint16_t slot = (uint16_t)((l->history_head + l->history_len) % (TL_VELOCITY_WINDOW_MAX + 1));
     l->history[slot][0] = counts[0];

@@ -1,6 +1,6 @@
 /* twolink device protocol, version 2 (docs/protocol.md): the one C definition of the
  * framing (COBS, 0x00 delimiter, CRC-16/CCITT-FALSE) and the message layouts. The Python
- * codec (twolink_core.device_protocol) holds the same layouts; TL_SCHEMA is hashed on both
+ * codec (twolink_core.device.protocol) holds the same layouts; TL_SCHEMA is hashed on both
  * sides and compared in the handshake, and golden frames are tested byte for byte.
  * Version 2 adds the loop on the device: CONFIG rows of the control law, LOCATION (who
  * closes the loop), REF points streamed ahead, and TERMS, the device's command and its

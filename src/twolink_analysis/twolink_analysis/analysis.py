@@ -20,7 +20,7 @@ from twolink_analysis.metrics import Signals
 from twolink_analysis.metrics import align
 from twolink_analysis.metrics import compute_metrics
 from twolink_analysis.metrics import metrics_dict
-from twolink_core.params import RobotParams
+from twolink_core.model.params import RobotParams
 
 
 @dataclass

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twolink_bag.bagio import BagError
-from twolink_core import cdr
+from twolink_core.wire import cdr
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 FLOAT64 = 'std_msgs/msg/Float64'

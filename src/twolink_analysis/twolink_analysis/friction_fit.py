@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from twolink_core.identification import breakaway_time
+from twolink_core.ident.fit import breakaway_time
 
 #: The second encoder count used to extrapolate back to the breakaway instant.
 BREAKAWAY_COUNT = 4

@@ -17,8 +17,8 @@ from twolink_analysis.bagread import BagData
 from twolink_analysis.bagread import TopicData
 from twolink_bag.bagio import BagError
 from twolink_core import interfaces
-from twolink_core.metrics import series_figures
-from twolink_core.params import RobotParams
+from twolink_core.model.params import RobotParams
+from twolink_core.sim.metrics import series_figures
 
 
 @dataclass
@@ -166,7 +166,7 @@ def compute_metrics(sig: Signals, robot: RobotParams | None = None) -> dict[str,
     out = {}
     dt = np.diff(sig.time, prepend=sig.time[0])
     # rmse, maximum error and PWM saturation: the definitions the batch and the studies
-    # use (twolink_core.metrics), the limit from the bridge's parameters
+    # use (twolink_core.sim.metrics), the limit from the bridge's parameters
     reference = sig.reference_position if sig.reference_position is not None else \
         np.full_like(sig.position, np.nan)
     commands = sig.pwm_commands if sig.pwm_commands is not None else np.zeros((0, 2))

@@ -15,8 +15,8 @@ import numpy as np
 from twolink_analysis.analysis import STYLE
 from twolink_analysis.analysis import embed_png
 from twolink_core import interfaces
-from twolink_core.friction import stribeck
-from twolink_core.params import PwmFrictionTable
+from twolink_core.model.friction import stribeck
+from twolink_core.model.params import PwmFrictionTable
 
 #: What each claim is judged by (in the paper's units where it gives them).
 CRITERIA = {
@@ -186,7 +186,7 @@ ANIMATION_HZ = 50.0
 def arm_animation(signals, case: str, rate_hz: float = ANIMATION_HZ) -> dict:
     """A run's recorded joint angles at ``rate_hz`` (exact samples of the plant's
     joint_states, no interpolation) for the report's animated arm."""
-    from twolink_core.params import ArmParams
+    from twolink_core.model.params import ArmParams
     t = np.asarray(signals.time)
     if not len(t):
         return {}

@@ -88,7 +88,7 @@ def identified_friction(runs, fitted, truth, path: str) -> None:
     """Friction magnitude against speed per joint and side (log speed): the runs' window
     averages (in the fit: dots; left out, stick-slip or below the fit's range: crosses),
     the fitted eq. (42) curve and, when known, the plant's."""
-    from twolink_core.friction import stribeck_curve_magnitude
+    from twolink_core.model.friction import stribeck_curve_magnitude
     fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
     for j in (0, 1):
         for col, (side, direction) in enumerate((('pos', 1.0), ('neg', -1.0))):

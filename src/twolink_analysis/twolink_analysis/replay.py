@@ -4,9 +4,9 @@ regression check before changing a controller: an unchanged controller on a lock
 gives the recorded PWM exactly; a changed one (gains, mode) shows where and by how much
 it departs.
 
-The fresh controller is the core's :class:`~twolink_core.control.ArmController`, the
+The fresh controller is the core's :class:`~twolink_core.control.controller.ArmController`, the
 object the controller node runs, fed with the node's lockstep rules (one sample per
-control step, the reference of :class:`~twolink_core.sampling.ReferenceBuffer`). A
+control step, the reference of :class:`~twolink_core.control.sampling.ReferenceBuffer`). A
 realtime bag replays only approximately: there the node used each sample's real dt and
 skipped samples it was late for.
 """
@@ -19,10 +19,10 @@ import numpy as np
 from twolink_analysis.bagread import read_bag
 from twolink_bag.bagio import BagError
 from twolink_core import interfaces
-from twolink_core.control import ArmController
-from twolink_core.sampling import ReferenceBuffer
-from twolink_core.simulation import Scenario
-from twolink_core.trajectory import ReferenceSample
+from twolink_core.control.controller import ArmController
+from twolink_core.control.sampling import ReferenceBuffer
+from twolink_core.control.trajectory import ReferenceSample
+from twolink_core.sim.simulation import Scenario
 
 
 @dataclass

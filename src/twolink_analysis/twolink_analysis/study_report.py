@@ -22,7 +22,7 @@ from twolink_analysis.analysis import STYLE  # noqa: E402
 from twolink_analysis.analysis import embed_png  # noqa: E402
 from twolink_analysis.analysis import staged_dir  # noqa: E402
 from twolink_core import interfaces  # noqa: E402
-from twolink_core.study import StudyResult  # noqa: E402
+from twolink_core.studies.study import StudyResult  # noqa: E402
 
 MAX_TRACES = 20
 

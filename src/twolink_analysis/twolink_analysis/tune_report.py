@@ -13,7 +13,7 @@ import numpy as np  # noqa: E402
 
 from twolink_analysis.analysis import STYLE  # noqa: E402
 from twolink_analysis.analysis import embed_png  # noqa: E402
-from twolink_core.tuning import TuneResult  # noqa: E402
+from twolink_core.studies.tuning import TuneResult  # noqa: E402
 
 
 def evaluation_dict(e) -> dict:

@@ -29,7 +29,7 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores
 from rosbags.typesys import get_typestore
 
-from twolink_core.recording import COMPRESSIONS
+from twolink_core.wire.recording import COMPRESSIONS
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 BAG_VERSION = 9

@@ -24,7 +24,7 @@ from twolink_bag.play import SubscriberWait
 from twolink_bag.play import bag_topics
 from twolink_bag.play import schedule
 from twolink_bag.recorder_node import get_message
-from twolink_core.cdr import encode_clock
+from twolink_core.wire.cdr import encode_clock
 from twolink_ros.fastdds import use_graph_profile
 from twolink_ros.process import StopSignals
 

@@ -29,12 +29,12 @@ from twolink_bag.transforms import DESCRIPTION_TOPIC
 from twolink_bag.transforms import TF_TOPIC
 from twolink_bag.transforms import BagTransforms
 from twolink_core import interfaces
-from twolink_core.cdr import CdrError
-from twolink_core.cdr import encode_clock
-from twolink_core.cdr import header_stamp_ns
 from twolink_core.parameter_file import NODE_SECTIONS
-from twolink_core.recording import PROGRESS_EVERY
-from twolink_core.recording import selects
+from twolink_core.wire.cdr import CdrError
+from twolink_core.wire.cdr import encode_clock
+from twolink_core.wire.cdr import header_stamp_ns
+from twolink_core.wire.recording import PROGRESS_EVERY
+from twolink_core.wire.recording import selects
 from twolink_ros import qos as ros_qos
 from twolink_ros.node_support import CountingPublisher
 from twolink_ros.node_support import NodeDiagnostics

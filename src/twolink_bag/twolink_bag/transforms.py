@@ -5,11 +5,11 @@ from __future__ import annotations
 
 from twolink_bag.bagio import TYPESTORE
 from twolink_bag.bagio import make_qos
-from twolink_core.cdr import decode_joint_state
-from twolink_core.cdr import header_stamp_ns
-from twolink_core.timing import NS_PER_S
-from twolink_core.urdf import joint_transforms
-from twolink_core.urdf import urdf_text
+from twolink_core.model.urdf import joint_transforms
+from twolink_core.model.urdf import urdf_text
+from twolink_core.timing.rates import NS_PER_S
+from twolink_core.wire.cdr import decode_joint_state
+from twolink_core.wire.cdr import header_stamp_ns
 
 TF_TOPIC = '/tf'
 TF_TYPE = 'tf2_msgs/msg/TFMessage'

@@ -7,10 +7,10 @@ command's parts in volts). It never sees the plant's truth.
 
 At each control step (encoder stamp on the control grid) it waits for the reference of
 the latest trajectory step at or before that stamp, then computes
-(:class:`~twolink_core.sampling.ReferenceBuffer`). Realtime: it takes only the newest
+(:class:`~twolink_core.control.sampling.ReferenceBuffer`). Realtime: it takes only the newest
 encoder sample (a backlog is skipped), uses the real interval since the previous sample
 and restarts cleanly after a gap longer than ``timing.command_timeout_s``
-(:class:`~twolink_core.sampling.SampleClock`), and never waits for a reference: it
+(:class:`~twolink_core.control.sampling.SampleClock`), and never waits for a reference: it
 takes the newest one at or before the sample (at most a trajectory step older than the
 one lockstep would use). Gains, compensator and ``controller.mode`` can be changed while it runs;
 invalid values are refused with the reason. Parameters: ``robot.*``, ``timing.*``
@@ -34,21 +34,21 @@ from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
 
 from twolink_core import interfaces
-from twolink_core import kernel
-from twolink_core.cdr import Float64MultiArrayEncoder
-from twolink_core.cdr import encode_float64
-from twolink_core.control import ArmController
-from twolink_core.device_link import law_sections
-from twolink_core.device_link import pack_law
-from twolink_core.device_link import unpack_terms
-from twolink_core.device_protocol import TermsFlags
+from twolink_core.control.controller import ArmController
+from twolink_core.control.sampling import ReferenceBuffer
+from twolink_core.control.sampling import SampleClock
+from twolink_core.control.trajectory import ReferenceSample
+from twolink_core.device.loop_setup import law_sections
+from twolink_core.device.loop_setup import pack_law
+from twolink_core.device.loop_setup import unpack_terms
+from twolink_core.device.protocol import TermsFlags
 from twolink_core.errors import InputError
-from twolink_core.health import OK
+from twolink_core.graph.health import OK
+from twolink_core.loop import kernel
 from twolink_core.parameter_file import NODE_SECTIONS
-from twolink_core.sampling import ReferenceBuffer
-from twolink_core.sampling import SampleClock
-from twolink_core.timing import NS_PER_S
-from twolink_core.trajectory import ReferenceSample
+from twolink_core.timing.rates import NS_PER_S
+from twolink_core.wire.cdr import Float64MultiArrayEncoder
+from twolink_core.wire.cdr import encode_float64
 from twolink_ros import qos
 from twolink_ros.messages import parse_joint_state
 from twolink_ros.node_support import CountingNode
@@ -61,7 +61,7 @@ from twolink_ros.process import run_node
 
 
 class ControllerNode(CountingNode):
-    """Thin ROS wrapper around :class:`twolink_core.control.ArmController`."""
+    """Thin ROS wrapper around :class:`twolink_core.control.controller.ArmController`."""
 
     def __init__(self) -> None:
         super().__init__(interfaces.CONTROLLER_NODE)

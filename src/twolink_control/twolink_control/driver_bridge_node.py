@@ -12,9 +12,9 @@ spans the real interval).
 Watchdog (wall clock): no command within ``timing.command_timeout_s`` (realtime) or, after
 a control step's encoder sample, within ``timing.lockstep_timeout_s`` (lockstep) -> 0 V and
 a warning; while tripped, lockstep steps are answered with 0 V until commands return,
-at most one a plant period of wall time (:class:`twolink_core.pacing.TrippedPace`: the
+at most one a plant period of wall time (:class:`twolink_core.timing.pacing.TrippedPace`: the
 simulation runs on in real time, not as fast as the CPU allows).
-The watchdog is :class:`twolink_core.pacing.CommandWatchdog`.
+The watchdog is :class:`twolink_core.timing.pacing.CommandWatchdog`.
 ``driver.backend: serial`` replaces the plant by the device on ``driver.port``
 (:mod:`twolink_control.serial_backend`; realtime only): the device's watchdog and e-stop
 act there, and this node publishes what it measures.
@@ -32,16 +32,16 @@ from std_msgs.msg import Float64
 
 from twolink_control.serial_backend import SerialBackend
 from twolink_core import interfaces
-from twolink_core.cdr import encode_float64
-from twolink_core.encoder import Encoder
 from twolink_core.errors import ParameterError
-from twolink_core.health import ERROR
-from twolink_core.health import OK
-from twolink_core.loopstats import SampleAnswers
-from twolink_core.motor import pwm_to_voltage
-from twolink_core.pacing import CommandWatchdog
-from twolink_core.pacing import TrippedPace
+from twolink_core.graph.health import ERROR
+from twolink_core.graph.health import OK
+from twolink_core.model.encoder import Encoder
+from twolink_core.model.motor import pwm_to_voltage
 from twolink_core.parameter_file import NODE_SECTIONS
+from twolink_core.timing.loopstats import SampleAnswers
+from twolink_core.timing.pacing import CommandWatchdog
+from twolink_core.timing.pacing import TrippedPace
+from twolink_core.wire.cdr import encode_float64
 from twolink_ros import qos
 from twolink_ros.messages import MessageError
 from twolink_ros.messages import joint_state_bytes

@@ -4,18 +4,18 @@ import dataclasses
 import numpy as np
 import pytest
 
-from twolink_core import batch
-from twolink_core import study
-from twolink_core.control import ControllerConfig
+from twolink_core.control.controller import ControllerConfig
+from twolink_core.control.pid import PidGains
+from twolink_core.control.trajectory import TrajectoryConfig
 from twolink_core.errors import ParameterError
-from twolink_core.params import FrictionParams
-from twolink_core.params import RobotParams
-from twolink_core.pid import PidGains
-from twolink_core.simulation import PlantConfig
-from twolink_core.simulation import Scenario
-from twolink_core.simulation import simulate
-from twolink_core.timing import LoopTiming
-from twolink_core.trajectory import TrajectoryConfig
+from twolink_core.model.params import FrictionParams
+from twolink_core.model.params import RobotParams
+from twolink_core.sim import batch
+from twolink_core.sim.simulation import PlantConfig
+from twolink_core.sim.simulation import Scenario
+from twolink_core.sim.simulation import simulate
+from twolink_core.studies import study
+from twolink_core.timing.rates import LoopTiming
 
 
 def _variants():
@@ -75,13 +75,13 @@ def test_without_numba_the_same_functions_run_as_python():
     import subprocess
     import sys
     code = ('import numpy as np\n'
-            'from twolink_core import batch\n'
-            'from twolink_core.simulation import Scenario, simulate\n'
-            'from twolink_core.trajectory import TrajectoryConfig\n'
+            'from twolink_core.sim import batch\n'
+            'from twolink_core.sim.simulation import Scenario, simulate\n'
+            'from twolink_core.control.trajectory import TrajectoryConfig\n'
             's = Scenario(duration_s=0.1, trajectory=TrajectoryConfig(kind="sinusoid"))\n'
             'assert np.array_equal(batch.simulate_batch([s]).position[0], '
             'simulate(s).position)\n'
-            'from twolink_core import kernel\n'
+            'from twolink_core.loop import kernel\n'
             'print(kernel.numba.config.DISABLE_JIT)\n')
     res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          timeout=120, env=dict(os.environ, NUMBA_DISABLE_JIT='1'))

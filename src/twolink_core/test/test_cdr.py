@@ -6,7 +6,7 @@ from hypothesis import settings
 from hypothesis import strategies as st
 import pytest
 
-from twolink_core import cdr
+from twolink_core.wire import cdr
 
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
 names = st.lists(st.text(alphabet='abcjoint_12/', max_size=12), max_size=4)

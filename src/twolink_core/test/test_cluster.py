@@ -6,13 +6,13 @@ import signal
 import numpy as np
 import pytest
 
-from twolink_core import study
 from twolink_core.errors import ParameterError
-from twolink_core.simulation import Scenario
+from twolink_core.sim.simulation import Scenario
+from twolink_core.studies import study
 
 distributed = pytest.importorskip('distributed')
-from twolink_core.cluster import DaskChunks  # noqa: E402
-from twolink_core.cluster import parse_address  # noqa: E402
+from twolink_core.studies.cluster import DaskChunks  # noqa: E402
+from twolink_core.studies.cluster import parse_address  # noqa: E402
 
 
 def study_arms():

@@ -5,11 +5,11 @@ import pytest
 import yaml
 
 from twolink_core.errors import ParameterError
-from twolink_core.params import ArmParams
-from twolink_core.params import MotorParams
-from twolink_core.params import RobotParams
-from twolink_core.simulation import Scenario
-from twolink_core.timing import LoopTiming
+from twolink_core.model.params import ArmParams
+from twolink_core.model.params import MotorParams
+from twolink_core.model.params import RobotParams
+from twolink_core.sim.simulation import Scenario
+from twolink_core.timing.rates import LoopTiming
 
 
 def test_paper_defaults():

@@ -4,17 +4,17 @@ import math
 import numpy as np
 import pytest
 
-from twolink_core.control import ArmController
-from twolink_core.control import CompensatorConfig
-from twolink_core.control import ControllerConfig
-from twolink_core.dynamics import ArmModel
-from twolink_core.dynamics import inverse_dynamics
+from twolink_core.control.controller import ArmController
+from twolink_core.control.controller import CompensatorConfig
+from twolink_core.control.controller import ControllerConfig
+from twolink_core.control.pid import PaperPidGains
+from twolink_core.control.pid import Pid
+from twolink_core.control.pid import PidGains
 from twolink_core.errors import ParameterError
-from twolink_core.params import DriverParams
-from twolink_core.params import RobotParams
-from twolink_core.pid import PaperPidGains
-from twolink_core.pid import Pid
-from twolink_core.pid import PidGains
+from twolink_core.model.dynamics import ArmModel
+from twolink_core.model.dynamics import inverse_dynamics
+from twolink_core.model.params import DriverParams
+from twolink_core.model.params import RobotParams
 
 NO_LIMIT = dict(u_clamp_max=1e6, u_clamp_min=-1e6, antiwindup_strategy='none')
 

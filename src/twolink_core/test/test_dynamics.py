@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from twolink_core import dynamics as dyn
-from twolink_core.params import ArmParams
-from twolink_core.params import MotorParams
+from twolink_core.model import dynamics as dyn
+from twolink_core.model.params import ArmParams
+from twolink_core.model.params import MotorParams
 
 RNG = np.random.default_rng(42)
 

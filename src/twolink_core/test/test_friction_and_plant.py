@@ -4,18 +4,18 @@ import math
 import numpy as np
 import pytest
 
-from twolink_core import motor
-from twolink_core.dynamics import plant_row
-from twolink_core.friction import lugre_rates
-from twolink_core.friction import stribeck
-from twolink_core.friction import stribeck_scalar
-from twolink_core.params import DriverParams
-from twolink_core.params import FrictionParams
-from twolink_core.params import MotorParams
-from twolink_core.params import PwmFrictionTable
-from twolink_core.params import RobotParams
-from twolink_core.params import StribeckParams
-from twolink_core.plant import Plant
+from twolink_core.model import motor
+from twolink_core.model.dynamics import plant_row
+from twolink_core.model.friction import lugre_rates
+from twolink_core.model.friction import stribeck
+from twolink_core.model.friction import stribeck_scalar
+from twolink_core.model.params import DriverParams
+from twolink_core.model.params import FrictionParams
+from twolink_core.model.params import MotorParams
+from twolink_core.model.params import PwmFrictionTable
+from twolink_core.model.params import RobotParams
+from twolink_core.model.params import StribeckParams
+from twolink_core.model.plant import Plant
 
 FRIC = StribeckParams(fs_pos=0.3, fc_pos=0.2, fv_pos=0.05, vs_pos=0.1,
                       fs_neg=0.25, fc_neg=0.15, fv_neg=0.04, vs_neg=0.2)
@@ -147,7 +147,7 @@ def test_lugre_plant_holds_below_breakaway_with_bounded_creep():
 
 
 def test_frictionless_plant_matches_rigid_body_rk4():
-    from twolink_core import dynamics as dyn
+    from twolink_core.model import dynamics as dyn
     robot = RobotParams(friction=FrictionParams(model='none'))
     plant = Plant(robot, 1e-3, position=(0.3, -0.2))
     mp = robot.motor
@@ -166,7 +166,7 @@ def test_frictionless_plant_matches_rigid_body_rk4():
 def test_compiled_plant_step_equals_scalar_plant(model):
     """The kernel's plant sub-step compiled by numba (as the batch runs it) against the
     same function as plain Python (as Plant runs it), random poses and voltages."""
-    from twolink_core import kernel
+    from twolink_core.loop import kernel
     numba = pytest.importorskip('numba')
     @numba.njit
     def compiled(p, fr1, fr2, on, h, v1, v2, q1, q2, qd1, qd2):
@@ -195,7 +195,7 @@ def test_plant_stays_bounded_under_random_switching_voltages():
     realtime fuzz test)."""
     import random
 
-    from twolink_core.params import RobotParams
+    from twolink_core.model.params import RobotParams
     for seed in range(5):
         rng = random.Random(seed)
         plant = Plant(RobotParams(), 0.001, 1, (-math.pi / 2, 0.0))
@@ -214,7 +214,7 @@ def test_a_joint_stopped_at_a_reversal_leaves_its_neighbours_momentum():
     """kernel.end_of_substep: the stopped joint's overshoot is taken back by an impulse at
     that joint alone, so the other keeps M_ik qd_k + M_ii qd_i; a locked neighbour keeps
     its zero (its friction held it)."""
-    from twolink_core import kernel
+    from twolink_core.loop import kernel
     p = plant_row(RobotParams())
     q2 = 0.3
     m11 = p[kernel.P_A] + 2.0 * p[kernel.P_B] * math.cos(q2)

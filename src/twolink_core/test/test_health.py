@@ -1,8 +1,8 @@
-from twolink_core.health import ERROR
-from twolink_core.health import OK
-from twolink_core.health import WARN
-from twolink_core.health import ProblemLog
-from twolink_core.health import RateMeter
+from twolink_core.graph.health import ERROR
+from twolink_core.graph.health import OK
+from twolink_core.graph.health import WARN
+from twolink_core.graph.health import ProblemLog
+from twolink_core.graph.health import RateMeter
 
 
 def test_a_problem_raises_the_level_for_a_window_then_it_is_ok_again():

@@ -1,4 +1,4 @@
-"""Friction and gravity identification with gravity on (twolink_core.identification), on
+"""Friction and gravity identification with gravity on (twolink_core.ident), on
 plants unlike Table 2: every friction parameter of both joints scaled at random by
 0.7-1.3 (each side on its own), the link density, elbow motor and payload changed. The
 draws are seeded and printed (``FIGURE`` lines, ``pytest -s``)."""
@@ -7,17 +7,20 @@ import math
 import numpy as np
 import pytest
 
-from twolink_core import identification as ident
-from twolink_core.dynamics import ArmModel
-from twolink_core.dynamics import gravity_moments
 from twolink_core.errors import ParameterError
+from twolink_core.ident import fit as ident_fit
+from twolink_core.ident import program as ident_program
+from twolink_core.model.dynamics import ArmModel
+from twolink_core.model.dynamics import gravity
+from twolink_core.model.dynamics import gravity_moments
+from twolink_core.model.dynamics import mass_matrix
+from twolink_core.model.params import StribeckParams
 from twolink_core.parameter_file import load_scenario
 from twolink_core.parameter_file import node_key
 from twolink_core.parameter_file import with_overrides
-from twolink_core.params import StribeckParams
-from twolink_core.simulation import Scenario
-from twolink_core.simulation import simulate
-from twolink_core.study import _scaled_friction
+from twolink_core.sim.simulation import Scenario
+from twolink_core.sim.simulation import simulate
+from twolink_core.studies.study import _scaled_friction
 
 FRICTION_NAMES = ('fs', 'fc', 'fv', 'vs')
 
@@ -46,11 +49,11 @@ def random_plant(seed, masses=True):
 
 
 def identify(scenario, plan=None):
-    plan = plan or ident.IdentificationPlan()
-    program = ident.IdentificationProgram(plan, scenario.believed_robot,
+    plan = plan or ident_program.IdentificationPlan()
+    program = ident_program.IdentificationProgram(plan, scenario.believed_robot,
                                           scenario.timing.control_period_s)
-    record = ident.run_offline(program, scenario)
-    return ident.analyze(record, scenario.believed_robot, plan), record
+    record = ident_program.run_offline(program, scenario)
+    return ident_fit.analyze(record, scenario.believed_robot, plan), record
 
 
 def gravity_truth(robot):
@@ -119,8 +122,8 @@ def test_identified_parameters_control_like_the_truth_and_better_than_table2():
     scenario = base.replace(robot=_scaled_friction(base.robot, (1.3, 1.3)),
                             controller_model=base.robot)
     result, _ = identify(scenario)
-    section = ident.controller_section(ident.identified_robot(base.robot, result))
-    true_section = ident.controller_section(scenario.robot)
+    section = ident_fit.controller_section(ident_fit.identified_robot(base.robot, result))
+    true_section = ident_fit.controller_section(scenario.robot)
     count_deg = math.degrees(scenario.robot.encoder.rad_per_count)
     for kind in ('sinusoid', 'step'):
         mine = errors_of(scenario, section, kind)
@@ -138,12 +141,12 @@ def test_identified_parameters_control_like_the_truth_and_better_than_table2():
 
 def test_the_section_is_a_parameter_file_the_graph_reads():
     base = Scenario()
-    section = ident.controller_section(base.robot)
+    section = ident_fit.controller_section(base.robot)
     data = with_overrides(None, [])
     data[node_key('controller')] = section
     scen = load_scenario(data)
     assert scen.controller.compensator.joint1 == \
-        ident.compensator_curve(base.robot.friction.joint1, base.robot)
+        ident_fit.compensator_curve(base.robot.friction.joint1, base.robot)
     # Table 2's own curve comes back from the plant's Table-2 friction (one conversion)
     assert scen.controller.compensator.joint1.to_dict() == pytest.approx(
         Scenario().controller.compensator.joint1.to_dict(), rel=1e-12)
@@ -154,29 +157,30 @@ def test_a_joint_that_never_breaks_away_stops_the_program_with_the_reason():
     stuck = base.robot.friction.joint1.replace(fs_pos=5.0)
     scenario = base.replace(robot=base.robot.replace(
         friction=base.robot.friction.replace(joint1=stuck)), controller_model=base.robot)
-    plan = ident.IdentificationPlan(ramp_limit_v=4.0)
-    program = ident.IdentificationProgram(plan, base.robot, scenario.timing.control_period_s)
-    record = ident.run_offline(program, scenario)
+    plan = ident_program.IdentificationPlan(ramp_limit_v=4.0)
+    program = ident_program.IdentificationProgram(plan, base.robot,
+                                                  scenario.timing.control_period_s)
+    record = ident_program.run_offline(program, scenario)
     assert program.done and 'joint 1 never broke away up' in program.failure
     assert record.time[-1] < 20.0                         # it stopped there
-    result = ident.analyze(record, base.robot, plan)
+    result = ident_fit.analyze(record, base.robot, plan)
     assert result.friction[0] is None
 
 
 def test_too_few_samples_and_unreachable_speeds_are_refused_with_the_reason():
     scenario = Scenario(duration_s=1.0)
-    plan = ident.IdentificationPlan()
-    program = ident.IdentificationProgram(plan, scenario.robot,
+    plan = ident_program.IdentificationPlan()
+    program = ident_program.IdentificationProgram(plan, scenario.robot,
                                           scenario.timing.control_period_s)
-    record = ident.run_offline(program, scenario, max_s=40.0)     # probes only, no runs
-    result = ident.analyze(record, scenario.robot, plan)
+    record = ident_program.run_offline(program, scenario, max_s=40.0)     # probes only, no runs
+    result = ident_fit.analyze(record, scenario.robot, plan)
     assert result.friction == [None, None]
     assert any('too few sliding runs' in p for p in result.problems)
     with pytest.raises(ParameterError, match='unreachable'):
-        ident.IdentificationProgram(ident.IdentificationPlan(max_speed_rad_s=(4.0, 1.5)),
-                                    scenario.robot, 1e-3)
+        ident_program.IdentificationProgram(
+            ident_program.IdentificationPlan(max_speed_rad_s=(4.0, 1.5)), scenario.robot, 1e-3)
     with pytest.raises(ParameterError, match='speeds'):
-        ident.IdentificationPlan(speeds=6)
+        ident_program.IdentificationPlan(speeds=6)
 
 
 def test_window_balance_takes_speed_and_inertia_from_angles_alone():
@@ -188,16 +192,16 @@ def test_window_balance_takes_speed_and_inertia_from_angles_alone():
     q = np.stack([-1.5 + 0.2 * t + 0.3 * t ** 2, np.full_like(t, 0.01)], axis=1)
     volts = np.full_like(t, 2.0)
     kt, ke = base.robot.motor.torque_per_volt, base.robot.motor.back_emf_v_s_rad
-    tau, speed, g_mean, inertia = ident.window_balance(t, q, volts, 0, model, kt, ke)
-    w, _, _ = ident.window_weights(t)
+    tau, speed, g_mean, inertia = ident_fit.window_balance(t, q, volts, 0, model, kt, ke)
+    w, _, _ = ident_fit.window_weights(t)
     area = np.trapezoid(w, t)
     # (exact in continuous time; the 1 kHz sums leave a few parts per million)
     assert speed == pytest.approx(np.trapezoid(w * (0.2 + 0.6 * t), t) / area, rel=1e-4)
-    m11 = float(ident.mass_matrix(model, q[len(q) // 2])[0, 0])
+    m11 = float(mass_matrix(model, q[len(q) // 2])[0, 0])
     assert inertia == pytest.approx(m11 * 0.6, rel=1e-3)
     assert tau == pytest.approx(kt * (2.0 - ke * speed), rel=1e-12)
     assert g_mean == pytest.approx(
-        np.trapezoid(w * ident.gravity(model, q)[:, 0], t) / area, rel=1e-12)
+        np.trapezoid(w * gravity(model, q)[:, 0], t) / area, rel=1e-12)
 
 
 def test_breakaway_fit_resolves_below_a_duty_step_and_leaves_out_a_jolt():
@@ -216,10 +220,10 @@ def test_breakaway_fit_resolves_below_a_duty_step_and_leaves_out_a_jolt():
             for d in (1.0, -1.0):
                 exact = g + d * fs[j][0 if d > 0 else 1]
                 level = math.ceil(exact / step) if d > 0 else math.floor(exact / step)
-                probes.append(ident.Probe(j, pose, d, (level - d * 0.5) * step, tuple(q)))
-    probes[5] = ident.Probe(0, probes[5].pose_rad, probes[5].direction,
+                probes.append(ident_fit.Probe(j, pose, d, (level - d * 0.5) * step, tuple(q)))
+    probes[5] = ident_fit.Probe(0, probes[5].pose_rad, probes[5].direction,
                             probes[5].torque_nm - 5 * step, probes[5].angles)
-    got_fs, got_theta, left_out = ident.fit_breakaway(probes, step)
+    got_fs, got_theta, left_out = ident_fit.fit_breakaway(probes, step)
     assert left_out == [probes[5]]
     for j in (0, 1):
         assert np.allclose(got_fs[j], fs[j], atol=0.25 * step), (got_fs[j], fs[j])

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from twolink_core import kinematics as kin
 from twolink_core.errors import UnreachableError
+from twolink_core.model import kinematics as kin
 
 L1, L2 = 0.26, 0.23
 

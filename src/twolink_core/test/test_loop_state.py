@@ -3,16 +3,16 @@ intervals, latency figures, the encoder with missing samples."""
 import pytest
 
 from twolink_core import interfaces
-from twolink_core.arrangement import describe
-from twolink_core.arrangement import parse_arrangement
-from twolink_core.encoder import Encoder
+from twolink_core.control.sampling import ReferenceBuffer
+from twolink_core.control.sampling import SampleClock
+from twolink_core.control.trajectory import ReferenceSample
 from twolink_core.errors import ParameterError
-from twolink_core.loopstats import SampleAnswers
-from twolink_core.params import EncoderParams
-from twolink_core.sampling import ReferenceBuffer
-from twolink_core.sampling import SampleClock
-from twolink_core.timing import LoopTiming
-from twolink_core.trajectory import ReferenceSample
+from twolink_core.graph.arrangement import describe
+from twolink_core.graph.arrangement import parse_arrangement
+from twolink_core.model.encoder import Encoder
+from twolink_core.model.params import EncoderParams
+from twolink_core.timing.loopstats import SampleAnswers
+from twolink_core.timing.rates import LoopTiming
 
 ALL = (interfaces.RECORDER_NODE, *interfaces.LOOP_NODES)
 

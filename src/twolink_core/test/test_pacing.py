@@ -1,12 +1,12 @@
-"""The plant's and the bridge's state machines (twolink_core.pacing), without ROS."""
-from twolink_core.pacing import CommandWatchdog
-from twolink_core.pacing import InputHold
-from twolink_core.pacing import LockstepStep
-from twolink_core.pacing import RealtimeClock
-from twolink_core.pacing import RecorderPacing
-from twolink_core.pacing import StartGate
-from twolink_core.pacing import missing_loop_ends
-from twolink_core.pacing import unmatched_writers
+"""The plant's and the bridge's state machines (twolink_core.timing.pacing), without ROS."""
+from twolink_core.timing.pacing import CommandWatchdog
+from twolink_core.timing.pacing import InputHold
+from twolink_core.timing.pacing import LockstepStep
+from twolink_core.timing.pacing import RealtimeClock
+from twolink_core.timing.pacing import RecorderPacing
+from twolink_core.timing.pacing import StartGate
+from twolink_core.timing.pacing import missing_loop_ends
+from twolink_core.timing.pacing import unmatched_writers
 
 
 def test_start_gate_waits_for_request_and_settle():
@@ -124,7 +124,7 @@ def test_missing_loop_ends_names_each_wire_end_the_graph_lacks():
 
 
 def test_tripped_pace_answers_once_a_period_and_hands_owed_steps_to_commands():
-    from twolink_core.pacing import TrippedPace
+    from twolink_core.timing.pacing import TrippedPace
     pace = TrippedPace(0.001)
     assert pace.request([0, 1], 10.0) == [0, 1]
     assert pace.request([0, 1], 10.0002) == [] and pace.owed == [0, 1]

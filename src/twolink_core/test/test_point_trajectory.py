@@ -4,10 +4,10 @@ import math
 
 import pytest
 
+from twolink_core.control.point_trajectory import PointTrajectory
+from twolink_core.control.point_trajectory import validate
+from twolink_core.control.trajectory import ReferenceSample
 from twolink_core.errors import InputError
-from twolink_core.point_trajectory import PointTrajectory
-from twolink_core.point_trajectory import validate
-from twolink_core.trajectory import ReferenceSample
 
 JOINTS = ('joint1', 'joint2')
 REST = ReferenceSample(0.0, (-1.0, 0.0), (0.0, 0.0), (0.0, 0.0))

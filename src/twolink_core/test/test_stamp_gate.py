@@ -1,8 +1,8 @@
-"""The order gate every stamped input passes (twolink_core.streams.StampGate)."""
+"""The order gate every stamped input passes (twolink_core.wire.streams.StampGate)."""
 import pytest
 
 from twolink_core.errors import InputError as MessageError
-from twolink_core.streams import StampGate
+from twolink_core.wire.streams import StampGate
 
 MS = 1_000_000
 

@@ -5,15 +5,15 @@ import sys
 import numpy as np
 import pytest
 
-from twolink_core.control import ControllerConfig
+from twolink_core.control.controller import ControllerConfig
+from twolink_core.control.trajectory import PAPER_MOVES_DEG
+from twolink_core.control.trajectory import JointTrajectoryConfig
+from twolink_core.control.trajectory import Trajectory
+from twolink_core.control.trajectory import TrajectoryConfig
+from twolink_core.control.trajectory import paper_move
 from twolink_core.errors import ParameterError
-from twolink_core.simulation import Scenario
-from twolink_core.simulation import simulate
-from twolink_core.trajectory import PAPER_MOVES_DEG
-from twolink_core.trajectory import JointTrajectoryConfig
-from twolink_core.trajectory import Trajectory
-from twolink_core.trajectory import TrajectoryConfig
-from twolink_core.trajectory import paper_move
+from twolink_core.sim.simulation import Scenario
+from twolink_core.sim.simulation import simulate
 
 
 def numeric_derivative(f, t, h=1e-6):
@@ -86,8 +86,8 @@ def test_offline_simulation_is_deterministic():
 def test_core_imports_no_rclpy():
     code = ("import sys; sys.modules['rclpy'] = None\n"
             "import importlib, pkgutil, twolink_core\n"
-            "for m in pkgutil.iter_modules(twolink_core.__path__):\n"
-            "    importlib.import_module('twolink_core.' + m.name)\n"
+            "for m in pkgutil.walk_packages(twolink_core.__path__, 'twolink_core.'):\n"
+            "    importlib.import_module(m.name)\n"
             "assert not any(k.startswith(('rclpy', 'rosidl')) for k in sys.modules"
             " if sys.modules[k] is not None)\n")
     subprocess.run([sys.executable, '-c', code], check=True)

@@ -30,10 +30,10 @@ CONTROLLER_TERMS = 'controller/terms'
 CONTROLLER_TERM_NAMES = ('error', 'p', 'i', 'd', 'friction', 'feedforward', 'voltage')
 #: std_msgs/Float64MultiArray, latched, controller -> bridge with controller.location
 #: device: the control law's CONFIG rows for the device
-#: (:func:`twolink_core.device_link.pack_law`).
+#: (:func:`twolink_core.device.loop_setup.pack_law`).
 DEVICE_CONFIG = 'controller/device_config'
 #: std_msgs/Float64MultiArray, bridge -> controller with controller.location device: what
-#: the device reports at every control tick (:func:`twolink_core.device_link.pack_terms`).
+#: the device reports at every control tick (:func:`twolink_core.device.loop_setup.pack_terms`).
 DEVICE_TERMS = 'device/terms'
 
 #: rosgraph_msgs/Clock, recorder -> plant: the newest joint_states stamp the recorder has

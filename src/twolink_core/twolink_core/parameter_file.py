@@ -22,17 +22,17 @@ from twolink_core import interfaces
 from twolink_core.config import Config
 from twolink_core.config import flatten
 from twolink_core.config import unflatten
-from twolink_core.control import ControllerConfig
-from twolink_core.device_link import DeviceBackendConfig
+from twolink_core.control.controller import ControllerConfig
+from twolink_core.control.trajectory import TrajectoryConfig
+from twolink_core.device.link import DeviceBackendConfig
 from twolink_core.errors import ParameterError
-from twolink_core.params import DriverParams
-from twolink_core.params import EncoderParams
-from twolink_core.params import RobotParams
-from twolink_core.recording import RecorderConfig
-from twolink_core.simulation import PlantConfig
-from twolink_core.simulation import Scenario
-from twolink_core.timing import LoopTiming
-from twolink_core.trajectory import TrajectoryConfig
+from twolink_core.model.params import DriverParams
+from twolink_core.model.params import EncoderParams
+from twolink_core.model.params import RobotParams
+from twolink_core.sim.simulation import PlantConfig
+from twolink_core.sim.simulation import Scenario
+from twolink_core.timing.rates import LoopTiming
+from twolink_core.wire.recording import RecorderConfig
 
 #: Parameter prefixes and default configs each node declares.
 NODE_SECTIONS: dict[str, dict[str, Config]] = {

@@ -15,12 +15,12 @@ from hypothesis import settings
 from hypothesis import strategies as st
 import pytest
 
-from twolink_core import kernel
-from twolink_core.codes import ANTI_WINDUP
-from twolink_core.codes import MODES
-from twolink_core.codes import VELOCITY_SOURCES
-from twolink_core.simulation import LoopStep
-from twolink_core.simulation import Scenario
+from twolink_core.loop import kernel
+from twolink_core.loop.codes import ANTI_WINDUP
+from twolink_core.loop.codes import MODES
+from twolink_core.loop.codes import VELOCITY_SOURCES
+from twolink_core.sim.simulation import LoopStep
+from twolink_core.sim.simulation import Scenario
 from twolink_hardware import firmware
 
 #: one control tick at 1 kHz on a 96 MHz LPC1768 (the paper's board)

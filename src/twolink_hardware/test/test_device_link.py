@@ -6,16 +6,16 @@ import time
 
 import pytest
 
-from twolink_core import device_protocol as proto
-from twolink_core import kernel
-from twolink_core.device_link import Backoff
-from twolink_core.device_link import DeviceLink
-from twolink_core.device_link import DeviceTimeline
-from twolink_core.device_link import HandshakeError
-from twolink_core.device_link import LinkState
-from twolink_core.device_link import Unwrap
-from twolink_core.encoder import Encoder
-from twolink_core.params import EncoderParams
+from twolink_core.device import protocol as proto
+from twolink_core.device.link import Backoff
+from twolink_core.device.link import DeviceLink
+from twolink_core.device.link import DeviceTimeline
+from twolink_core.device.link import HandshakeError
+from twolink_core.device.link import LinkState
+from twolink_core.device.link import Unwrap
+from twolink_core.loop import kernel
+from twolink_core.model.encoder import Encoder
+from twolink_core.model.params import EncoderParams
 from twolink_hardware.firmware import FirmwareDevice
 
 
@@ -156,7 +156,7 @@ def test_timeline_matches_sim_mode_encoder_and_never_goes_back():
     rpc = params.rad_per_count
     q0 = (-math.pi / 2, 0.0)
     c0 = [kernel.encoder_counts(q, rpc) for q in q0]
-    from twolink_core.device_link import DeviceSample
+    from twolink_core.device.link import DeviceSample
     for k in range(30):
         q = (q0[0] + 0.002 * k, q0[1] - 0.001 * k)
         counts = tuple(kernel.encoder_counts(v, rpc) - c for v, c in zip(q, c0))
@@ -228,10 +228,10 @@ def test_a_link_removes_the_directory_it_made(tmp_path):
 # -- the loop on the device (protocol version 2) ---------------------------------------------
 
 def device_loop_bench(controller=None, watchdog_ms=300):
-    from twolink_core.control import ControllerConfig
-    from twolink_core.device_link import encoder_section
-    from twolink_core.device_link import law_sections
-    from twolink_core.params import RobotParams
+    from twolink_core.control.controller import ControllerConfig
+    from twolink_core.device.loop_setup import encoder_section
+    from twolink_core.device.loop_setup import law_sections
+    from twolink_core.model.params import RobotParams
     robot = RobotParams()
     controller = controller or ControllerConfig(mode='pid_friction_feedforward')
     bench = Bench()
@@ -243,7 +243,7 @@ def device_loop_bench(controller=None, watchdog_ms=300):
 
 
 def test_device_loop_configures_then_computes_what_the_host_would_bit_for_bit():
-    from twolink_core.control import ArmController
+    from twolink_core.control.controller import ArmController
     bench, robot, controller, home = device_loop_bench()
     bench.run(10)
     assert bench.link.device_loop and bench.link.loop.state == 'ready'
@@ -300,7 +300,7 @@ def test_a_gain_change_reaches_the_running_device_with_the_integral_kept():
     its next tick (tl_controller_set_config: integrals kept, limited to the new span)."""
     from dataclasses import replace
 
-    from twolink_core.device_link import law_sections
+    from twolink_core.device.loop_setup import law_sections
     bench, robot, controller, home = device_loop_bench()
     bench.run(10)
     bench.to_device(bench.link.activate())

@@ -8,7 +8,7 @@ from hypothesis import settings
 from hypothesis import strategies as st
 import pytest
 
-from twolink_core import device_protocol as proto
+from twolink_core.device import protocol as proto
 from twolink_hardware import firmware
 
 T = proto.MsgType

@@ -15,9 +15,9 @@ import shutil
 import struct
 import subprocess
 
-from twolink_core import kernel
-from twolink_core.dynamics import plant_row
 from twolink_core.errors import InputError
+from twolink_core.loop import kernel
+from twolink_core.model.dynamics import plant_row
 
 FIRMWARE_ID_SIZE = 16
 
@@ -176,7 +176,7 @@ def _doubles(n: int):
 
 
 class ControlConfig(ctypes.Structure):
-    """``tl_control_config``: the controller's rows, as :mod:`twolink_core.kernel` builds
+    """``tl_control_config``: the controller's rows, as :mod:`twolink_core.loop.kernel` builds
     them (control_row, plant_row of the controller's model, gain_row, the curves' rows)."""
     _fields_ = [('ctrl', _doubles(len(kernel.CONTROL_FIELDS))),
                 ('model', _doubles(len(kernel.PLANT_FIELDS))),
@@ -185,8 +185,9 @@ class ControlConfig(ctypes.Structure):
 
     @classmethod
     def of(cls, config, robot) -> ControlConfig:
-        """The rows of a :class:`~twolink_core.control.ControllerConfig` with the
-        controller's :class:`~twolink_core.params.RobotParams`, as ArmController uses them."""
+        """The rows of a :class:`~twolink_core.control.controller.ControllerConfig` with the
+        controller's :class:`~twolink_core.model.params.RobotParams`, as ArmController uses
+        them."""
         k = cls()
         k.set_rows(control_rows(config, robot))
         return k
@@ -220,7 +221,7 @@ class _Controller(ctypes.Structure):
 
 def control_rows(config, robot) -> tuple:
     """(ctrl, model, gains1, gains2, comp1, comp2): the rows the device's controller takes,
-    the ones :class:`~twolink_core.control.ArmController` builds."""
+    the ones :class:`~twolink_core.control.controller.ArmController` builds."""
     return (kernel.control_row(config, robot), plant_row(robot),
             kernel.gain_row(config.joint1), kernel.gain_row(config.joint2),
             config.compensator.joint1.row, config.compensator.joint2.row)
@@ -257,7 +258,7 @@ def _control_library() -> ctypes.CDLL:
 
 def c_control_joint(ctrl, gains, comp, i_term, dt, q_d, qd_d, q_meas, qd_meas,
                     ff_volts) -> tuple:
-    """``tl_control_joint`` on the rows: the tuple :func:`twolink_core.kernel.control_joint`
+    """``tl_control_joint`` on the rows: the tuple :func:`twolink_core.loop.kernel.control_joint`
     returns."""
     lib = _control_library()
     out = _JointCommand()
@@ -268,7 +269,7 @@ def c_control_joint(ctrl, gains, comp, i_term, dt, q_d, qd_d, q_meas, qd_meas,
 
 
 def c_feedforward_volts(ctrl, model, q1, q2, qd1, qd2, qdd1, qdd2) -> tuple[float, float]:
-    """``tl_feedforward_volts``: :func:`twolink_core.kernel.feedforward_volts` in C."""
+    """``tl_feedforward_volts``: :func:`twolink_core.loop.kernel.feedforward_volts` in C."""
     lib = _control_library()
     ff1, ff2 = ctypes.c_double(), ctypes.c_double()
     lib.tl_feedforward_volts(_doubles(len(ctrl))(*ctrl), _doubles(len(model))(*model), q1, q2,
@@ -277,14 +278,14 @@ def c_feedforward_volts(ctrl, model, q1, q2, qd1, qd2, qdd1, qdd2) -> tuple[floa
 
 
 def c_pwm_duty(pwm_counts: float, limit: float) -> float:
-    """``tl_pwm_duty``: :func:`twolink_core.kernel.pwm_duty` in C (the duty the device
+    """``tl_pwm_duty``: :func:`twolink_core.loop.kernel.pwm_duty` in C (the duty the device
     drives)."""
     return _control_library().tl_pwm_duty(pwm_counts, limit)
 
 
 class DeviceController:
     """The firmware's two-joint controller (``tl_controller``), built for the host: the
-    same calls as :class:`~twolink_core.control.ArmController` (update, reset,
+    same calls as :class:`~twolink_core.control.controller.ArmController` (update, reset,
     set_config), its output a dict {field: (joint1, joint2)} of
     :data:`CONTROL_OUTPUT_FIELDS`."""
 

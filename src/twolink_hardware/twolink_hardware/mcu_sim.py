@@ -4,7 +4,7 @@ in front of the core's plant integrated in real time at the MCU's own clock.
 
 Each tick of the MCU clock (1 ms): bytes from the host go to the core, the plant advances
 one step with the bridge's voltage for the applied PWM (the driver model of
-:mod:`twolink_core.motor`), the encoder pins step through the quadrature states up to the
+:mod:`twolink_core.model.motor`), the encoder pins step through the quadrature states up to the
 plant's angle (the core decodes them: 4 counts per line, counts from 0 at power-up), and
 the core's watchdog, e-stop and STATE stream run; what it queues goes to the host.
 
@@ -27,11 +27,11 @@ import threading
 import time
 import tty
 
-from twolink_core import kernel
-from twolink_core.device_protocol import Status
-from twolink_core.motor import duty_to_voltage
-from twolink_core.plant import Plant
-from twolink_core.simulation import Scenario
+from twolink_core.device.protocol import Status
+from twolink_core.loop import kernel
+from twolink_core.model.motor import duty_to_voltage
+from twolink_core.model.plant import Plant
+from twolink_core.sim.simulation import Scenario
 from twolink_hardware.firmware import FirmwareDevice
 
 #: quadrature pin states (A in bit 1, B in bit 0) for count n: GRAY[n % 4]

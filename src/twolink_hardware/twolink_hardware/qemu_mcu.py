@@ -31,10 +31,10 @@ import tempfile
 import threading
 import time
 
-from twolink_core import kernel
-from twolink_core.motor import duty_to_voltage
-from twolink_core.plant import Plant
-from twolink_core.simulation import Scenario
+from twolink_core.loop import kernel
+from twolink_core.model.motor import duty_to_voltage
+from twolink_core.model.plant import Plant
+from twolink_core.sim.simulation import Scenario
 from twolink_hardware.firmware import FirmwareBuildError
 from twolink_hardware.firmware import build_board_firmware
 from twolink_hardware.mcu_sim import add_board_arguments

@@ -1,6 +1,6 @@
 """The serial driver bridge's I/O thread: connect (with backoff), handshake, stream STATE
 in, CMD out, reconnect after an unplug. Protocol decisions are the core's
-:class:`~twolink_core.device_link.DeviceLink`; this class owns the port and the thread.
+:class:`~twolink_core.device.link.DeviceLink`; this class owns the port and the thread.
 
 Cycle: every STATE the device streams is answered by one CMD. The controller's command
 goes out as soon as it arrives (:meth:`SerialDevice.command`); for a STATE whose cycle had
@@ -13,7 +13,7 @@ With the loop on the device (:meth:`SerialDevice.set_loop`, ``controller.locatio
 device) the device's own controller drives: CMD carries no command, only keeps the link
 alive (one a STATE, as before), the host streams REF points (:meth:`reference`) and
 TERMS come back (``on_terms``); the device is armed as soon as it has taken its
-configuration (:class:`~twolink_core.device_link.DeviceLoopSetup`), again after every
+configuration (:class:`~twolink_core.device.loop_setup.DeviceLoopSetup`), again after every
 handshake.
 
 Activation policy: the device is armed with the first controller command after the first
@@ -31,12 +31,12 @@ import threading
 import time
 import traceback
 
-from twolink_core.device_link import Backoff
-from twolink_core.device_link import DeviceBackendConfig
-from twolink_core.device_link import DeviceLink
-from twolink_core.device_link import DeviceSample
-from twolink_core.device_link import HandshakeError
-from twolink_core.device_link import LinkState
+from twolink_core.device.link import Backoff
+from twolink_core.device.link import DeviceBackendConfig
+from twolink_core.device.link import DeviceLink
+from twolink_core.device.link import DeviceSample
+from twolink_core.device.link import HandshakeError
+from twolink_core.device.link import LinkState
 from twolink_core.errors import StartupError
 from twolink_hardware.serial_port import SerialPort
 from twolink_hardware.serial_port import Unplugged

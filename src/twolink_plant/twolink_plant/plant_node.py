@@ -17,7 +17,7 @@ Watchdog: realtime, a joint whose voltage is older than ``timing.command_timeout
 bridge's own watchdog acts first) the step is taken with 0 V. A recorder that reports
 progress paces the lockstep plant (zero loss); one that makes no progress for
 ``timing.lockstep_timeout_s`` (killed, stalled) stops pacing it until it reports again.
-Each with a warning. The state machines are :mod:`twolink_core.pacing`'s.
+Each with a warning. The state machines are :mod:`twolink_core.timing.pacing`'s.
 Stop: at ``plant.stop_after_s`` the plant idles; once the commands answering its last
 step are in (lockstep), it publishes that time on ``plant/idle`` (latched), so a runner
 stops the graph on an event rather than after a guessed time.
@@ -35,17 +35,17 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from twolink_core import interfaces
-from twolink_core.cdr import encode_clock
-from twolink_core.health import ERROR
-from twolink_core.health import OK
-from twolink_core.health import WARN
-from twolink_core.pacing import InputHold
-from twolink_core.pacing import LockstepStep
-from twolink_core.pacing import RealtimeClock
-from twolink_core.pacing import RecorderPacing
-from twolink_core.pacing import StartGate
+from twolink_core.graph.health import ERROR
+from twolink_core.graph.health import OK
+from twolink_core.graph.health import WARN
+from twolink_core.model.plant import Plant
 from twolink_core.parameter_file import NODE_SECTIONS
-from twolink_core.plant import Plant
+from twolink_core.timing.pacing import InputHold
+from twolink_core.timing.pacing import LockstepStep
+from twolink_core.timing.pacing import RealtimeClock
+from twolink_core.timing.pacing import RecorderPacing
+from twolink_core.timing.pacing import StartGate
+from twolink_core.wire.cdr import encode_clock
 from twolink_ros import qos
 from twolink_ros.messages import MessageError
 from twolink_ros.messages import joint_state_bytes
@@ -60,8 +60,8 @@ from twolink_ros.process import run_node
 
 
 class PlantNode(CountingNode):
-    """Thin ROS wrapper around :class:`twolink_core.plant.Plant` and the pacing state
-    machines of :mod:`twolink_core.pacing`."""
+    """Thin ROS wrapper around :class:`twolink_core.model.plant.Plant` and the pacing state
+    machines of :mod:`twolink_core.timing.pacing`."""
 
     def __init__(self) -> None:
         super().__init__(interfaces.PLANT_NODE)

@@ -1,6 +1,6 @@
 """Message conversion and validation at the node edges.
 
-The nodes take and publish the loop's messages as CDR bytes (:mod:`twolink_core.cdr`),
+The nodes take and publish the loop's messages as CDR bytes (:mod:`twolink_core.wire.cdr`),
 so no rclpy message object is built on the hot path. Every inbound message is checked
 before anything reaches the core: well-formed bytes, names, array lengths, finiteness
 and range. A bad message raises :class:`MessageError` naming the field; nodes log it
@@ -14,14 +14,14 @@ import math
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
 
-from twolink_core.cdr import CdrError
-from twolink_core.cdr import JointStateCodec
-from twolink_core.cdr import JointStateData
-from twolink_core.cdr import decode_clock
-from twolink_core.cdr import decode_float64
 from twolink_core.errors import InputError
 from twolink_core.interfaces import JOINT_NAMES
-from twolink_core.timing import NS_PER_S
+from twolink_core.timing.rates import NS_PER_S
+from twolink_core.wire.cdr import CdrError
+from twolink_core.wire.cdr import JointStateCodec
+from twolink_core.wire.cdr import JointStateData
+from twolink_core.wire.cdr import decode_clock
+from twolink_core.wire.cdr import decode_float64
 
 #: Anything beyond this magnitude is garbage, whatever the field (rad, rad/s, N*m).
 MAX_ABS_VALUE = 1.0e6

@@ -14,10 +14,10 @@ from rclpy.clock import Clock
 from rclpy.clock import ClockType
 from rclpy.node import Node
 
-from twolink_core.health import WARN
-from twolink_core.health import ProblemLog
-from twolink_core.health import RateMeter
-from twolink_core.streams import StampGate
+from twolink_core.graph.health import WARN
+from twolink_core.graph.health import ProblemLog
+from twolink_core.graph.health import RateMeter
+from twolink_core.wire.streams import StampGate
 from twolink_ros.messages import MessageError
 from twolink_ros.rclpy_compat import RCLError
 

@@ -25,16 +25,16 @@ from twolink_analysis.friction_fit import as_table
 from twolink_analysis.friction_fit import fit_eq42
 from twolink_analysis.friction_fit import side_dicts
 from twolink_analysis.paper import table_curve
-from twolink_core import dynamics as dyn
 from twolink_core import interfaces
-from twolink_core.cdr import header_stamp_ns
-from twolink_core.codes import MODES
+from twolink_core.control.torque_profile import torque_profile
+from twolink_core.control.trajectory import PAPER_MOVES_DEG
+from twolink_core.control.trajectory import paper_move
+from twolink_core.loop.codes import MODES
+from twolink_core.model import dynamics as dyn
+from twolink_core.model.params import PwmFrictionTable
 from twolink_core.parameter_file import build_scenario
-from twolink_core.params import PwmFrictionTable
-from twolink_core.timing import NS_PER_S
-from twolink_core.torque_profile import torque_profile
-from twolink_core.trajectory import PAPER_MOVES_DEG
-from twolink_core.trajectory import paper_move
+from twolink_core.timing.rates import NS_PER_S
+from twolink_core.wire.cdr import header_stamp_ns
 from twolink_runner.processes import eprint
 from twolink_runner.session import GraphSession
 
@@ -251,7 +251,7 @@ def _program_driver(program, record: dict):
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64
 
-        from twolink_core.motor import pwm_to_voltage
+        from twolink_core.model.motor import pwm_to_voltage
         from twolink_ros.messages import JOINT_STATE_CODEC
         pubs = [session.publisher(t, Float64) for t in interfaces.PWM]
         session.record(interfaces.REFERENCE, JointState)            # the plant wants a reader
@@ -277,17 +277,18 @@ def _program_driver(program, record: dict):
 
 def identify(ctx: Context) -> dict:
     """Friction (both joints, eq. 42, all eight parameters) and gravity with gravity on,
-    through the graph (:mod:`twolink_core.identification`), the paper's bench variant
+    through the graph (:mod:`twolink_core.ident`), the paper's bench variant
     beside it; writes ``identified.yaml`` for ``--params``."""
-    from twolink_core import identification as ident
+    from twolink_core.ident import fit as ident_fit
+    from twolink_core.ident import program as ident_program
     from twolink_core.parameter_file import dump_parameter_file
     from twolink_core.parameter_file import load_parameter_file
     from twolink_core.parameter_file import node_key
     from twolink_core.parameter_file import with_overrides
     scenario = ctx.scenario()
     nominal = scenario.believed_robot
-    plan = ctx.plan or ident.IdentificationPlan()
-    program = ident.IdentificationProgram(plan, nominal, scenario.timing.control_period_s)
+    plan = ctx.plan or ident_program.IdentificationPlan()
+    program = ident_program.IdentificationProgram(plan, nominal, scenario.timing.control_period_s)
     case_dir = os.path.join(ctx.out, 'identify')
     os.makedirs(case_dir, exist_ok=True)
     record = {'time': [], 'position': [], 'voltage': []}
@@ -311,13 +312,13 @@ def identify(ctx: Context) -> dict:
     if program.failure:
         raise RuntimeError(f'identification stopped: {program.failure}; no parameter '
                            'file written')
-    rec = ident.Record(np.array(record['time']), np.array(record['position']),
+    rec = ident_program.Record(np.array(record['time']), np.array(record['position']),
                        np.array(record['voltage']), program.segments)
     np.savez(os.path.join(case_dir, 'record.npz'), time=rec.time, position=rec.position,
              voltage=rec.voltage)
     with open(os.path.join(case_dir, 'segments.json'), 'w') as stream:
         json.dump([vars(seg) for seg in rec.segments], stream, default=float)
-    result = ident.analyze(rec, nominal, plan)
+    result = ident_fit.analyze(rec, nominal, plan)
     out = {'identification': result.to_dict(), 'problems': result.problems,
            'seconds': float(rec.time[-1]) if len(rec.time) else 0.0}
     truth = scenario.robot
@@ -327,8 +328,8 @@ def identify(ctx: Context) -> dict:
         raise RuntimeError('identification incomplete: ' + '; '.join(result.problems[-3:]))
     data = load_parameter_file(ctx.params) if ctx.params else None
     data = with_overrides(data, ctx.set)
-    data[node_key(interfaces.CONTROLLER_NODE)] = ident.controller_section(
-        ident.identified_robot(nominal, result))
+    data[node_key(interfaces.CONTROLLER_NODE)] = ident_fit.controller_section(
+        ident_fit.identified_robot(nominal, result))
     path = os.path.join(ctx.out, 'identified.yaml')
     with open(path, 'w') as stream:
         stream.write(dump_parameter_file(data))

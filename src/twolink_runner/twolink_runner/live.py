@@ -5,7 +5,7 @@ From the session's probe (in the runner's process, never in the loop's), at
 ``rate_hz`` of graph time:
 
 * ``/tf``: ``foxglove.FrameTransforms`` base_link -> link1 -> link2 -> tip, computed from
-  ``joint_states`` with the URDF's own tree (:func:`twolink_core.urdf.joint_transforms`);
+  ``joint_states`` with the URDF's own tree (:func:`twolink_core.model.urdf.joint_transforms`);
 * ``/scene``: ``foxglove.SceneUpdate`` drawing the two links as boxes in their frames,
   and ``/robot_description``: the URDF (both once a second, for late subscribers);
 * the loop's signals as JSON: ``/twolink/joint_states`` and ``reference`` (name,
@@ -23,11 +23,11 @@ import json
 import math
 
 from twolink_core import interfaces
-from twolink_core.cdr import decode_float64
-from twolink_core.cdr import decode_joint_state
 from twolink_core.errors import StartupError
-from twolink_core.urdf import joint_transforms
-from twolink_core.urdf import urdf_text
+from twolink_core.model.urdf import joint_transforms
+from twolink_core.model.urdf import urdf_text
+from twolink_core.wire.cdr import decode_float64
+from twolink_core.wire.cdr import decode_joint_state
 
 #: Foxglove log levels by rcl_interfaces/Log level
 LOG_LEVELS = {10: 1, 20: 2, 30: 3, 40: 4, 50: 5}

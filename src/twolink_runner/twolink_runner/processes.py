@@ -21,7 +21,7 @@ import time
 from typing import IO
 
 from twolink_core import interfaces
-from twolink_core.arrangement import parse_arrangement
+from twolink_core.graph.arrangement import parse_arrangement
 from twolink_ros.fastdds import use_graph_profile
 
 
@@ -116,7 +116,7 @@ class NodeProcess:
 @dataclass
 class Graph:
     """The graph's nodes as processes sharing a parameter file and a namespace, spread
-    over processes by an arrangement (:mod:`twolink_core.arrangement`)."""
+    over processes by an arrangement (:mod:`twolink_core.graph.arrangement`)."""
 
     params_file: str | None = None
     namespace: str = interfaces.DEFAULT_NAMESPACE
@@ -338,7 +338,7 @@ def wait_for_graph(probe, namespace: str, nodes: Sequence[str], timeout_s: float
     """
     import rclpy
 
-    from twolink_core.pacing import missing_loop_ends
+    from twolink_core.timing.pacing import missing_loop_ends
     if spin is None:
         def spin(timeout_sec):
             rclpy.spin_once(probe, timeout_sec=timeout_sec)

@@ -35,17 +35,17 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from twolink_core import interfaces
-from twolink_core.arrangement import default_arrangement
-from twolink_core.arrangement import parse_arrangement
-from twolink_core.cdr import CdrError
-from twolink_core.cdr import header_stamp_ns
 from twolink_core.errors import ParameterError
-from twolink_core.pacing import unmatched_writers
+from twolink_core.graph.arrangement import default_arrangement
+from twolink_core.graph.arrangement import parse_arrangement
 from twolink_core.parameter_file import load_parameter_file
 from twolink_core.parameter_file import node_parameters
 from twolink_core.parameter_file import parse_override
-from twolink_core.timing import NS_PER_S
-from twolink_core.timing import LoopTiming
+from twolink_core.timing.pacing import unmatched_writers
+from twolink_core.timing.rates import NS_PER_S
+from twolink_core.timing.rates import LoopTiming
+from twolink_core.wire.cdr import CdrError
+from twolink_core.wire.cdr import header_stamp_ns
 from twolink_ros import qos
 from twolink_ros.messages import stamp_to_ns
 from twolink_ros.rclpy_compat import RCLError
@@ -112,9 +112,9 @@ def run_parameter(params_file: str | None, overrides: Sequence[str], name: str,
 def device_loop_overrides(params_file: str | None, overrides: Sequence[str],
                           hardware: str | None) -> list[str]:
     """With ``controller.location`` device: the trajectory's lead (default
-    :data:`~twolink_core.device_link.DEVICE_LEAD_S` unless given); without hardware that
+    :data:`~twolink_core.device.loop_setup.DEVICE_LEAD_S` unless given); without hardware that
     location is refused (nothing would run the law)."""
-    from twolink_core.device_link import DEVICE_LEAD_S
+    from twolink_core.device.loop_setup import DEVICE_LEAD_S
     location = run_parameter(params_file, overrides, 'controller.location', 'host',
                                interfaces.CONTROLLER_NODE)
     if location != 'device':
@@ -570,20 +570,20 @@ class GraphSession:
 
     def recorder_selects(self, topic: str) -> bool:
         """Whether this session's recorder, with its own arguments, records ``topic``."""
-        from twolink_core.recording import RecorderConfig
-        from twolink_core.recording import selects
+        from twolink_core.wire.recording import RecorderConfig
+        from twolink_core.wire.recording import selects
         given = dict(parse_override(arg) for arg in self.recorder_args)
         cfg = RecorderConfig.from_dict({k.split('.', 1)[1]: v for k, v in given.items()})
         return selects(cfg, topic, '/')
 
     def wait_for_recorder_to_catch_up(self, stamp_ns: int, timeout_s: float = 30.0) -> None:
         """Until the recorder reports (recorder/progress, every
-        :data:`~twolink_core.recording.PROGRESS_EVERY` joint_states) that it has written the
+        :data:`~twolink_core.wire.recording.PROGRESS_EVERY` joint_states) that it has written the
         loop's messages up to ``stamp_ns``, or it died. Stopping the nodes before then
         loses what the recorder had not yet received: a node's exit waits only a moment for
         acknowledgements (in realtime nothing paces the plant on the recorder; measured,
         a starved recorder beside realtime processes kept 961 of 3001 /clock messages)."""
-        from twolink_core.recording import PROGRESS_EVERY
+        from twolink_core.wire.recording import PROGRESS_EVERY
         last_report_ns = stamp_ns - (PROGRESS_EVERY - 1) * self.plant_period_ns
 
         def recorder_dead() -> bool:

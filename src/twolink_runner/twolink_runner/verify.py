@@ -8,11 +8,11 @@ import tempfile
 import numpy as np
 
 from twolink_core import interfaces
-from twolink_core.metrics import series_figures
 from twolink_core.parameter_file import dump_parameter_file
 from twolink_core.parameter_file import load_scenario
 from twolink_core.parameter_file import node_key
-from twolink_core.simulation import Scenario
+from twolink_core.sim.metrics import series_figures
+from twolink_core.sim.simulation import Scenario
 from twolink_core.units import DEG_PER_RAD
 from twolink_runner.session import GraphSession
 
@@ -37,7 +37,7 @@ def graph_metrics(data: dict, duration_s: float, domain_id: int | None = None,
                   log_dir: str | None = None, final_window_s: float = 0.5) -> dict:
     """RMSE, final error (deg) and saturation share per joint of one lockstep graph run of
     the parameter file ``data``, by the batch's definitions
-    (:func:`twolink_core.metrics.series_figures`)."""
+    (:func:`twolink_core.sim.metrics.series_figures`)."""
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
     with tempfile.NamedTemporaryFile('w', suffix='.yaml', delete=False) as stream:

@@ -13,12 +13,12 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from twolink_core import interfaces
+from twolink_core.control.point_trajectory import PointTrajectory
+from twolink_core.control.point_trajectory import validate
+from twolink_core.control.trajectory import Trajectory
 from twolink_core.errors import InputError
 from twolink_core.parameter_file import NODE_SECTIONS
-from twolink_core.point_trajectory import PointTrajectory
-from twolink_core.point_trajectory import validate
-from twolink_core.timing import NS_PER_S
-from twolink_core.trajectory import Trajectory
+from twolink_core.timing.rates import NS_PER_S
 from twolink_ros import qos
 from twolink_ros.messages import joint_state_bytes
 from twolink_ros.messages import parse_joint_state
@@ -31,7 +31,7 @@ from twolink_ros.process import run_node
 
 
 class TrajectoryNode(CountingNode):
-    """Thin ROS wrapper around :class:`twolink_core.trajectory.Trajectory`."""
+    """Thin ROS wrapper around :class:`twolink_core.control.trajectory.Trajectory`."""
 
     def __init__(self) -> None:
         super().__init__(interfaces.TRAJECTORY_NODE)

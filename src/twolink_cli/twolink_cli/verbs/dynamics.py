@@ -10,12 +10,12 @@ from twolink_cli.common import add_angle_unit
 from twolink_cli.common import emit
 from twolink_cli.common import finite_float
 from twolink_cli.common import to_rad
-from twolink_core import dynamics as dyn
-from twolink_core.params import RobotParams
-from twolink_core.torque_profile import torque_profile
-from twolink_core.trajectory import MOVE_DURATION_S
-from twolink_core.trajectory import PAPER_MOVES_DEG
-from twolink_core.trajectory import paper_move
+from twolink_core.control.torque_profile import torque_profile
+from twolink_core.control.trajectory import MOVE_DURATION_S
+from twolink_core.control.trajectory import PAPER_MOVES_DEG
+from twolink_core.control.trajectory import paper_move
+from twolink_core.model import dynamics as dyn
+from twolink_core.model.params import RobotParams
 
 
 def add_parsers(subparsers) -> None:

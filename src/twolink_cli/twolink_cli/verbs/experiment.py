@@ -41,7 +41,7 @@ def add_parsers(subparsers) -> None:
     e.add_argument('--plan', action='append', default=[], metavar='NAME:=VALUE',
                    help='friction-id: a setting of the identification plan, e.g. '
                    'speeds:=16, max_speed_rad_s:=[0.6,1.2], joints:=[2] (repeatable; see '
-                   'twolink_core.identification.IdentificationPlan)')
+                   'twolink_core.ident.program.IdentificationPlan)')
     e.add_argument('--seconds', type=float, default=None, metavar='S',
                    help='setpoint, tracking: simulated seconds of each run (default: '
                    'the experiment\'s own, 5 and 4)')
@@ -52,8 +52,8 @@ def add_parsers(subparsers) -> None:
 def identification_plan(items, params: str | None, overrides):
     """The identification plan from --plan NAME:=VALUE items, checked against the arm
     (an unreachable speed is refused here, before anything runs)."""
-    from twolink_core.identification import IdentificationPlan
-    from twolink_core.identification import check_reachable
+    from twolink_core.ident.program import IdentificationPlan
+    from twolink_core.ident.program import check_reachable
     from twolink_core.parameter_file import parse_override
     values = {}
     try:

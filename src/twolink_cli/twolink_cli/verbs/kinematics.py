@@ -8,8 +8,8 @@ from twolink_cli.common import emit
 from twolink_cli.common import finite_float
 from twolink_cli.common import from_rad
 from twolink_cli.common import to_rad
-from twolink_core import kinematics
-from twolink_core.params import ArmParams
+from twolink_core.model import kinematics
+from twolink_core.model.params import ArmParams
 
 
 def add_parsers(subparsers) -> None:

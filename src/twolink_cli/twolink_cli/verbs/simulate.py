@@ -92,7 +92,7 @@ def _run(study, arms, args: argparse.Namespace):
                    chunk_arms=args.chunk_arms, progress=_progress_printer(args.quiet))
     if args.cluster is None:
         return study.run_study(arms, **options)
-    from twolink_core.cluster import DaskChunks
+    from twolink_core.studies.cluster import DaskChunks
     try:
         runner = DaskChunks(args.cluster)
     except ParameterError as err:
@@ -105,7 +105,7 @@ def _run(study, arms, args: argparse.Namespace):
 
 
 def run_simulate(args: argparse.Namespace) -> int:
-    from twolink_core import study
+    from twolink_core.studies import study
     if not 0.0 < args.duration <= 1.0e5:
         raise CliError(f'--duration must be within (0, 1e5] s, got {args.duration}')
     if args.threads is not None and args.threads < 1:
@@ -113,7 +113,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     if args.chunk_arms is not None and args.chunk_arms < 1:
         raise CliError(f'--chunk-arms must be >= 1, got {args.chunk_arms}')
     if args.cluster is not None:
-        from twolink_core.cluster import parse_address
+        from twolink_core.studies.cluster import parse_address
         try:
             parse_address(args.cluster)
         except ParameterError as err:

@@ -1,5 +1,5 @@
 """``twolink tune``: PID gains from the compiled batch simulator, robust over uncertain
-plants, verified through the node graph (:mod:`twolink_core.tuning`)."""
+plants, verified through the node graph (:mod:`twolink_core.studies.tuning`)."""
 from __future__ import annotations
 
 import argparse
@@ -48,7 +48,7 @@ def verify(result, data: dict, config, count: int, domain_id, out: str) -> list:
     """Tuned and Table 3 gains through the lockstep graph on the first ``count`` plants,
     beside the simulator's figures for the same runs (equal in lockstep: the graph is the
     simulator bit for bit)."""
-    from twolink_core import tuning
+    from twolink_core.studies import tuning
     from twolink_runner.verify import graph_metrics
     from twolink_runner.verify import graph_run_file
     rows = []
@@ -81,11 +81,11 @@ def verify(result, data: dict, config, count: int, domain_id, out: str) -> list:
 
 def run_tune(args: argparse.Namespace) -> int:
     from twolink_cli.verbs.simulate import build_scenario
-    from twolink_core import tuning
     from twolink_core.parameter_file import dump_parameter_file
     from twolink_core.parameter_file import load_parameter_file
     from twolink_core.parameter_file import node_key
     from twolink_core.parameter_file import with_overrides
+    from twolink_core.studies import tuning
     for name in ('plants', 'candidates', 'generations'):
         if getattr(args, name) < 1:
             raise CliError(f'--{name} must be >= 1, got {getattr(args, name)}')
@@ -105,7 +105,7 @@ def run_tune(args: argparse.Namespace) -> int:
     data = with_overrides(load_parameter_file(args.params) if args.params else None, args.set)
     runner = None
     if args.cluster is not None:
-        from twolink_core.cluster import DaskChunks
+        from twolink_core.studies.cluster import DaskChunks
         try:
             runner = DaskChunks(args.cluster)
         except ParameterError as err:

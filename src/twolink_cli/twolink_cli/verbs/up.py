@@ -9,12 +9,12 @@ import time
 from twolink_cli.common import CliError
 from twolink_cli.common import finite_float
 from twolink_core import interfaces
-from twolink_core.arrangement import ISOLATED
-from twolink_core.arrangement import parse_arrangement
 from twolink_core.errors import ParameterError
+from twolink_core.graph.arrangement import ISOLATED
+from twolink_core.graph.arrangement import parse_arrangement
 from twolink_core.parameter_file import load_parameter_file
 from twolink_core.parameter_file import load_scenario
-from twolink_core.timing import LOOP_MODES
+from twolink_core.timing.rates import LOOP_MODES
 from twolink_runner.processes import eprint
 
 

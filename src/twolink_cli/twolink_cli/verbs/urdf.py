@@ -6,8 +6,8 @@ import os
 
 from twolink_cli.common import CliError
 from twolink_cli.verbs.up import check_params_file
+from twolink_core.model.urdf import urdf_text
 from twolink_core.parameter_file import build_scenario
-from twolink_core.urdf import urdf_text
 
 
 def add_parsers(subparsers) -> None:

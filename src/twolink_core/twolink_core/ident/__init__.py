@@ -1,0 +1,3 @@
+"""Identification of friction and gravity on the arm: the program that moves it
+(:mod:`.program`, the same offline and through the graph) and the fits of what it
+recorded (:mod:`.fit`). May import control, model and the kernel."""

@@ -1,0 +1,67 @@
+"""Quadrature encoder model: what the bridge reports instead of the plant's true angles.
+
+Position is quantised to whole counts (``floor(q / rad_per_count)``: a counter that was
+zeroed at q = 0). Velocity is the count difference over a moving window of
+``velocity_window_s``, the usual estimate on a microcontroller; with 6533 counts/rev and a
+10 ms window one count is about 0.096 rad/s, which sets the compensator's dead zone.
+"""
+from __future__ import annotations
+
+from collections import deque
+import math
+
+from twolink_core.errors import ParameterError
+from twolink_core.loop import kernel
+from twolink_core.model.params import EncoderParams
+
+
+class Encoder:
+    """Two-joint encoder sampled once per plant step."""
+
+    def __init__(self, params: EncoderParams, sample_period_s: float) -> None:
+        if not (math.isfinite(sample_period_s) and sample_period_s > 0.0):
+            raise ParameterError('sample_period_s', sample_period_s, 'must be positive')
+        window = params.velocity_window_s / sample_period_s
+        if window < 1.0 - 1e-9:
+            raise ParameterError('encoder.velocity_window_s', params.velocity_window_s,
+                                 f'must be at least one sample ({sample_period_s} s)')
+        self.params = params
+        self.sample_period_s = sample_period_s
+        self.window_steps = max(1, int(round(window)))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the velocity history (e.g. after the plant restarts)."""
+        self._history: deque[tuple[int, int, int]] = deque(maxlen=self.window_steps + 1)
+        self._step = -1
+
+    def counts(self, q: float) -> int:
+        """Counter value for a true angle (:func:`twolink_core.loop.kernel.encoder_counts`)."""
+        return kernel.encoder_counts(q, self.params.rad_per_count)
+
+    def measure(self, q1: float, q2: float, step: int | None = None
+                ) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Quantised positions and windowed velocity estimates for true angles.
+
+        ``step`` is the sample's plant step; by default the next one. Given, a sample after
+        missing ones (realtime) still gets its velocity over the window's real span.
+        """
+        return self.measure_counts(self.counts(q1), self.counts(q2), step)
+
+    def measure_counts(self, c1: int, c2: int, step: int | None = None
+                       ) -> tuple[tuple[float, float], tuple[float, float]]:
+        """:meth:`measure` from counter values (a real encoder's, through the device)."""
+        step = self._step + 1 if step is None else step
+        self._step = step
+        c = (c1, c2)
+        while self._history and step - self._history[0][2] >= self.window_steps:
+            if len(self._history) == 1 or step - self._history[1][2] < self.window_steps:
+                break                          # keep the newest sample a window back
+            self._history.popleft()
+        self._history.append((c[0], c[1], step))
+        oldest = self._history[0]
+        span = (step - oldest[2]) * self.sample_period_s
+        rpc = self.params.rad_per_count
+        vel = (kernel.encoder_velocity(c[0], oldest[0], span, rpc),
+               kernel.encoder_velocity(c[1], oldest[1], span, rpc))
+        return (c[0] * rpc, c[1] * rpc), vel
