@@ -14,8 +14,6 @@ from __future__ import annotations
 import atexit
 from collections.abc import Callable
 from collections.abc import Sequence
-from dataclasses import dataclass
-from dataclasses import field
 import os
 import time
 from typing import Any
@@ -25,22 +23,14 @@ from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy
-from rclpy.qos import QoSProfile
-from rclpy.qos import ReliabilityPolicy
-from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from twolink_core import interfaces
-from twolink_core.errors import ParameterError
 from twolink_core.graph.arrangement import default_arrangement
 from twolink_core.graph.arrangement import parse_arrangement
-from twolink_core.parameter_file import load_parameter_file
-from twolink_core.parameter_file import node_parameters
-from twolink_core.parameter_file import parse_override
 from twolink_core.timing.pacing import unmatched_writers
 from twolink_core.timing.rates import NS_PER_S
 from twolink_core.timing.rates import LoopTiming
@@ -54,84 +44,20 @@ from twolink_runner import stacks
 from twolink_runner.device import BOARDS
 from twolink_runner.device import VirtualMcuProcess
 from twolink_runner.processes import Graph
-from twolink_runner.processes import eprint
 from twolink_runner.processes import loop_endpoint_gids
 from twolink_runner.processes import present_loop_gids
 from twolink_runner.processes import set_discovery
 from twolink_runner.processes import wait_for_graph
+from twolink_runner.recorded import PROBE_QOS
+from twolink_runner.recorded import Recorded
+from twolink_runner.recorder_watch import RecorderWatch
+from twolink_runner.run_settings import device_loop_overrides
+from twolink_runner.run_settings import loop_mode
+from twolink_runner.run_settings import run_parameter
 
 #: a service request (or its reply) sent before both ends matched is lost, not queued:
 #: an idempotent request unanswered for this long is sent again
 SERVICE_ATTEMPT_S = 1.0
-PROBE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100_000,
-                       reliability=ReliabilityPolicy.RELIABLE)
-
-
-@dataclass
-class Recorded:
-    """One topic as the probe received it: raw CDR bytes (cheap to take at 1 kHz) and
-    probe receive times; :attr:`messages` deserializes them on first use."""
-
-    topic: str
-    msg_type: Any
-    raw: list = field(default_factory=list)
-    received_ns: list = field(default_factory=list)
-    _decoded: list = field(default_factory=list)
-    subscription: Any = None
-
-    def __len__(self) -> int:
-        return len(self.raw)
-
-    @property
-    def messages(self) -> list:
-        """Deserialized messages, in arrival order."""
-        if len(self._decoded) < len(self.raw):
-            self._decoded.extend(deserialize_message(b, self.msg_type)
-                                 for b in self.raw[len(self._decoded):])
-        return self._decoded
-
-    def last_stamp_ns(self) -> int:
-        """Header stamp of the newest message (-1 if none); header-carrying types only."""
-        return header_stamp_ns(self.raw[-1]) if self.raw else -1
-
-
-def run_parameter(params_file: str | None, overrides: Sequence[str], name: str,
-                  default: Any, node: str = interfaces.PLANT_NODE) -> str:
-    """A parameter of a run's ``node`` (the plant by default), as text: the last override,
-    else the file's, else ``default``."""
-    for item in reversed(list(overrides)):
-        given, sep, value = str(item).partition(':=')
-        if sep and given == name:
-            return value.strip()
-    if params_file:
-        data = load_parameter_file(params_file)
-        return str(node_parameters(data, node).get(name, default))
-    return str(default)
-
-
-def device_loop_overrides(params_file: str | None, overrides: Sequence[str],
-                          hardware: str | None) -> list[str]:
-    """With ``controller.location`` device: the trajectory's lead (default
-    :data:`~twolink_core.device.loop_setup.DEVICE_LEAD_S` unless given); without hardware that
-    location is refused (nothing would run the law)."""
-    from twolink_core.device.loop_setup import DEVICE_LEAD_S
-    location = run_parameter(params_file, overrides, 'controller.location', 'host',
-                               interfaces.CONTROLLER_NODE)
-    if location != 'device':
-        return []
-    if hardware is None:
-        raise ParameterError('controller.location', location,
-                             'needs a device (--hardware): the simulated plant has none '
-                             'to run the law')
-    lead = run_parameter(params_file, overrides, 'trajectory.lead_s', '',
-                           interfaces.TRAJECTORY_NODE)
-    # 0 (the file's default) leaves the device no points ahead: it means the default here
-    return [] if float(lead or 0.0) > 0.0 else [f'trajectory.lead_s:={DEVICE_LEAD_S}']
-
-
-def loop_mode(params_file: str | None, overrides: Sequence[str]) -> str:
-    """``timing.mode`` of a run: the last override, else the file's, else the default."""
-    return run_parameter(params_file, overrides, 'timing.mode', LoopTiming().mode)
 
 
 class GraphSession:
@@ -142,18 +68,13 @@ class GraphSession:
                  domain_id: int | None = None, log_dir: str | None = None,
                  skip_nodes: Sequence[str] = (), autostart: bool = False,
                  localhost: bool = True, watch_clock: bool = False,
-                 record_to: str | None = None,
-                 recorder_args: Sequence[str] = (),
-                 arrangement: str | None = None,
-                 hardware: str | None = None,
-                 mcu_args: Sequence[str] = (),
-                 local_nodes: Sequence[str] | None = None,
+                 record_to: str | None = None, recorder_args: Sequence[str] = (),
+                 arrangement: str | None = None, hardware: str | None = None,
+                 mcu_args: Sequence[str] = (), local_nodes: Sequence[str] | None = None,
                  static_peers: str | None = None) -> None:
-        # hardware: the device on a port (a path or pyserial URL) replaces the plant node,
-        # in realtime; 'sim' and 'qemu' start a virtual MCU for it (the firmware core on
-        # this host, or cross-compiled in QEMU; with mcu_args; ended by close())
-        # local_nodes: the loop nodes this host runs (None: all); the others are expected
-        # from other hosts on the same domain and namespace, and waited for
+        # hardware: a device port (path or pyserial URL) replaces the plant node, in
+        # realtime; 'sim'/'qemu' start a virtual MCU for it (mcu_args; ended by close()).
+        # local_nodes: the loop nodes run here (None: all); the others are waited for
         self.mcu: VirtualMcuProcess | None = None
         overrides = [*overrides, *device_loop_overrides(params_file, overrides, hardware)]
         if hardware is not None:
@@ -186,7 +107,6 @@ class GraphSession:
         self.skip_nodes = tuple(skip_nodes)
         self.local_nodes = None if local_nodes is None else tuple(local_nodes)
         self.record_to = record_to
-        self.recorder_args = list(recorder_args)
         self.autostart = autostart
         set_discovery(os.environ, localhost, static_peers)    # the probe's, before init
         self.context = Context()
@@ -209,13 +129,14 @@ class GraphSession:
         self.idle_at_ns: int | None = None              # plant/idle, once seen
         self.probe.create_subscription(ClockMsg, self.topic(interfaces.PLANT_IDLE),
                                        self._on_idle, qos.LATCHED)
-        #: the newest stamp the recorder reported written (recorder/progress)
-        self.recorded_to_ns: int | None = None
-        if record_to:
-            self.probe.create_subscription(ClockMsg, self.topic(interfaces.RECORDER_PROGRESS),
-                                           self._on_recorder_progress, qos.LATEST)
         self.plant_period_ns = round(NS_PER_S / float(run_parameter(
             params_file, overrides, 'timing.plant_rate_hz', LoopTiming().plant_rate_hz)))
+        #: the run's recorder as the probe sees it (None: no recorder)
+        self.recorder = RecorderWatch(
+            self.probe, self.topic, self.spin_until, record_to, recorder_args,
+            self.plant_period_ns, lambda: any(p.hosts(interfaces.RECORDER_NODE)
+                                              for p in self.graph.dead())) \
+            if record_to else None
         self._clients: dict[str, Any] = {}
         self._closed = False
         atexit.register(self.close)          # never leave processes behind
@@ -251,9 +172,6 @@ class GraphSession:
 
     def _on_idle(self, msg: ClockMsg) -> None:
         self.idle_at_ns = stamp_to_ns(msg.clock)
-
-    def _on_recorder_progress(self, msg: ClockMsg) -> None:
-        self.recorded_to_ns = stamp_to_ns(msg.clock)
 
     # -- services ---------------------------------------------------------------------
     def client(self, srv_type: Any, relative: str, timeout_s: float = 30.0):
@@ -384,31 +302,13 @@ class GraphSession:
         """Loop nodes that other hosts run."""
         return [n for n in self.loop_nodes() if not self.runs_here(n)]
 
-    def recorder_overrides(self) -> list[str]:
-        """The recorder's own -p arguments."""
-        return [f'recorder.output:={self.record_to}'] + self.recorder_args
-
-    def wait_for_recorder(self, timeout_s: float) -> None:
-        """Until the recorder subscribes every loop topic and /clock."""
-        topics = [self.topic(t) for t in interfaces.RECORDED_TOPICS]
-        if interfaces.CONTROLLER_NODE in self.skip_nodes:     # nobody publishes the terms
-            topics.remove(self.topic(interfaces.CONTROLLER_TERMS))
-        topics = [t for t in topics if self.recorder_selects(t)]
-
-        def subscribed(topic: str) -> bool:
-            return any(i.node_name == interfaces.RECORDER_NODE
-                       for i in self.probe.get_subscriptions_info_by_topic(topic))
-        for topic in topics:
-            self.spin_until(lambda t=topic: subscribed(t), timeout_s,
-                            f'the recorder to subscribe {topic}')
-
     def start(self, timeout_s: float = 60.0, start_simulation: bool = True) -> None:
         """Start the nodes, wait until all is matched, then release the plant."""
         for group in self.processes():
-            extra = self.recorder_overrides() if interfaces.RECORDER_NODE in group else []
+            extra = self.recorder.overrides() if interfaces.RECORDER_NODE in group else []
             self.graph.start_process(group, extra)
-        if self.record_to:
-            self.wait_for_recorder(timeout_s)
+        if self.recorder is not None:
+            self.recorder.wait_subscribed(self.skip_nodes, timeout_s)
         if not self.skip_nodes or self.remote_nodes():
             wait_for_graph(self.probe, self.namespace, self.loop_nodes(), timeout_s,
                            spin=self._spin_once)
@@ -560,46 +460,9 @@ class GraphSession:
         self.spin_until(lambda: self.idle_at_ns is not None or plant_dead(), timeout_s,
                         'the plant to go idle at plant.stop_after_s (plant/idle)',
                         allow_dead=True)
-        if self.idle_at_ns is not None and self.records_states():
-            self.wait_for_recorder_to_catch_up(self.idle_at_ns, timeout_s)
-
-    def records_states(self) -> bool:
-        """Whether this session's recorder records joint_states (and so reports progress)."""
-        return bool(self.record_to) and self.recorder_selects(
-            self.topic(interfaces.JOINT_STATES))
-
-    def recorder_selects(self, topic: str) -> bool:
-        """Whether this session's recorder, with its own arguments, records ``topic``."""
-        from twolink_core.wire.recording import RecorderConfig
-        from twolink_core.wire.recording import selects
-        given = dict(parse_override(arg) for arg in self.recorder_args)
-        cfg = RecorderConfig.from_dict({k.split('.', 1)[1]: v for k, v in given.items()})
-        return selects(cfg, topic, '/')
-
-    def wait_for_recorder_to_catch_up(self, stamp_ns: int, timeout_s: float = 30.0) -> None:
-        """Until the recorder reports (recorder/progress, every
-        :data:`~twolink_core.wire.recording.PROGRESS_EVERY` joint_states) that it has written the
-        loop's messages up to ``stamp_ns``, or it died. Stopping the nodes before then
-        loses what the recorder had not yet received: a node's exit waits only a moment for
-        acknowledgements (in realtime nothing paces the plant on the recorder; measured,
-        a starved recorder beside realtime processes kept 961 of 3001 /clock messages)."""
-        from twolink_core.wire.recording import PROGRESS_EVERY
-        last_report_ns = stamp_ns - (PROGRESS_EVERY - 1) * self.plant_period_ns
-
-        def recorder_dead() -> bool:
-            return any(p.hosts(interfaces.RECORDER_NODE) for p in self.graph.dead())
-        try:
-            self.spin_until(lambda: (self.recorded_to_ns is not None
-                                     and self.recorded_to_ns >= last_report_ns)
-                            or recorder_dead(), timeout_s,
-                            f'the recorder to write the run up to {stamp_ns / 1e9:g} s '
-                            '(recorder/progress)', allow_dead=True)
-        except TimeoutError as err:
-            # it lost messages on the way (a reader more than a writer's history behind)
-            # and will not report that stamp: stop anyway, and say so
-            written = 'nothing' if self.recorded_to_ns is None else \
-                f'up to {self.recorded_to_ns / 1e9:g} s'
-            eprint(f'warning: {err} (it reported {written}): the bag may lack the end')
+        if self.idle_at_ns is not None and self.recorder is not None and \
+                self.recorder.records_states():
+            self.recorder.wait_caught_up(self.idle_at_ns, timeout_s)
 
     def close(self) -> dict[str, int]:
         """Stop every process (the recorder last, so it has every message), then the
