@@ -1,0 +1,146 @@
+"""The inertial base parameters (twolink_core.ident.inertia): the regressor is the
+kernel's inverse dynamics, the excitation's derivatives are exact, and the fit of an
+excitation run recovers the true parameters of plants unlike the nominal one (link
+density +-20 %, elbow motor +-30 %, a 0-100 g payload) that the program does not know."""
+import math
+
+from hypothesis import given
+from hypothesis import settings
+from hypothesis import strategies as st
+import numpy as np
+import pytest
+
+from twolink_core.ident import inertia
+from twolink_core.ident.program import run_offline
+from twolink_core.loop import kernel
+from twolink_core.model.dynamics import plant_row
+from twolink_core.sim.simulation import Scenario
+
+angle = st.floats(-math.pi, math.pi)
+rate = st.floats(-5.0, 5.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(angle, angle, rate, rate, rate, rate)
+def test_the_regressor_times_the_base_parameters_is_the_kernels_inverse_dynamics(
+        q1, q2, qd1, qd2, qdd1, qdd2):
+    robot = Scenario().robot
+    row = plant_row(robot)
+    tau = inertia.regressor([[q1, q2]], [[qd1, qd2]], [[qdd1, qdd2]])[0] @ \
+        inertia.base_parameters(robot)
+    want = kernel.inverse_dynamics(row, q1, q2, qd1, qd2, qdd1, qdd2)
+    assert tau == pytest.approx(want, rel=1e-12, abs=1e-12)
+
+
+def test_the_excitations_rates_and_accelerations_are_its_derivatives():
+    exc = inertia.design_excitation(Scenario().robot, candidates=5)
+    t = np.linspace(0.0, exc.period_s, 2001)
+    q, qd, qdd = exc.at(t)
+    h = t[1] - t[0]
+    assert np.allclose(np.gradient(q, h, axis=0)[1:-1], qd[1:-1], atol=1e-4)
+    assert np.allclose(np.gradient(qd, h, axis=0)[1:-1], qdd[1:-1], atol=1e-3)
+    assert np.allclose(q[0], q[-1]) and np.allclose(qd[0], qd[-1])        # periodic
+
+
+def test_the_designed_excitation_keeps_its_limits_and_is_well_conditioned():
+    robot = Scenario().robot
+    exc = inertia.design_excitation(robot, half_range_rad=(1.2, 1.5), max_speed_rad_s=2.0,
+                                    max_volts=10.0)
+    t = np.linspace(0.0, exc.period_s, 1000, endpoint=False)
+    q, qd, qdd = exc.at(t)
+    assert np.all(np.abs(q - np.array(exc.centre)) <= np.array([1.2, 1.5]) + 1e-9)
+    assert np.all(np.abs(qd) <= 2.0 + 1e-9)
+    assert np.max(np.abs(inertia.motor_volts(robot, q, qd, qdd))) <= 10.0 + 0.05
+    cond = inertia.condition(exc, inertia.base_parameters(robot))
+    print(f'FIGURE excitation_condition={cond:.1f}')
+    assert cond < 300.0
+
+
+def unlike_nominal(seed):
+    """A plant the program does not know: link density, elbow motor, payload."""
+    rng = np.random.default_rng(seed)
+    base = Scenario()
+    arm = base.robot.arm
+    arm = arm.replace(link_density_kg_m3=arm.link_density_kg_m3 * rng.uniform(0.8, 1.2),
+                      elbow_motor_mass_kg=arm.elbow_motor_mass_kg * rng.uniform(0.7, 1.3),
+                      payload_mass_kg=rng.uniform(0.0, 0.1))
+    return base, base.replace(robot=base.robot.replace(arm=arm))
+
+
+@pytest.mark.parametrize('seed', [1, 2])
+def test_the_fit_recovers_the_base_parameters_of_a_plant_unlike_the_nominal(seed):
+    """The program tracks with the nominal model (what the controller knows); the fit
+    takes the plant's friction as the friction identification gives it. Gravity moments
+    within 1 %, the inertias within 6 % (d22, the smallest, the least well determined);
+    each within four of the standard deviations the fit reports."""
+    base, scenario = unlike_nominal(seed)
+    exc = inertia.design_excitation(base.robot)
+    program = inertia.ExcitationProgram(exc, base.robot, base.timing.control_period_s,
+                                        periods=2)
+    record = run_offline(program, scenario)
+    fit = inertia.fit_base_parameters(record, scenario.robot, program)
+    true = inertia.base_parameters(scenario.robot)
+    nominal = inertia.base_parameters(base.robot)
+    rel = (fit.theta - true) / true
+    print('FIGURE base_parameter_error_pct=' + ','.join(f'{x:.2f}' for x in 100 * rel),
+          ' nominal_off_pct=' + ','.join(f'{x:.1f}' for x in 100 * (nominal - true) / true))
+    assert np.all(np.abs(rel[4:]) < 0.01), rel
+    assert np.all(np.abs(rel[:4]) < 0.06), rel
+    assert np.all(np.abs(fit.theta - true) < 4.0 * fit.std), (fit.theta - true) / fit.std
+    assert fit.to_dict()['theta']['a'] == fit.theta[0]
+    assert fit.b_over_g2_ratio == pytest.approx(1.0, abs=0.05)
+
+
+def pinocchio_arm(robot):
+    """The arm as a pinocchio model: two z revolutes, links along x, gravity along -y,
+    the rotor armature on both joints."""
+    import pinocchio as pin
+
+    from twolink_core.model.dynamics import ArmModel
+    m = ArmModel.from_params(robot.arm, robot.motor)
+    model = pin.Model()
+    parent = 0
+    for joint, (mass, com, inertia_zz, placed_at) in enumerate(
+            ((m.m1, m.lg1, m.I1, 0.0), (m.m2, m.lg2, m.I2, m.l1))):
+        parent = model.addJoint(parent, pin.JointModelRZ(),
+                                pin.SE3(np.eye(3), np.array([placed_at, 0.0, 0.0])),
+                                f'joint{joint + 1}')
+        model.appendBodyToJoint(parent, pin.Inertia(mass, np.array([com, 0.0, 0.0]),
+                                                    np.diag([1e-6, 1e-6, inertia_zz])),
+                                pin.SE3.Identity())
+    model.gravity.linear = np.array([0.0, -m.g, 0.0])
+    model.armature = np.array([m.armature1, m.armature2])
+    return model
+
+
+def test_the_base_parameters_are_pinocchios_dynamics_and_a_minimal_set():
+    """On a plant unlike the nominal: our regressor times the base parameters is
+    pinocchio's joint-torque regressor times its standard parameters (plus the armature);
+    and for links whose centres of mass lie on their axes (the model's bars and point
+    masses), pinocchio's columns of mass, first moment along the link and inertia about z
+    of both links, with the two armatures, span 5 dimensions (rank over many samples):
+    our b and g2 are one physical parameter, m2 lg2, times the known l1 and g, kept apart
+    in the fit as a check of the model (b g = l1 g2 holds for the true model)."""
+    import pinocchio as pin
+    _, scenario = unlike_nominal(3)
+    model = pinocchio_arm(scenario.robot)
+    data = model.createData()
+    standard = np.concatenate([model.inertias[i].toDynamicParameters() for i in (1, 2)])
+    theta = inertia.base_parameters(scenario.robot)
+    rng = np.random.default_rng(0)
+    stacked = []
+    for _ in range(50):
+        q, v, a = rng.uniform(-3, 3, 2), rng.uniform(-3, 3, 2), rng.uniform(-5, 5, 2)
+        y_pin = pin.computeJointTorqueRegressor(model, data, q, v, a)
+        tau_pin = y_pin @ standard + model.armature * a
+        assert np.allclose(tau_pin, pin.rnea(model, data, q, v, a), rtol=1e-12, atol=1e-12)
+        ours = inertia.regressor(q[None], v[None], a[None])[0] @ theta
+        assert ours == pytest.approx(tau_pin, rel=1e-10, abs=1e-12)
+        on_axis = y_pin[:, [0, 1, 9, 10, 11, 19]]          # m, m c_x, I_zz of each link
+        stacked.append(np.hstack([on_axis, np.diag(a)]))
+    assert np.linalg.matrix_rank(np.vstack(stacked), tol=1e-9) == 5
+    ours = np.vstack([inertia.regressor(*(rng.uniform(-3, 3, (50, 2)) for _ in range(3)))
+                      .reshape(-1, 6)])
+    assert np.linalg.matrix_rank(ours) == 6                 # each of the six identifiable
+    arm = scenario.robot.arm
+    assert theta[1] * arm.gravity_m_s2 == pytest.approx(arm.link1_length_m * theta[5])
