@@ -35,8 +35,9 @@ class VirtualMcuProcess:
         for item in overrides:
             self.argv += ['--set', item]
         self.argv += list(extra_args)
-        log_name = f'{module.rsplit(".", 1)[1]}.log'
-        self.log_path = os.path.join(log_dir, log_name) if log_dir else os.devnull
+        #: the board's name in logs and exit reports: mcu_sim or qemu_mcu
+        self.name = module.rsplit('.', 1)[1]
+        self.log_path = os.path.join(log_dir, f'{self.name}.log') if log_dir else os.devnull
         self.popen: subprocess.Popen | None = None
         self.device_path = ''
 

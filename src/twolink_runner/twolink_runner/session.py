@@ -482,7 +482,7 @@ class GraphSession:
             codes.update(self.graph.stop(timeout_s=30.0))
             self.graph.nodes = others + recorders
         if self.mcu is not None:
-            codes[f'{self.hardware}_mcu[{self.mcu.pid}]'] = self.mcu.stop()
+            codes[f'{self.mcu.name}[{self.mcu.pid}]'] = self.mcu.stop()
         # every node waited for its reliable readers' acknowledgements before it exited:
         # what it sent is in the probe's readers now; take it (no spin for a guessed time)
         self._take_recorded()

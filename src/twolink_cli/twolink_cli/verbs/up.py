@@ -233,7 +233,10 @@ def run_up(args: argparse.Namespace) -> int:
             if time.monotonic() - last_report[0] > 1.0:
                 last_report[0] = time.monotonic()
                 eprint(f'  sim {sim_s:8.3f} s   wall {time.monotonic() - started:7.1f} s')
-            return sim_s >= args.duration - 1e-9
+            # the plant's plant/idle (latched: one message, however starved this process
+            # is beside realtime loops) says it stopped at the duration
+            # (plant.stop_after_s); the newest joint_states can lag seconds behind it
+            return sim_s >= args.duration - 1e-9 or session.idle_at_ns is not None
         timeout = float('inf') if args.duration is None else max(60.0, 100 * args.duration)
         session.spin_until(done, timeout, 'simulated time' if args.duration else 'Ctrl-C',
                            allow_dead=True)

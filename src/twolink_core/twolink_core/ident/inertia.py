@@ -145,11 +145,11 @@ def design_excitation(robot: RobotParams, period_s: float = 10.0, harmonics: int
 
 
 class ExcitationProgram:
-    """The excitation as a controller (``command(t, q, qd)`` -> PWM per joint, as
-    :class:`~twolink_core.ident.program.IdentificationProgram`, so it runs offline and
-    through the graph): a PID per joint with the nominal model's voltage as feedforward
-    tracks ``fade_s`` of blend from the hanging pose into the excitation, then
-    ``periods`` whole periods of it."""
+    """The excitation as a controller (``command(t, q, qd)`` -> PWM per joint, the
+    interface of :class:`~twolink_core.ident.program.IdentificationProgram`, which
+    :func:`~twolink_core.ident.program.run_offline` runs): a PID per joint with the
+    nominal model's voltage as feedforward tracks ``fade_s`` of blend from the hanging
+    pose into the excitation, then ``periods`` whole periods of it."""
 
     def __init__(self, excitation: Excitation, robot: RobotParams, control_period_s: float,
                  periods: int = 3, fade_s: float = 3.0) -> None:
