@@ -144,3 +144,9 @@ def test_the_base_parameters_are_pinocchios_dynamics_and_a_minimal_set():
     assert np.linalg.matrix_rank(ours) == 6                 # each of the six identifiable
     arm = scenario.robot.arm
     assert theta[1] * arm.gravity_m_s2 == pytest.approx(arm.link1_length_m * theta[5])
+
+
+def test_an_excitation_no_voltage_allows_is_refused_naming_the_limit():
+    from twolink_core.errors import ParameterError
+    with pytest.raises(ParameterError, match='max_volts'):
+        inertia.design_excitation(Scenario().robot, max_volts=0.5, candidates=3)

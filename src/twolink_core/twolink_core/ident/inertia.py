@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from twolink_core.control.pid import Pid
 from twolink_core.control.pid import PidGains
+from twolink_core.errors import ParameterError
 from twolink_core.ident.program import HANGING
 from twolink_core.ident.program import IdentificationPlan
 from twolink_core.loop import kernel
@@ -40,6 +41,9 @@ from twolink_core.model.params import RobotParams
 BASE_FIELDS = kernel.PLANT_FIELDS[:6]
 #: samples with a joint slower than this [rad/s] are left out of that joint's rows
 SLOW_RAD_S = 0.05
+#: an excitation scaled below this share of its position/speed-limited amplitude to meet
+#: the voltage limit excites too little to be worth it
+MIN_AMPLITUDE_SHARE = 0.25
 
 
 def regressor(q: NDArray, qd: NDArray, qdd: NDArray) -> NDArray:
@@ -97,15 +101,31 @@ def condition(excitation: Excitation, scale: NDArray, samples: int = 400) -> flo
     return float(np.linalg.cond(y))
 
 
+class MotorVolts:
+    """The voltage the nominal model needs for a motion: inverse dynamics (eq. 15-24, the
+    kernel's), plus eq. 42's friction, through the motor line. One sample at a time
+    (:meth:`at`, every control sample) or many (:meth:`__call__`)."""
+
+    def __init__(self, robot: RobotParams) -> None:
+        self.row = plant_row(robot)
+        self.friction = (kernel.stribeck_row(robot.friction.joint1),
+                         kernel.stribeck_row(robot.friction.joint2))
+        self.per_volt = robot.motor.torque_per_volt
+        self.back_emf = robot.motor.back_emf_v_s_rad
+
+    def at(self, q, qd, qdd) -> tuple[float, float]:
+        tau = kernel.inverse_dynamics(self.row, *q, *qd, *qdd)
+        return tuple((tau[j] + kernel.stribeck(qd[j], self.friction[j])) / self.per_volt
+                     + self.back_emf * qd[j] for j in (0, 1))
+
+    def __call__(self, q, qd, qdd) -> NDArray:
+        """(n, 2) [V] for samples (n, 2)."""
+        return np.array([self.at(*sample) for sample in zip(q, qd, qdd)])
+
+
 def motor_volts(robot: RobotParams, q, qd, qdd) -> NDArray:
-    """The voltage the nominal model needs for a motion (inverse dynamics, eq. 15-24, plus
-    eq. 42's friction, through the motor line): (n, 2) [V]."""
-    theta = base_parameters(robot)
-    tau = np.einsum('nij,j->ni', regressor(q, qd, qdd), theta)
-    rows = (kernel.stribeck_row(robot.friction.joint1),
-            kernel.stribeck_row(robot.friction.joint2))
-    fr = np.array([[kernel.stribeck(v, rows[j]) for j, v in enumerate(w)] for w in qd])
-    return (tau + fr) / robot.motor.torque_per_volt + robot.motor.back_emf_v_s_rad * qd
+    """:class:`MotorVolts` of ``robot`` for samples (n, 2): (n, 2) [V]."""
+    return MotorVolts(robot)(q, qd, qdd)
 
 
 def design_excitation(robot: RobotParams, period_s: float = 10.0, harmonics: int = 4,
@@ -117,6 +137,7 @@ def design_excitation(robot: RobotParams, period_s: float = 10.0, harmonics: int
     ``max_speed_rad_s`` and below ``max_volts`` on the nominal model."""
     rng = np.random.default_rng(seed)
     scale = base_parameters(robot)
+    volts_of = MotorVolts(robot)
     t = np.linspace(0.0, period_s, 1000, endpoint=False)
     margin = 0.98                  # the limits hold between the samples too
     best, best_cond = None, math.inf
@@ -129,18 +150,24 @@ def design_excitation(robot: RobotParams, period_s: float = 10.0, harmonics: int
                          max_speed_rad_s / np.max(np.abs(qd[:, j]))) for j in (0, 1))
         exc = Excitation(period_s, HANGING, raw_s * factor, raw_c * factor)
         # smaller until the nominal model's voltage is within the limit (not in proportion
-        # to the amplitude: gravity's share does not shrink with it)
-        for _ in range(20):
-            volts = np.max(np.abs(motor_volts(robot, *exc.at(t[::10])))) / margin
-            if volts <= max_volts:
-                break
+        # to the amplitude: gravity's share does not shrink with it); a candidate that
+        # would keep less than MIN_AMPLITUDE_SHARE of its amplitude is dropped
+        share = 1.0
+        while (volts := np.max(np.abs(volts_of(*exc.at(t[::10])))) / margin) > max_volts:
             shrink = max(0.5, max_volts / volts)
+            share *= shrink
+            if share < MIN_AMPLITUDE_SHARE:
+                break
             exc = Excitation(period_s, HANGING, exc.sin * shrink, exc.cos * shrink)
-        else:
+        if share < MIN_AMPLITUDE_SHARE:
             continue
         cond = condition(exc, scale)
         if cond < best_cond:
             best, best_cond = exc, cond
+    if best is None:
+        raise ParameterError('max_volts', max_volts, 'no excitation of the nominal model '
+                             'stays within it (gravity alone needs more): raise it or '
+                             'narrow half_range_rad')
     return best
 
 
@@ -163,9 +190,7 @@ class ExcitationProgram:
                                   u_clamp_max=vmax, u_clamp_min=-vmax)) for j in (0, 1)]
         self.segments: list = []
         self._t = 0.0
-        self._row = plant_row(robot)
-        self._friction = (kernel.stribeck_row(robot.friction.joint1),
-                          kernel.stribeck_row(robot.friction.joint2))
+        self._volts = MotorVolts(robot)
 
     def total_s(self) -> float:
         return self.fade_s + self.periods * self.excitation.period_s
@@ -191,11 +216,7 @@ class ExcitationProgram:
     def command(self, t: float, q: tuple, qd: tuple) -> tuple[float, float]:
         self._t = t
         ref, vref, aref = self.reference(t)
-        # motor_volts for one sample, with the kernel's scalar functions (every sample)
-        tau = kernel.inverse_dynamics(self._row, *ref, *vref, *aref)
-        motor = self.robot.motor
-        ff = [(tau[j] + kernel.stribeck(vref[j], self._friction[j])) / motor.torque_per_volt
-              + motor.back_emf_v_s_rad * vref[j] for j in (0, 1)]
+        ff = self._volts.at(ref, vref, aref)
         out = []
         for j in (0, 1):
             u = self.pids[j].update(ref[j] - q[j], self.dt, error_dot=vref[j] - qd[j],
