@@ -131,8 +131,8 @@ static int32_t pin_count[2];
 static void drive_encoder(int joint, int32_t target)
 {
     int32_t n = pin_count[joint];
-    /* at most 100,000 pin steps a frame (the arm turns 15 revolutions, not that far, in a
-     * tick): a wild count must not hang the main loop; the rest follows next frame */
+    /* at most 100,000 pin steps a frame (15 output revolutions; no arm moves that far in
+     * a tick): a wild count must not hang the main loop; the rest follows next frame */
     for (unsigned k = 0; n != target && k < 100000u; ++k) {
         n += target > n ? 1 : -1;
         tl_device_set_encoder(&device, joint, GRAY[(uint32_t)n & 3u]);
