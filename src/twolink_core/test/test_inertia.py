@@ -2,6 +2,7 @@
 kernel's inverse dynamics, the excitation's derivatives are exact, and the fit of an
 excitation run recovers the true parameters of plants unlike the nominal one (link
 density +-20 %, elbow motor +-30 %, a 0-100 g payload) that the program does not know."""
+import functools
 import math
 
 from hypothesis import given
@@ -32,6 +33,22 @@ def test_the_regressor_times_the_base_parameters_is_the_kernels_inverse_dynamics
     assert tau == pytest.approx(want, rel=1e-12, abs=1e-12)
 
 
+@functools.cache
+def nominal_excitation():
+    """The default design for the nominal arm (what three tests take; 200 candidates)."""
+    return inertia.design_excitation(Scenario().robot)
+
+
+def test_the_motor_voltage_of_many_samples_is_the_sample_by_sample_one():
+    robot = Scenario().robot
+    rng = np.random.default_rng(4)
+    q, qd, qdd = (rng.uniform(-3.0, 3.0, (300, 2)) for _ in range(3))
+    qd[:5] = 0.0                                       # friction's set-valued point
+    volts = inertia.MotorVolts(robot)
+    want = np.array([volts.at(*sample) for sample in zip(q, qd, qdd)])
+    assert np.allclose(volts(q, qd, qdd), want, rtol=1e-12, atol=1e-12)
+
+
 def test_the_excitations_rates_and_accelerations_are_its_derivatives():
     exc = inertia.design_excitation(Scenario().robot, candidates=5)
     t = np.linspace(0.0, exc.period_s, 2001)
@@ -44,8 +61,8 @@ def test_the_excitations_rates_and_accelerations_are_its_derivatives():
 
 def test_the_designed_excitation_keeps_its_limits_and_is_well_conditioned():
     robot = Scenario().robot
-    exc = inertia.design_excitation(robot, half_range_rad=(1.2, 1.5), max_speed_rad_s=2.0,
-                                    max_volts=10.0)
+    exc = nominal_excitation()        # the defaults: half_range_rad=(1.2, 1.5),
+    # max_speed_rad_s=2.0, max_volts=10.0, the limits checked here
     t = np.linspace(0.0, exc.period_s, 1000, endpoint=False)
     q, qd, qdd = exc.at(t)
     assert np.all(np.abs(q - np.array(exc.centre)) <= np.array([1.2, 1.5]) + 1e-9)
@@ -74,7 +91,7 @@ def test_the_fit_recovers_the_base_parameters_of_a_plant_unlike_the_nominal(seed
     within 1 %, the inertias within 6 % (d22, the smallest, the least well determined);
     each within four of the standard deviations the fit reports."""
     base, scenario = unlike_nominal(seed)
-    exc = inertia.design_excitation(base.robot)
+    exc = nominal_excitation()                          # base.robot is the nominal arm
     program = inertia.ExcitationProgram(exc, base.robot, base.timing.control_period_s,
                                         periods=2)
     record = run_offline(program, scenario)

@@ -36,6 +36,7 @@ from twolink_core.ident.program import HANGING
 from twolink_core.ident.program import IdentificationPlan
 from twolink_core.loop import kernel
 from twolink_core.model.dynamics import plant_row
+from twolink_core.model.friction import stribeck
 from twolink_core.model.params import RobotParams
 
 BASE_FIELDS = kernel.PLANT_FIELDS[:6]
@@ -102,14 +103,16 @@ def condition(excitation: Excitation, scale: NDArray, samples: int = 400) -> flo
 
 
 class MotorVolts:
-    """The voltage the nominal model needs for a motion: inverse dynamics (eq. 15-24, the
-    kernel's), plus eq. 42's friction, through the motor line. One sample at a time
-    (:meth:`at`, every control sample) or many (:meth:`__call__`)."""
+    """The voltage the nominal model needs for a motion: inverse dynamics (eq. 15-24),
+    plus eq. 42's friction, through the motor line. One sample at a time (:meth:`at`,
+    every control sample: the kernel's inverse dynamics) or many (:meth:`__call__`: the
+    regressor times the base parameters, the same sums over arrays)."""
 
     def __init__(self, robot: RobotParams) -> None:
         self.row = plant_row(robot)
-        self.friction = (kernel.stribeck_row(robot.friction.joint1),
-                         kernel.stribeck_row(robot.friction.joint2))
+        self.theta = base_parameters(robot)
+        self.joint_friction = (robot.friction.joint1, robot.friction.joint2)
+        self.friction = tuple(kernel.stribeck_row(p) for p in self.joint_friction)
         self.per_volt = robot.motor.torque_per_volt
         self.back_emf = robot.motor.back_emf_v_s_rad
 
@@ -120,7 +123,11 @@ class MotorVolts:
 
     def __call__(self, q, qd, qdd) -> NDArray:
         """(n, 2) [V] for samples (n, 2)."""
-        return np.array([self.at(*sample) for sample in zip(q, qd, qdd)])
+        qd = np.atleast_2d(np.asarray(qd, dtype=float))
+        tau = regressor(q, qd, qdd) @ self.theta
+        friction = np.column_stack([stribeck(qd[:, j], self.joint_friction[j])
+                                    for j in (0, 1)])
+        return (tau + friction) / self.per_volt + self.back_emf * qd
 
 
 def motor_volts(robot: RobotParams, q, qd, qdd) -> NDArray:
@@ -275,14 +282,11 @@ def fit_base_parameters(record, robot: RobotParams, program: ExcitationProgram,
     tt = t - program.fade_s
     fits = [fourier_fit(tt, q_meas[:, j], period, harmonics) for j in (0, 1)]
     q, qd, qdd = (np.stack([f[k] for f in fits], axis=1) for k in range(3))
-    rows = (kernel.stribeck_row(robot.friction.joint1),
-            kernel.stribeck_row(robot.friction.joint2))
     motor = robot.motor
     tau = np.empty_like(q)
-    for j in (0, 1):
-        friction = np.array([kernel.stribeck(v, rows[j]) for v in qd[:, j]])
+    for j, friction in enumerate((robot.friction.joint1, robot.friction.joint2)):
         tau[:, j] = motor.torque_per_volt * (volts[:, j] - motor.back_emf_v_s_rad
-                                             * qd[:, j]) - friction
+                                             * qd[:, j]) - stribeck(qd[:, j], friction)
     y = regressor(q, qd, qdd)
     use = np.abs(qd) >= SLOW_RAD_S                     # (n, 2): per joint's row
     ys, taus = y[use], tau[use]
