@@ -53,6 +53,13 @@ def test_take_waiting_takes_every_waiting_message_in_order(context):
         assert pub.wait_for_all_acked(Duration(seconds=10))    # in the reader's history
         taken = list(rclpy_compat.take_waiting(sub))
         assert [decode_float64(b) for b in taken] == [1.0, 2.0, 3.0]
+        before_ns = time.time_ns()
+        pub.publish(Float64(data=4.0))
+        assert pub.wait_for_all_acked(Duration(seconds=10))
+        time.sleep(0.05)                   # taken later than received: the time says so
+        [(raw, received_ns)] = rclpy_compat.take_waiting_received(sub)
+        assert decode_float64(raw) == 4.0
+        assert before_ns <= received_ns <= time.time_ns() - 40_000_000
     finally:
         node.destroy_node()
 

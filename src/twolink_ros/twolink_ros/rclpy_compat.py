@@ -12,6 +12,8 @@ rclpy release changes it (``test/test_rclpy_compat.py``).
   events, and under load Fast DDS reports fewer events than samples: the rest would wait
   in the reader until the next message (in lockstep, never). Measured here: thousands of
   messages left behind in a 5 s recorded run, stalling the plant for seconds.
+  :func:`take_waiting_received` also gives each message's reception time (the message
+  info's ``received_timestamp``), for readers that are taken in batches, not at arrival.
 * :func:`raised_in_take`: whether an exception out of ``spin_once`` came from rclpy taking
   a message (a flood can make rclpy 7's take raise ``RuntimeError: Unable to convert
   call argument '0' to Python object``) rather than from a callback of ours.
@@ -36,13 +38,21 @@ def parameter_overrides(node) -> dict[str, Any]:
 def take_waiting(subscription) -> Iterator[Any]:
     """Every message waiting in ``subscription``'s reader now (messages or raw bytes, as
     the subscription was made), oldest first."""
+    for message, _received_ns in take_waiting_received(subscription):
+        yield message
+
+
+def take_waiting_received(subscription) -> Iterator[tuple[Any, int]]:
+    """:func:`take_waiting` with each message's reception time: when the middleware
+    received it (``received_timestamp`` of rclpy's message info, the system clock's ns),
+    not when it was taken."""
     handle = subscription.handle
     while True:
         with handle:
             got = handle.take_message(subscription.msg_type, subscription.raw)
         if got is None:
             return
-        yield got[0]
+        yield got[0], got[1]['received_timestamp']
 
 
 def _frames(tb: TracebackType | None) -> Iterator[TracebackType]:

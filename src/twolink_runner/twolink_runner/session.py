@@ -40,6 +40,7 @@ from twolink_ros import qos
 from twolink_ros.messages import stamp_to_ns
 from twolink_ros.rclpy_compat import RCLError
 from twolink_ros.rclpy_compat import take_waiting
+from twolink_ros.rclpy_compat import take_waiting_received
 from twolink_runner import stacks
 from twolink_runner.device import BOARDS
 from twolink_runner.device import VirtualMcuProcess
@@ -58,6 +59,9 @@ from twolink_runner.run_settings import run_parameter
 #: a service request (or its reply) sent before both ends matched is lost, not queued:
 #: an idempotent request unanswered for this long is sent again
 SERVICE_ATTEMPT_S = 1.0
+#: longest turn of the probe while it waits for a condition: a recorded sample, taken
+#: only between turns, reaches the condition at most this late
+PROBE_TURN_S = 0.01
 
 
 class GraphSession:
@@ -118,14 +122,20 @@ class GraphSession:
         self.probe: Node = rclpy.create_node('twolink_probe', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.probe)
+        # the readers of the 1 kHz streams the probe records or watches live on a node no
+        # executor spins: a sample waits in its reader's history (deep enough for a
+        # whole run) until the next turn takes every waiting one in a row, instead of
+        # waking the executor once per sample (a turn rebuilds its wait set: ~0.1 ms;
+        # measured, watching joint_states that way cost the probe 6 CPU-s and the
+        # graph 40 % of its pace in a 10 s lockstep run)
+        self.reader: Node = rclpy.create_node('twolink_probe_reader', context=self.context)
         self.recorded: dict[str, Recorded] = {}
         self.sim_time_ns = -1
-        # the time and the recorder's progress: only the newest matters here, so one deep
-        # (a probe that fell behind takes one message, not the 2,500 a second the plant
-        # sends, and in realtime its view of the time no longer lags seconds behind)
-        if watch_clock:                 # the graph's own time (/clock is the domain's)
-            self.probe.create_subscription(JointState, self.topic(interfaces.JOINT_STATES),
-                                           self._on_clock, qos.LATEST, raw=True)
+        # the time: only the newest matters here, so one deep (a probe that fell behind
+        # takes one message, not the 2,500 a second the plant sends)
+        self._clock_reader = self.reader.create_subscription(
+            JointState, self.topic(interfaces.JOINT_STATES), lambda _msg: None, qos.LATEST,
+            raw=True) if watch_clock else None  # the graph's own time (/clock: the domain's)
         self.idle_at_ns: int | None = None              # plant/idle, once seen
         self.probe.create_subscription(ClockMsg, self.topic(interfaces.PLANT_IDLE),
                                        self._on_idle, qos.LATCHED)
@@ -149,14 +159,12 @@ class GraphSession:
         return f'{self.namespace.rstrip("/")}/{relative}'
 
     def record(self, relative: str, msg_type: Any) -> Recorded:
-        """Collect every message of a topic from now on (raw, deserialized on demand)."""
+        """Collect every message of a topic from now on (raw, deserialized on demand),
+        taken at every turn of the probe (:meth:`spin_until`, :meth:`spin`), with the
+        monotonic time each one was received."""
         rec = Recorded(self.topic(relative), msg_type)
-
-        def callback(data, rec=rec):
-            rec.raw.append(data)
-            rec.received_ns.append(time.monotonic_ns())
-        rec.subscription = self.probe.create_subscription(msg_type, rec.topic, callback,
-                                                          PROBE_QOS, raw=True)
+        rec.subscription = self.reader.create_subscription(
+            msg_type, rec.topic, lambda _msg: None, PROBE_QOS, raw=True)
         self.recorded[relative] = rec
         return rec
 
@@ -246,15 +254,22 @@ class GraphSession:
             raise KeyboardInterrupt from None
 
     def _take_recorded(self) -> None:
-        """Take every message waiting in the recorded topics' readers now. An executor
-        turn runs one callback and rebuilds its wait set for the next (~0.1 ms here):
-        at 1 kHz a topic that took a share of a core a loaded machine did not always
-        give the probe, which then fell behind until the writers' history overflowed
-        (seen: 10,000 of 52,000 samples). Taking them in a row is ten times cheaper; a
-        reader hands out its messages oldest first, whoever takes them."""
+        """Take every message waiting in the recorded topics' readers now, and the
+        newest joint_states of the clock's. An executor turn runs one callback and
+        rebuilds its wait set for the next (~0.1 ms here): at 1 kHz a topic that took a
+        share of a core a loaded machine did not always give the probe, which then fell
+        behind until the writers' history overflowed (seen: 10,000 of 52,000 samples).
+        Taking them in a row is ten times cheaper; a reader hands out its messages oldest
+        first, whoever takes them. Reception times are the middleware's (system clock),
+        on the monotonic clock."""
+        to_monotonic_ns = time.monotonic_ns() - time.time_ns()
         for rec in self.recorded.values():
-            for data in take_waiting(rec.subscription):
-                rec.subscription.callback(data)
+            for data, received_ns in take_waiting_received(rec.subscription):
+                rec.raw.append(data)
+                rec.received_ns.append(received_ns + to_monotonic_ns)
+        if self._clock_reader is not None:
+            for data in take_waiting(self._clock_reader):
+                self._on_clock(data)
 
     def spin(self, seconds: float) -> None:
         """Process probe callbacks for a wall-clock time."""
@@ -280,7 +295,7 @@ class GraphSession:
                 if dead:
                     raise RuntimeError('node(s) exited: ' + ', '.join(
                         f'{p.name} (status {p.popen.returncode})' for p in dead))
-            self._spin_once(0.05)
+            self._spin_once(PROBE_TURN_S)
 
     def processes(self) -> tuple[tuple[str, ...], ...]:
         """The process groups this session starts (recorder first: it must see every
@@ -488,6 +503,7 @@ class GraphSession:
         self._take_recorded()
         try:
             self.executor.shutdown(timeout_sec=1.0)
+            self.reader.destroy_node()
             self.probe.destroy_node()
         finally:
             rclpy.try_shutdown(context=self.context)
