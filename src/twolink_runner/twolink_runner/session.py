@@ -21,7 +21,6 @@ from typing import Any
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -38,6 +37,8 @@ from twolink_core.wire.cdr import CdrError
 from twolink_core.wire.cdr import header_stamp_ns
 from twolink_ros import qos
 from twolink_ros.messages import stamp_to_ns
+from twolink_ros.process import WaitingMessageSweep
+from twolink_ros.process import make_executor
 from twolink_ros.rclpy_compat import RCLError
 from twolink_ros.rclpy_compat import take_waiting
 from twolink_ros.rclpy_compat import take_waiting_received
@@ -120,8 +121,13 @@ class GraphSession:
                    signal_handler_options=SignalHandlerOptions.NO)
         self.stop_requested = False
         self.probe: Node = rclpy.create_node('twolink_probe', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        # the nodes' executor (the EventsExecutor: a probe standing in for a lockstep node,
+        # e.g. the identification program, answers each sample without rebuilding a wait
+        # set: the friction bench took 14 s instead of 18 s, 21.5 CPU-s instead of 31),
+        # with the nodes' safety net under it (WaitingMessageSweep)
+        self.executor = make_executor(context=self.context)
         self.executor.add_node(self.probe)
+        self._sweep = WaitingMessageSweep([self.probe])
         # the readers of the 1 kHz streams the probe records or watches live on a node no
         # executor spins: a sample waits in its reader's history (deep enough for a
         # whole run) until the next turn takes every waiting one in a row, instead of
@@ -255,13 +261,13 @@ class GraphSession:
 
     def _take_recorded(self) -> None:
         """Take every message waiting in the recorded topics' readers now, and the
-        newest joint_states of the clock's. An executor turn runs one callback and
-        rebuilds its wait set for the next (~0.1 ms here): at 1 kHz a topic that took a
-        share of a core a loaded machine did not always give the probe, which then fell
-        behind until the writers' history overflowed (seen: 10,000 of 52,000 samples).
-        Taking them in a row is ten times cheaper; a reader hands out its messages oldest
-        first, whoever takes them. Reception times are the middleware's (system clock),
-        on the monotonic clock."""
+        newest joint_states of the clock's. A callback per sample cost a turn of the
+        executor each (~0.1 ms with the SingleThreadedExecutor here): at 1 kHz a topic
+        that took a share of a core a loaded machine did not always give the probe, which
+        then fell behind until the writers' history overflowed (seen: 10,000 of 52,000
+        samples). Taking them in a row is ten times cheaper; a reader hands out its
+        messages oldest first, whoever takes them. Reception times are the middleware's
+        (system clock), on the monotonic clock."""
         to_monotonic_ns = time.monotonic_ns() - time.time_ns()
         for rec in self.recorded.values():
             for data, received_ns in take_waiting_received(rec.subscription):
