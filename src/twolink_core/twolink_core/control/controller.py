@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import NamedTuple
 
 from twolink_core.config import Config
 from twolink_core.config import spec
@@ -122,9 +123,9 @@ class ControllerConfig(Config):
         return (self.joint1, self.joint2)[index]
 
 
-@dataclass(frozen=True)
-class ControlOutput:
-    """One controller update: PWM command and its parts in volts, per joint."""
+class ControlOutput(NamedTuple):
+    """One controller update: PWM command and its parts in volts, per joint (a named
+    tuple: one is made at every control sample)."""
 
     pwm: tuple[float, float]
     voltage: tuple[float, float]

@@ -225,6 +225,7 @@ class IdentificationProgram:
         self.rad_per_count = robot.encoder.rad_per_count
         self.v_per_count = robot.driver.supply_voltage_v / robot.driver.pwm_max_counts
         self.vmax = robot.driver.supply_voltage_v
+        self._per_volt = robot.motor.torque_per_volt      # a property: once, not per sample
         self.segments = build_segments(plan, self.rad_per_count)
         self.index = 0
         self.pids = [Pid(PidGains(p=plan.hold_kp[j], i=plan.hold_ki[j], d=plan.hold_kd[j],
@@ -287,8 +288,7 @@ class IdentificationProgram:
         (eq. 23-24) for one pose, without its array handling (called at every control
         sample)."""
         g1, g2 = gravity_at(self.model, float(q[0]), float(q[1]))
-        return [float(g1) / self.robot.motor.torque_per_volt,
-                float(g2) / self.robot.motor.torque_per_volt]
+        return [float(g1) / self._per_volt, float(g2) / self._per_volt]
 
     def _pid(self, j: int, ref: float, vref: float, q: tuple, qd: tuple,
              offset: float) -> float:
