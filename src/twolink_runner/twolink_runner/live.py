@@ -2,7 +2,8 @@
 --foxglove``), with foxglove-sdk.
 
 From the session's probe (in the runner's process, never in the loop's), at
-``rate_hz`` of graph time:
+``rate_hz`` of graph time (the loop streams taken every :data:`POLL_S` of wall time, the
+first sample of each period decoded and sent):
 
 * ``/tf``: ``foxglove.FrameTransforms`` base_link -> link1 -> link2 -> tip, computed from
   ``joint_states`` with the URDF's own tree (:func:`twolink_core.model.urdf.joint_transforms`);
@@ -27,8 +28,16 @@ from twolink_core.errors import StartupError
 from twolink_core.model.urdf import joint_transforms
 from twolink_core.model.urdf import urdf_text
 from twolink_core.wire.cdr import decode_float64
+from twolink_core.wire.cdr import decode_float64_multiarray
 from twolink_core.wire.cdr import decode_joint_state
+from twolink_core.wire.cdr import header_stamp_ns
+from twolink_ros.rclpy_compat import take_waiting
 
+#: how often the view takes what came on each loop stream [s of wall time], and how
+#: many samples a stream's reader keeps meanwhile (at 1 kHz of graph time and 5 x real
+#: time, 20 come in POLL_S)
+POLL_S = 0.004
+POLL_BACKLOG = 200
 #: Foxglove log levels by rcl_interfaces/Log level
 LOG_LEVELS = {10: 1, 20: 2, 30: 3, 40: 4, 50: 5}
 VECTOR = {'type': 'object', 'properties': {k: {'type': 'number'} for k in 'xyz'}}
@@ -114,19 +123,31 @@ class LiveView:
         # best effort, newest only: the loop's reliable writers then send each sample
         # once, with no acknowledgement traffic, and never hold one back for the view
         depth = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        # the 1 kHz streams on the session's unspun reader node, what came since the last
+        # look taken every POLL_S of wall time and decoded only when due: a callback per
+        # sample cost the runner a core's share and the lockstep loop a third of its pace
+        # (2.4 -> 1.4-1.5 x real time). Deep enough for POLL_S at any lockstep pace, so no
+        # period of graph time goes without its sample
+        backlog = QoSProfile(depth=POLL_BACKLOG, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self._polled: list = []
+
+        def poll(msg_type, topic, handler):
+            sub = session.reader.create_subscription(msg_type, topic, lambda _m: None,
+                                                     backlog, raw=True)
+            self._polled.append((sub, handler))
         for relative in (interfaces.JOINT_STATES, interfaces.REFERENCE):
             topic = session.topic(relative)
-            session.probe.create_subscription(
-                JointState, topic, lambda raw, t=topic: self._on_joint_state(t, raw), depth,
-                raw=True)
+            poll(JointState, topic, lambda raw, t=topic: self._on_joint_state(t, raw))
         for relative in interfaces.PWM:
             topic = session.topic(relative)
-            session.probe.create_subscription(
-                Float64, topic, lambda raw, t=topic: self._on_float(t, raw), depth, raw=True)
+            poll(Float64, topic, lambda raw, t=topic: self._on_float(t, raw))
         self._terms_topic = session.topic(interfaces.CONTROLLER_TERMS)
-        session.probe.create_subscription(Float64MultiArray, self._terms_topic,
-                                          self._on_terms, depth)
+        poll(Float64MultiArray, self._terms_topic, self._on_terms)
         session.probe.create_subscription(Log, '/rosout', self._on_log, depth)
+        from rclpy.clock import Clock
+        from rclpy.clock import ClockType
+        self._timer = session.probe.create_timer(
+            POLL_S, self._poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._clock_ns = 0
         # advertise every channel now, so the app lists them before the first message
         for topic, schema in (('/tf', 'foxglove.FrameTransforms'),
@@ -166,13 +187,14 @@ class LiveView:
 
     def _on_joint_state(self, topic: str, raw: bytes) -> None:
         try:
-            data = decode_joint_state(raw)
+            ns = header_stamp_ns(raw)                  # every sample: the view's clock
+            if not self._due(topic, ns):
+                self._clock_ns = max(self._clock_ns, ns)
+                return
+            data = decode_joint_state(raw)             # a due one only
         except (ValueError, IndexError):
             return
-        ns = data.stamp_ns
         self._clock_ns = max(self._clock_ns, ns)
-        if not self._due(topic, ns):
-            return
         self._log(topic, 'twolink.JointState', {
             'stamp_ns': ns, 'name': list(data.name), 'position': list(data.position),
             'velocity': list(data.velocity), 'effort': list(data.effort)}, ns)
@@ -188,6 +210,12 @@ class LiveView:
                           ns)
                 self._log('/robot_description', 'std_msgs/String', {'data': self._urdf}, ns)
 
+    def _poll(self) -> None:
+        """Every sample that came on a polled stream since the last look, oldest first."""
+        for sub, handler in self._polled:
+            for msg in take_waiting(sub):
+                handler(msg)
+
     def _on_float(self, topic: str, raw: bytes) -> None:
         if self._due(topic, self._clock_ns):
             try:
@@ -196,12 +224,17 @@ class LiveView:
             except (ValueError, IndexError):
                 return
 
-    def _on_terms(self, msg) -> None:
+    def _on_terms(self, raw: bytes) -> None:
         topic = self._terms_topic
-        if not self._due(topic, self._clock_ns) or \
-                len(msg.data) != 2 * len(interfaces.CONTROLLER_TERM_NAMES):
+        if not self._due(topic, self._clock_ns):
             return
-        terms = {name: {'joint1': msg.data[2 * i], 'joint2': msg.data[2 * i + 1]}
+        try:
+            data = decode_float64_multiarray(raw)[2]
+        except (ValueError, IndexError):
+            return
+        if len(data) != 2 * len(interfaces.CONTROLLER_TERM_NAMES):
+            return
+        terms = {name: {'joint1': data[2 * i], 'joint2': data[2 * i + 1]}
                  for i, name in enumerate(interfaces.CONTROLLER_TERM_NAMES)}
         self._log(topic, 'twolink.ControllerTerms', terms, self._clock_ns)
 
