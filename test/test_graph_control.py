@@ -110,6 +110,7 @@ def test_runtime_mode_switch_and_refused_values(make_session):
     session.spin_until(lambda: switch_step_seen() is not None, 60, 'the switch in the terms')
     switch_step = switch_step_seen()
     session.run_until_sim_time(switch_step / 1000.0 + 3.0, timeout_s=120)
+    session.close()             # nothing runs on while the checks compute the offline run
     stamps, pos, _ = joint_state_arrays(states.messages)
     err_comp = steady_error_deg(stamps, pos, TARGET)
     assert err_comp[0] < 0.5 * err_pid[0], (err_comp, err_pid, switch_step)
