@@ -31,11 +31,13 @@ from twolink_core.wire.cdr import decode_float64
 from twolink_core.wire.cdr import decode_float64_multiarray
 from twolink_core.wire.cdr import decode_joint_state
 from twolink_core.wire.cdr import header_stamp_ns
-from twolink_ros.rclpy_compat import take_waiting
 
-#: how often the view takes what came on each loop stream [s of wall time], and how
-#: many samples a stream's reader keeps meanwhile (at 1 kHz of graph time and 5 x real
-#: time, 20 come in POLL_S)
+#: how often the view has the session take what came on the loop streams [s of wall
+#: time] (its turns come at most 10 ms apart; the PWM and terms topics carry no stamp and
+#: are put on the joint_states clock of the same take, so a take that spans two periods
+#: of graph time sends one: with 10 ms takes 2,629-2,907 of 3,030 messages reached the
+#: client), and how many samples a stream's reader keeps meanwhile (at 1 kHz of graph
+#: time and 5 x real time, 20 come in POLL_S)
 POLL_S = 0.004
 POLL_BACKLOG = 200
 #: Foxglove log levels by rcl_interfaces/Log level
@@ -120,34 +122,32 @@ class LiveView:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64
         from std_msgs.msg import Float64MultiArray
-        # best effort, newest only: the loop's reliable writers then send each sample
-        # once, with no acknowledgement traffic, and never hold one back for the view
-        depth = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-        # the 1 kHz streams on the session's unspun reader node, what came since the last
-        # look taken every POLL_S of wall time and decoded only when due: a callback per
-        # sample cost the runner a core's share and the lockstep loop a third of its pace
-        # (2.4 -> 1.4-1.5 x real time). Deep enough for POLL_S at any lockstep pace, so no
-        # period of graph time goes without its sample
+        # best effort: the loop's reliable writers then send each sample once, with no
+        # acknowledgement traffic, and never hold one back for the view. The 1 kHz
+        # streams are taken with the session's (take_in_turns), every POLL_S, what came
+        # since the last decoded only when due: a callback per sample cost the runner a
+        # core's share and the lockstep loop a third of its pace (2.4 -> 1.4-1.5 x real
+        # time); /rosout, slow, newest only, by callback
         backlog = QoSProfile(depth=POLL_BACKLOG, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self._polled: list = []
-
-        def poll(msg_type, topic, handler):
-            sub = session.reader.create_subscription(msg_type, topic, lambda _m: None,
-                                                     backlog, raw=True)
-            self._polled.append((sub, handler))
         for relative in (interfaces.JOINT_STATES, interfaces.REFERENCE):
             topic = session.topic(relative)
-            poll(JointState, topic, lambda raw, t=topic: self._on_joint_state(t, raw))
+            session.take_in_turns(JointState, relative,
+                                  lambda raw, _ns, t=topic: self._on_joint_state(t, raw),
+                                  backlog)
         for relative in interfaces.PWM:
             topic = session.topic(relative)
-            poll(Float64, topic, lambda raw, t=topic: self._on_float(t, raw))
+            session.take_in_turns(Float64, relative,
+                                  lambda raw, _ns, t=topic: self._on_float(t, raw), backlog)
         self._terms_topic = session.topic(interfaces.CONTROLLER_TERMS)
-        poll(Float64MultiArray, self._terms_topic, self._on_terms)
-        session.probe.create_subscription(Log, '/rosout', self._on_log, depth)
+        session.take_in_turns(Float64MultiArray, interfaces.CONTROLLER_TERMS,
+                              lambda raw, _ns: self._on_terms(raw), backlog)
+        session.probe.create_subscription(
+            Log, '/rosout', self._on_log,
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         from rclpy.clock import Clock
         from rclpy.clock import ClockType
         self._timer = session.probe.create_timer(
-            POLL_S, self._poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            POLL_S, session.take_now, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._clock_ns = 0
         # advertise every channel now, so the app lists them before the first message
         for topic, schema in (('/tf', 'foxglove.FrameTransforms'),
@@ -209,12 +209,6 @@ class LiveView:
                 self._log('/scene', 'foxglove.SceneUpdate', scene_update(self.robot.arm, ns),
                           ns)
                 self._log('/robot_description', 'std_msgs/String', {'data': self._urdf}, ns)
-
-    def _poll(self) -> None:
-        """Every sample that came on a polled stream since the last look, oldest first."""
-        for sub, handler in self._polled:
-            for msg in take_waiting(sub):
-                handler(msg)
 
     def _on_float(self, topic: str, raw: bytes) -> None:
         if self._due(topic, self._clock_ns):

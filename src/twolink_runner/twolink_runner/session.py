@@ -40,7 +40,6 @@ from twolink_ros.messages import stamp_to_ns
 from twolink_ros.process import WaitingMessageSweep
 from twolink_ros.process import make_executor
 from twolink_ros.rclpy_compat import RCLError
-from twolink_ros.rclpy_compat import take_waiting
 from twolink_ros.rclpy_compat import take_waiting_received
 from twolink_runner import stacks
 from twolink_runner.device import BOARDS
@@ -135,13 +134,15 @@ class GraphSession:
         # measured, watching joint_states that way cost the probe 6 CPU-s and the
         # graph 40 % of its pace in a 10 s lockstep run)
         self.reader: Node = rclpy.create_node('twolink_probe_reader', context=self.context)
+        #: (reader, handler(raw, received monotonic ns)) of every stream taken in turns
+        self._taken: list[tuple[Any, Callable[[bytes, int], None]]] = []
         self.recorded: dict[str, Recorded] = {}
         self.sim_time_ns = -1
         # the time: only the newest matters here, so one deep (a probe that fell behind
         # takes one message, not the 2,500 a second the plant sends)
-        self._clock_reader = self.reader.create_subscription(
-            JointState, self.topic(interfaces.JOINT_STATES), lambda _msg: None, qos.LATEST,
-            raw=True) if watch_clock else None  # the graph's own time (/clock: the domain's)
+        if watch_clock:                 # the graph's own time (/clock is the domain's)
+            self.take_in_turns(JointState, interfaces.JOINT_STATES,
+                               lambda raw, _ns: self._on_clock(raw), qos.LATEST)
         self.idle_at_ns: int | None = None              # plant/idle, once seen
         self.probe.create_subscription(ClockMsg, self.topic(interfaces.PLANT_IDLE),
                                        self._on_idle, qos.LATCHED)
@@ -169,10 +170,24 @@ class GraphSession:
         taken at every turn of the probe (:meth:`spin_until`, :meth:`spin`), with the
         monotonic time each one was received."""
         rec = Recorded(self.topic(relative), msg_type)
-        rec.subscription = self.reader.create_subscription(
-            msg_type, rec.topic, lambda _msg: None, PROBE_QOS, raw=True)
+
+        def keep(raw: bytes, received_ns: int) -> None:
+            rec.raw.append(raw)
+            rec.received_ns.append(received_ns)
+        rec.subscription = self.take_in_turns(msg_type, relative, keep, PROBE_QOS)
         self.recorded[relative] = rec
         return rec
+
+    def take_in_turns(self, msg_type: Any, relative: str,
+                      handler: Callable[[bytes, int], None], qos_profile) -> Any:
+        """A reader of a topic on the probe's unspun node: at every turn of the probe
+        (at most :data:`PROBE_TURN_S` apart while it waits) ``handler(raw, received_ns)``
+        gets each sample that came since, oldest first, with the monotonic time the
+        middleware received it. For 1 kHz streams: no executor wake-up per sample."""
+        sub = self.reader.create_subscription(msg_type, self.topic(relative),
+                                              lambda _msg: None, qos_profile, raw=True)
+        self._taken.append((sub, handler))
+        return sub
 
     def publisher(self, relative: str, msg_type: Any, qos_profile=qos.LOOP):
         """A probe publisher on a graph topic (for injecting messages)."""
@@ -253,35 +268,31 @@ class GraphSession:
             raise KeyboardInterrupt
         try:
             self.executor.spin_once(timeout_sec=timeout_sec)
-            self._take_recorded()
+            self.take_now()
         except (ExternalShutdownException, RCLError):
             if self.context.ok():
                 raise
             raise KeyboardInterrupt from None
 
-    def _take_recorded(self) -> None:
-        """Take every message waiting in the recorded topics' readers now, and the
-        newest joint_states of the clock's. A callback per sample cost a turn of the
-        executor each (~0.1 ms with the SingleThreadedExecutor here): at 1 kHz a topic
-        that took a share of a core a loaded machine did not always give the probe, which
-        then fell behind until the writers' history overflowed (seen: 10,000 of 52,000
-        samples). Taking them in a row is ten times cheaper; a reader hands out its
-        messages oldest first, whoever takes them. Reception times are the middleware's
-        (system clock), on the monotonic clock."""
+    def take_now(self) -> None:
+        """Take every message waiting in the readers of :meth:`take_in_turns` now (the
+        recorded topics, the clock, the live view's streams). A callback per sample cost
+        a turn of the executor each (~0.1 ms with the SingleThreadedExecutor here): at
+        1 kHz a topic that took a share of a core a loaded machine did not always give
+        the probe, which then fell behind until the writers' history overflowed (seen:
+        10,000 of 52,000 samples). Taking them in a row is ten times cheaper; a reader
+        hands out its messages oldest first, whoever takes them. Reception times are the
+        middleware's (system clock), on the monotonic clock."""
         to_monotonic_ns = time.monotonic_ns() - time.time_ns()
-        for rec in self.recorded.values():
-            for data, received_ns in take_waiting_received(rec.subscription):
-                rec.raw.append(data)
-                rec.received_ns.append(received_ns + to_monotonic_ns)
-        if self._clock_reader is not None:
-            for data in take_waiting(self._clock_reader):
-                self._on_clock(data)
+        for sub, handler in self._taken:
+            for data, received_ns in take_waiting_received(sub):
+                handler(data, received_ns + to_monotonic_ns)
 
     def spin(self, seconds: float) -> None:
         """Process probe callbacks for a wall-clock time."""
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            self._spin_once(min(0.05, max(0.0, end - time.monotonic())))
+            self._spin_once(min(PROBE_TURN_S, max(0.0, end - time.monotonic())))
 
     def spin_until(self, predicate: Callable[[], bool], timeout_s: float,
                    what: str = 'condition', allow_dead: bool = False) -> None:
@@ -506,7 +517,7 @@ class GraphSession:
             codes[f'{self.mcu.name}[{self.mcu.pid}]'] = self.mcu.stop()
         # every node waited for its reliable readers' acknowledgements before it exited:
         # what it sent is in the probe's readers now; take it (no spin for a guessed time)
-        self._take_recorded()
+        self.take_now()
         try:
             self.executor.shutdown(timeout_sec=1.0)
             self.reader.destroy_node()
