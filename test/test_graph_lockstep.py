@@ -77,16 +77,17 @@ def test_setpoint_60_degrees_reached_on_both_joints(default_lockstep_run):
 def test_analyze_computes_the_batch_metrics_of_the_same_run(make_session, tmp_path):
     """One definition of the tracking figures: `twolink analyze` on a recorded graph run
     gives exactly (bit for bit) the batch simulator's RMSE, maximum error and PWM
-    saturation share for the same settings."""
+    saturation share for the same settings. No reader outside the graph's process (its
+    end is the plant's plant/idle): the recorder gets every loop message handed over in
+    the process, none from DDS."""
     from twolink_analysis.analysis import analyze
     from twolink_core.parameter_file import build_scenario
     from twolink_core.sim.batch import simulate_batch
     overrides = ['trajectory.kind:=sinusoid', 'controller.mode:=pid']
     session = make_session(overrides=overrides + ['plant.stop_after_s:=1.5'],
                            record_to=str(tmp_path / 'bag'))
-    session.record(interfaces.JOINT_STATES, JointState)
     session.start()
-    session.run_until_sim_time(1.5, timeout_s=120)
+    session.run_until_sim_time(1.5, timeout_s=120, clock_topic=None, idle_ends=True)
     session.settle_last_step()
     session.close()
     result = analyze(str(tmp_path / 'bag'), str(tmp_path / 'analysis'))

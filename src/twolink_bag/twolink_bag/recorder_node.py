@@ -14,7 +14,6 @@ import time
 
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSProfile
@@ -36,12 +35,12 @@ from twolink_core.wire.cdr import header_stamp_ns
 from twolink_core.wire.recording import PROGRESS_EVERY
 from twolink_core.wire.recording import selects
 from twolink_ros import qos as ros_qos
+from twolink_ros.intra_process import IntraProcessNode
 from twolink_ros.node_support import CountingPublisher
 from twolink_ros.node_support import NodeDiagnostics
 from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
 from twolink_ros.process import run_node
-from twolink_ros.rclpy_compat import take_waiting
 
 RECORDER_NODE = interfaces.RECORDER_NODE
 READER_DEPTH = 100_000          # the reader never drops what the writer delivered
@@ -54,7 +53,7 @@ def get_message(msgtype: str):
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
 
 
-class RecorderNode(Node):
+class RecorderNode(IntraProcessNode):
     """Raw subscriptions -> :class:`twolink_bag.bagio.BagWriter`."""
 
     def __init__(self) -> None:
@@ -154,11 +153,12 @@ class RecorderNode(Node):
 
     def destroy_node(self) -> None:
         # what the writers had delivered (and so were acknowledged for) but no callback
-        # took yet goes into the bag too: a stopping graph loses nothing to timing
+        # took yet goes into the bag too, handed over in this process or from DDS: a
+        # stopping graph loses nothing to timing
         self._closing = True                      # the context may be shut down already
         for sub in self._subs.values():
             if sub is not None:
-                for data in take_waiting(sub):
+                for data in self.take_waiting(sub):
                     sub.callback(data)
         path = self._writer.close()
         counts = ', '.join(f'{t}: {n}' for t, n in sorted(self._writer.counts.items()))

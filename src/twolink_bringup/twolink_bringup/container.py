@@ -4,8 +4,9 @@ component container runs components (``ros2 run twolink_bringup container``).
     container --nodes driver_bridge,controller,trajectory_generator,plant --ros-args ...
 
 Each node stays its own rclpy node (own name, parameters, services and logger) and its own
-executable; composed, the nodes share one executor and one process, so a message between
-them costs no process hand-off. The ROS arguments (namespace, parameter file, ``-p``)
+executable; composed, the nodes share one executor and one process, and a message between
+them is handed over in the process (:mod:`twolink_ros.intra_process`), while DDS carries
+every topic to readers in other processes. The ROS arguments (namespace, parameter file, ``-p``)
 apply to every node, which is safe because each node declares only its own sections.
 A bad node list or parameter: one line and exit status 2.
 """

@@ -18,6 +18,7 @@ from twolink_core.graph.health import WARN
 from twolink_core.graph.health import ProblemLog
 from twolink_core.graph.health import RateMeter
 from twolink_core.wire.streams import StampGate
+from twolink_ros.intra_process import IntraProcessNode
 from twolink_ros.messages import MessageError
 from twolink_ros.rclpy_compat import RCLError
 
@@ -108,7 +109,7 @@ def report_published(node: Node, publishers, flush_s: float = 1.0) -> None:
 MATCHED_SERVICE = '~/matched_subscriptions'
 
 
-class CountingNode(Node):
+class CountingNode(IntraProcessNode):
     """A Node whose loop publishers count what they send; the counts are logged at
     shutdown (``published: topic=count, ...``), so tests can check a bag against them.
 
@@ -116,7 +117,9 @@ class CountingNode(Node):
     matched, and how many publishers each of its readers has: a runner starts the loop
     only once every writer has matched every reader it knows of and every reader every
     writer (DDS matches each side on its own discovery message, so one side can match
-    before the other: what is sent in between is lost)."""
+    before the other: what is sent in between is lost). Composed with other nodes, its
+    messages to them are handed over in the process (:mod:`twolink_ros.intra_process`),
+    and the counts include those local ends."""
 
     def __init__(self, name: str, **kwargs) -> None:
         self._published: list[CountingPublisher] = []
@@ -129,7 +132,7 @@ class CountingNode(Node):
         response.success = True
         response.message = json.dumps({
             'writers': {p.topic_name: p.get_subscription_count() for p in self._published},
-            'readers': {s.topic_name: s.get_publisher_count() for s in self.subscriptions}})
+            'readers': {s.topic_name: self.matched_publishers(s) for s in self.subscriptions}})
         return response
 
     def create_counted_publisher(self, msg_type, topic: str, qos_profile) -> CountingPublisher:

@@ -26,6 +26,7 @@ from rclpy.task import Future
 
 from twolink_core.errors import ParameterError
 from twolink_core.errors import StartupError
+from twolink_ros import intra_process
 from twolink_ros.fastdds import use_graph_profile
 from twolink_ros.node_support import Throttled
 from twolink_ros.rclpy_compat import RCLError
@@ -164,6 +165,23 @@ def spin_nodes(executor, nodes, context, stop: StopSignals | None = None) -> Non
             warn.warn('take', f'dropped an incoming message rclpy could not take: {err}')
 
 
+#: ``TWOLINK_INTRA_PROCESS=0`` keeps the messages between composed nodes on DDS (to
+#: compare: ``benchmarks/graph_speed.py``)
+INTRA_PROCESS_VARIABLE = 'TWOLINK_INTRA_PROCESS'
+
+
+def use_intra_process(node_count: int, env=None) -> bool:
+    """Whether a process of ``node_count`` nodes hands their messages to each other
+    directly (:mod:`twolink_ros.intra_process`): with more than one node, unless
+    :data:`INTRA_PROCESS_VARIABLE` is ``0``, and only with twolink's Fast DDS profile
+    (its composed variant keeps DDS from delivering them a second time; a profile of the
+    user's own keeps every message on DDS). Sets the profile either way."""
+    env = os.environ if env is None else env
+    wanted = node_count > 1 and env.get(INTRA_PROCESS_VARIABLE, '1') != '0'
+    ours = use_graph_profile(env, composed=wanted)
+    return wanted and ours
+
+
 #: after its nodes are destroyed a process has this long to finish shutting down the
 #: middleware before it exits anyway (seen once in a loaded suite: a node hung past its
 #: final flush until the runner's SIGKILL)
@@ -189,7 +207,8 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     # node has flushed its last messages and been destroyed
     stop = StopSignals().install()
     faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True)
-    use_graph_profile()                 # `ros2 run` too, not only under a runner
+    # the profile: `ros2 run` too, not only under a runner
+    intra = intra_process.install() if use_intra_process(len(factories)) else None
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     context = rclpy.get_default_context()
     nodes: list[Node] = []
@@ -197,6 +216,9 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     try:
         for factory in factories:
             nodes.append(factory())
+        if intra is not None:
+            nodes[0].get_logger().info(f'{len(nodes)} nodes in this process: messages '
+                                       'between them are handed over in the process')
         executor = make_executor(context=context)
         for node in nodes:
             executor.add_node(node)
