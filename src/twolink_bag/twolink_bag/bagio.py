@@ -50,8 +50,11 @@ def minimal_cdr(data: bytes, msgtype: str) -> bytes:
     if len(data) < 4 or bytes(data[:2]) != b'\x00\x01':
         return data
     try:
-        end, _ = TYPESTORE.get_msgdef(msgtype).getsize_cdr_to_ros1(
-            memoryview(data)[4:], 0, None, 0, TYPESTORE)
+        msgdef = TYPESTORE.get_msgdef(msgtype)
+        if msgdef.size_cdr:                    # no strings or sequences: a fixed size
+            end = msgdef.size_cdr
+            return data[:4 + end] if len(data) > 4 + end else data
+        end, _ = msgdef.getsize_cdr_to_ros1(memoryview(data)[4:], 0, None, 0, TYPESTORE)
     except (SerdeError, struct.error, ValueError, IndexError, KeyError):
         return data
     return data[:4 + end] if len(data) > 4 + end else data
