@@ -184,11 +184,14 @@ class PlantNode(CountingNode):
             self._advance()
 
     def _recorder_behind(self) -> bool:
-        """Whether a recorder that reports progress is too far behind to step on."""
-        if self._pacing.written_ns is not None and \
-                self.count_publishers(interfaces.RECORDER_PROGRESS) == 0:
+        """Whether a recorder that reports progress is too far behind to step on (asked
+        of the graph only then: a graph query costs more than a step)."""
+        if not self._pacing.behind(self.timing.stamp_ns(self.plant.steps)):
+            return False
+        if self.count_publishers(interfaces.RECORDER_PROGRESS) == 0:
             self._pacing.gone()                     # the recorder left the graph
-        return self._pacing.behind(self.timing.stamp_ns(self.plant.steps))
+            return False
+        return True
 
     def _stopped(self) -> bool:
         """Whether ``plant.stop_after_s`` has been reached (the plant then idles)."""
