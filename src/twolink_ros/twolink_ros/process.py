@@ -219,6 +219,11 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         if intra is not None:
             nodes[0].get_logger().info(f'{len(nodes)} nodes in this process: messages '
                                        'between them are handed over in the process')
+        elif len(nodes) > 1 and os.environ.get(INTRA_PROCESS_VARIABLE, '1') != '0':
+            nodes[0].get_logger().info(
+                f'{len(nodes)} nodes in this process: messages between them go over DDS '
+                '(the Fast DDS profile named in the environment is not twolink\'s, so '
+                'its participant would deliver them a second time)')
         executor = make_executor(context=context)
         for node in nodes:
             executor.add_node(node)
