@@ -5,8 +5,10 @@ samples of its executor thread, by node and by kind of work. Figures only, besid
 run's own pace.
 
 Kinds: ``publish`` (rclpy's Publisher.publish: serialization of a message object and the
-DDS write, in C++), ``executor`` (the EventsExecutor's own C++: taking a message and
-dispatching a callback, or waiting), ``wire`` (our CDR encoding, decoding and validation,
+DDS write, in C++, to readers in other processes), ``hand-over`` (the queue of
+:mod:`twolink_ros.intra_process` between nodes of the process), ``executor`` (the
+EventsExecutor's own C++: taking a message and dispatching a callback, or waiting),
+``wire`` (our CDR encoding, decoding and validation,
 ``twolink_core.wire``, ``twolink_ros.messages``, ``node_support``), ``math`` (the
 loop's arithmetic: the rest of ``twolink_core``) and ``node`` (the rest of the nodes'
 Python). A sample is counted under the node whose callback it is in (the file of the
@@ -37,6 +39,8 @@ def kind_of(frame: str) -> str | None:
     """The kind of work of the innermost frame of ours or rclpy's that names one."""
     if 'rclpy/publisher.py' in frame:
         return 'publish'
+    if 'twolink_ros/intra_process.py' in frame:
+        return 'hand-over'
     if 'twolink_core/wire/' in frame or 'twolink_ros/messages.py' in frame or \
             'twolink_ros/node_support.py' in frame:
         return 'wire'

@@ -6,8 +6,9 @@
   max), at normal scheduling and at the realtime priority the plant uses, at the start
   and at the end of the run;
 * lockstep with the recorder recording every loop topic: simulated seconds per wall
-  second for the default (composed) arrangement, the isolated one and the composed one
-  under rclpy's SingleThreadedExecutor (what every node used before);
+  second for the default (composed, intra-process) arrangement, the same with every
+  message over DDS, the isolated one and both under rclpy's SingleThreadedExecutor
+  (what every node used before);
 * realtime, 1 kHz plant: late plant cycles, dropped steps and the encoder -> voltage
   latency at a probe, at control rates of 1000 and 500 Hz;
 * realtime control quality: the 60 deg set point (pid_friction) and 0.5 Hz tracking
@@ -80,10 +81,11 @@ def progress_seconds(raw: bytes) -> float:
     return header_stamp_ns(raw) / 1e9
 
 
-def lockstep(seconds: float, tmp: str, arrangement: str | None, executor: str = 'events'
-             ) -> float:
+def lockstep(seconds: float, tmp: str, arrangement: str | None, executor: str = 'events',
+             intra_process: bool = True) -> float:
     """Simulated s per wall s past the first second, with the recorder on every topic."""
     os.environ['TWOLINK_EXECUTOR'] = executor
+    os.environ['TWOLINK_INTRA_PROCESS'] = '1' if intra_process else '0'
     try:
         with GraphSession(domain_id=DOMAIN, log_dir=os.path.join(tmp, 'logs'),
                           record_to=os.path.join(tmp, 'bag'), arrangement=arrangement,
@@ -94,6 +96,7 @@ def lockstep(seconds: float, tmp: str, arrangement: str | None, executor: str = 
                                >= seconds - 0.05, 60 + 60 * seconds, 'the recorder')
     finally:
         os.environ.pop('TWOLINK_EXECUTOR')
+        os.environ.pop('TWOLINK_INTRA_PROCESS')
     sim = np.array([progress_seconds(b) for b in progress.raw])
     wall = np.array(progress.received_ns) / 1e9
     keep = sim >= 1.0
@@ -193,14 +196,16 @@ def main() -> int:
         def tmp(name: str) -> str:
             return os.path.join(root, name)
         print('lockstep, 1 kHz plant, recorder on every loop topic (simulated s per wall s)')
-        for label, arrangement, executor in (
-                ('composed (default), EventsExecutor', None, 'events'),
-                ('isolated, EventsExecutor', 'isolated', 'events'),
-                ('composed, SingleThreadedExecutor', None, 'single'),
-                ('isolated, SingleThreadedExecutor (the previous graph)', 'isolated',
-                 'single')):
-            rate = lockstep(args.seconds, tmp(f'ls_{arrangement}_{executor}'), arrangement,
-                            executor)
+        for label, arrangement, executor, intra in (
+                ('composed (default), EventsExecutor, intra-process', None, 'events', True),
+                ('composed, EventsExecutor, every message over DDS '
+                 '(TWOLINK_INTRA_PROCESS=0)', None, 'events', False),
+                ('isolated, EventsExecutor', 'isolated', 'events', True),
+                ('composed, SingleThreadedExecutor, intra-process', None, 'single', True),
+                ('isolated, SingleThreadedExecutor (the first graph)', 'isolated',
+                 'single', True)):
+            rate = lockstep(args.seconds, tmp(f'ls_{arrangement}_{executor}_{intra}'),
+                            arrangement, executor, intra)
             print(f'  {label}: {rate:.2f} x real time')
         print('realtime, 1 kHz plant, default arrangement')
         for hz in (1000.0, 500.0):
