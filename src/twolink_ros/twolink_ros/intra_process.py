@@ -15,6 +15,8 @@ How it holds together:
 * each local reader keeps what DDS would keep: a KEEP_LAST reader of depth N holds the
   newest N (a realtime input of depth 1 gets only the newest sample); a transient-local
   reader that matches late gets the writer's last ``depth`` messages;
+* a publisher on another thread (the serial bridge's device thread) queues under a
+  lock with the drain's arming, so a message is never left waiting unarmed;
 * the queue is drained by one executor timer (armed when the first message waits; the
   EventsExecutor has no guard conditions), in the order the messages were published,
   for at most :data:`DRAIN_BUDGET_S` per turn, so timers, services and DDS traffic keep
@@ -31,6 +33,7 @@ endpoints for them too); no twolink node calls another's service.
 from __future__ import annotations
 
 from collections import deque
+import threading
 import time
 
 from rclpy.clock import Clock
@@ -135,6 +138,7 @@ class IntraProcess:
         self._ready: deque[LocalReader] = deque()        # one entry per queued message
         self._timer = None
         self._armed = False
+        self._lock = threading.Lock()            # queue vs drain's end; endpoint changes
         self.delivered = 0                       #: messages handed over so far
 
     # -- endpoints ----------------------------------------------------------------
@@ -155,7 +159,8 @@ class IntraProcess:
         self.generation += 1
 
     def add_subscription(self, subscription, node: Node) -> None:
-        self._readers[id(subscription)] = LocalReader(subscription)
+        with self._lock:
+            self._readers[id(subscription)] = LocalReader(subscription)
         if self._timer is None:
             self._timer = node.create_timer(0.0, self.drain,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -166,7 +171,8 @@ class IntraProcess:
                 self.match(publisher)
 
     def remove_subscription(self, subscription) -> None:
-        self._readers.pop(id(subscription), None)
+        with self._lock:
+            self._readers.pop(id(subscription), None)
         self.generation += 1
 
     def remove_node(self, node: Node) -> None:
@@ -184,7 +190,9 @@ class IntraProcess:
         """Find ``publisher``'s local readers; a transient-local reader new to it gets its
         history (a late joiner's latched messages)."""
         before = {id(r) for r in publisher._readers}
-        readers = tuple(r for r in self._readers.values()
+        with self._lock:
+            candidates = list(self._readers.values())
+        readers = tuple(r for r in candidates
                         if r.subscription.topic_name == publisher.topic_name
                         and r.subscription.msg_type is publisher.msg_type
                         and qos_compatible(publisher.qos_profile, r.subscription.qos_profile))
@@ -215,18 +223,22 @@ class IntraProcess:
         """Queue ``msg`` for each of ``readers`` and arm the drain."""
         raw = msg if isinstance(msg, bytes) else None
         obj = None if raw is not None else msg
+        items = []
         for reader in readers:
             if reader.raw:
                 if raw is None:
                     raw = serialize_message(obj)
-                reader.queue.append(raw)
+                items.append(raw)
             else:
-                reader.queue.append(deserialize_message(raw, msg_type) if obj is None
-                                    else deserialize_message(serialize_message(obj), msg_type))
-            self._ready.append(reader)
-        if not self._armed and self._timer is not None:
-            self._armed = True
-            self._timer.reset()
+                items.append(deserialize_message(raw, msg_type) if obj is None
+                             else deserialize_message(serialize_message(obj), msg_type))
+        with self._lock:
+            for reader, item in zip(readers, items):
+                reader.queue.append(item)
+                self._ready.append(reader)
+            if not self._armed and self._timer is not None:
+                self._armed = True
+                self._timer.reset()
 
     def drain(self) -> None:
         """Hand waiting messages to their callbacks in publication order, for at most
@@ -243,9 +255,10 @@ class IntraProcess:
             if handed % _CLOCK_EVERY == 0 and time.monotonic() > deadline:
                 break
         self.delivered += handed
-        if not ready:
-            self._armed = False
-            self._timer.cancel()
+        with self._lock:
+            if not ready:
+                self._armed = False
+                self._timer.cancel()
 
     def take_waiting(self, subscription) -> list:
         """The messages waiting for ``subscription`` now, taken (a node closing down takes
