@@ -133,3 +133,49 @@ def test_a_port_in_use_is_one_line_and_exit_2(domain_id, tmp_path):
     errors = [ln for ln in res.stderr.splitlines() if 'error' in ln]
     assert len(errors) == 1 and f'127.0.0.1:{port}' in errors[0], res.stderr
     assert 'Traceback' not in res.stderr
+
+
+class _FakePublisher:
+    def __init__(self, topic):
+        self.topic, self.sent = topic, []
+
+    def publish(self, data):
+        self.sent.append(data)
+
+
+class _FakeNode:
+    def __init__(self):
+        self.publishers = {}
+
+    def create_publisher(self, msg_type, topic, qos_profile):
+        return self.publishers.setdefault(topic, _FakePublisher(topic))
+
+
+def test_the_feed_copies_the_first_sample_of_each_period_and_nothing_when_off():
+    """LiveFeed: at 50 Hz of graph time, 1 kHz samples -> one in 20, the same bytes, on
+    live/<topic>; a restart (time back) starts a new period; rate 0: no publisher."""
+    from std_msgs.msg import Float64
+
+    from twolink_core import interfaces
+    from twolink_core.timing.rates import LoopTiming
+    from twolink_ros.node_support import LiveFeed
+    node = _FakeNode()
+    feed = LiveFeed(node, LoopTiming(live_feed_hz=50.0), {interfaces.PWM[0]: Float64})
+    for k in (*range(100), 0, 1):                          # 0.1 s, then a restart at 0
+        feed.offer(interfaces.PWM[0], k * 1_000_000, bytes([k]))
+    sent = node.publishers[interfaces.live_topic(interfaces.PWM[0])].sent
+    assert sent == [bytes([k]) for k in (0, 20, 40, 60, 80, 0)]
+    off = _FakeNode()
+    LiveFeed(off, LoopTiming(), {interfaces.PWM[0]: Float64}).offer(interfaces.PWM[0], 0, b'x')
+    assert off.publishers == {}
+
+
+def test_a_recorder_leaves_the_feed_out_unless_it_is_named():
+    from twolink_core import interfaces
+    from twolink_core.wire.recording import RecorderConfig
+    from twolink_core.wire.recording import selects
+    live = '/twolink/' + interfaces.live_topic(interfaces.JOINT_STATES)
+    assert not selects(RecorderConfig(), live, '/twolink')
+    assert selects(RecorderConfig(), '/twolink/joint_states', '/twolink')
+    assert selects(RecorderConfig(topics=(interfaces.live_topic('joint_states'),)), live,
+                   '/twolink')

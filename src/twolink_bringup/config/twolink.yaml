@@ -60,6 +60,7 @@
       max_recorder_lag_steps: 200
       realtime_priority: 50
       lockstep_timeout_s: 2.0
+      live_feed_hz: 0.0
     plant:
       initial_position_rad:
       - -1.5707963267948966

@@ -52,6 +52,7 @@ from twolink_core.wire.cdr import encode_float64
 from twolink_ros import qos
 from twolink_ros.messages import parse_joint_state
 from twolink_ros.node_support import CountingNode
+from twolink_ros.node_support import LiveFeed
 from twolink_ros.node_support import NodeDiagnostics
 from twolink_ros.node_support import StampedInput
 from twolink_ros.node_support import Throttled
@@ -80,6 +81,8 @@ class ControllerNode(CountingNode):
                           for t in interfaces.PWM]
         self._terms_pub = self.create_counted_publisher(
             Float64MultiArray, interfaces.CONTROLLER_TERMS, qos.LOOP)
+        self._live = LiveFeed(self, self.timing, {interfaces.CONTROLLER_TERMS: Float64MultiArray,
+                                                  **{t: Float64 for t in interfaces.PWM}})
         self._on_device = cfg['controller'].location == 'device'
         if self._on_device:
             self._law_pub = self.create_publisher(Float64MultiArray, interfaces.DEVICE_CONFIG,
@@ -137,7 +140,7 @@ class ControllerNode(CountingNode):
 
     def _on_device_terms(self, msg: Float64MultiArray) -> None:
         try:
-            _, flags, _, values = unpack_terms(msg.data)
+            stamp, flags, _, values = unpack_terms(msg.data)
         except InputError as err:
             self._warn.reject(interfaces.DEVICE_TERMS, err)
             return
@@ -149,10 +152,8 @@ class ControllerNode(CountingNode):
         terms = []
         for name in interfaces.CONTROLLER_TERM_NAMES:
             terms.extend(values[name])
-        self._terms_pub.publish(self._terms.encode(terms))
-        for j in (0, 1):
-            self._pwm_pubs[j].publish(encode_float64(values['voltage'][j]
-                                                     / self._volts_per_count))
+        self._publish_outputs(stamp, terms, [v / self._volts_per_count
+                                             for v in values['voltage']])
 
     def _on_reference(self, msg: bytes) -> None:
         got = self._reference.accept(lambda: parse_joint_state(msg, optional=('effort',)))
@@ -231,9 +232,17 @@ class ControllerNode(CountingNode):
         terms = []
         for name in interfaces.CONTROLLER_TERM_NAMES:
             terms.extend(getattr(out, name))
-        self._terms_pub.publish(self._terms.encode(terms))
+        self._publish_outputs(stamp, terms, out.pwm)
+
+    def _publish_outputs(self, stamp: int, terms: list, pwm) -> None:
+        """The sample's terms, then its PWM commands (and their live-feed copies)."""
+        data = self._terms.encode(terms)
+        self._terms_pub.publish(data)
+        self._live.offer(interfaces.CONTROLLER_TERMS, stamp, data)
         for j in (0, 1):
-            self._pwm_pubs[j].publish(encode_float64(out.pwm[j]))
+            data = encode_float64(pwm[j])
+            self._pwm_pubs[j].publish(data)
+            self._live.offer(interfaces.PWM[j], stamp, data)
 
     def _status(self) -> tuple[int, str, dict]:
         """``/diagnostics`` output task."""

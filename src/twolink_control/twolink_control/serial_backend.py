@@ -48,6 +48,7 @@ from twolink_ros import qos
 from twolink_ros.messages import MessageError
 from twolink_ros.messages import joint_state_bytes
 from twolink_ros.messages import parse_joint_state
+from twolink_ros.node_support import LiveFeed
 
 
 class SerialBackend:
@@ -66,6 +67,7 @@ class SerialBackend:
         self._state_pub = node.create_counted_publisher(JointState, interfaces.JOINT_STATES,
                                                         qos.LOOP)
         self._enc_pub = encoder_pub
+        self._live = LiveFeed(node, timing, {interfaces.JOINT_STATES: JointState})
         self._clock_pub = node.create_counted_publisher(ClockMsg, interfaces.CLOCK, qos.CLOCK)
         self._pending: dict[int, int] = {}
         self._last_counts = (0, 0)
@@ -113,6 +115,7 @@ class SerialBackend:
         self._clock_pub.publish(encode_clock(stamp))
         state = joint_state_bytes(stamp, q, qd)
         self._state_pub.publish(state)
+        self._live.offer(interfaces.JOINT_STATES, stamp, state)
         self._enc_pub.publish(state)
         if self.timing.is_control_step(stamp // self.timing.plant_period_ns):
             self._answers.sample_sent(time.monotonic())

@@ -45,6 +45,19 @@ RECORDER_PROGRESS = 'recorder/progress'
 #: step have arrived (lockstep), so a runner knows the run's last messages are out.
 PLANT_IDLE = 'plant/idle'
 
+#: The streams the live view shows (``twolink up --foxglove``). With
+#: ``timing.live_feed_hz`` set, each stream's writer also publishes the first sample of
+#: each period of graph time on :func:`live_topic` (the same bytes), so the view takes a
+#: few dozen messages a second out of the graph's process instead of every 1 kHz one.
+LIVE_STREAMS = (JOINT_STATES, REFERENCE, *PWM, CONTROLLER_TERMS)
+LIVE_PREFIX = 'live/'
+
+
+def live_topic(topic: str) -> str:
+    """The decimated copy of the relative ``topic`` (``live/joint_states``)."""
+    return LIVE_PREFIX + topic
+
+
 #: The topics of the closed loop: every one must have both ends before a lockstep plant
 #: takes its first step, and the recorder records them all (with /clock and the terms).
 LOOP_TOPICS = (JOINT_STATES, ENCODER_STATES, REFERENCE, *PWM, *VOLTAGE)

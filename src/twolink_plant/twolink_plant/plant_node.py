@@ -52,6 +52,7 @@ from twolink_ros.messages import joint_state_bytes
 from twolink_ros.messages import parse_clock
 from twolink_ros.messages import parse_float64
 from twolink_ros.node_support import CountingNode
+from twolink_ros.node_support import LiveFeed
 from twolink_ros.node_support import NodeDiagnostics
 from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
@@ -81,6 +82,7 @@ class PlantNode(CountingNode):
                                                         qos.LOOP)
         self._clock_pub = self.create_counted_publisher(ClockMsg, interfaces.CLOCK, qos.CLOCK)
         self._idle_pub = self.create_publisher(ClockMsg, interfaces.PLANT_IDLE, qos.LATCHED)
+        self._live = LiveFeed(self, timing, {interfaces.JOINT_STATES: JointState})
         self._idle_published = False
         self._voltage = [0.0, 0.0]
         self._start = StartGate(self.plant_cfg.autostart, self.plant_cfg.startup_settle_s)
@@ -144,8 +146,10 @@ class PlantNode(CountingNode):
             stamp_ns = self.timing.stamp_ns(self.plant.steps)
             state = self.plant.snapshot()
             self._clock_pub.publish(encode_clock(stamp_ns))
-            self._state_pub.publish(joint_state_bytes(stamp_ns, state.position, state.velocity,
-                                                      state.motor_torque))
+            data = joint_state_bytes(stamp_ns, state.position, state.velocity,
+                                     state.motor_torque)
+            self._state_pub.publish(data)
+            self._live.offer(interfaces.JOINT_STATES, stamp_ns, data)
             if not self._lockstep:
                 return
             control_step = self.timing.is_control_step(self.plant.steps)

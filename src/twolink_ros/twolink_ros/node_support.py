@@ -146,6 +146,40 @@ class CountingNode(IntraProcessNode):
         super().destroy_node()
 
 
+class LiveFeed:
+    """A node's share of the live view's feed (``timing.live_feed_hz``): for each stream
+    it writes that the view shows (:data:`~twolink_core.interfaces.LIVE_STREAMS`), the
+    first sample of each period of graph time, the same bytes, on ``live/<topic>``. Made
+    where the stream is written, so the view (``twolink up --foxglove``, another process)
+    takes tens of messages a second instead of every 1 kHz sample; nothing at all when
+    the rate is 0 (the default)."""
+
+    def __init__(self, node: Node, timing, streams: dict) -> None:
+        """``streams``: {relative topic: message type} of the streams this node writes."""
+        from twolink_core import interfaces
+        from twolink_ros import qos
+        self.period_ns = timing.live_feed_period_ns
+        self._publishers = {} if not self.period_ns else {
+            topic: node.create_publisher(msg_type, interfaces.live_topic(topic), qos.LIVE)
+            for topic, msg_type in streams.items()}
+        self._slots: dict[str, int] = {}
+
+    def offer(self, topic: str, stamp_ns: int, data: bytes) -> None:
+        """``data`` was just published on ``topic`` for graph time ``stamp_ns``: copy it
+        to the feed if it is the first of its period (a restart, time going back, is a
+        new period too)."""
+        if not self.period_ns:
+            return
+        slot = stamp_ns // self.period_ns
+        if self._slots.get(topic) != slot:
+            self._slots[topic] = slot
+            try:
+                self._publishers[topic].publish(data)
+            except RCLError:
+                if rclpy.ok():
+                    raise
+
+
 class NodeDiagnostics:
     """``/diagnostics`` of a node, once a second (diagnostic_updater's convention: a
     DiagnosticArray with one status per task, named ``<node>: <task>``):

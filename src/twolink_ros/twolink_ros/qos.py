@@ -44,3 +44,8 @@ def loop_input(mode: str) -> QoSProfile:
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: The live view's decimated feed (``live/<topic>``, tens of messages a second): reliable,
+#: so every kind of reader matches; a short history, for a reader that stalls a moment.
+LIVE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                  reliability=ReliabilityPolicy.RELIABLE,
+                  durability=DurabilityPolicy.VOLATILE)

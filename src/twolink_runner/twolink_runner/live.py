@@ -2,17 +2,19 @@
 --foxglove``), with foxglove-sdk.
 
 From the session's probe (in the runner's process, never in the loop's), at
-``rate_hz`` of graph time (the loop streams taken every :data:`POLL_S` of wall time, the
-first sample of each period decoded and sent):
+``rate_hz`` of graph time: the loop's writers publish the streams it shows decimated at
+the source (``timing.live_feed_hz``, which ``twolink up --foxglove`` sets to the rate:
+``live/<topic>``, the first sample of each period, :class:`twolink_ros.node_support.
+LiveFeed`), so no 1 kHz stream leaves the graph's process for the view:
 
 * ``/tf``: ``foxglove.FrameTransforms`` base_link -> link1 -> link2 -> tip, computed from
   ``joint_states`` with the URDF's own tree (:func:`twolink_core.model.urdf.joint_transforms`);
 * ``/scene``: ``foxglove.SceneUpdate`` drawing the two links as boxes in their frames,
   and ``/robot_description``: the URDF (both once a second, for late subscribers);
-* the loop's signals as JSON: ``/twolink/joint_states`` and ``reference`` (name,
-  position, velocity, effort), ``joint1/pwm``, ``joint2/pwm`` and ``controller/terms``
-  (by term and joint), for the Plot panels (each subscription costs the loop's writers a
-  send per sample to this process: the encoder and voltage topics are left out);
+* the loop's signals as JSON, on channels named after the loop's topics:
+  ``/twolink/joint_states`` and ``reference`` (name, position, velocity, effort),
+  ``joint1/pwm``, ``joint2/pwm`` and ``controller/terms`` (by term and joint), for the
+  Plot panels (the encoder and voltage topics have no feed);
 * ``/log``: ``foxglove.Log`` from ``/rosout``.
 
 Messages are JSON with Foxglove's schema names (the app draws ``foxglove.*`` whatever the
@@ -32,14 +34,9 @@ from twolink_core.wire.cdr import decode_float64_multiarray
 from twolink_core.wire.cdr import decode_joint_state
 from twolink_core.wire.cdr import header_stamp_ns
 
-#: how often the view has the session take what came on the loop streams [s of wall
-#: time] (its turns come at most 10 ms apart; the PWM and terms topics carry no stamp and
-#: are put on the joint_states clock of the same take, so a take that spans two periods
-#: of graph time sends one: with 10 ms takes 2,629-2,907 of 3,030 messages reached the
-#: client), and how many samples a stream's reader keeps meanwhile (at 1 kHz of graph
-#: time and 5 x real time, 20 come in POLL_S)
-POLL_S = 0.004
-POLL_BACKLOG = 200
+#: how many samples a feed reader keeps for the view (at 50 Hz of graph time and 5 x real
+#: time, 250 a second come)
+FEED_DEPTH = 100
 #: Foxglove log levels by rcl_interfaces/Log level
 LOG_LEVELS = {10: 1, 20: 2, 30: 3, 40: 4, 50: 5}
 VECTOR = {'type': 'object', 'properties': {k: {'type': 'number'} for k in 'xyz'}}
@@ -122,32 +119,26 @@ class LiveView:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64
         from std_msgs.msg import Float64MultiArray
-        # best effort: the loop's reliable writers then send each sample once, with no
-        # acknowledgement traffic, and never hold one back for the view. The 1 kHz
-        # streams are taken with the session's (take_in_turns), every POLL_S, what came
-        # since the last decoded only when due: a callback per sample cost the runner a
-        # core's share and the lockstep loop a third of its pace (2.4 -> 1.4-1.5 x real
-        # time); /rosout, slow, newest only, by callback
-        backlog = QoSProfile(depth=POLL_BACKLOG, reliability=ReliabilityPolicy.BEST_EFFORT)
+        # best effort: the loop's reliable writers then never hold a sample back for the
+        # view. Decimated at the source (before, the view took the 1 kHz streams and kept
+        # one sample a period: the loop's writers still sent every sample to this
+        # process, and the pace fell by 10-44 %); /rosout, slow, newest only
+        feed = QoSProfile(depth=FEED_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
+        probe = session.probe
+
+        def follow(msg_type, relative: str, handler) -> None:
+            topic = session.topic(relative)
+            probe.create_subscription(msg_type, session.topic(interfaces.live_topic(relative)),
+                                      lambda raw, t=topic: handler(t, raw), feed, raw=True)
         for relative in (interfaces.JOINT_STATES, interfaces.REFERENCE):
-            topic = session.topic(relative)
-            session.take_in_turns(JointState, relative,
-                                  lambda raw, _ns, t=topic: self._on_joint_state(t, raw),
-                                  backlog)
+            follow(JointState, relative, self._on_joint_state)
         for relative in interfaces.PWM:
-            topic = session.topic(relative)
-            session.take_in_turns(Float64, relative,
-                                  lambda raw, _ns, t=topic: self._on_float(t, raw), backlog)
+            follow(Float64, relative, self._on_float)
         self._terms_topic = session.topic(interfaces.CONTROLLER_TERMS)
-        session.take_in_turns(Float64MultiArray, interfaces.CONTROLLER_TERMS,
-                              lambda raw, _ns: self._on_terms(raw), backlog)
-        session.probe.create_subscription(
+        follow(Float64MultiArray, interfaces.CONTROLLER_TERMS, lambda _t, raw: self._on_terms(raw))
+        probe.create_subscription(
             Log, '/rosout', self._on_log,
             QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
-        from rclpy.clock import Clock
-        from rclpy.clock import ClockType
-        self._timer = session.probe.create_timer(
-            POLL_S, session.take_now, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._clock_ns = 0
         # advertise every channel now, so the app lists them before the first message
         for topic, schema in (('/tf', 'foxglove.FrameTransforms'),
@@ -175,7 +166,8 @@ class LiveView:
 
     def _due(self, topic: str, stamp_ns: int) -> bool:
         """The first sample of each period of graph time (a fixed grid, so a sample the
-        probe missed does not shift the ones after it)."""
+        probe missed does not shift the ones after it): what the feed sends already, at
+        the view's rate; a check, should a feed be faster."""
         slot = stamp_ns // self.period_ns
         if self._last_slot.get(topic) == slot:
             return False
@@ -191,7 +183,7 @@ class LiveView:
             if not self._due(topic, ns):
                 self._clock_ns = max(self._clock_ns, ns)
                 return
-            data = decode_joint_state(raw)             # a due one only
+            data = decode_joint_state(raw)
         except (ValueError, IndexError):
             return
         self._clock_ns = max(self._clock_ns, ns)
@@ -211,17 +203,16 @@ class LiveView:
                 self._log('/robot_description', 'std_msgs/String', {'data': self._urdf}, ns)
 
     def _on_float(self, topic: str, raw: bytes) -> None:
-        if self._due(topic, self._clock_ns):
-            try:
-                self._log(topic, 'twolink.Float64', {'data': decode_float64(raw)},
-                          self._clock_ns)
-            except (ValueError, IndexError):
-                return
+        # no stamp: at the view's clock (the feed sends one a period, which the
+        # joint_states of its period may follow rather than precede)
+        try:
+            self._log(topic, 'twolink.Float64', {'data': decode_float64(raw)},
+                      self._clock_ns)
+        except (ValueError, IndexError):
+            return
 
     def _on_terms(self, raw: bytes) -> None:
         topic = self._terms_topic
-        if not self._due(topic, self._clock_ns):
-            return
         try:
             data = decode_float64_multiarray(raw)[2]
         except (ValueError, IndexError):

@@ -276,7 +276,7 @@ class GraphSession:
 
     def take_now(self) -> None:
         """Take every message waiting in the readers of :meth:`take_in_turns` now (the
-        recorded topics, the clock, the live view's streams). A callback per sample cost
+        recorded topics, the clock). A callback per sample cost
         a turn of the executor each (~0.1 ms with the SingleThreadedExecutor here): at
         1 kHz a topic that took a share of a core a loaded machine did not always give
         the probe, which then fell behind until the writers' history overflowed (seen:

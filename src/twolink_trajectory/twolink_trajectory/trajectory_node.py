@@ -23,6 +23,7 @@ from twolink_ros import qos
 from twolink_ros.messages import joint_state_bytes
 from twolink_ros.messages import parse_joint_state
 from twolink_ros.node_support import CountingNode
+from twolink_ros.node_support import LiveFeed
 from twolink_ros.node_support import NodeDiagnostics
 from twolink_ros.node_support import StampedInput
 from twolink_ros.node_support import Throttled
@@ -42,6 +43,7 @@ class TrajectoryNode(CountingNode):
         self.timing = cfg['timing']
         self.trajectory = Trajectory(cfg['trajectory'])
         self._pub = self.create_counted_publisher(JointState, interfaces.REFERENCE, qos.LOOP)
+        self._live = LiveFeed(self, self.timing, {interfaces.REFERENCE: JointState})
         # every step in lockstep (each trajectory step is published); realtime, the newest
         self.create_subscription(JointState, interfaces.JOINT_STATES, self._on_clock,
                                  qos.loop_input(self.timing.mode),
@@ -99,7 +101,9 @@ class TrajectoryNode(CountingNode):
 
     def _publish(self, stamp: int) -> None:
         s = self._sample(stamp / NS_PER_S)
-        self._pub.publish(joint_state_bytes(stamp, s.position, s.velocity, s.acceleration))
+        data = joint_state_bytes(stamp, s.position, s.velocity, s.acceleration)
+        self._pub.publish(data)
+        self._live.offer(interfaces.REFERENCE, stamp, data)
 
     def _on_clock(self, msg: bytes) -> None:
         got = self._clock_input.accept(lambda: (parse_joint_state(msg, need=())[0], None))

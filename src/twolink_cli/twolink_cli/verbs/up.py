@@ -155,6 +155,9 @@ def run_up(args: argparse.Namespace) -> int:
         raise CliError(f'--respawn-delay must be >= 0, got {args.respawn_delay:g}')
     if args.duration is not None:
         overrides.append(f'plant.stop_after_s:={args.duration}')
+    if args.foxglove is not None:
+        # the writers feed the view at its rate: no 1 kHz stream leaves the graph for it
+        overrides.append(f'timing.live_feed_hz:={args.foxglove_rate}')
     # rclpy only now: every other verb, and a refused `up`, starts without it
     from twolink_runner.processes import Supervisor
     from twolink_runner.session import GraphSession

@@ -6,6 +6,7 @@ offline simulator and the bag all agree on every sample instant exactly.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 from twolink_core.config import Config
 from twolink_core.config import spec
@@ -47,7 +48,15 @@ class LoopTiming(Config):
                                      'so that a stalled process on a loaded machine never '
                                      'changes the simulation', lo=0.001, hi=600.0, unit='s')
 
+    live_feed_hz: float = spec(0.0, 'the live view\'s feed: each stream it shows is also '
+                               'published, decimated to this rate of graph time, on '
+                               'live/<topic> (twolink up --foxglove sets it to '
+                               '--foxglove-rate). 0: no feed', lo=0.0, hi=100000.0, unit='Hz')
+
     def validate(self) -> None:
+        if self.live_feed_hz > self.plant_rate_hz:
+            raise ParameterError('live_feed_hz', self.live_feed_hz,
+                                 f'must not exceed plant_rate_hz ({self.plant_rate_hz})')
         period = NS_PER_S / self.plant_rate_hz
         if abs(period - round(period)) > 1e-6:
             raise ParameterError('plant_rate_hz', self.plant_rate_hz,
@@ -59,10 +68,15 @@ class LoopTiming(Config):
                 raise ParameterError(name, rate, f'must divide plant_rate_hz '
                                      f'({self.plant_rate_hz}) by a whole number')
 
-    @property
+    @cached_property
     def plant_period_ns(self) -> int:
-        """Plant step in integer nanoseconds."""
+        """Plant step in integer nanoseconds (computed once: every node asks per step)."""
         return int(round(NS_PER_S / self.plant_rate_hz))
+
+    @property
+    def live_feed_period_ns(self) -> int:
+        """The live feed's period in integer nanoseconds of graph time (0: no feed)."""
+        return int(round(NS_PER_S / self.live_feed_hz)) if self.live_feed_hz > 0 else 0
 
     @property
     def plant_period_s(self) -> float:

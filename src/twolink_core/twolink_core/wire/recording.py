@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import re
 
+from twolink_core import interfaces
 from twolink_core.config import Config
 from twolink_core.config import spec
 from twolink_core.errors import ParameterError
@@ -46,12 +47,16 @@ class RecorderConfig(Config):
 
 
 def selects(cfg: RecorderConfig, topic: str, namespace: str = '/') -> bool:
-    """Whether a recorder with ``cfg`` in ``namespace`` records ``topic`` (absolute name)."""
+    """Whether a recorder with ``cfg`` in ``namespace`` records ``topic`` (absolute name).
+    The live view's decimated copies (:func:`~twolink_core.interfaces.live_topic`) only
+    when named in ``topics``: a bag holds each stream once, whole."""
+    ns = namespace.rstrip('/')
     if cfg.topics:
-        ns = namespace.rstrip('/')
         wanted = {t if t.startswith('/') else f'{ns}/{t}' for t in cfg.topics}
         if topic not in wanted:
             return False
+    elif topic in {f'{ns}/{interfaces.live_topic(t)}' for t in interfaces.LIVE_STREAMS}:
+        return False
     if cfg.regex and not re.search(cfg.regex, topic):
         return False
     return not (cfg.exclude_regex and re.search(cfg.exclude_regex, topic))
