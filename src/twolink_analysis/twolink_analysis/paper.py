@@ -166,11 +166,19 @@ def claims(summary: dict) -> list[dict]:
 def _identification_claim(fid: dict) -> dict:
     """Beyond the paper: both joints with gravity on, against the plant's truth."""
     errors = fid['errors_percent']
+    # a side whose Stribeck dip the runs do not resolve has no identified vs (reported)
+    unresolved = {f'joint{u["joint"] + 1}.vs_{u["side"]}'
+                  for u in fid['identification'].get('unresolved_vs', [])}
     groups = {}
     for key, value in errors.items():
+        if key in unresolved:
+            continue
         name = 'gravity' if key.startswith('gravity') else key.split('.')[-1][:2]
         groups[name] = max(groups.get(name, 0.0), abs(value))
     text = ', '.join(f'{k} within {v:.1f} %' for k, v in groups.items())
+    if unresolved:
+        text += ('; vs not identifiable (a dip below what the runs resolve): '
+                 + ', '.join(sorted(unresolved)))
     met = [k for k, v in groups.items() if v <= (2.0 if k == 'gravity' else 5.0)]
     return {'claim': 'Beyond the paper: eq. (42) for both joints and the gravity '
                      'parameters, identified with gravity on',

@@ -25,9 +25,10 @@ from twolink_core.studies.study import _scaled_friction
 FRICTION_NAMES = ('fs', 'fc', 'fv', 'vs')
 
 
-def random_plant(seed, masses=True):
+def random_plant(seed, masses=True, flat_dip=None):
     """Scenario whose plant has randomly scaled friction (and masses); the controller's
-    model is the nominal arm (Table 2)."""
+    model is the nominal arm (Table 2). ``flat_dip``: every side's Fc that share below its
+    Fs (a nearly flat Stribeck dip, as a worn or lubricated gearbox shows)."""
     rng = np.random.default_rng(seed)
     base = Scenario(duration_s=1.0)
     robot = base.robot
@@ -39,6 +40,10 @@ def random_plant(seed, masses=True):
             break
         except ParameterError:
             continue
+    if flat_dip is not None:
+        joints = {name: StribeckParams(**{**p.to_dict(), **{
+            f'fc_{side}': getattr(p, f'fs_{side}') * (1.0 - flat_dip) for side in ('pos', 'neg')}})
+            for name, p in joints.items()}
     arm = robot.arm
     if masses:
         arm = arm.replace(link_density_kg_m3=arm.link_density_kg_m3 * rng.uniform(0.85, 1.15),
@@ -65,24 +70,42 @@ def pct(a, b):
 
 
 @pytest.mark.timeout(120)
-@pytest.mark.parametrize('seed', [1, 2])
-def test_identification_on_a_random_plant(seed):
-    scenario = random_plant(seed)
+@pytest.mark.parametrize('seed, flat_dip', [(1, None), (3, 0.02)])
+def test_identification_on_a_random_plant(seed, flat_dip):
+    """Seed 1: a plant unlike Table 2, every parameter identified. Seed 3 with a flat dip
+    (Fs - Fc = 2 % of Fs on every side): Fs, Fc, Fv and gravity still are; each side's vs,
+    which the runs cannot resolve there, is reported as such with its bound (measured on
+    seeds 1-3: 4-74 % relative deviation or unbounded, against 0.4-1.0 % on ordinary
+    dips; the criterion is fit.VS_RESOLVED_REL)."""
+    scenario = random_plant(seed, flat_dip=flat_dip)
     result, record = identify(scenario)
+    unresolved = {(u.joint, u.side) for u in result.unresolved_vs}
     # what may be reported: runs left out (stick-slip, below the fit's range), probes
-    # off the others' fit; nothing that stops a parameter from being identified
-    assert not [p for p in result.problems if 'not used' not in p], result.problems
+    # off the others' fit, an unresolved vs; nothing that stops a parameter (or the
+    # parameter file) from being identified
+    assert not [p for p in result.problems
+                if 'not used' not in p and 'vs not identifiable' not in p], result.problems
+    assert all(f is not None for f in result.friction)
+    if flat_dip is None:
+        assert not unresolved, result.problems
+    else:
+        assert unresolved, 'a 2 % dip resolved?'
+        assert all('N m' in p and 'rad/s' in p for p in result.problems
+                   if 'vs not identifiable' in p)
     errors = {}
     for j in (0, 1):
         true = scenario.robot.friction.joint(j)
         for side in ('pos', 'neg'):
             for name in FRICTION_NAMES:
+                if name == 'vs' and (j, side) in unresolved:
+                    continue
                 key = f'{name}_{side}'
                 errors[f'joint{j + 1}.{key}'] = pct(getattr(result.friction[j], key),
                                                     getattr(true, key))
     for i, truth in enumerate(gravity_truth(scenario.robot)):
         errors[f'gravity_theta{i + 1}'] = pct(result.gravity_nm[i], truth)
-    print(f'FIGURE identification_seed={seed} seconds={record.time[-1]:.0f} ' + ' '.join(
+    print(f'FIGURE identification_seed={seed} flat_dip={flat_dip} '
+          f'seconds={record.time[-1]:.0f} unresolved_vs={sorted(unresolved)} ' + ' '.join(
         f'{k}={v:+.1f}%' for k, v in errors.items()))
     for key, err in errors.items():
         name = key.split('.')[-1][:2]

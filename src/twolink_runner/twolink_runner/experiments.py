@@ -332,6 +332,9 @@ def identify(ctx: Context) -> dict:
         ident_fit.identified_robot(nominal, result))
     path = os.path.join(ctx.out, 'identified.yaml')
     with open(path, 'w') as stream:
+        # what the identification could not resolve, where a reader of the file sees it
+        for unresolved in result.unresolved_vs:
+            stream.write(f'# {unresolved.text()}\n')
         stream.write(dump_parameter_file(data))
     out['params_file'] = path
     out['plot'] = os.path.join(ctx.out, 'identified_friction.png')

@@ -6,6 +6,7 @@ they give (no ROS). The record is :mod:`twolink_core.ident.program`'s;
 from __future__ import annotations
 
 from dataclasses import dataclass
+from dataclasses import field
 import math
 
 import numpy as np
@@ -34,6 +35,11 @@ SLIDE_FROM_VS = 1.3
 #: this factor (plus the floor) of the best set's
 FIT_RMS_SLACK = 1.5
 FIT_RMS_FLOOR_NM = 2e-4
+#: vs counts as identified when the Stribeck fit's own standard deviation of it is at
+#: most this share of it. Measured on random plants as in the tests: 0.4-1.0 % where the
+#: dip is a fifth or more of Fs (vs then within 5 %), 4-74 % or unbounded where Fs - Fc
+#: is 2 % of Fs (vs off by 12-140 %)
+VS_RESOLVED_REL = 0.02
 
 
 @dataclass
@@ -65,6 +71,34 @@ class Run:
 
 
 @dataclass
+class UnresolvedVs:
+    """A side whose Stribeck velocity the runs do not resolve (its dip is too flat): the
+    fitted value stays in the model (the dip it shapes is too small to matter much),
+    with the bound the data give."""
+
+    joint: int
+    side: str
+    vs_rad_s: float
+    vs_std_rad_s: float             #: the fit's standard deviation (inf: unbounded)
+    dip_nm: float                   #: Fs - Fc as fitted [N m]
+    fs_nm: float
+
+    def text(self) -> str:
+        low, high = (self.vs_rad_s + k * 2.0 * self.vs_std_rad_s for k in (-1, 1))
+        if not math.isfinite(high):
+            bound = 'the data do not bound it'
+        elif low <= 0.0:
+            bound = f'the data only bound it above: vs < {high:.3g} rad/s (2 sigma)'
+        else:
+            bound = f'the data put it between {low:.3g} and {high:.3g} rad/s (2 sigma)'
+        return (f'joint {self.joint + 1} {self.side}: vs not identifiable: the Stribeck dip '
+                f'(Fs - Fc = {self.dip_nm:.3g} N m, {100 * self.dip_nm / self.fs_nm:.1f} % of '
+                f'Fs) is below what the runs resolve; {bound}; the model keeps '
+                f'{self.vs_rad_s:.3g} rad/s, and whatever vs is, the friction it shapes '
+                f'changes by less than the dip, {self.dip_nm:.3g} N m')
+
+
+@dataclass
 class IdentificationResult:
     """The identified model: friction per joint, gravity, and the evidence."""
 
@@ -73,12 +107,14 @@ class IdentificationResult:
     probes: list
     runs: list
     problems: list                  #: what could not be identified, and why
+    unresolved_vs: list = field(default_factory=list)  #: UnresolvedVs (vs not identified)
 
     def to_dict(self) -> dict:
         return {'friction': [f.to_dict() if f is not None else None for f in self.friction],
                 'gravity_nm': list(self.gravity_nm),
                 'probes': [vars(p) for p in self.probes],
-                'runs': [vars(r) for r in self.runs], 'problems': list(self.problems)}
+                'runs': [vars(r) for r in self.runs], 'problems': list(self.problems),
+                'unresolved_vs': [vars(u) for u in self.unresolved_vs]}
 
 
 def count_centre(angles: NDArray, rad_per_count: float) -> NDArray:
@@ -276,8 +312,11 @@ def _runs(record: Record, robot: RobotParams, model: ArmModel, rpc: float) -> li
 
 
 def fit_stribeck_side(speeds: NDArray, friction: NDArray, fs: float) -> tuple:
-    """(Fc, Fv, vs, RMS residual [N m]) of ``F = Fc + (Fs - Fc) exp(-v/vs) + Fv v`` with Fs
-    fixed, least squares on the residuals in N m (scipy)."""
+    """(Fc, Fv, vs, RMS residual [N m], standard deviation of vs [rad/s]) of
+    ``F = Fc + (Fs - Fc) exp(-v/vs) + Fv v`` with Fs fixed, least squares on the residuals
+    in N m (scipy). The deviation is the fit's own (residual variance times the inverse
+    of J^T J at the solution); infinite where the runs do not determine vs (a dip so flat
+    that Fc reached Fs, or fewer runs than parameters plus one)."""
     from scipy.optimize import least_squares
     v, f = np.asarray(speeds, float), np.asarray(friction, float)
     fc0 = min(float(np.min(f)), fs)
@@ -288,12 +327,20 @@ def fit_stribeck_side(speeds: NDArray, friction: NDArray, fs: float) -> tuple:
         return fc + (fs - fc) * np.exp(-v / vs) + fv * v - f
     sol = least_squares(residual, [fc0, 0.1, max(vs0, 1e-4)],
                         bounds=([0.0, 0.0, 1e-5], [fs, 10.0, 10.0]), x_scale='jac')
-    return (*(float(x) for x in sol.x), float(np.sqrt(np.mean(sol.fun ** 2))))
+    rms = float(np.sqrt(np.mean(sol.fun ** 2)))
+    vs_std = math.inf
+    dof = len(v) - 3
+    jtj = sol.jac.T @ sol.jac
+    if dof > 0 and np.linalg.cond(jtj) < 1e12:
+        variance = float(np.sum(sol.fun ** 2)) / dof
+        vs_std = float(math.sqrt(max(0.0, variance * np.linalg.inv(jtj)[2, 2])))
+    return (*(float(x) for x in sol.x), rms, vs_std)
 
 
-def fit_stribeck_runs(runs: list, fs: float) -> tuple[float, float, float, list]:
-    """(Fc, Fv, vs, the runs used) of one side: :func:`fit_stribeck_side` on the runs at
-    or above ``SLIDE_FROM_VS`` times the fitted vs. Below it a run slides by the encoder's
+def fit_stribeck_runs(runs: list, fs: float) -> tuple[float, float, float, list, float]:
+    """(Fc, Fv, vs, the runs used, vs's standard deviation) of one side:
+    :func:`fit_stribeck_side` on the runs at or above ``SLIDE_FROM_VS`` times the fitted
+    vs. Below it a run slides by the encoder's
     count intervals, but its speed swings by tens of percent within a count (the
     friction's negative slope outruns the damping), so its mean friction is not eq. (42)
     at its mean speed, and lies below it.
@@ -307,17 +354,17 @@ def fit_stribeck_runs(runs: list, fs: float) -> tuple[float, float, float, list]
     for k in range(max(1, len(ordered) - 3)):
         used = ordered[k:]
         for _ in range(len(ordered)):
-            fc, fv, vs, rms = fit_stribeck_side([r.speed_rad_s for r in used],
-                                                [r.friction_nm for r in used], fs)
+            fc, fv, vs, rms, vs_std = fit_stribeck_side([r.speed_rad_s for r in used],
+                                                        [r.friction_nm for r in used], fs)
             above = [r for r in ordered if r.speed_rad_s >= SLIDE_FROM_VS * vs]
             if len(above) < 4 or above == used:
                 break
             used = above
-        found.setdefault(tuple(id(r) for r in used), (rms, fc, fv, vs, used))
-    best = min(rms for rms, *_ in found.values())
+        found.setdefault(tuple(id(r) for r in used), (rms, fc, fv, vs, used, vs_std))
+    best = min(c[0] for c in found.values())
     good = [c for c in found.values() if c[0] <= FIT_RMS_SLACK * best + FIT_RMS_FLOOR_NM]
-    rms, fc, fv, vs, used = max(good, key=lambda c: (len(c[4]), -c[0]))
-    return fc, fv, vs, used
+    rms, fc, fv, vs, used, vs_std = max(good, key=lambda c: (len(c[4]), -c[0]))
+    return fc, fv, vs, used, vs_std
 
 
 def analyze(record: Record, robot: RobotParams, plan: IdentificationPlan
@@ -342,6 +389,7 @@ def analyze(record: Record, robot: RobotParams, plan: IdentificationPlan
     model = gravity_model(robot, theta)
     runs = _runs(record, robot, model, rpc)
     friction = [None, None]
+    unresolved: list[UnresolvedVs] = []
     for j in joints:
         sides = {}
         for side, direction, fs_side in (('pos', 1.0, fs[j][0]), ('neg', -1.0, fs[j][1])):
@@ -361,7 +409,10 @@ def analyze(record: Record, robot: RobotParams, plan: IdentificationPlan
                                 f'({len(good)}) or no breakaway to fit eq. (42)')
                 sides = None
                 break
-            fc, fv, vs, used = fit_stribeck_runs(good, fs_side)
+            fc, fv, vs, used, vs_std = fit_stribeck_runs(good, fs_side)
+            if not vs_std <= VS_RESOLVED_REL * vs:
+                unresolved.append(UnresolvedVs(j, side, vs, vs_std, fs_side - fc, fs_side))
+                problems.append(unresolved[-1].text())
             for r in good:
                 r.used = r in used
                 if not r.used:
@@ -375,7 +426,7 @@ def analyze(record: Record, robot: RobotParams, plan: IdentificationPlan
                 friction[j] = StribeckParams(**sides)
             except ParameterError as err:
                 problems.append(f'joint {j + 1}: {err}')
-    return IdentificationResult(friction, theta, probes, runs, problems)
+    return IdentificationResult(friction, theta, probes, runs, problems, unresolved)
 
 
 def gravity_model(robot: RobotParams, theta: tuple) -> ArmModel:
