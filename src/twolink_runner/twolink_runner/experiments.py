@@ -234,9 +234,26 @@ def friction_bench(ctx: Context) -> dict:
                       'identifiable': math.isfinite(value)}
     plot = os.path.join(ctx.out, 'friction_id.png')
     safe = {k: (v if math.isfinite(v) else truth.to_dict()[k]) for k, v in fitted.items()}
+    problems = []
+    nm_per_count = (robot.driver.supply_voltage_v / robot.driver.pwm_max_counts
+                    * robot.motor.torque_per_volt)
+    for side in ('pos', 'neg'):
+        fs, fc = safe[f'fs_{side}'], safe[f'fc_{side}']
+        if fs < fc:
+            # a dip flatter than the sweep resolves: breakaway and sliding fit are two
+            # estimates, and the breakaway's came out lower; the curve takes Fs = Fc
+            problems.append(
+                f'joint 1 {side}: the breakaway (Fs = {fs * nm_per_count:.4g} N m, {fs:.1f} '
+                f'counts) came out below the sliding fit\'s Coulomb friction (Fc = '
+                f'{fc * nm_per_count:.4g} N m, {fc:.1f} counts): the Stribeck dip is flatter '
+                'than this open-loop sweep resolves; the curve takes Fs = Fc (twolink '
+                'experiment friction-id identifies it in closed loop)')
+            safe[f'fs_{side}'] = fc
     plots.friction_curve(v[ok], pwm[ok], table_curve(PwmFrictionTable(**safe)),
                          table_curve(truth), table_curve(table2), plot)
-    return {'parameters': rows, 'fit': side_dicts(fit), 'plot': plot,
+    for problem in problems:
+        eprint(f'[friction_id] {problem}')
+    return {'parameters': rows, 'fit': side_dicts(fit), 'plot': plot, 'problems': problems,
             'note': 'vs is not identifiable from an open-loop PWM sweep: the Stribeck branch '
                     'has a negative slope (unstable) and lies below the encoder velocity '
                     'resolution (5.5 deg/s over 10 ms).'}
