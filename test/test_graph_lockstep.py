@@ -45,7 +45,11 @@ def test_lockstep_is_deterministic_and_equals_offline_simulation(make_session,
 
 OVERRIDES = ('trajectory.kind:=sinusoid', 'controller.mode:=pid_friction_feedforward',
              'timing.control_rate_hz:=500.0', 'robot.arm.payload_mass_kg:=0.1',
-             'controller.joint1.p:=40.0')
+             'controller.joint1.p:=40.0',
+             # a feedforward model given as base parameters (as an inertia identification
+             # writes them): 1.1 x the nominal arm's
+             'controller.model_base_parameters:=[0.046392, 0.006127, 0.003629, 0.012429, '
+             '1.378728, 0.231102]')
 
 
 def test_graph_equals_the_batch_simulator_on_the_same_settings(make_session):
@@ -57,6 +61,7 @@ def test_graph_equals_the_batch_simulator_on_the_same_settings(make_session):
     assert n >= 1200
     scenario = build_scenario(None, list(OVERRIDES), n / 1000.0)
     assert scenario.controller.mode == 'pid_friction_feedforward'
+    assert scenario.controller.model_base_parameters[0] == 0.046392
     batch = simulate_batch([scenario])
     assert np.max(np.abs(pos - batch.position[0, :n])) <= 1e-9
 

@@ -106,6 +106,30 @@ def test_the_fit_recovers_the_base_parameters_of_a_plant_unlike_the_nominal(seed
     assert np.all(np.abs(fit.theta - true) < 4.0 * fit.std), (fit.theta - true) / fit.std
     assert fit.to_dict()['theta']['a'] == fit.theta[0]
     assert fit.b_over_g2_ratio == pytest.approx(1.0, abs=0.05)
+    # closing the loop: 0.5 Hz tracking with the feedforward of the identified model (its
+    # parameter section), of the plant's true model and of the nominal one
+    rmse = {name: tracking_rmse_deg(scenario, model, theta) for name, model, theta in (
+        ('identified', base.robot, fit.controller_section()['ros__parameters'][
+            'controller']['model_base_parameters']),
+        ('true', scenario.robot, ()), ('nominal', base.robot, ()))}
+    print(f'FIGURE inertia_tracking_rmse_deg_seed{seed}=' + ' '.join(
+        f'{k}:{v[0]:.3f}/{v[1]:.3f}' for k, v in rmse.items()))
+    assert np.all(rmse['identified'] <= 1.1 * rmse['true']), rmse
+
+
+def tracking_rmse_deg(scenario, believed, theta, seconds=4.0):
+    """0.5 Hz tracking RMSE per joint [deg] after the first second, offline (the graph
+    equals it), the controller in pid_friction_feedforward believing ``believed`` with
+    ``controller.model_base_parameters`` = ``theta``."""
+    from twolink_core.control.trajectory import TrajectoryConfig
+    from twolink_core.sim.simulation import simulate
+    controller = scenario.controller.replace(mode='pid_friction_feedforward',
+                                             model_base_parameters=tuple(theta))
+    run = scenario.replace(duration_s=seconds, controller=controller, controller_model=believed,
+                           trajectory=TrajectoryConfig(kind='sinusoid'))
+    res = simulate(run)
+    err = np.degrees(res.position - res.reference_position)[1000:]
+    return np.sqrt((err ** 2).mean(axis=0))
 
 
 def pinocchio_arm(robot):

@@ -15,9 +15,9 @@ import shutil
 import struct
 import subprocess
 
+from twolink_core.control.controller import model_row
 from twolink_core.errors import InputError
 from twolink_core.loop import kernel
-from twolink_core.model.dynamics import plant_row
 
 FIRMWARE_ID_SIZE = 16
 
@@ -177,7 +177,7 @@ def _doubles(n: int):
 
 class ControlConfig(ctypes.Structure):
     """``tl_control_config``: the controller's rows, as :mod:`twolink_core.loop.kernel` builds
-    them (control_row, plant_row of the controller's model, gain_row, the curves' rows)."""
+    them (control_row, model_row (the controller's model), gain_row, the curves' rows)."""
     _fields_ = [('ctrl', _doubles(len(kernel.CONTROL_FIELDS))),
                 ('model', _doubles(len(kernel.PLANT_FIELDS))),
                 ('gains', _doubles(len(kernel.GAIN_FIELDS)) * 2),
@@ -222,7 +222,7 @@ class _Controller(ctypes.Structure):
 def control_rows(config, robot) -> tuple:
     """(ctrl, model, gains1, gains2, comp1, comp2): the rows the device's controller takes,
     the ones :class:`~twolink_core.control.controller.ArmController` builds."""
-    return (kernel.control_row(config, robot), plant_row(robot),
+    return (kernel.control_row(config, robot), model_row(config, robot),
             kernel.gain_row(config.joint1), kernel.gain_row(config.joint2),
             config.compensator.joint1.row, config.compensator.joint2.row)
 

@@ -117,10 +117,43 @@ class ControllerConfig(Config):
                                     'long stops the motors (latched); longer than '
                                     'trajectory.lead_s, so that a host stall within the '
                                     'lead is ridden out', lo=0.01, hi=60.0, unit='s')
+    model_base_parameters: tuple = spec((), 'The feedforward model\'s six base parameters '
+                                        'a, b, d, d22 [kg m^2], g1, g2 [N m] (the kernel\'s '
+                                        'plant row, eq. 19-24 with the rotor armature), as '
+                                        'an inertia identification writes them; empty: '
+                                        'from robot.*')
+
+    def validate(self) -> None:
+        theta = self.model_base_parameters
+        if not theta:
+            return
+        name = self._prefix + 'model_base_parameters'
+        if len(theta) != 6 or not all(isinstance(x, (int, float)) and math.isfinite(x)
+                                      for x in theta):
+            raise ParameterError(name, list(theta), 'needs six finite numbers '
+                                 '(a, b, d, d22 [kg m^2], g1, g2 [N m]) or none')
+        a, b, d, d22 = theta[:4]
+        # M(q2) = [[a + 2 b c, d + b c], [d + b c, d22]], c = cos q2: its determinant is
+        # concave in c, so positive definite for every elbow angle iff at c = -1 and 1
+        for c in (-1.0, 1.0):
+            if d22 <= 0.0 or (a + 2.0 * b * c) * d22 - (d + b * c) ** 2 <= 0.0:
+                raise ParameterError(name, list(theta), 'the mass matrix they give is not '
+                                     f'positive definite (at cos q2 = {c:+g}): no arm has '
+                                     'them')
 
     def gains(self, index: int) -> PidGains:
         """PID gains of joint ``index``."""
         return (self.joint1, self.joint2)[index]
+
+
+def model_row(config: ControllerConfig, robot: RobotParams) -> tuple:
+    """The feedforward model's kernel row (:data:`twolink_core.loop.kernel.PLANT_FIELDS`):
+    the believed ``robot``'s, with its six base parameters replaced by
+    ``config.model_base_parameters`` when given (every path that computes the law uses
+    this: the controller node, the offline and batch simulators, the device's law)."""
+    row = plant_row(robot)
+    theta = config.model_base_parameters
+    return tuple(float(x) for x in theta) + row[6:] if theta else row
 
 
 class ControlOutput(NamedTuple):
@@ -150,7 +183,6 @@ class ArmController:
         self.dt_s = dt_s
         self.robot = robot
         self.model = ArmModel.from_params(robot.arm, robot.motor)
-        self._model_row = plant_row(robot)
         self._pids = (Pid(config.joint1), Pid(config.joint2))
         self.set_config(config)
         self.last: ControlOutput | None = None
@@ -161,6 +193,7 @@ class ArmController:
             pid.set_gains(gains)
         self.config = config
         self._ctrl_row = kernel.control_row(config, self.robot)
+        self._model_row = model_row(config, self.robot)
         self._comp_rows = (config.compensator.joint1.row, config.compensator.joint2.row)
 
     def reset(self) -> None:

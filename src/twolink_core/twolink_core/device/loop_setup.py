@@ -8,11 +8,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from twolink_core.control.controller import model_row
 from twolink_core.device import protocol as proto
 from twolink_core.errors import InputError
 from twolink_core.errors import ParameterError
 from twolink_core.loop import kernel
-from twolink_core.model.dynamics import plant_row
 
 
 @dataclass(frozen=True)
@@ -29,7 +29,7 @@ def law_sections(controller, robot) -> list[tuple[proto.Section, int, tuple]]:
     :class:`~twolink_core.control.controller.ArmController` computes with (the bridge adds
     :func:`encoder_section`)."""
     ctrl = kernel.control_row(controller, robot)
-    model = plant_row(robot)
+    model = model_row(controller, robot)
     gains = (kernel.gain_row(controller.joint1), kernel.gain_row(controller.joint2))
     curves = (controller.compensator.joint1.row, controller.compensator.joint2.row)
     return ([(proto.Section.CONTROL, 0, ctrl), (proto.Section.MODEL, 0, model)]

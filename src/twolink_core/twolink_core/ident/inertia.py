@@ -245,6 +245,12 @@ class BaseFit:
     #: far from 1 it is checks the fit and the model's assumptions
     b_over_g2_ratio: float
 
+    def controller_section(self) -> dict:
+        """The ``/**/controller`` section of a parameter file whose feedforward takes this
+        model (``controller.model_base_parameters``; the plant keeps its own)."""
+        return {'ros__parameters': {'controller': {
+            'model_base_parameters': [float(x) for x in self.theta]}}}
+
     def to_dict(self) -> dict:
         return {'theta': dict(zip(BASE_FIELDS, self.theta.tolist())),
                 'std': dict(zip(BASE_FIELDS, self.std.tolist())),

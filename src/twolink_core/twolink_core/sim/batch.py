@@ -23,6 +23,7 @@ import time
 import numpy as np
 from numpy.typing import NDArray
 
+from twolink_core.control.controller import model_row
 from twolink_core.errors import ParameterError
 from twolink_core.loop import kernel
 from twolink_core.model.dynamics import plant_row
@@ -134,7 +135,7 @@ def simulate_batch(scenarios: Sequence[Scenario], record_period_s: float | None 
                        kernel.gain_row(s.controller.joint2)] for s in scenarios])
     comp = np.array([[kernel.stribeck_row(s.controller.compensator.joint1),
                       kernel.stribeck_row(s.controller.compensator.joint2)] for s in scenarios])
-    models = np.array([plant_row(s.believed_robot) for s in scenarios])
+    models = np.array([model_row(s.controller, s.believed_robot) for s in scenarios])
     q_init = np.array([s.plant.initial_position_rad for s in scenarios], dtype=float)
     drive = np.array([[s.robot.driver.pwm_max_counts, s.robot.driver.supply_voltage_v]
                       for s in scenarios], dtype=float)
