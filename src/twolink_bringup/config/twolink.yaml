@@ -121,6 +121,7 @@
       feedforward_gain: 1.0
       location: host
       device_watchdog_s: 1.0
+      model_base_parameters: []
     trajectory:
       kind: step
       start_time_s: 0.0
