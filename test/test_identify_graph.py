@@ -39,11 +39,8 @@ def test_the_program_through_the_graph_equals_the_offline_run(make_session):
 def test_a_bad_plan_is_refused_in_one_line_before_the_graph_starts(cli, tmp_path, plan,
                                                                    needle):
     out = tmp_path / 'id'
-    res = cli('experiment', 'friction-id', '--plan', plan, '--out', str(out))
-    assert res.returncode == 2
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and needle in lines[0], res.stderr
-    assert not out.exists()
+    refused_in_one_line(cli('experiment', 'friction-id', '--plan', plan, '--out', str(out)),
+                        needle, out)
 
 
 @pytest.mark.parametrize('args,needle', [(('friction-id', '--seconds', '2'), 'applies to'),
@@ -52,7 +49,45 @@ def test_a_bad_plan_is_refused_in_one_line_before_the_graph_starts(cli, tmp_path
 def test_a_bad_run_length_is_refused_in_one_line_before_the_graph_starts(cli, tmp_path, args,
                                                                           needle):
     out = tmp_path / 'exp'
-    res = cli('experiment', *args, '--out', str(out))
+    refused_in_one_line(cli('experiment', *args, '--out', str(out)), needle, out)
+
+
+def test_identify_inertia_through_the_graph_writes_a_file_the_controller_takes(cli, tmp_path,
+                                                                              domain_id):
+    """`twolink identify --what inertia`: the excitation tracked through the graph (one
+    period: the suite's budget; the verb's default is three), the base parameters fitted
+    and written as controller.model_base_parameters, which a run then takes."""
+    import json
+    import os
+
+    from twolink_core.ident import inertia
+    out = tmp_path / 'identify'
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    res = cli('identify', '--what', 'inertia', '--periods', '1', '--out', str(out), '--json',
+              env=env, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    summary = json.loads(res.stdout)
+    errors = summary['inertia']['errors_percent']
+    print('FIGURE identify_inertia_one_period_error_pct=' + ','.join(
+        f'{k}:{v:.2f}' for k, v in errors.items()))
+    assert all(abs(errors[k]) < 1.0 for k in ('g1', 'g2')), errors
+    assert all(abs(errors[k]) < 10.0 for k in ('a', 'b', 'd', 'd22')), errors
+    scenario = build_scenario(str(out / 'identified.yaml'), [])
+    theta = scenario.controller.model_base_parameters
+    assert len(theta) == 6 and theta[0] == summary['inertia']['theta']['a']
+    assert np.allclose(theta, inertia.base_parameters(scenario.robot), rtol=0.1)
+    assert (out / 'report.html').exists() and (out / 'excitation.png').exists()
+
+
+@pytest.mark.parametrize('args,needle', [(('--what', 'mass'), '--what'),
+                                         (('--periods', '0'), '--periods')])
+def test_identify_refuses_bad_input_in_one_line(cli, tmp_path, args, needle):
+    out = tmp_path / 'identify'
+    refused_in_one_line(cli('identify', *args, '--out', str(out)), needle, out)
+
+
+def refused_in_one_line(res, needle, out):
+    """Exit status 2, one line on stderr naming ``needle``, no results folder."""
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], res.stderr

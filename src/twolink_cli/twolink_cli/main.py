@@ -10,6 +10,7 @@ from twolink_cli.verbs import bags
 from twolink_cli.verbs import device
 from twolink_cli.verbs import dynamics
 from twolink_cli.verbs import experiment
+from twolink_cli.verbs import identify
 from twolink_cli.verbs import kinematics
 from twolink_cli.verbs import params
 from twolink_cli.verbs import simulate
@@ -19,8 +20,8 @@ from twolink_cli.verbs import urdf
 from twolink_core.errors import ParameterError
 from twolink_core.errors import UnreachableError
 
-VERB_MODULES = (kinematics, dynamics, params, up, bags, experiment, simulate, tune, device,
-                urdf)
+VERB_MODULES = (kinematics, dynamics, params, up, bags, experiment, identify, simulate, tune,
+                device, urdf)
 
 
 def build_parser() -> OneLineParser:

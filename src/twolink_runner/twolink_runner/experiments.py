@@ -292,25 +292,14 @@ def _program_driver(program, record: dict):
     return attach
 
 
-def identify(ctx: Context) -> dict:
-    """Friction (both joints, eq. 42, all eight parameters) and gravity with gravity on,
-    through the graph (:mod:`twolink_core.ident`), the paper's bench variant
-    beside it; writes ``identified.yaml`` for ``--params``."""
-    from twolink_core.ident import fit as ident_fit
-    from twolink_core.ident import program as ident_program
-    from twolink_core.parameter_file import dump_parameter_file
-    from twolink_core.parameter_file import load_parameter_file
-    from twolink_core.parameter_file import node_key
-    from twolink_core.parameter_file import with_overrides
-    scenario = ctx.scenario()
-    nominal = scenario.believed_robot
-    plan = ctx.plan or ident_program.IdentificationPlan()
-    program = ident_program.IdentificationProgram(plan, nominal, scenario.timing.control_period_s)
-    case_dir = os.path.join(ctx.out, 'identify')
+def run_program(ctx: Context, program, case: str) -> dict:
+    """Run an identification ``program`` (``command(t, q, qd)`` -> PWM, ``done``,
+    ``total_s()``) in the controller's place through the graph until it is done; returns
+    what it saw, {'time', 'position', 'voltage'} (lists, one row per control sample)."""
+    case_dir = os.path.join(ctx.out, case)
     os.makedirs(case_dir, exist_ok=True)
     record = {'time': [], 'position': [], 'voltage': []}
-    eprint(f'[identify] {len(program.segments)} segments, at most '
-           f'{program.total_s():.0f} s of motion')
+    eprint(f'[{case}] at most {program.total_s():.0f} s of motion')
     with GraphSession(params_file=ctx.params, overrides=list(ctx.set),
                       domain_id=ctx.domain_id, log_dir=os.path.join(case_dir, 'logs'),
                       skip_nodes=(interfaces.CONTROLLER_NODE,), arrangement=ctx.arrangement,
@@ -322,41 +311,85 @@ def identify(ctx: Context) -> dict:
         def finished() -> bool:
             if time.monotonic() - last[0] > 5.0 and record['time']:
                 last[0] = time.monotonic()
-                eprint(f'[identify] segment {program.index}/{len(program.segments)}, '
-                       f'{record["time"][-1]:.0f} s')
+                eprint(f'[{case}] {record["time"][-1]:.0f} of {program.total_s():.0f} s')
             return program.done
         session.spin_until(finished, 120.0 + 30.0 * program.total_s(), 'the program')
+    return record
+
+
+def identify_friction(ctx: Context, plan=None):
+    """Friction (both joints, eq. 42, all eight parameters) and gravity with gravity on,
+    through the graph (:mod:`twolink_core.ident`): (the result, the record, a summary).
+    Raises RuntimeError when the program stopped or a parameter could not be found."""
+    from twolink_core.ident import fit as ident_fit
+    from twolink_core.ident import program as ident_program
+    scenario = ctx.scenario()
+    nominal = scenario.believed_robot
+    plan = plan or ctx.plan or ident_program.IdentificationPlan()
+    program = ident_program.IdentificationProgram(plan, nominal, scenario.timing.control_period_s)
+    eprint(f'[identify] {len(program.segments)} segments')
+    record = run_program(ctx, program, 'identify')
     if program.failure:
         raise RuntimeError(f'identification stopped: {program.failure}; no parameter '
                            'file written')
     rec = ident_program.Record(np.array(record['time']), np.array(record['position']),
-                       np.array(record['voltage']), program.segments)
+                               np.array(record['voltage']), program.segments)
+    case_dir = os.path.join(ctx.out, 'identify')
     np.savez(os.path.join(case_dir, 'record.npz'), time=rec.time, position=rec.position,
              voltage=rec.voltage)
     with open(os.path.join(case_dir, 'segments.json'), 'w') as stream:
         json.dump([vars(seg) for seg in rec.segments], stream, default=float)
     result = ident_fit.analyze(rec, nominal, plan)
     out = {'identification': result.to_dict(), 'problems': result.problems,
-           'seconds': float(rec.time[-1]) if len(rec.time) else 0.0}
-    truth = scenario.robot
-    out['errors_percent'] = identification_errors(result, truth)
+           'seconds': float(rec.time[-1]) if len(rec.time) else 0.0,
+           'errors_percent': identification_errors(result, scenario.robot)}
     if any(f is None for f in result.friction[:len(plan.joints)]) or \
             not all(math.isfinite(x) for x in result.gravity_nm):
         raise RuntimeError('identification incomplete: ' + '; '.join(result.problems[-3:]))
-    data = load_parameter_file(ctx.params) if ctx.params else None
-    data = with_overrides(data, ctx.set)
-    data[node_key(interfaces.CONTROLLER_NODE)] = ident_fit.controller_section(
-        ident_fit.identified_robot(nominal, result))
-    path = os.path.join(ctx.out, 'identified.yaml')
-    with open(path, 'w') as stream:
-        # what the identification could not resolve, where a reader of the file sees it
-        for unresolved in result.unresolved_vs:
-            stream.write(f'# {unresolved.text()}\n')
-        stream.write(dump_parameter_file(data))
-    out['params_file'] = path
     out['plot'] = os.path.join(ctx.out, 'identified_friction.png')
+    truth = scenario.robot
     plots.identified_friction(out['identification']['runs'], result.friction,
                               [truth.friction.joint1, truth.friction.joint2], out['plot'])
+    return result, rec, out
+
+
+def write_identified(ctx: Context, sections: list[dict], comments: list[str]) -> str:
+    """``<out>/identified.yaml``: the user's parameter file (and ``--set``) with the
+    identified ``/**/controller`` sections merged in, ``comments`` at its top."""
+    from twolink_core.parameter_file import dump_parameter_file
+    from twolink_core.parameter_file import load_parameter_file
+    from twolink_core.parameter_file import node_key
+    from twolink_core.parameter_file import with_overrides
+    data = load_parameter_file(ctx.params) if ctx.params else None
+    data = with_overrides(data, ctx.set)
+    key = node_key(interfaces.CONTROLLER_NODE)
+    for section in sections:
+        data[key] = _merged(data.get(key, {}), section)
+    path = os.path.join(ctx.out, 'identified.yaml')
+    with open(path, 'w') as stream:
+        for comment in comments:             # what a reader of the file should know
+            stream.write(f'# {comment}\n')
+        stream.write(dump_parameter_file(data))
+    return path
+
+
+def _merged(old: dict, new: dict) -> dict:
+    out = dict(old)
+    for k, v in new.items():
+        out[k] = _merged(out.get(k, {}), v) if isinstance(v, dict) and \
+            isinstance(out.get(k), dict) else v
+    return out
+
+
+def identify(ctx: Context) -> dict:
+    """``twolink experiment friction-id``: :func:`identify_friction`, ``identified.yaml``
+    for ``--params``, and the paper's bench variant beside it."""
+    from twolink_core.ident import fit as ident_fit
+    result, _, out = identify_friction(ctx)
+    nominal = ctx.scenario().believed_robot
+    out['params_file'] = write_identified(
+        ctx, [ident_fit.controller_section(ident_fit.identified_robot(nominal, result))],
+        [u.text() for u in result.unresolved_vs])
     out['bench'] = friction_bench(ctx)
     return out
 

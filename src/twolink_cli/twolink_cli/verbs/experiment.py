@@ -7,6 +7,7 @@ import os
 import time
 
 from twolink_cli.common import CliError
+from twolink_cli.verbs.up import add_arrangement_options
 from twolink_cli.verbs.up import arrangement_of
 from twolink_cli.verbs.up import check_params_file
 from twolink_core.errors import ParameterError
@@ -23,30 +24,46 @@ def add_parsers(subparsers) -> None:
     e = subparsers.add_parser('experiment', help='run an experiment of the paper through '
                               'the node graph, with bag, metrics, plots and report')
     e.add_argument('name', choices=NAMES)
-    e.add_argument('--params', metavar='FILE', help='parameter file for the graph')
     e.add_argument('--out', help='results folder (default: results/<name>)')
-    e.add_argument('--set', action='append', default=[], metavar='NAME:=VALUE',
-                   help='parameter override for every run (repeatable)')
-    e.add_argument('--domain-id', type=int, default=None)
-    where = e.add_mutually_exclusive_group()
-    where.add_argument('--isolated', action='store_true',
-                       help='one process per node (default: the mode\'s fastest)')
-    where.add_argument('--arrangement', metavar='GROUPS', default=None,
-                       help='processes as groups, as for twolink up')
-    e.add_argument('--hardware', metavar='PORT', default=None,
-                   help='run against the device on PORT (a path or pyserial URL) instead '
-                   'of the plant node, in realtime; "sim": a virtual MCU (twolink mcu-sim); '
-                   '"qemu": the firmware on an emulated Cortex-M3 (mps2-an385), '
-                   'experimental')
-    e.add_argument('--plan', action='append', default=[], metavar='NAME:=VALUE',
-                   help='friction-id: a setting of the identification plan, e.g. '
-                   'speeds:=16, max_speed_rad_s:=[0.6,1.2], joints:=[2] (repeatable; see '
-                   'twolink_core.ident.program.IdentificationPlan)')
+    add_graph_arguments(e, 'friction-id')
     e.add_argument('--seconds', type=float, default=None, metavar='S',
                    help='setpoint, tracking: simulated seconds of each run (default: '
                    'the experiment\'s own, 5 and 4)')
     e.add_argument('--json', action='store_true', help='print the summary as JSON')
     e.set_defaults(func=run_experiment)
+
+
+def add_graph_arguments(parser, plan_for: str) -> None:
+    """The options of a verb that runs the graph for a program or an experiment:
+    --params, --set, --domain-id, --isolated/--arrangement, --hardware, --plan."""
+    parser.add_argument('--params', metavar='FILE', help='parameter file for the graph')
+    parser.add_argument('--set', action='append', default=[], metavar='NAME:=VALUE',
+                        help='parameter override for every run (repeatable)')
+    parser.add_argument('--domain-id', type=int, default=None)
+    add_arrangement_options(parser)
+    parser.add_argument('--hardware', metavar='PORT', default=None,
+                        help='run against the device on PORT (a path or pyserial URL) '
+                        'instead of the plant node, in realtime; "sim": a virtual MCU '
+                        '(twolink mcu-sim); "qemu": the firmware on an emulated Cortex-M3 '
+                        '(mps2-an385), experimental')
+    parser.add_argument('--plan', action='append', default=[], metavar='NAME:=VALUE',
+                        help=f'{plan_for}: a setting of the identification plan, e.g. '
+                        'speeds:=16, max_speed_rad_s:=[0.6,1.2], joints:=[2] (repeatable; '
+                        'see twolink_core.ident.program.IdentificationPlan)')
+
+
+def check_graph_inputs(args):
+    """The parameter file, every --set and the plan checked before anything runs (a
+    CliError names the first bad one); returns the identification plan."""
+    check_params_file(args.params)
+    for item in args.set:
+        if ':=' not in item:
+            raise CliError(f'--set takes NAME:=VALUE, got {item!r}')
+    try:
+        build_scenario(args.params, args.set)          # every override checked at once
+    except ParameterError as err:
+        raise CliError(str(err)) from None
+    return identification_plan(args.plan, args.params, args.set)
 
 
 def identification_plan(items, params: str | None, overrides):
@@ -71,15 +88,7 @@ def identification_plan(items, params: str | None, overrides):
 
 def run_experiment(args: argparse.Namespace) -> int:
     from twolink_runner import experiments
-    check_params_file(args.params)
-    for item in args.set:
-        if ':=' not in item:
-            raise CliError(f'--set takes NAME:=VALUE, got {item!r}')
-    try:
-        build_scenario(args.params, args.set)          # every override checked at once
-    except ParameterError as err:
-        raise CliError(str(err)) from None
-    plan = identification_plan(args.plan, args.params, args.set)
+    plan = check_graph_inputs(args)
     if args.seconds is not None:
         if args.name not in SECONDS_EXPERIMENTS:
             raise CliError(f'--seconds applies to {" and ".join(SECONDS_EXPERIMENTS)}, '

@@ -73,6 +73,11 @@ def add_graph_options(parser: argparse.ArgumentParser) -> None:
                         'the plant node, in realtime; "sim": start a virtual MCU for it; '
                         '"qemu": the firmware on an emulated Cortex-M3 (mps2-an385), '
                         'experimental (README)')
+    add_arrangement_options(parser)
+
+
+def add_arrangement_options(parser: argparse.ArgumentParser) -> None:
+    """--isolated or --arrangement GROUPS (read by :func:`arrangement_of`)."""
     where = parser.add_mutually_exclusive_group()
     where.add_argument('--isolated', action='store_true',
                        help='one process per node (for fault isolation); default: the '

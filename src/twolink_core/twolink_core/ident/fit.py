@@ -493,15 +493,22 @@ def compensator_curve(friction: StribeckParams, robot: RobotParams) -> StribeckP
     return table_to_volts(table, robot.driver.supply_voltage_v, robot.driver.pwm_max_counts)
 
 
-def controller_section(robot: RobotParams) -> dict:
+def controller_section(robot: RobotParams, friction: bool = True,
+                       gravity: bool = True) -> dict:
     """The ``/**/controller`` section of a parameter file that gives the controller this
-    model: the compensator's curves from its friction, its arm masses for the gravity
-    feedforward (the plant and the other nodes keep theirs)."""
+    model: the compensator's curves from its friction (``friction``), its arm masses for
+    the gravity feedforward (``gravity``); the plant and the other nodes keep theirs."""
     tree = robot.to_dict()
-    keep = {'friction': {'joint1': tree['friction']['joint1'],
-                         'joint2': tree['friction']['joint2']},
-            'arm': {k: tree['arm'][k] for k in ('link_density_kg_m3', 'elbow_motor_mass_kg',
-                                                  'payload_mass_kg')}}
-    curves = {name: compensator_curve(robot.friction.joint(j), robot).to_dict()
-              for j, name in enumerate(('joint1', 'joint2'))}
-    return {'ros__parameters': {'robot': keep, 'controller': {'compensator': curves}}}
+    keep, params = {}, {}
+    if friction:
+        keep['friction'] = {'joint1': tree['friction']['joint1'],
+                            'joint2': tree['friction']['joint2']}
+        params['controller'] = {'compensator': {
+            name: compensator_curve(robot.friction.joint(j), robot).to_dict()
+            for j, name in enumerate(('joint1', 'joint2'))}}
+    if gravity:
+        keep['arm'] = {k: tree['arm'][k] for k in ('link_density_kg_m3',
+                                                   'elbow_motor_mass_kg', 'payload_mass_kg')}
+    if keep:
+        params['robot'] = keep
+    return {'ros__parameters': params}
