@@ -44,6 +44,10 @@ def build_node(context, node_name, cli_args=None):
 def changed_value(value, field):
     """A valid value different from ``value`` for this field (the first try)."""
     meta = field_meta(field)
+    if field.name == 'model_base_parameters':         # six numbers of an arm, or none
+        from twolink_core.model.dynamics import plant_row
+        from twolink_core.model.params import RobotParams
+        return tuple(1.05 * x for x in plant_row(RobotParams())[:6]) if not value else ()
     if meta.get('choices'):
         return next(c for c in meta['choices'] if c != value)
     if isinstance(value, bool):
@@ -89,6 +93,8 @@ def test_every_runtime_parameter_is_accepted_and_takes_effect(ros, node_name):
                 assert not result.successful and 'read-only' in result.reason, name
                 continue
             current = tuple(current) if isinstance(current, list) else current
+            if current is None and isinstance(field.default, tuple):
+                current = ()                  # an empty list in the file is left unset
             new = changed_value(current, field)
             result = node.set_parameters([Parameter(name, value=new)])[0]
             if not result.successful and isinstance(new, float):

@@ -97,7 +97,12 @@ class ConfigParameters:
         node.add_post_set_parameters_callback(self._apply)
 
     def _current(self) -> dict[str, Any]:
-        return {name: _plain(self._node.get_parameter(name).value) for name in self._names}
+        out = {}
+        for name, default in self._names.items():
+            value = _plain(self._node.get_parameter(name).value)
+            # an empty list in a parameter file has no type: rcl leaves it unset
+            out[name] = () if value is None and isinstance(default, tuple) else value
+        return out
 
     def _candidate(self, params: list[Parameter]) -> dict[str, Config]:
         flat = self._current()

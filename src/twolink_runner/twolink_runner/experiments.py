@@ -311,7 +311,10 @@ def run_program(ctx: Context, program, case: str) -> dict:
         def finished() -> bool:
             if time.monotonic() - last[0] > 5.0 and record['time']:
                 last[0] = time.monotonic()
-                eprint(f'[{case}] {record["time"][-1]:.0f} of {program.total_s():.0f} s')
+                where = (f'segment {program.index}/{len(program.segments)}, '
+                         if hasattr(program, 'index') else '')
+                eprint(f'[{case}] {where}{record["time"][-1]:.0f} s of motion (at most '
+                       f'{program.total_s():.0f})')
             return program.done
         session.spin_until(finished, 120.0 + 30.0 * program.total_s(), 'the program')
     return record

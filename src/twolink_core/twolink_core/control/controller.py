@@ -117,11 +117,10 @@ class ControllerConfig(Config):
                                     'long stops the motors (latched); longer than '
                                     'trajectory.lead_s, so that a host stall within the '
                                     'lead is ridden out', lo=0.01, hi=60.0, unit='s')
-    model_base_parameters: tuple = spec((), 'The feedforward model\'s six base parameters '
-                                        'a, b, d, d22 [kg m^2], g1, g2 [N m] (the kernel\'s '
-                                        'plant row, eq. 19-24 with the rotor armature), as '
-                                        'an inertia identification writes them; empty: '
-                                        'from robot.*')
+    model_base_parameters: tuple[float, ...] = spec(
+        (), 'The feedforward model\'s six base parameters a, b, d, d22 [kg m^2], g1, g2 '
+        '[N m] (the kernel\'s plant row, eq. 19-24 with the rotor armature), as an inertia '
+        'identification writes them; empty: from robot.*')
 
     def validate(self) -> None:
         theta = self.model_base_parameters
