@@ -124,3 +124,8 @@ def wait_for_more(session, rec, n, timeout_s=30.0, allow_dead=False):
     session.spin_until(lambda: len(rec) >= mark + n, timeout_s,
                        f'{n} more messages on {rec.topic}', allow_dead=allow_dead)
     return mark
+
+
+def logs_of(session, name):
+    """Everything the process hosting node ``name`` wrote to its log so far."""
+    return ''.join(open(p.log_path).read() for p in session.graph.nodes if p.hosts(name))

@@ -20,6 +20,7 @@ from graph_helpers import clean_starts
 from graph_helpers import figure
 from graph_helpers import integral_of_a_fresh_pid
 from graph_helpers import joint_state_arrays
+from graph_helpers import logs_of
 from graph_helpers import offline
 from graph_helpers import wait_for_log
 from graph_helpers import wait_for_more
@@ -29,10 +30,6 @@ from twolink_ros.messages import JOINT_STATE_CODEC
 
 pytestmark = pytest.mark.ros
 TERMS = interfaces.CONTROLLER_TERM_NAMES
-
-
-def logs_of(session, name):
-    return ''.join(open(p.log_path).read() for p in session.graph.nodes if p.hosts(name))
 
 
 def terms_of(msg):

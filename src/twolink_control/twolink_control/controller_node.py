@@ -97,6 +97,7 @@ class ControllerNode(CountingNode):
             self.create_subscription(JointState, interfaces.REFERENCE, self._on_reference,
                                      qos.LOOP, raw=True)
         self._refs = ReferenceBuffer(self.timing)
+        self._changed = False
         self._sample_clock = SampleClock(self.timing, max_gap_s=self.timing.command_timeout_s)
         #: lockstep: a sample waits for its own reference (up to the watchdog's patience);
         #: realtime: it never waits, it takes the newest reference at or before it
@@ -124,6 +125,7 @@ class ControllerNode(CountingNode):
 
     def _on_params(self, configs) -> None:
         self.controller.set_config(configs['controller'])
+        self._changed = True           # the next sample says when the change took effect
         if self._on_device:
             self._publish_law()
 
@@ -220,6 +222,11 @@ class ControllerNode(CountingNode):
             self._fresh = True
         out = self.controller.update(ref.position, ref.velocity, ref.acceleration, q, qd,
                                      dt_s=step.dt_s)
+        if self._changed:
+            self._changed = False
+            self.get_logger().info(f'controller parameters changed: in force from the '
+                                   f'control sample at {stamp} ns (mode '
+                                   f'{self.controller.config.mode})')
         if self._fresh:
             self._fresh = False
             terms = ', '.join(f'{name}={getattr(out, name)!r}' for name in (
