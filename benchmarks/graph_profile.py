@@ -95,7 +95,7 @@ def main() -> int:
                                '--duration', str(int(args.seconds)), '--format', 'raw',
                                '--output', raw],
                               capture_output=True, text=True)
-        session.spin(0.05)
+        session.take_now()                 # what has arrived, now: no waiting window
         pace = (session.now_ns(None) - sim0) / 1e9 / (time.monotonic() - t0)
     finally:
         session.close()
