@@ -319,13 +319,16 @@ def fit_stribeck_side(speeds: NDArray, friction: NDArray, fs: float) -> tuple:
     that Fc reached Fs, or fewer runs than parameters plus one)."""
     from scipy.optimize import least_squares
     v, f = np.asarray(speeds, float), np.asarray(friction, float)
-    fc0 = min(float(np.min(f)), fs)
+    # the first guess inside the bounds: a run can measure a negative friction, and the
+    # median slow speed can lie outside vs's range
+    fc0 = min(max(float(np.min(f)), 0.0), fs)
     vs0 = float(np.median(v[v < np.median(v)])) if len(v) > 3 else float(v.min())
+    vs0 = min(max(vs0, 1e-4), 10.0)
 
     def residual(x):
         fc, fv, vs = x
         return fc + (fs - fc) * np.exp(-v / vs) + fv * v - f
-    sol = least_squares(residual, [fc0, 0.1, max(vs0, 1e-4)],
+    sol = least_squares(residual, [fc0, 0.1, vs0],
                         bounds=([0.0, 0.0, 1e-5], [fs, 10.0, 10.0]), x_scale='jac')
     rms = float(np.sqrt(np.mean(sol.fun ** 2)))
     vs_std = math.inf
