@@ -113,13 +113,14 @@ def test_identification_on_a_random_plant(seed, flat_dip):
         # Fv 0.5 %, vs 4.8 % at worst), gravity 2 %
         limit = 2.0 if key.startswith('gravity') else 5.0
         assert abs(err) <= limit, (key, err)
-    # at least 12 speeds per direction and joint, from well below vs to the top speed
+    # at least 12 speeds per direction and joint, from below vs (the fit's range starts
+    # at 1.3 vs) to the top speed
     for j in (0, 1):
         for direction in (1.0, -1.0):
             speeds = sorted(r.commanded_rad_s for r in result.runs
                             if r.joint == j and r.direction == direction)
             assert len(speeds) >= 12
-            assert speeds[0] < 0.2 * scenario.robot.friction.joint(j).vs_pos
+            assert speeds[0] < 0.5 * scenario.robot.friction.joint(j).vs_pos
 
 
 def errors_of(scenario, section, kind):
@@ -204,6 +205,8 @@ def test_too_few_samples_and_unreachable_speeds_are_refused_with_the_reason():
             ident_program.IdentificationPlan(max_speed_rad_s=(4.0, 1.5)), scenario.robot, 1e-3)
     with pytest.raises(ParameterError, match='speeds'):
         ident_program.IdentificationPlan(speeds=6)
+    with pytest.raises(ParameterError, match='odd'):
+        ident_program.IdentificationPlan(poses=8)     # no probe at the hanging pose
 
 
 def test_window_balance_takes_speed_and_inertia_from_angles_alone():

@@ -65,7 +65,8 @@ class IdentificationPlan(Config):
     """What the identification program does (defaults: about 4 minutes of motion)."""
 
     speeds: int = spec(12, 'Constant-velocity runs per direction and joint', lo=12, hi=40)
-    min_speed_rad_s: float = spec(0.003, 'Slowest run (well below the Stribeck velocity)',
+    min_speed_rad_s: float = spec(0.01, 'Slowest run (below the Stribeck velocity; the fit '
+                                  'uses the runs above 1.3 x vs)',
                                   lo=1e-4, hi=1.0, unit='rad/s')
     max_speed_rad_s: tuple = spec((0.8, 1.5), 'Fastest run per joint', unit='rad/s')
     half_range_rad: tuple = spec((0.5, 0.8), 'Runs and probes stay within this of the '
@@ -74,13 +75,16 @@ class IdentificationPlan(Config):
                               lo=10, hi=100000)
     min_window_s: float = spec(0.5, 'Shortest window of a run', lo=0.05, hi=10.0, unit='s')
     max_window_s: float = spec(12.0, 'Longest window of a run', lo=0.5, hi=120.0, unit='s')
-    lead_s: float = spec(1.0, 'Time at speed before a run\'s window opens', lo=0.1, hi=10.0,
+    lead_s: float = spec(0.5, 'Time at speed before a run\'s window opens', lo=0.1, hi=10.0,
                          unit='s')
-    settle_s: float = spec(1.0, 'Hold before each probe and run', lo=0.1, hi=10.0, unit='s')
+    settle_s: float = spec(0.5, 'Hold before each probe and run', lo=0.1, hi=10.0, unit='s')
     poses: int = spec(9, 'Gravity probe poses per joint (odd: the hanging pose in the '
-                      'middle)', lo=8, hi=41)
-    ramp_rate_v_s: float = spec(1.0, 'Breakaway ramp rate, far from breakaway', lo=0.01,
-                                hi=50.0, unit='V/s')
+                      'middle)', lo=5, hi=41)
+    ramp_rate_v_s: float = spec(1.0, 'Breakaway ramp rate of a joint\'s first probe per '
+                                'side (no breakaway seen yet)', lo=0.01, hi=50.0, unit='V/s')
+    approach_rate_v_s: float = spec(4.0, 'Ramp rate up to the slow band once a breakaway '
+                                    'was seen (the joint is stuck there)', lo=0.01, hi=50.0,
+                                    unit='V/s')
     slow_ramp_rate_v_s: float = spec(0.2, 'Breakaway ramp rate within slow_ramp_band_v of '
                                      'the breakaway seen before (so that the duty level in '
                                      'force at breakaway is known)', lo=0.001, hi=50.0,
@@ -110,6 +114,9 @@ class IdentificationPlan(Config):
             if self.max_speed_rad_s[j] <= self.min_speed_rad_s:
                 raise ParameterError(self._prefix + 'max_speed_rad_s', self.max_speed_rad_s[j],
                                      f'must exceed min_speed_rad_s {self.min_speed_rad_s}')
+        if self.poses % 2 == 0:
+            raise ParameterError(self._prefix + 'poses', self.poses,
+                                 'must be odd: the hanging pose is the middle one')
         if not self.joints or any(j not in (1, 2) for j in self.joints):
             raise ParameterError(self._prefix + 'joints', list(self.joints),
                                  'must name joints 1 and/or 2')
@@ -250,7 +257,9 @@ class IdentificationProgram:
 
     def total_s(self) -> float:
         """An upper bound of the program's length (ramps at their limit)."""
-        ramp = 2.0 * self.plan.ramp_limit_v / self.plan.ramp_rate_v_s
+        plan = self.plan
+        ramp = (2.0 * plan.ramp_limit_v / min(plan.ramp_rate_v_s, plan.approach_rate_v_s)
+                + 2.0 * plan.slow_ramp_band_v / plan.slow_ramp_rate_v_s)
         return sum(s.duration_s if s.kind != 'ramp' else ramp for s in self.segments)
 
     @staticmethod
@@ -367,10 +376,10 @@ class IdentificationProgram:
 
     def _ramp_voltage(self, seg: Segment, t: float) -> float:
         """Fast up to the slow band (if a breakaway was seen before), then slowly."""
-        fast, slow = self.plan.ramp_rate_v_s, self.plan.slow_ramp_rate_v_s
+        fast, slow = self.plan.approach_rate_v_s, self.plan.slow_ramp_rate_v_s
         elapsed = t - seg.t_start
         if math.isnan(seg.slow_from_v):
-            return seg.ramp_v0 + seg.direction * fast * elapsed
+            return seg.ramp_v0 + seg.direction * self.plan.ramp_rate_v_s * elapsed
         gap = max(0.0, seg.direction * (seg.slow_from_v - seg.ramp_v0))
         t_fast = gap / fast
         if elapsed <= t_fast:
