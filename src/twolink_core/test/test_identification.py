@@ -254,3 +254,14 @@ def test_breakaway_fit_resolves_below_a_duty_step_and_leaves_out_a_jolt():
     for j in (0, 1):
         assert np.allclose(got_fs[j], fs[j], atol=0.25 * step), (got_fs[j], fs[j])
     assert np.allclose(got_theta, theta, rtol=0.01)
+
+
+def test_the_stribeck_fit_starts_inside_its_bounds():
+    """A run can measure a negative friction, and slow speeds can lie outside vs's range:
+    the fit still runs (scipy refuses a first guess outside the bounds)."""
+    speeds = [0.05, 0.1, 0.2, 0.4, 0.8]
+    fc, fv, vs, rms, _ = ident_fit.fit_stribeck_side(speeds, [-0.01, 0.1, 0.11, 0.12, 0.13],
+                                                     0.15)
+    assert 0.0 <= fc <= 0.15 and fv >= 0.0 and vs > 0.0 and math.isfinite(rms)
+    fit = ident_fit.fit_stribeck_side([20.0, 30.0, 40.0, 50.0], [0.1, 0.1, 0.1, 0.1], 0.15)
+    assert all(math.isfinite(x) for x in fit[:4])
