@@ -582,22 +582,28 @@ def count_saturated(acc, duty1, duty2, limit):
         acc[M_SATURATED, 1] += 1.0
 
 
-@_njit()
 def accumulate_series(reference, position, pwm, pwm_limit, final_from, acc):
     """The tracking figures of recorded series (rows: samples; columns: joints); ``pwm``
     holds one row per control sample (the PWM commands). Returns the number of control
-    samples."""
+    samples. Plain Python, and not compiled: a recorded run is a few ten thousand rows
+    (tens of milliseconds here), while importing numba and loading a compiled function
+    costs a process about 1.4 s of CPU; the arithmetic is :func:`run_arm`'s, in its order,
+    so the figures are the batch's bit for bit."""
     sq1 = sq2 = max1 = max2 = fin1 = fin2 = 0.0
-    for k in range(reference.shape[0]):
+    last = None
+    for k, (ref, pos) in enumerate(zip(np.asarray(reference).tolist(),
+                                       np.asarray(position).tolist())):
         sq1, sq2, max1, max2, fin1, fin2 = accumulate_error(
-            sq1, sq2, max1, max2, fin1, fin2, k, final_from,
-            abs(reference[k, 0] - position[k, 0]), abs(reference[k, 1] - position[k, 1]))
-        acc[M_FINAL_POSITION, 0], acc[M_FINAL_POSITION, 1] = position[k, 0], position[k, 1]
+            sq1, sq2, max1, max2, fin1, fin2, k, final_from, abs(ref[0] - pos[0]),
+            abs(ref[1] - pos[1]))
+        last = pos
+    if last is not None:
+        acc[M_FINAL_POSITION, 0], acc[M_FINAL_POSITION, 1] = last[0], last[1]
     store_errors(acc, sq1, sq2, max1, max2, fin1, fin2)
-    for k in range(pwm.shape[0]):
-        count_saturated(acc, pwm_duty(pwm[k, 0], pwm_limit), pwm_duty(pwm[k, 1], pwm_limit),
-                        pwm_limit)
-    return pwm.shape[0]
+    pwm_rows = np.asarray(pwm).tolist()
+    for p1, p2 in pwm_rows:
+        count_saturated(acc, pwm_duty(p1, pwm_limit), pwm_duty(p2, pwm_limit), pwm_limit)
+    return len(pwm_rows)
 
 
 @_njit()
