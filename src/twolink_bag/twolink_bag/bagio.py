@@ -25,6 +25,7 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer
 from rosbags.rosbag2.enums import CompressionFormat
 from rosbags.rosbag2.enums import CompressionMode
+from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores
 from rosbags.typesys import get_typestore
@@ -83,6 +84,57 @@ class _Topic:
     connection: Any = None
 
 
+#: an MCAP Message record's head: opcode, record length, channel, sequence, log and
+#: publish time (the MCAP specification; rosbags writes sequence 0 and one time twice)
+_MESSAGE_HEAD = struct.Struct('<BQHIQQ')
+_MESSAGE_FIELDS_BYTES = _MESSAGE_HEAD.size - 9     # the record's length counts from here
+
+
+class _FastMcapWriter(McapWriter):
+    """rosbags' MCAP storage writing the same bytes, with one ``struct.pack`` per message
+    instead of a BytesIO and five small writes (7 µs a message here, a fifth of what a
+    recorded lockstep step spent in the recorder)."""
+
+    def write(self, connection, timestamp: int, data) -> None:
+        chunk = self.chunk
+        if timestamp < self.message_start_time:
+            self.message_start_time = timestamp
+        if timestamp > self.message_end_time:
+            self.message_end_time = timestamp
+        if timestamp < chunk.message_start_time:
+            chunk.message_start_time = timestamp
+        if timestamp > chunk.message_end_time:
+            chunk.message_end_time = timestamp
+        self.channel_stats[connection.id] += 1
+        bio = chunk.bio
+        chunk.msgs[connection.id].append((timestamp, bio.tell()))
+        bio.write(_MESSAGE_HEAD.pack(0x05, _MESSAGE_FIELDS_BYTES + len(data), connection.id,
+                                     0, timestamp, timestamp))
+        bio.write(data)
+        if bio.tell() > 2**20:
+            self.close_chunk()
+
+
+class _Writer(Writer):
+    """rosbags' rosbag2 Writer on :class:`_FastMcapWriter`, and without its check that a
+    connection is one of its own on every message (a list search with dataclass
+    comparisons, about 4 µs a message with a dozen topics): :class:`BagWriter` only writes
+    to the connections this writer made."""
+
+    STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _FastMcapWriter}
+
+    def write(self, connection, timestamp: int, data) -> None:
+        if self.compression_mode == CompressionMode.MESSAGE:
+            super().write(connection, timestamp, data)
+            return
+        self.storage.write(connection, timestamp, data)
+        self.counts[connection.id] += 1
+        if timestamp < self.min_timestamp:
+            self.min_timestamp = timestamp
+        if timestamp > self.max_timestamp:
+            self.max_timestamp = timestamp
+
+
 class BagWriter:
     """A rosbag2 bag (metadata v9, MCAP storage) written from serialized messages.
 
@@ -115,7 +167,7 @@ class BagWriter:
             part = self.path / f'.part_{len(self.parts)}'
         else:
             part = self.path
-        writer = Writer(part, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+        writer = _Writer(part, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
         if self.compression == 'zstd':
             writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         writer.open()
