@@ -44,6 +44,12 @@ RECORDER_PROGRESS = 'recorder/progress'
 #: went idle at ``plant.stop_after_s``, published once the commands answering that last
 #: step have arrived (lockstep), so a runner knows the run's last messages are out.
 PLANT_IDLE = 'plant/idle'
+#: rosgraph_msgs/Clock, plant -> runner and your tools: the graph's time at every
+#: :data:`PLANT_PROGRESS_EVERY_STEPS`-th step, for whoever follows a run's progress. A
+#: reader of the 1 kHz ``joint_states`` in another process makes every step of a composed
+#: graph a DDS write (12 % of a recorded lockstep step, measured) that this saves.
+PLANT_PROGRESS = 'plant/progress'
+PLANT_PROGRESS_EVERY_STEPS = 20
 
 #: The streams the live view shows (``twolink up --foxglove``). With
 #: ``timing.live_feed_hz`` set, each stream's writer also publishes the first sample of

@@ -82,6 +82,8 @@ class PlantNode(CountingNode):
                                                         qos.LOOP)
         self._clock_pub = self.create_counted_publisher(ClockMsg, interfaces.CLOCK, qos.CLOCK)
         self._idle_pub = self.create_publisher(ClockMsg, interfaces.PLANT_IDLE, qos.LATCHED)
+        self._progress_pub = self.create_publisher(ClockMsg, interfaces.PLANT_PROGRESS,
+                                                   qos.LOOP)
         self._live = LiveFeed(self, timing, {interfaces.JOINT_STATES: JointState})
         self._idle_published = False
         self._voltage = [0.0, 0.0]
@@ -150,6 +152,8 @@ class PlantNode(CountingNode):
                                      state.motor_torque)
             self._state_pub.publish(data)
             self._live.offer(interfaces.JOINT_STATES, stamp_ns, data)
+            if self.plant.steps % interfaces.PLANT_PROGRESS_EVERY_STEPS == 0:
+                self._progress_pub.publish(encode_clock(stamp_ns))
             if not self._lockstep:
                 return
             control_step = self.timing.is_control_step(self.plant.steps)

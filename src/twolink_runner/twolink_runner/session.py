@@ -139,8 +139,13 @@ class GraphSession:
         self.recorded: dict[str, Recorded] = {}
         self.sim_time_ns = -1
         # the time: only the newest matters here, so one deep (a probe that fell behind
-        # takes one message, not the 2,500 a second the plant sends)
-        if watch_clock:                 # the graph's own time (/clock is the domain's)
+        # takes one message, not the backlog). The graph's own time (/clock is the
+        # domain's): the plant's plant/progress, every 20 steps; a device has no plant,
+        # and then the joint_states the driver bridge publishes for it
+        if watch_clock and hardware is None:
+            self.take_in_turns(ClockMsg, interfaces.PLANT_PROGRESS,
+                               lambda raw, _ns: self._on_clock(raw), qos.LATEST)
+        elif watch_clock:
             self.take_in_turns(JointState, interfaces.JOINT_STATES,
                                lambda raw, _ns: self._on_clock(raw), qos.LATEST)
         self.idle_at_ns: int | None = None              # plant/idle, once seen
@@ -442,7 +447,7 @@ class GraphSession:
 
     def now_ns(self, clock_topic: str | None = None) -> int:
         """Simulated time seen by the probe: a recorded stamped topic's, else the newest
-        joint_states stamp (``watch_clock``)."""
+        plant/progress (or a device's joint_states) stamp (``watch_clock``)."""
         if clock_topic is not None:
             return self.recorded[clock_topic].last_stamp_ns()
         return self.sim_time_ns
@@ -454,8 +459,8 @@ class GraphSession:
         """Spin until simulated time reaches ``seconds``.
 
         Time is read from a recorded stamped topic (default joint_states, which must be
-        recorded) or, with ``clock_topic=None``, from the newest joint_states stamp the
-        probe saw (``watch_clock=True``).
+        recorded) or, with ``clock_topic=None``, from the newest plant/progress stamp the
+        probe saw (``watch_clock=True``; a device's joint_states).
         ``idle_ends``: the plant's plant/idle (its stop time, ``seconds``) ends the wait
         too, for a clock that reports less often than every step (recorder/progress).
         """
