@@ -30,9 +30,15 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores
 from rosbags.typesys import get_typestore
 
+from twolink_core.wire import cdr
+from twolink_core.wire.cdr import CdrError
 from twolink_core.wire.recording import COMPRESSIONS
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+#: the end of a message's last field, for the loop's variable-length types (rosbags'
+#: generic size function took 6 us a JointState, an eighth of a recorded lockstep step)
+_MESSAGE_END = {'sensor_msgs/msg/JointState': cdr.joint_state_end,
+                'std_msgs/msg/Float64MultiArray': cdr.float64_multiarray_end}
 BAG_VERSION = 9
 
 
@@ -50,6 +56,13 @@ def minimal_cdr(data: bytes, msgtype: str) -> bytes:
     type are returned unchanged (the bag keeps what was on the wire)."""
     if len(data) < 4 or bytes(data[:2]) != b'\x00\x01':
         return data
+    fast = _MESSAGE_END.get(msgtype)
+    if fast is not None:                       # the loop's own types: lengths only
+        try:
+            end = fast(data)
+        except (CdrError, struct.error):
+            return data
+        return data[:end] if len(data) > end else data
     try:
         msgdef = TYPESTORE.get_msgdef(msgtype)
         if msgdef.size_cdr:                    # no strings or sequences: a fixed size

@@ -23,6 +23,8 @@ def test_joint_state_round_trips_through_both_encoders(stamp, name, frame, array
     codec = cdr.JointStateCodec(name, frame)
     assert codec.encode(stamp, *arrays) == raw
     assert codec.decode(raw) == back
+    assert cdr.joint_state_end(raw) == len(raw)           # the minimal encoding
+    assert cdr.joint_state_end(raw + b'\x00' * 7) == len(raw)
 
 
 @settings(max_examples=200, deadline=None)
@@ -43,7 +45,8 @@ def test_rclpy_reads_what_we_write_and_we_read_what_it_writes(stamp, arrays):
 @given(data=st.binary(max_size=200))
 def test_garbage_is_refused_never_crashes(data):
     for decode in (cdr.decode_joint_state, cdr.JointStateCodec(('joint1', 'joint2')).decode,
-                   cdr.decode_float64, cdr.decode_clock, cdr.decode_float64_multiarray):
+                   cdr.decode_float64, cdr.decode_clock, cdr.decode_float64_multiarray,
+                   cdr.joint_state_end, cdr.float64_multiarray_end):
         try:
             decode(data)
         except cdr.CdrError:
@@ -55,6 +58,8 @@ def test_truncated_messages_are_refused_at_every_length():
     for n in range(len(raw)):               # minimal encoding: every byte is needed
         with pytest.raises(cdr.CdrError):
             cdr.decode_joint_state(raw[:n])
+        with pytest.raises(cdr.CdrError):
+            cdr.joint_state_end(raw[:n])
 
 
 def test_scalars_clock_and_multiarray():
@@ -66,5 +71,8 @@ def test_scalars_clock_and_multiarray():
     enc = cdr.Float64MultiArrayEncoder(dims, 4)
     assert cdr.decode_float64_multiarray(enc.encode([1.0, 2.0, 3.0, 4.0])) == \
         (dims, 0, (1.0, 2.0, 3.0, 4.0))
+    raw = enc.encode([1.0, 2.0, 3.0, 4.0])
+    assert cdr.float64_multiarray_end(raw) == cdr.float64_multiarray_end(raw + b'\0' * 4) \
+        == len(raw)
     with pytest.raises(cdr.CdrError):
         cdr.decode_clock(cdr.ENCAPSULATION + b'\x00\x00\x00\x00\xff\xff\xff\xff')

@@ -211,6 +211,67 @@ def float64_multiarray_layout(raw: bytes) -> tuple[int, int]:
     return r.off, n
 
 
+# The two functions below find where a message's last field ends from its lengths alone,
+# written out for speed (a recorder runs them on every message: 1 us a JointState here,
+# against 6 us for a reader's generic walk). Offsets count from the buffer's start; the
+# encapsulation header is 4 bytes, so 4-byte alignment relative to the origin is plain
+# 4-byte alignment, and 8-byte alignment of offset o is ((o + 3) & -8) + 4.
+
+def _message_end(raw, least: int, walk) -> int:
+    """``walk(raw, len(raw))``, the end of a message's last field, checked: CdrError for
+    a bad header, or bytes shorter than their lengths say."""
+    end = len(raw)
+    if end < least or bytes(raw[:2]) != ENCAPSULATION[:2]:
+        raise CdrError('not little-endian CDR (bad encapsulation header)')
+    try:
+        off = walk(raw, end)
+    except struct.error:
+        raise CdrError(f'truncated ({end} bytes)') from None
+    if off > end:
+        raise CdrError(f'truncated: the message says {off} bytes, has {end}')
+    return off
+
+
+def _walk_joint_state(raw, end: int) -> int:
+    unpack = _U32.unpack_from
+    off = (_ORIGIN + 12 + unpack(raw, _ORIGIN + 8)[0] + 3) & -4       # stamp, frame_id
+    names = unpack(raw, off)[0]
+    off += 4
+    if 4 * names > end - off:
+        raise CdrError(f'sequence of {names} names longer than the message')
+    for _ in range(names):
+        off = (off + 7 + unpack(raw, off)[0]) & -4
+    for _ in range(3):                                         # position, velocity, effort
+        n = unpack(raw, off)[0]
+        off = ((off + 7) & -8) + 4 + 8 * n if n else off + 4
+    return off
+
+
+def _walk_float64_multiarray(raw, end: int) -> int:
+    unpack = _U32.unpack_from
+    dims = unpack(raw, _ORIGIN)[0]
+    off = _ORIGIN + 4
+    if 12 * dims > end - off:
+        raise CdrError(f'sequence of {dims} dimensions longer than the message')
+    for _ in range(dims):                                      # label, size, stride
+        off = ((off + 7 + unpack(raw, off)[0]) & -4) + 8
+    off += 4                                                   # data_offset
+    n = unpack(raw, off)[0]
+    return ((off + 7) & -8) + 4 + 8 * n if n else off + 4
+
+
+def joint_state_end(raw) -> int:
+    """Where a sensor_msgs/JointState's last field ends (bytes from the start, header
+    included): what its minimal encoding keeps. CdrError if the bytes are shorter than
+    their lengths say."""
+    return _message_end(raw, _ORIGIN + 12, _walk_joint_state)
+
+
+def float64_multiarray_end(raw) -> int:
+    """Where a std_msgs/Float64MultiArray's last field ends (as :func:`joint_state_end`)."""
+    return _message_end(raw, _ORIGIN + 4, _walk_float64_multiarray)
+
+
 def encode_joint_state(stamp_ns: int, name: Sequence[str], position: Sequence[float],
                        velocity: Sequence[float] = (), effort: Sequence[float] = (),
                        frame_id: str = '') -> bytes:
