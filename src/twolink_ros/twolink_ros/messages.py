@@ -68,21 +68,31 @@ def joint_state_bytes(stamp_ns: int, position: Sequence[float], velocity: Sequen
     return JOINT_STATE_CODEC.encode(stamp_ns, position, velocity, effort)
 
 
-def _values(data: JointStateData, field: str, order: list[int], required: bool) -> tuple:
+def _values(data: JointStateData, field: str, order: list[int] | None,
+            required: bool) -> tuple:
+    """One array of ``data`` in :data:`JOINT_NAMES` order (``order``: where each joint is;
+    None: already in that order), checked finite and within :data:`MAX_ABS_VALUE`."""
     values = getattr(data, field)
     if len(values) == 0:
         if required:
-            raise MessageError(f'{field}: empty, {len(order)} values required')
+            raise MessageError(f'{field}: empty, {len(JOINT_NAMES)} values required')
         return ()
     if len(values) != len(data.name):
         raise MessageError(f'{field}: {len(values)} values for {len(data.name)} names')
-    out = tuple(float(values[i]) for i in order)
-    for name, value in zip(JOINT_NAMES, out):
+    out = tuple(values) if order is None else tuple(values[i] for i in order)
+    for value in out:
+        if not -MAX_ABS_VALUE <= value <= MAX_ABS_VALUE:      # also false for NaN
+            _refuse_value(field, out)
+    return out
+
+
+def _refuse_value(field: str, values: tuple) -> None:
+    """The MessageError for the first value that is not finite or out of range."""
+    for name, value in zip(JOINT_NAMES, values):
         if not math.isfinite(value):
             raise MessageError(f'{field}[{name}]: not finite ({value})')
         if abs(value) > MAX_ABS_VALUE:
             raise MessageError(f'{field}[{name}]: out of range ({value:g})')
-    return out
 
 
 def parse_joint_state(raw: bytes, need: Sequence[str] = ('position', 'velocity'),
@@ -97,10 +107,12 @@ def parse_joint_state(raw: bytes, need: Sequence[str] = ('position', 'velocity')
         data = JOINT_STATE_CODEC.decode(raw)
     except CdrError as err:
         raise MessageError(f'malformed JointState: {err}') from None
-    names = list(data.name)
-    if sorted(names) != sorted(JOINT_NAMES) or len(names) != len(JOINT_NAMES):
-        raise MessageError(f'name: expected {list(JOINT_NAMES)}, got {names}')
-    order = [names.index(j) for j in JOINT_NAMES]
+    order = None                          # the loop's own order: nothing to reorder
+    if data.name != JOINT_NAMES:
+        names = list(data.name)
+        if sorted(names) != sorted(JOINT_NAMES) or len(names) != len(JOINT_NAMES):
+            raise MessageError(f'name: expected {list(JOINT_NAMES)}, got {names}')
+        order = [names.index(j) for j in JOINT_NAMES]
     if data.stamp_ns < 0:
         raise MessageError(f'header.stamp: negative ({data.stamp_ns / 1e9:g} s)')
     out = {field: _values(data, field, order, True) for field in need}
