@@ -13,7 +13,6 @@ import shutil
 
 import numpy as np
 
-from twolink_analysis import plots
 from twolink_analysis.bagread import BagData
 from twolink_analysis.bagread import read_bag
 from twolink_analysis.metrics import Signals
@@ -98,6 +97,8 @@ def analyze(bag_path: str, out_dir: str, title: str | None = None,
     bag = read_bag(bag_path)
     sig = align(bag)
     metrics = metrics_dict(compute_metrics(sig, robot))
+    # matplotlib only for a bag that read: a refused one costs its process 0.6 s less
+    from twolink_analysis import plots
     title = title or os.path.basename(os.path.normpath(bag_path))
     with staged_dir(out_dir) as tmp:
         files = {'metrics': 'metrics.json', 'signals': 'signals.csv',
