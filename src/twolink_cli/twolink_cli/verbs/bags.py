@@ -102,12 +102,16 @@ def run_play(args: argparse.Namespace) -> int:
 
     from twolink_bag.bagio import BagError
     from twolink_bag.play import PlayOptions
-    from twolink_bag.player import play
     options = PlayOptions(rate=args.rate, topics=tuple(args.topics), loop=args.loop,
                           clock_hz=args.clock or 0.0, start_offset_s=args.start_offset,
                           wait_for_subscribers=args.wait_for_subscribers,
                           subscriber_timeout_s=args.subscriber_timeout, delay_s=args.delay,
                           wait_for_all_acked_s=args.wait_for_all_acked / 1000.0)
+    try:
+        options.check()                  # before rclpy's import: a refusal stays cheap
+    except BagError as err:
+        raise CliError(str(err)) from None
+    from twolink_bag.player import play
     try:
         sent = play(args.bag, options, report=lambda text: print(
             f'twolink bag play: {text}', file=sys.stderr))

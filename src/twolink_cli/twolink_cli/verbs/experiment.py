@@ -87,7 +87,6 @@ def identification_plan(items, params: str | None, overrides):
 
 
 def run_experiment(args: argparse.Namespace) -> int:
-    from twolink_runner import experiments
     plan = check_graph_inputs(args)
     if args.seconds is not None:
         if args.name not in SECONDS_EXPERIMENTS:
@@ -97,6 +96,8 @@ def run_experiment(args: argparse.Namespace) -> int:
             raise CliError(f'--seconds must be a positive number of seconds, got '
                            f'{args.seconds:g}')
     out = args.out or os.path.join('results', args.name)
+    # the runner (rclpy, matplotlib) only for input that passed: a refusal stays cheap
+    from twolink_runner import experiments
     ctx = experiments.Context(out=out, params=args.params, domain_id=args.domain_id,
                               set=list(args.set), arrangement=arrangement_of(args),
                               hardware=args.hardware, plan=plan, seconds=args.seconds)

@@ -42,13 +42,14 @@ def parse_what(text: str) -> set[str]:
 
 
 def run_identify(args: argparse.Namespace) -> int:
-    from twolink_runner import experiments
-    from twolink_runner.identify import identify_model
-    from twolink_runner.identify import summary_lines
     what = parse_what(args.what)
     if not 1 <= args.periods <= 100:
         raise CliError(f'--periods must be within 1-100, got {args.periods}')
     plan = check_graph_inputs(args)
+    # the runner (rclpy, matplotlib) only for input that passed: a refusal stays cheap
+    from twolink_runner import experiments
+    from twolink_runner.identify import identify_model
+    from twolink_runner.identify import summary_lines
     ctx = experiments.Context(out=args.out, params=args.params, domain_id=args.domain_id,
                               set=list(args.set), arrangement=arrangement_of(args),
                               hardware=args.hardware, plan=plan)
