@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 import json
 import os
 import time
@@ -86,6 +87,37 @@ def identification_plan(items, params: str | None, overrides):
     return plan
 
 
+def graph_context(args: argparse.Namespace, out: str, plan, **extra):
+    """The runner's context of a graph run from the verb's arguments. The runner (rclpy,
+    matplotlib) is imported only here, once the input has passed: a refusal stays cheap."""
+    from twolink_runner import experiments
+    return experiments.Context(out=out, params=args.params, domain_id=args.domain_id,
+                               set=list(args.set), arrangement=arrangement_of(args),
+                               hardware=args.hardware, plan=plan, **extra)
+
+
+def report_run(label: str, work: Callable[[], dict], as_json: bool,
+               lines: Callable[[dict], list[str]]) -> int:
+    """Run ``work`` (a graph run returning its summary): a failure is one line (CliError);
+    then the time it took, and the summary as JSON or as ``lines(summary)``."""
+    started = time.monotonic()
+    try:
+        summary = work()
+    except (TimeoutError, RuntimeError, ParameterError) as err:
+        raise CliError(str(err)) from None
+    eprint(f'{label}: finished in {time.monotonic() - started:.0f} s')
+    print(json.dumps(summary, indent=2, default=float) if as_json
+          else '\n'.join(lines(summary)))
+    return 0
+
+
+def claim_lines(summary: dict) -> list[str]:
+    """Each claim of the paper beside what was measured, then the report's path."""
+    return [f'- {claim["claim"]}\n    measured: {claim["measured"]}\n'
+            f'    verdict: {claim["verdict"]}' for claim in summary['claims']] + \
+        [f'report: {summary["report"]}']
+
+
 def run_experiment(args: argparse.Namespace) -> int:
     plan = check_graph_inputs(args)
     if args.seconds is not None:
@@ -96,23 +128,8 @@ def run_experiment(args: argparse.Namespace) -> int:
             raise CliError(f'--seconds must be a positive number of seconds, got '
                            f'{args.seconds:g}')
     out = args.out or os.path.join('results', args.name)
-    # the runner (rclpy, matplotlib) only for input that passed: a refusal stays cheap
+    ctx = graph_context(args, out, plan, seconds=args.seconds)
     from twolink_runner import experiments
-    ctx = experiments.Context(out=out, params=args.params, domain_id=args.domain_id,
-                              set=list(args.set), arrangement=arrangement_of(args),
-                              hardware=args.hardware, plan=plan, seconds=args.seconds)
-    started = time.monotonic()
     eprint(f'twolink experiment {args.name}: results in {out}')
-    try:
-        summary = experiments.run(args.name, ctx)
-    except (TimeoutError, RuntimeError, ParameterError) as err:
-        raise CliError(str(err)) from None
-    eprint(f'twolink experiment {args.name}: finished in {time.monotonic() - started:.0f} s')
-    if args.json:
-        print(json.dumps(summary, indent=2, default=float))
-        return 0
-    for claim in summary['claims']:
-        print(f'- {claim["claim"]}\n    measured: {claim["measured"]}\n'
-              f'    verdict: {claim["verdict"]}')
-    print(f'report: {summary["report"]}')
-    return 0
+    return report_run(f'twolink experiment {args.name}',
+                      lambda: experiments.run(args.name, ctx), args.json, claim_lines)

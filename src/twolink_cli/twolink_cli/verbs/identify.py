@@ -4,15 +4,13 @@ through the node graph, into a parameter file the controller takes
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import time
 
 from twolink_cli.common import CliError
 from twolink_cli.verbs.experiment import add_graph_arguments
 from twolink_cli.verbs.experiment import check_graph_inputs
-from twolink_cli.verbs.up import arrangement_of
-from twolink_core.errors import ParameterError
+from twolink_cli.verbs.experiment import graph_context
+from twolink_cli.verbs.experiment import report_run
 from twolink_core.ident import WHAT
 from twolink_runner.processes import eprint
 
@@ -45,24 +43,10 @@ def run_identify(args: argparse.Namespace) -> int:
     what = parse_what(args.what)
     if not 1 <= args.periods <= 100:
         raise CliError(f'--periods must be within 1-100, got {args.periods}')
-    plan = check_graph_inputs(args)
-    # the runner (rclpy, matplotlib) only for input that passed: a refusal stays cheap
-    from twolink_runner import experiments
+    ctx = graph_context(args, args.out, check_graph_inputs(args))
     from twolink_runner.identify import identify_model
     from twolink_runner.identify import summary_lines
-    ctx = experiments.Context(out=args.out, params=args.params, domain_id=args.domain_id,
-                              set=list(args.set), arrangement=arrangement_of(args),
-                              hardware=args.hardware, plan=plan)
-    started = time.monotonic()
     eprint(f'twolink identify: {", ".join(w for w in WHAT if w in what)}; results in '
            f'{args.out}')
-    try:
-        summary = identify_model(ctx, what, args.periods)
-    except (TimeoutError, RuntimeError, ParameterError) as err:
-        raise CliError(str(err)) from None
-    eprint(f'twolink identify: finished in {time.monotonic() - started:.0f} s')
-    if args.json:
-        print(json.dumps(summary, indent=2, default=float))
-        return 0
-    print('\n'.join(summary_lines(summary)))
-    return 0
+    return report_run('twolink identify', lambda: identify_model(ctx, what, args.periods),
+                      args.json, summary_lines)
