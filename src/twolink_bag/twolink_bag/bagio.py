@@ -105,8 +105,8 @@ _MESSAGE_FIELDS_BYTES = _MESSAGE_HEAD.size - 9     # the record's length counts 
 
 class _FastMcapWriter(McapWriter):
     """rosbags' MCAP storage writing the same bytes, with one ``struct.pack`` per message
-    instead of a BytesIO and five small writes (7 µs a message here, a fifth of what a
-    recorded lockstep step spent in the recorder)."""
+    instead of a BytesIO and five small writes (with :class:`_Writer`, a whole
+    :meth:`BagWriter.write` of a Clock took 7 µs here instead of 11)."""
 
     def write(self, connection, timestamp: int, data) -> None:
         chunk = self.chunk
