@@ -4,6 +4,7 @@ import time
 
 import numpy as np
 
+from twolink_core import interfaces
 from twolink_core.parameter_file import load_scenario
 from twolink_core.sim.simulation import simulate
 from twolink_ros.messages import stamp_to_ns
@@ -129,3 +130,20 @@ def wait_for_more(session, rec, n, timeout_s=30.0, allow_dead=False):
 def logs_of(session, name):
     """Everything the process hosting node ``name`` wrote to its log so far."""
     return ''.join(open(p.log_path).read() for p in session.graph.nodes if p.hosts(name))
+
+
+def node_lines(session, name):
+    """The lines node ``name`` itself logged (its logger ``<namespace>.<name>``), so a
+    check reads that node's words even when it shares a process and a log file."""
+    logger = f'[{session.namespace.strip("/").replace("/", ".")}.{name}]:'
+    return ''.join(line for line in logs_of(session, name).splitlines(keepends=True)
+                   if logger in line)
+
+
+def alone(*names):
+    """An arrangement with the nodes ``names`` each in a process of its own and every
+    other node (the recorder too) composed in one: a test that kills a node needs that
+    node alone, not five processes (each one more interpreter, DDS participant and
+    serialization of every message)."""
+    rest = [n for n in (*interfaces.LOOP_NODES, interfaces.RECORDER_NODE) if n not in names]
+    return ','.join(['+'.join(rest), *names])

@@ -7,6 +7,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from diagnostic_msgs.msg import DiagnosticStatus
 import pytest
 
+from graph_helpers import alone
 from twolink_core import interfaces
 
 pytestmark = pytest.mark.ros
@@ -48,7 +49,8 @@ def test_every_node_reports_and_a_controller_kill_is_an_error_until_it_is_back(
         make_session, tmp_path):
     session = make_session(overrides=['timing.lockstep_timeout_s:=0.3',
                                       'timing.realtime_priority:=0'],
-                           arrangement='isolated', record_to=str(tmp_path / 'bag'))
+                           arrangement=alone(interfaces.CONTROLLER_NODE),
+                           record_to=str(tmp_path / 'bag'))
     diag = session.record('/diagnostics', DiagnosticArray)
     session.start()
     nodes = (*interfaces.LOOP_NODES, interfaces.RECORDER_NODE)

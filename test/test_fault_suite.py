@@ -16,11 +16,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
 
+from graph_helpers import alone
 from graph_helpers import clean_starts
 from graph_helpers import figure
 from graph_helpers import integral_of_a_fresh_pid
 from graph_helpers import joint_state_arrays
 from graph_helpers import logs_of
+from graph_helpers import node_lines
 from graph_helpers import offline
 from graph_helpers import wait_for_log
 from graph_helpers import wait_for_more
@@ -48,7 +50,8 @@ def test_controller_killed_then_restarted_resumes_bumpless(make_session, tmp_pat
     A watchdog trip after the restart (a stall on a loaded machine) is allowed: the
     bumpless start is checked on the first sample itself."""
     kd = 0.05                                 # a derivative a kick would show (V s/rad)
-    session = make_session(record_to=str(tmp_path / 'bag'), arrangement='isolated',
+    session = make_session(record_to=str(tmp_path / 'bag'),
+                           arrangement=alone(interfaces.CONTROLLER_NODE),
                            overrides=['timing.lockstep_timeout_s:=0.3',
                                       f'controller.joint1.d:={kd}',
                                       f'controller.joint2.d:={kd}'])
@@ -114,7 +117,7 @@ def test_plant_killed_then_restarted_the_others_warn_and_resume(make_session):
     """kill -9 of the plant: bridge, controller and trajectory warn that their inputs
     stopped and stay up; a new plant starts at t = 0, and the run from there equals the
     offline simulation bit for bit (every node reset on the restart)."""
-    session = make_session(arrangement='isolated')
+    session = make_session(arrangement=alone(interfaces.PLANT_NODE))
     states = session.record(interfaces.JOINT_STATES, JointState)
     session.start()
     session.run_until_sim_time(0.5, timeout_s=120)
@@ -123,9 +126,9 @@ def test_plant_killed_then_restarted_the_others_warn_and_resume(make_session):
     for node, topic in ((interfaces.BRIDGE_NODE, interfaces.JOINT_STATES),
                         (interfaces.CONTROLLER_NODE, interfaces.ENCODER_STATES),
                         (interfaces.TRAJECTORY_NODE, interfaces.JOINT_STATES)):
-        wait_for_log(session, lambda node=node: logs_of(session, node), f'no {topic} for',
+        wait_for_log(session, lambda node=node: node_lines(session, node), f'no {topic} for',
                      allow_dead=True)
-    alive = {p.name for p in session.graph.nodes if p.alive()}
+    alive = {n for p in session.graph.nodes if p.alive() for n in p.nodes}
     assert alive == {interfaces.BRIDGE_NODE, interfaces.CONTROLLER_NODE,
                      interfaces.TRAJECTORY_NODE}
     session.restart(interfaces.PLANT_NODE)
@@ -141,8 +144,8 @@ def test_plant_killed_then_restarted_the_others_warn_and_resume(make_session):
     ref = offline(n / 1000.0)
     assert np.max(np.abs(pos - ref.position[:n])) <= 1e-9
     for node in (interfaces.BRIDGE_NODE, interfaces.CONTROLLER_NODE):
-        assert 'plant restarted' in logs_of(session, node), node
-    assert 'messages again after' in logs_of(session, interfaces.BRIDGE_NODE)
+        assert 'plant restarted' in node_lines(session, node), node
+    assert 'messages again after' in node_lines(session, interfaces.BRIDGE_NODE)
     assert 'Traceback' not in ''.join(logs_of(session, n) for n in alive)
 
 

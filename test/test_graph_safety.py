@@ -10,6 +10,7 @@ import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+from graph_helpers import alone
 from graph_helpers import figure
 from graph_helpers import joint_state_arrays
 from graph_helpers import offline
@@ -29,11 +30,14 @@ INJECTED_SEC = 999_999
 def test_killing_the_controller_ends_in_zero_volts_from_the_watchdog(make_session, mode,
                                                                      timeout_s):
     name = 'command_timeout_s' if mode == 'realtime' else 'lockstep_timeout_s'
-    # isolated, so the controller alone is killed; four processes at realtime priority
-    # would leave this test's probe nothing of two cores, so normal scheduling
+    # the controller alone, so it alone is killed; in realtime the plant keeps its own
+    # process too, as the mode's default arrangement has it; processes at realtime
+    # priority would leave this test's probe nothing of two cores, so normal scheduling
+    arrangement = (alone(interfaces.CONTROLLER_NODE, interfaces.PLANT_NODE)
+                   if mode == 'realtime' else alone(interfaces.CONTROLLER_NODE))
     session = make_session(overrides=[f'timing.mode:={mode}', f'timing.{name}:={timeout_s}',
                                       'timing.realtime_priority:=0'],
-                           arrangement='isolated')
+                           arrangement=arrangement)
     volts = [session.record(t, Float64) for t in interfaces.VOLTAGE]
     states = session.record(interfaces.JOINT_STATES, JointState)
     session.start()

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
 
+from graph_helpers import alone
 from graph_helpers import joint_state_arrays
 from graph_helpers import offline
 from twolink_core import interfaces
@@ -223,7 +224,10 @@ def test_supervisor_respawns_only_once_the_dead_process_has_left_the_graph():
 
 
 def _start_up(args, log_dir, env):
-    proc = subprocess.Popen(['twolink', 'up', '--isolated', '--log-dir', str(log_dir), *args],
+    """`twolink up` with the controller alone in its process (the one the test kills) and
+    the other nodes composed; (the process, pids by process label)."""
+    proc = subprocess.Popen(['twolink', 'up', '--arrangement', alone(interfaces.CONTROLLER_NODE),
+                             '--log-dir', str(log_dir), *args],
                             stderr=subprocess.PIPE, text=True, env=env)
     line = ''
     deadline = time.monotonic() + 90
@@ -231,6 +235,11 @@ def _start_up(args, log_dir, env):
         line = proc.stderr.readline()
     pids = dict(x.split('=') for x in line.split('(')[1].split(')')[0].split(', '))
     return proc, {k: int(v) for k, v in pids.items()}
+
+
+def _log_hosting(log_dir, node):
+    """The log file of the process that hosts ``node`` (``a+b.log`` names its nodes)."""
+    return next(p for p in log_dir.glob('*.log') if node in p.stem.split('+'))
 
 
 def _wait_for(path, needle, timeout_s=30.0, count=1):
@@ -257,14 +266,15 @@ def test_a_dead_node_does_not_end_the_graph_and_respawn_brings_it_back(domain_id
         # mid-run: `twolink up` says "running" when it sees the graph matched, and the
         # plant starts when its own gate sees the loop matched, a moment later; a
         # controller killed in between leaves a plant that waits for it (seen once)
-        assert _wait_for(tmp_path / 'a' / 'plant.log', 'starting the simulation'), \
+        assert _wait_for(_log_hosting(tmp_path / 'a', interfaces.PLANT_NODE),
+                         'starting the simulation'), \
             'the plant did not start'
         os.kill(pids['controller'], signal.SIGKILL)
         _, err = proc.communicate(timeout=120)
         assert proc.returncode == 0, err
         assert 'controller (pid' in err and 'exited with status -9' in err
         assert 'the other nodes keep running' in err and 'reached 3 s' in err
-        assert 'output 0 V' in open(tmp_path / 'a' / 'driver_bridge.log').read()
+        assert 'output 0 V' in _log_hosting(tmp_path / 'a', interfaces.BRIDGE_NODE).read_text()
         proc, pids = _start_up(['--respawn', '--respawn-delay', '0.5'], tmp_path / 'b', env)
         children += pids.values()
         log = tmp_path / 'b' / 'controller.log'
