@@ -74,6 +74,11 @@ source .venv/bin/activate
 (cd ros2_ws && colcon --log-level error build --symlink-install \
     --event-handlers console_cohesion- status- summary+ >/dev/null) || {
   echo "setup: colcon build failed; see ros2_ws/log/latest_build" >&2; exit 1; }
+# Bytecode for the workspace's modules now, where the build can write it: every node
+# process imports them, and with PYTHONDONTWRITEBYTECODE set (some CI and shell set-ups
+# do) each process would compile them from source again (measured: 0.1 s a process).
+python -m compileall -q -j 0 src >/dev/null || {
+  echo "setup: compiling the workspace's bytecode failed" >&2; exit 1; }
 echo "setup: compiling the batch kernel into numba's cache (once; later runs load it)"
 # shellcheck disable=SC1091
 (source scripts/env.sh && python -m twolink_core.sim.batch) || {
