@@ -43,9 +43,69 @@ def run_cli(*args, timeout=300, env=None):
                           env=env or os.environ.copy())
 
 
+#: verbs that start no node, no process pool and no cluster: ``cli`` runs them in the
+#: test's own process, where a subprocess would only add an interpreter's start and its
+#: imports (0.4-0.9 s of CPU a call, about 40 calls). Every other verb, and a study (a
+#: pool of processes), runs the installed command; so do the refusals of those verbs
+#: (test_cli_model), which check the console script's exit status.
+IN_PROCESS_VERBS = {'fk', 'ik', 'dynamics', 'inverse-dynamics', 'analyze', 'simulate',
+                    'bag info', 'bag recover'}
+STUDY_OPTIONS = {'--sweep', '--monte-carlo', '--cluster', '--workers'}
+
+
+def runs_in_process(args) -> bool:
+    verb = ' '.join(args[:2]) if args and args[0] == 'bag' else (args[0] if args else '')
+    return verb in IN_PROCESS_VERBS and not STUDY_OPTIONS & set(args)
+
+
+def run_cli_here(*args, timeout=None, env=None):
+    """``twolink *args`` through its ``main`` in this process, returned as ``run_cli``
+    returns it: exit status, standard output and error (a warning or an uncaught
+    exception's traceback lands in the error text, as the command would print it).
+    ``env`` replaces the environment for the call."""
+    import contextlib
+    import io
+    import traceback
+    import warnings
+
+    from twolink_cli.main import main
+    out, err = io.StringIO(), io.StringIO()
+    saved = os.environ.copy()
+    if env is not None:
+        os.environ.clear()
+        os.environ.update(env)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), \
+                warnings.catch_warnings():
+            warnings.simplefilter('default')
+            warnings.showwarning = (lambda message, category, filename, lineno, file=None,
+                                    line=None: err.write(warnings.formatwarning(
+                                        message, category, filename, lineno, line)))
+            try:
+                code = main(list(args))
+            except SystemExit as exc:
+                code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+                if isinstance(exc.code, str):
+                    err.write(exc.code + '\n')
+            except Exception:                  # what the command's interpreter would do
+                traceback.print_exc(file=err)
+                code = 1
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+    return subprocess.CompletedProcess(['twolink', *args], int(code or 0), out.getvalue(),
+                                       err.getvalue())
+
+
+def cli_call(*args, timeout=300, env=None):
+    """``twolink *args``: in this process when :func:`runs_in_process`, else the command."""
+    run = run_cli_here if runs_in_process(args) else run_cli
+    return run(*args, timeout=timeout, env=env)
+
+
 @pytest.fixture
 def cli():
-    return run_cli
+    return cli_call
 
 
 @pytest.fixture(scope='session')
