@@ -8,6 +8,7 @@ y up; both joint axes are +z, so counter-clockwise is positive. q1 is link 1's a
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -33,6 +34,23 @@ def jacobian(q1: float, q2: float, l1: float, l2: float) -> NDArray:
     s12, c12 = np.sin(q1 + q2), np.cos(q1 + q2)
     return np.array([[-l1 * s1 - l2 * s12, -l2 * s12],
                      [l1 * c1 + l2 * c12, l2 * c12]])
+
+
+def joint_rates(q1: float, q2: float, xd: float, yd: float, xdd: float, ydd: float,
+                l1: float, l2: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Joint velocities and accelerations that move the tip at (xd, yd) with acceleration
+    (xdd, ydd) from pose (q1, q2): ``qd = J^-1 pd`` and ``qdd = J^-1 (pdd - Jd qd)``, the
+    derivatives of eq. (1)-(2) (:func:`jacobian`); ``J`` must be regular (sin q2 != 0)."""
+    s1, c1 = math.sin(q1), math.cos(q1)
+    s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
+    a, b = -l1 * s1 - l2 * s12, -l2 * s12
+    c, d = l1 * c1 + l2 * c12, l2 * c12
+    det = a * d - b * c                              # = l1 l2 sin q2
+    qd1, qd2 = (d * xd - b * yd) / det, (-c * xd + a * yd) / det
+    w1, w12 = qd1 * qd1, (qd1 + qd2) ** 2
+    rx = xdd + l1 * c1 * w1 + l2 * c12 * w12         # pdd - Jd qd
+    ry = ydd + l1 * s1 * w1 + l2 * s12 * w12
+    return (qd1, qd2), ((d * rx - b * ry) / det, (-c * rx + a * ry) / det)
 
 
 @dataclass(frozen=True)
