@@ -143,6 +143,9 @@
         phase_rad: -1.5707963267948966
       position_limit_rad: 6.283185307179586
       velocity_limit_rad_s: 10.471975511965978
+      tip_elbow: keep
+      tip_speed_m_s: 0.1
+      tip_singular_margin: 0.05
     recorder:
       output: ''
       topics: []

@@ -11,6 +11,13 @@ DEFAULT_NAMESPACE = '/twolink'
 REFERENCE = 'reference'
 #: trajectory_msgs/JointTrajectory input of the trajectory generator (points to follow)
 JOINT_TRAJECTORY = 'joint_trajectory'
+#: geometry_msgs/PointStamped input of the trajectory generator: a tip target in the
+#: URDF's base_link frame (x-y plane), reached along a straight line
+#: (:mod:`twolink_core.control.tip_path`)
+TIP_TARGET = 'tip_target'
+#: nav_msgs/Path input of the trajectory generator: tip waypoints in base_link, straight
+#: lines between them (each pose's stamp the graph time it is reached at, or all 0)
+TIP_PATH = 'tip_path'
 #: sensor_msgs/JointState, plant -> bridge, trajectory (its stamps are the graph's time),
 #: recorder: true position, velocity, and effort = motor output torque at the joint [N*m].
 JOINT_STATES = 'joint_states'

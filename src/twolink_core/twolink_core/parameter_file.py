@@ -26,6 +26,7 @@ from twolink_core.control.controller import ControllerConfig
 from twolink_core.control.trajectory import TrajectoryConfig
 from twolink_core.device.link import DeviceBackendConfig
 from twolink_core.errors import ParameterError
+from twolink_core.model.params import ArmParams
 from twolink_core.model.params import DriverParams
 from twolink_core.model.params import EncoderParams
 from twolink_core.model.params import RobotParams
@@ -42,7 +43,8 @@ NODE_SECTIONS: dict[str, dict[str, Config]] = {
                              'timing': LoopTiming(), 'driver': DeviceBackendConfig()},
     interfaces.CONTROLLER_NODE: {'robot': RobotParams(), 'timing': LoopTiming(),
                                  'controller': ControllerConfig()},
-    interfaces.TRAJECTORY_NODE: {'timing': LoopTiming(), 'trajectory': TrajectoryConfig()},
+    interfaces.TRAJECTORY_NODE: {'robot.arm': ArmParams(), 'timing': LoopTiming(),
+                                 'trajectory': TrajectoryConfig()},
     interfaces.RECORDER_NODE: {'recorder': RecorderConfig(), 'robot': RobotParams()},
 }
 #: Sections shared by all nodes, written under ``/**``.

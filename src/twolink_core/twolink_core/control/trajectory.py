@@ -89,6 +89,16 @@ class TrajectoryConfig(Config):
                                        '(default: the motor\'s no-load speed)', lo=0.0,
                                        lo_open=True, hi=1000.0, unit='rad/s')
 
+    tip_elbow: str = spec('keep', 'tip_target / tip_path input: the elbow branch of the '
+                          'inverse kinematics (keep: the one the arm is on)',
+                          choices=('keep', 'up', 'down'))
+    tip_speed_m_s: float = spec(0.1, 'tip_target / tip_path input: peak tip speed of a '
+                                'straight segment without a time', lo=0.0, lo_open=True,
+                                hi=10.0, unit='m/s')
+    tip_singular_margin: float = spec(0.05, 'tip_target / tip_path input: paths coming '
+                                      'nearer the straight or folded arm than this |sin q2| '
+                                      'are refused', lo=0.0, lo_open=True, hi=0.9)
+
     def joint(self, index: int) -> JointTrajectoryConfig:
         """Per-joint numbers of joint ``index``."""
         return (self.joint1, self.joint2)[index]
