@@ -1,6 +1,7 @@
 """The node behind ``twolink bag play``: one publisher per topic with the QoS its recorded
-publishers offered, the recorded bytes published raw at their log times (scaled by the
-rate), and ``/clock`` with the bag's time at ``--clock`` Hz, as ``ros2 bag play --clock``.
+publishers offered (and a history of at least :data:`MIN_HISTORY_DEPTH`), the recorded
+bytes published raw at their log times (scaled by the rate), and ``/clock`` with the
+bag's time at ``--clock`` Hz, as ``ros2 bag play --clock``.
 
 It waits on events, never for a guessed time: before the first message until every topic's
 publisher has matched its subscribers (:class:`twolink_bag.play.SubscriberWait`), and at
@@ -28,6 +29,14 @@ from twolink_core.wire.cdr import encode_clock
 from twolink_ros.fastdds import use_graph_profile
 from twolink_ros.process import StopSignals
 
+#: The history each player writer keeps, at least: a bag records no writer's depth
+#: (rosbag2 stores 0), and a reliable writer keeping only its newest message loses every
+#: one a subscriber misses, which reliability would resend: the messages it sends between
+#: matching a subscriber and that subscriber matching it in turn (seen: the first 90 of
+#: 200, once in about twenty suite runs, its process busy beside another test), or a
+#: packet dropped under load.
+MIN_HISTORY_DEPTH = 1000
+
 
 def play(path: str, options: PlayOptions, report=print) -> int:
     """Play the bag; returns the number of messages published. Ctrl-C stops cleanly."""
@@ -50,7 +59,8 @@ def play(path: str, options: PlayOptions, report=print) -> int:
             except (ImportError, AttributeError):
                 report(f'skipping {t.name}: no Python type for {t.msgtype} here')
                 continue
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(1, t.depth),
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST,
+                             depth=max(MIN_HISTORY_DEPTH, t.depth),
                              reliability=ReliabilityPolicy.RELIABLE if t.reliable
                              else ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if t.transient_local
