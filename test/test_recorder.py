@@ -7,7 +7,6 @@ import pytest
 from sensor_msgs.msg import JointState
 import yaml
 
-from graph_helpers import wait_for_log
 from twolink_core import interfaces
 
 pytestmark = pytest.mark.ros
@@ -105,12 +104,18 @@ def test_sigkill_mid_write_then_recover(make_session, tmp_path, cli):
     session.start()
     session.run_until_sim_time(4.0, timeout_s=180)
     session.graph.kill(interfaces.RECORDER_NODE, signal.SIGKILL)
-    # the dead recorder holds the plant for at most timing.lockstep_timeout_s; then the
-    # plant says so and steps on without it (waited for on the plant's own word: the
-    # probe's latest stamp can lag the plant by more than the recorder's allowed lag)
+    # the dead recorder holds the plant for at most timing.lockstep_timeout_s, or until
+    # the plant sees it leave the graph (its DDS lease: first when the machine was slow
+    # to bring the plant to the recorder's allowed lag, seen beside a busy core); either
+    # way the plant says so and steps on without it (waited for on the plant's own word:
+    # the probe's latest stamp can lag the plant by more than the allowed lag)
     plant_log_path = session.graph.node(interfaces.PLANT_NODE).log_path
-    wait_for_log(session, lambda: open(plant_log_path).read(), 'recorder made no progress',
-                 60, allow_dead=True)
+
+    def released_by_the_plant():
+        text = open(plant_log_path).read()
+        return 'recorder made no progress' in text or 'the recorder left the graph' in text
+    session.spin_until(released_by_the_plant, 60, 'the plant stepping on without the '
+                       'recorder', allow_dead=True)
     released = session.now_ns(interfaces.JOINT_STATES)
     session.spin_until(lambda: session.now_ns(interfaces.JOINT_STATES) > released + 100_000_000,
                        60, 'the plant to step on without the recorder', allow_dead=True)

@@ -198,6 +198,8 @@ class PlantNode(CountingNode):
             return False
         if self.count_publishers(interfaces.RECORDER_PROGRESS) == 0:
             self._pacing.gone()                     # the recorder left the graph
+            self._warn.warn('recorder', 'the recorder left the graph: stepping on without '
+                            'waiting for it')
             return False
         return True
 
