@@ -85,15 +85,22 @@ void tl_device_init(tl_device *d, const tl_device_config *config, uint32_t boot_
     tl_quadrature_init(&d->encoder[1], 0);
 }
 
+/* frames are stuffed straight into the TX buffer; it is kept contiguous (moved to the
+ * front when a frame would not fit behind what is queued) so the UART reads it in one
+ * piece */
 static void queue(tl_device *d, uint8_t type, const uint8_t *payload)
 {
-    uint8_t frame[TL_MAX_FRAME];
-    size_t n = tl_frame_encode(d->config.protocol_version, type, d->tx_sequence++, payload,
-                               frame, sizeof frame);
-    if (n == 0 || d->tx_len + n > TL_TX_CAPACITY)
+    size_t need = TL_COBS_MAX(TL_HEADER_SIZE + (size_t)tl_payload_size(type) + TL_CRC_SIZE) + 1u;
+    if (d->tx_len + need > TL_TX_CAPACITY) {
+        d->tx_sequence++;
         return;                               /* host not reading: drop whole frames */
-    for (size_t i = 0; i < n; ++i)
-        d->tx[(d->tx_head + d->tx_len + i) % TL_TX_CAPACITY] = frame[i];
+    }
+    if (d->tx_head + d->tx_len + need > TL_TX_CAPACITY) {
+        memmove(d->tx, d->tx + d->tx_head, d->tx_len);
+        d->tx_head = 0;
+    }
+    size_t n = tl_frame_encode(d->config.protocol_version, type, d->tx_sequence++, payload,
+                               d->tx + d->tx_head + d->tx_len, need);
     d->tx_len = (uint16_t)(d->tx_len + n);
 }
 
@@ -369,29 +376,50 @@ static void handle(tl_device *d, const tl_header *h, const uint8_t *payload, uin
     }
 }
 
-void tl_device_rx_byte(tl_device *d, uint8_t byte, uint32_t now_us)
+/* the delimiter: check and obey the frame. Not inlined into tl_device_rx_byte, so the
+ * path of every other byte stays a leaf without handle()'s stack frame */
+#if defined(__GNUC__)
+__attribute__((noinline))
+#endif
+static void frame_received(tl_device *d, uint32_t now_us)
 {
-    if (byte != 0) {
-        if (d->rx_len < sizeof d->rx)
-            d->rx[d->rx_len++] = byte;
-        else
-            d->rx_overflow = true;
-        return;
-    }
-    if (d->rx_overflow) {
+    tl_header h;
+    if (tl_frame_check(d->rx_raw, tl_cobs_reader_end(&d->rx), &h) == 0) {
+        d->frames_ok++;
+        handle(d, &h, d->rx_raw + TL_HEADER_SIZE, now_us);
+    } else {
         d->rx_errors++;
-    } else if (d->rx_len > 0) {
-        tl_header h;
-        uint8_t payload[TL_MAX_PAYLOAD];
-        if (tl_frame_decode(d->rx, d->rx_len, &h, payload) == 0) {
-            d->frames_ok++;
-            handle(d, &h, payload, now_us);
-        } else {
-            d->rx_errors++;
+    }
+}
+
+/* the receiver's state is copied into locals for the run of bytes, so each byte costs a
+ * few register operations (a byte at a time through the struct was about 22
+ * instructions on the Cortex-M3) */
+void tl_device_rx_bytes(tl_device *d, const uint8_t *bytes, size_t n, uint32_t now_us)
+{
+    tl_cobs_reader r = d->rx;
+    bool started = d->rx_started;
+    for (size_t i = 0; i < n; ++i) {
+        uint8_t byte = bytes[i];
+        if (byte != 0) {
+            if (!started) {
+                tl_cobs_reader_begin(&r, d->rx_raw, sizeof d->rx_raw);
+                started = true;
+            }
+            tl_cobs_take(&r, byte);
+        } else if (started) {                 /* else: delimiters between frames */
+            started = false;
+            d->rx = r;
+            frame_received(d, now_us);
         }
     }
-    d->rx_len = 0;
-    d->rx_overflow = false;
+    d->rx = r;
+    d->rx_started = started;
+}
+
+void tl_device_rx_byte(tl_device *d, uint8_t byte, uint32_t now_us)
+{
+    tl_device_rx_bytes(d, &byte, 1u, now_us);
 }
 
 void tl_device_set_encoder(tl_device *d, int joint, uint8_t ab)
@@ -457,10 +485,9 @@ void tl_device_tick(tl_device *d, uint32_t now_us)
 uint16_t tl_device_take_tx(tl_device *d, uint8_t *out, uint16_t cap)
 {
     uint16_t n = d->tx_len < cap ? d->tx_len : cap;
-    for (uint16_t i = 0; i < n; ++i)
-        out[i] = d->tx[(d->tx_head + i) % TL_TX_CAPACITY];
-    d->tx_head = (uint16_t)((d->tx_head + n) % TL_TX_CAPACITY);
+    memcpy(out, d->tx + d->tx_head, n);
     d->tx_len = (uint16_t)(d->tx_len - n);
+    d->tx_head = d->tx_len ? (uint16_t)(d->tx_head + n) : 0u;
     return n;
 }
 

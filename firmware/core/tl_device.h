@@ -85,10 +85,10 @@ typedef struct {
     uint16_t rx_errors;
     uint32_t frames_ok;
     tl_quadrature encoder[2];
-    uint8_t rx[TL_MAX_FRAME];
-    uint16_t rx_len;
-    bool rx_overflow;
-    uint8_t tx[TL_TX_CAPACITY];
+    uint8_t rx_raw[TL_MAX_RAW];     /* the frame coming in, unstuffed as it arrives */
+    tl_cobs_reader rx;
+    bool rx_started;                /* a byte of this frame has come */
+    uint8_t tx[TL_TX_CAPACITY];     /* queued frames: tx_len bytes from tx_head, no wrap */
     uint16_t tx_head;
     uint16_t tx_len;
 } tl_device;
@@ -97,6 +97,8 @@ void tl_device_default_config(tl_device_config *config);
 void tl_device_init(tl_device *d, const tl_device_config *config, uint32_t boot_id,
                     uint32_t now_us);
 void tl_device_rx_byte(tl_device *d, uint8_t byte, uint32_t now_us);
+/* the bytes the UART has brought (a FIFO's worth): as tl_device_rx_byte on each, cheaper */
+void tl_device_rx_bytes(tl_device *d, const uint8_t *bytes, size_t n, uint32_t now_us);
 void tl_device_set_encoder(tl_device *d, int joint, uint8_t ab);
 void tl_device_set_estop(tl_device *d, bool pressed);
 /* watchdog, e-stop, and STATE when due; call at least at the stream rate */

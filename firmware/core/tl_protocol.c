@@ -42,12 +42,17 @@ static const uint16_t CRC_TABLE[256] = {
     0x6E17u, 0x7E36u, 0x4E55u, 0x5E74u, 0x2E93u, 0x3EB2u, 0x0ED1u, 0x1EF0u,
 };
 
+/* the CRC register after one more byte. The register is 32 bits wide: what is shifted
+ * above bit 15 never reaches the table index (bits 8-15), so the low 16 bits are the
+ * CRC's without a truncation per byte */
+#define CRC_STEP(crc, byte) (((crc) << 8) ^ CRC_TABLE[(((crc) >> 8) ^ (byte)) & 0xFFu])
+
 uint16_t tl_crc16(const uint8_t *data, size_t len)
 {
-    uint16_t crc = 0xFFFFu;
+    uint32_t crc = 0xFFFFu;
     for (size_t i = 0; i < len; ++i)
-        crc = (uint16_t)((crc << 8) ^ CRC_TABLE[((crc >> 8) ^ data[i]) & 0xFFu]);
-    return crc;
+        crc = CRC_STEP(crc, data[i]);
+    return (uint16_t)crc;
 }
 
 uint32_t tl_schema_hash(void)
@@ -64,53 +69,25 @@ uint32_t tl_schema_hash(void)
 
 size_t tl_cobs_encode(const uint8_t *in, size_t len, uint8_t *out, size_t out_cap)
 {
-    size_t code_at = 0, o = 1;
-    uint8_t code = 1;
-    if (out_cap < 1)
+    if (out_cap < TL_COBS_MAX(len))
         return 0;
-    for (size_t i = 0; i < len; ++i) {
-        if (in[i] == 0) {
-            out[code_at] = code;
-            code_at = o++;
-            code = 1;
-            if (o > out_cap)
-                return 0;
-        } else {
-            if (o >= out_cap)
-                return 0;
-            out[o++] = in[i];
-            if (++code == 0xFF) {
-                out[code_at] = code;
-                code_at = o++;
-                code = 1;
-                if (o > out_cap)
-                    return 0;
-            }
-        }
-    }
-    out[code_at] = code;
-    return o;
+    tl_cobs_writer w;
+    tl_cobs_writer_begin(&w, out);
+    for (size_t i = 0; i < len; ++i)
+        tl_cobs_put(&w, in[i]);
+    return tl_cobs_writer_end(&w);
 }
 
 size_t tl_cobs_decode(const uint8_t *in, size_t len, uint8_t *out, size_t out_cap)
 {
-    size_t i = 0, o = 0;
-    while (i < len) {
-        uint8_t code = in[i++];
-        if (code == 0)
+    tl_cobs_reader r;
+    tl_cobs_reader_begin(&r, out, out_cap);
+    for (size_t i = 0; i < len; ++i) {
+        if (in[i] == 0)
             return (size_t)-1;
-        for (uint8_t k = 1; k < code; ++k) {
-            if (i >= len || in[i] == 0 || o >= out_cap)
-                return (size_t)-1;
-            out[o++] = in[i++];
-        }
-        if (code != 0xFF && i < len) {
-            if (o >= out_cap)
-                return (size_t)-1;
-            out[o++] = 0;
-        }
+        tl_cobs_take(&r, in[i]);
     }
-    return o;
+    return tl_cobs_reader_end(&r);
 }
 
 int tl_payload_size(uint8_t type)
@@ -132,34 +109,41 @@ int tl_payload_size(uint8_t type)
     }
 }
 
+/* a frame never fills a COBS block, so its bytes go through tl_cobs_put_short */
+typedef char tl_frames_fit_one_cobs_block[TL_MAX_RAW < 254u ? 1 : -1];
+
+/* one pass: each byte into the CRC and stuffed as it comes (no raw copy) */
 size_t tl_frame_encode(uint8_t version, uint8_t type, uint16_t sequence,
                        const uint8_t *payload, uint8_t *out, size_t out_cap)
 {
-    uint8_t raw[TL_MAX_RAW];
     int size = tl_payload_size(type);
     if (size < 0)
         return 0;
-    raw[0] = version;
-    raw[1] = type;
-    raw[2] = (uint8_t)(sequence & 0xFFu);
-    raw[3] = (uint8_t)(sequence >> 8);
-    if (size > 0)
-        memcpy(raw + TL_HEADER_SIZE, payload, (size_t)size);
-    size_t n = TL_HEADER_SIZE + (size_t)size;
-    uint16_t crc = tl_crc16(raw, n);
-    raw[n++] = (uint8_t)(crc & 0xFFu);
-    raw[n++] = (uint8_t)(crc >> 8);
-    size_t m = tl_cobs_encode(raw, n, out, out_cap);
-    if (m == 0 || m >= out_cap)
+    size_t n = TL_HEADER_SIZE + (size_t)size + TL_CRC_SIZE;
+    if (out_cap < TL_COBS_MAX(n) + 1u)
         return 0;
+    const uint8_t header[TL_HEADER_SIZE] = {version, type, (uint8_t)(sequence & 0xFFu),
+                                            (uint8_t)(sequence >> 8)};
+    tl_cobs_writer w;
+    tl_cobs_writer_begin(&w, out);
+    uint32_t crc = 0xFFFFu;
+    for (size_t i = 0; i < TL_HEADER_SIZE; ++i) {
+        crc = CRC_STEP(crc, header[i]);
+        tl_cobs_put_short(&w, header[i]);
+    }
+    for (int i = 0; i < size; ++i) {
+        crc = CRC_STEP(crc, payload[i]);
+        tl_cobs_put_short(&w, payload[i]);
+    }
+    tl_cobs_put_short(&w, (uint8_t)(crc & 0xFFu));
+    tl_cobs_put_short(&w, (uint8_t)((crc >> 8) & 0xFFu));
+    size_t m = tl_cobs_writer_end(&w);
     out[m++] = 0;
     return m;
 }
 
-int tl_frame_decode(const uint8_t *frame, size_t len, tl_header *header, uint8_t *payload)
+int tl_frame_check(const uint8_t *raw, size_t n, tl_header *header)
 {
-    uint8_t raw[TL_MAX_RAW];
-    size_t n = tl_cobs_decode(frame, len, raw, sizeof raw);
     if (n == (size_t)-1)
         return TL_ERR_COBS;
     if (n < TL_HEADER_SIZE + TL_CRC_SIZE)
@@ -175,9 +159,16 @@ int tl_frame_decode(const uint8_t *frame, size_t len, tl_header *header, uint8_t
     header->version = raw[0];
     header->type = raw[1];
     header->sequence = (uint16_t)(raw[2] | (raw[3] << 8));
-    if (size > 0)
-        memcpy(payload, raw + TL_HEADER_SIZE, (size_t)size);
     return 0;
+}
+
+int tl_frame_decode(const uint8_t *frame, size_t len, tl_header *header, uint8_t *payload)
+{
+    uint8_t raw[TL_MAX_RAW];
+    int err = tl_frame_check(raw, tl_cobs_decode(frame, len, raw, sizeof raw), header);
+    if (err == 0 && tl_payload_size(header->type) > 0)
+        memcpy(payload, raw + TL_HEADER_SIZE, (size_t)tl_payload_size(header->type));
+    return err;
 }
 
 static void put16(uint8_t *p, uint16_t v) { p[0] = (uint8_t)v; p[1] = (uint8_t)(v >> 8); }
@@ -193,19 +184,28 @@ static uint32_t get32(const uint8_t *p)
            ((uint32_t)p[3] << 24);
 }
 
-/* doubles as their IEEE-754 bits, little-endian (the M3's and x86's own order) */
+/* doubles as their IEEE-754 bits, little-endian (the M3's and x86's own order: there a
+ * copy, elsewhere byte by byte) */
 static void put64f(uint8_t *p, double v)
 {
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+    memcpy(p, &v, sizeof v);
+#else
     uint64_t bits;
     memcpy(&bits, &v, sizeof bits);
     put32(p, (uint32_t)bits);
     put32(p + 4, (uint32_t)(bits >> 32));
+#endif
 }
 static double get64f(const uint8_t *p)
 {
-    uint64_t bits = (uint64_t)get32(p) | ((uint64_t)get32(p + 4) << 32);
     double v;
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+    memcpy(&v, p, sizeof v);
+#else
+    uint64_t bits = (uint64_t)get32(p) | ((uint64_t)get32(p + 4) << 32);
     memcpy(&v, &bits, sizeof v);
+#endif
     return v;
 }
 static void put_pairs(uint8_t *p, const double *const *pairs, int n)

@@ -8,6 +8,7 @@
 #ifndef TL_PROTOCOL_H
 #define TL_PROTOCOL_H
 
+#include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
 
@@ -154,7 +155,108 @@ typedef struct {
 uint16_t tl_crc16(const uint8_t *data, size_t len);
 uint32_t tl_schema_hash(void);
 
-/* COBS: returns the encoded length (no delimiter) or 0 if out_cap is too small. */
+/* COBS, one byte at a time: the writer and the reader below are the only implementation
+ * (the block functions, the frame codec and the device's receiver all use them), so a
+ * frame's bytes are stuffed as they are produced and unstuffed as they arrive, with no
+ * pass over a copy. Inline: they run for every byte on the Cortex-M3. */
+
+/* the most bytes COBS makes of len bytes (no delimiter) */
+#define TL_COBS_MAX(len) ((len) + (len) / 254u + 1u)
+
+typedef struct {
+    uint8_t *out;                   /* holds at least TL_COBS_MAX of what is put */
+    size_t o;                       /* bytes written so far, the open block's code too */
+    size_t code_at;                 /* where the open block's code byte goes */
+    uint8_t code;                   /* 1 + the open block's data bytes */
+} tl_cobs_writer;
+
+static inline void tl_cobs_writer_begin(tl_cobs_writer *w, uint8_t *out)
+{
+    w->out = out;
+    w->code_at = 0;
+    w->o = 1;
+    w->code = 1;
+}
+
+/* one byte, for a run that cannot fill a block (under 254 bytes since the last zero):
+ * every frame (TL_MAX_RAW is less) */
+static inline void tl_cobs_put_short(tl_cobs_writer *w, uint8_t byte)
+{
+    if (byte == 0) {
+        w->out[w->code_at] = w->code;
+        w->code_at = w->o++;
+        w->code = 1;
+        return;
+    }
+    w->out[w->o++] = byte;
+    w->code++;
+}
+
+static inline void tl_cobs_put(tl_cobs_writer *w, uint8_t byte)
+{
+    tl_cobs_put_short(w, byte);
+    if (w->code == 0xFF) {                  /* a full block: 254 data bytes, no zero */
+        w->out[w->code_at] = w->code;
+        w->code_at = w->o++;
+        w->code = 1;
+    }
+}
+
+/* closes the last block; returns the encoded length (no delimiter) */
+static inline size_t tl_cobs_writer_end(tl_cobs_writer *w)
+{
+    w->out[w->code_at] = w->code;
+    return w->o;
+}
+
+typedef struct {
+    uint8_t *out;
+    size_t cap;
+    size_t o;                       /* decoded bytes so far */
+    uint8_t left;                   /* data bytes left in this block; 0: a code is next */
+    bool zero_due;                  /* the block before ended in an (implied) zero */
+    bool bad;                       /* out of room */
+} tl_cobs_reader;
+
+static inline void tl_cobs_reader_begin(tl_cobs_reader *r, uint8_t *out, size_t cap)
+{
+    r->out = out;
+    r->cap = cap;
+    r->o = 0;
+    r->left = 0;
+    r->zero_due = false;
+    r->bad = false;
+}
+
+/* one stuffed byte, never the 0x00 delimiter */
+static inline void tl_cobs_take(tl_cobs_reader *r, uint8_t byte)
+{
+    if (r->left == 0) {                     /* a code byte opens a block */
+        if (r->zero_due) {
+            if (r->o < r->cap)
+                r->out[r->o++] = 0;
+            else
+                r->bad = true;
+        }
+        r->zero_due = byte != 0xFF;
+        r->left = (uint8_t)(byte - 1u);
+        return;
+    }
+    if (r->o < r->cap)
+        r->out[r->o++] = byte;
+    else
+        r->bad = true;
+    r->left--;
+}
+
+/* the decoded length at the delimiter, or (size_t)-1 (a block cut short, or no room) */
+static inline size_t tl_cobs_reader_end(const tl_cobs_reader *r)
+{
+    return r->bad || r->left != 0 ? (size_t)-1 : r->o;
+}
+
+/* COBS of a block: returns the encoded length (no delimiter) or 0 if out_cap is smaller
+ * than TL_COBS_MAX(len). */
 size_t tl_cobs_encode(const uint8_t *in, size_t len, uint8_t *out, size_t out_cap);
 /* returns the decoded length, or (size_t)-1 if the input is not valid COBS */
 size_t tl_cobs_decode(const uint8_t *in, size_t len, uint8_t *out, size_t out_cap);
@@ -176,6 +278,10 @@ size_t tl_frame_encode(uint8_t version, uint8_t type, uint16_t sequence,
 #define TL_ERR_TYPE (-4)
 #define TL_ERR_SIZE (-5)
 int tl_frame_decode(const uint8_t *frame, size_t len, tl_header *header, uint8_t *payload);
+
+/* The checks of tl_frame_decode on a frame already unstuffed (n bytes, or (size_t)-1 for
+ * bad COBS): 0 and the header, its payload at raw + TL_HEADER_SIZE; or a negative error */
+int tl_frame_check(const uint8_t *raw, size_t n, tl_header *header);
 
 /* little-endian packing of each layout */
 void tl_pack_hello(const tl_hello *m, uint8_t *out);

@@ -150,13 +150,17 @@ int main(void)
     setup_encoder_interrupts();
     setup_watchdog();
     for (;;) {
+        uint8_t received[16];                              /* the RX FIFO's depth */
+        size_t n_received = 0;
         uint32_t lsr = U0_LSR;
-        while (lsr & LSR_RDR) {
+        while ((lsr & LSR_RDR) && n_received < sizeof received) {
             if (lsr & LSR_ERRORS)
                 device.rx_errors++;
-            tl_device_rx_byte(&device, (uint8_t)U0_RBR, now_us());
+            received[n_received++] = (uint8_t)U0_RBR;
             lsr = U0_LSR;
         }
+        if (n_received > 0)
+            tl_device_rx_bytes(&device, received, n_received, now_us());
         if (tick_due) {
             tick_due = false;
             tl_device_set_estop(&device, !((FIO0PIN >> ESTOP_PIN) & 1u));

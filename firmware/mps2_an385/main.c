@@ -78,6 +78,19 @@ static void ring_put(ring *r, uint8_t byte)
     }
 }
 
+/* the bytes that can be read in one piece from the tail (up to the head or the end) */
+static size_t ring_run(const ring *r, const uint8_t **start)
+{
+    uint16_t head = r->head;
+    *start = r->data + r->tail;
+    return head >= r->tail ? (size_t)(head - r->tail) : sizeof r->data - r->tail;
+}
+
+static void ring_skip(ring *r, size_t n)
+{
+    r->tail = (uint16_t)((r->tail + n) % sizeof r->data);
+}
+
 static bool ring_get(ring *r, uint8_t *byte)
 {
     if (r->tail == r->head)
@@ -208,8 +221,9 @@ int main(void)
     uint16_t host_len = 0, host_sent = 0;
     for (;;) {
         uint8_t byte;
-        while (ring_get(&host_rx, &byte))
-            tl_device_rx_byte(&device, byte, now_us());
+        const uint8_t *run;
+        for (size_t n; (n = ring_run(&host_rx, &run)) > 0; ring_skip(&host_rx, n))
+            tl_device_rx_bytes(&device, run, n, now_us());
         while (ring_get(&plant_rx, &byte))
             plant_rx_byte(byte);
         if (tick_due) {

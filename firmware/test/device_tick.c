@@ -21,10 +21,11 @@
 
 static tl_device dev;
 
+/* as a board's UART hands them over: up to a 16-byte FIFO's worth at a time */
 static void receive(const uint8_t *frame, size_t n, uint32_t now)
 {
-    for (size_t i = 0; i < n; ++i)
-        tl_device_rx_byte(&dev, frame[i], now);
+    for (size_t i = 0; i < n; i += 16)
+        tl_device_rx_bytes(&dev, frame + i, n - i < 16 ? n - i : 16, now);
 }
 
 static size_t frame_of(uint8_t type, const uint8_t *payload, uint8_t *out)

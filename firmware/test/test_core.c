@@ -205,6 +205,80 @@ static void test_garbage_resynchronises(void)
     CHECK(d.streaming);
 }
 
+/* frames are queued contiguously and the UART takes any number of bytes at a time: read
+ * a little faster than STATE comes, every frame arrives whole and in order, as the queue
+ * is moved to the front again and again; read slower, whole frames are dropped, never a
+ * part of one */
+static void test_tx_queue_keeps_whole_frames_in_order(void)
+{
+    for (int slow = 0; slow < 2; ++slow) {
+        tl_device d;
+        tl_device_config cfg;
+        tl_device_default_config(&cfg);
+        tl_device_init(&d, &cfg, 1u, 0);
+        hello(&d, TL_PROTOCOL_VERSION, tl_schema_hash(), 0);
+        static uint8_t got[200000];
+        size_t n_got = 0;
+        uint32_t ticks = 0;
+        for (uint32_t t = 0; t < 3000000u; t += 1000u, ++ticks) {
+            tl_device_tick(&d, t);
+            n_got += tl_device_take_tx(&d, got + n_got, slow ? 23u : 37u);
+        }
+        n_got += tl_device_take_tx(&d, got + n_got, TL_TX_CAPACITY);
+        int frames = 0, in_order = 1, bad = 0;
+        uint16_t last = 0;
+        size_t start = 0;
+        for (size_t i = 0; i < n_got; ++i) {
+            if (got[i] != 0)
+                continue;
+            tl_header h;
+            uint8_t payload[TL_MAX_PAYLOAD];
+            if (tl_frame_decode(got + start, i - start, &h, payload) == 0) {
+                if (frames > 0 && (uint16_t)(h.sequence - last) != 1u && !slow)
+                    in_order = 0;
+                if (frames > 0 && (int16_t)(h.sequence - last) <= 0)
+                    in_order = 0;
+                last = h.sequence;
+                frames++;
+            } else {
+                bad++;
+            }
+            start = i + 1;
+        }
+        CHECK(bad == 0 && in_order && start == n_got);
+        CHECK(slow ? frames < (int)ticks : frames == (int)ticks + 1);   /* + the HELLO_ACK */
+    }
+}
+
+/* a UART hands bytes over in runs of any length: a HELLO cut at every point, between
+ * stray delimiters, is obeyed once; the same bytes one at a time too */
+static void test_a_frame_cut_anywhere_is_received_once(void)
+{
+    uint8_t p[TL_HELLO_SIZE], frame[TL_MAX_FRAME + 2];
+    tl_hello m = {tl_schema_hash()};
+    tl_pack_hello(&m, p);
+    frame[0] = 0;
+    size_t n = 1 + tl_frame_encode(TL_PROTOCOL_VERSION, TL_MSG_HELLO, 1u, p, frame + 1,
+                                   TL_MAX_FRAME);
+    frame[n++] = 0;
+    for (size_t cut = 0; cut <= n; ++cut) {
+        tl_device d;
+        tl_device_config cfg;
+        tl_device_default_config(&cfg);
+        tl_device_init(&d, &cfg, 1u, 0);
+        tl_device_rx_bytes(&d, frame, cut, 0);
+        tl_device_rx_bytes(&d, frame + cut, n - cut, 0);
+        CHECK(d.frames_ok == 1 && d.rx_errors == 0 && d.streaming);
+    }
+    tl_device d;
+    tl_device_config cfg;
+    tl_device_default_config(&cfg);
+    tl_device_init(&d, &cfg, 1u, 0);
+    for (size_t i = 0; i < n; ++i)
+        tl_device_rx_byte(&d, frame[i], 0);
+    CHECK(d.frames_ok == 1 && d.rx_errors == 0 && d.streaming);
+}
+
 /* the CONFIG_ACK results and the last TERMS among the frames the device queued */
 static int take_acks(tl_device *d, uint8_t *results, int cap, tl_terms *terms, int *n_terms)
 {
@@ -335,6 +409,8 @@ int main(void)
     test_watchdog_latches_until_clear_fault_and_enable();
     test_estop_latches();
     test_garbage_resynchronises();
+    test_a_frame_cut_anywhere_is_received_once();
+    test_tx_queue_keeps_whole_frames_in_order();
     test_device_loop_configured_then_follows_holds_and_trips();
     if (failures) {
         fprintf(stderr, "%d check(s) failed\n", failures);

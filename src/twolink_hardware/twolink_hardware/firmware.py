@@ -78,7 +78,8 @@ def library() -> ctypes.CDLL:
         'tl_device_default_config': (None, [ctypes.POINTER(DeviceConfig)]),
         'tl_device_init': (None, [ctypes.c_void_p, ctypes.POINTER(DeviceConfig),
                                   ctypes.c_uint32, ctypes.c_uint32]),
-        'tl_device_rx_byte': (None, [ctypes.c_void_p, ctypes.c_uint8, ctypes.c_uint32]),
+        'tl_device_rx_bytes': (None, [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_size_t,
+                                      ctypes.c_uint32]),
         'tl_device_set_encoder': (None, [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint8]),
         'tl_device_set_estop': (None, [ctypes.c_void_p, ctypes.c_bool]),
         'tl_device_tick': (None, [ctypes.c_void_p, ctypes.c_uint32]),
@@ -137,8 +138,8 @@ class FirmwareDevice:
         return DeviceConfig.from_buffer(self._buf)
 
     def receive(self, data: bytes, now_us: int) -> None:
-        for byte in data:
-            self._lib.tl_device_rx_byte(self._buf, byte, now_us & 0xFFFFFFFF)
+        """The bytes a read brought, in one call (the firmware's FIFO path)."""
+        self._lib.tl_device_rx_bytes(self._buf, bytes(data), len(data), now_us & 0xFFFFFFFF)
 
     def set_encoder(self, joint: int, ab: int) -> None:
         self._lib.tl_device_set_encoder(self._buf, joint, ab)
