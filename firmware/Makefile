@@ -35,7 +35,10 @@ test: build/host/test_core
 	./build/host/test_core
 
 ARM := arm-none-eabi-
-ARM_FLAGS := -mcpu=cortex-m3 -mthumb -Os -ffunction-sections -fdata-sections -ffreestanding
+# -O2, the flags the cycle budget is counted with (test/device_tick.c): -Os saves 1 KB of
+# the 512 KB of flash and costs the device loop's tick about 1,900 instructions
+ARM_OPT := -mcpu=cortex-m3 -mthumb -O2
+ARM_FLAGS := $(ARM_OPT) -ffunction-sections -fdata-sections -ffreestanding
 lpc1768: build/lpc1768/twolink.bin
 	$(ARM)size build/lpc1768/twolink.elf
 
@@ -50,7 +53,7 @@ build/lpc1768/twolink.bin: build/lpc1768/twolink.elf
 	python3 lpc1768/checksum.py $@
 
 # Semihosted programs for QEMU's mps2-an385 (Cortex-M3, soft-float, newlib's libm)
-QEMU_FLAGS := -mcpu=cortex-m3 -mthumb -O2 --specs=rdimon.specs -Tmps2_an385/semihost.ld
+QEMU_FLAGS := $(ARM_OPT) --specs=rdimon.specs -Tmps2_an385/semihost.ld
 build/mps2_an385/%.elf: test/%.c $(CORE) $(HDRS) mps2_an385/vectors.c mps2_an385/semihost.ld
 	@mkdir -p $(@D)
 	$(ARM)gcc $(CFLAGS_PORT) $(QEMU_FLAGS) -o $@ mps2_an385/vectors.c $< $(CORE) -lm

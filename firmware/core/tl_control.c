@@ -56,7 +56,7 @@ void tl_pid_update(const double *g, double i_term, double error, double dt, doub
         }
     } else if (g[TL_G_ANTIWINDUP] == TL_ANTIWINDUP_BACK_CALCULATION) {
         double tt = g[TL_G_TRACKING_TIME];
-        if (isfinite(tt))
+        if (tl_isfinite(tt))
             i_candidate += dt * (o - u) / tt;
     }
     *out = o;
@@ -165,10 +165,10 @@ const tl_control_output *tl_controller_update(tl_controller *c, const double q_d
                                               double dt_s)
 {
     const tl_control_config *k = &c->config;
-    int finite = isfinite(dt_s);
+    int finite = tl_isfinite(dt_s);
     for (int j = 0; j < 2; ++j)
-        finite = finite && isfinite(q_d[j]) && isfinite(qd_d[j]) && isfinite(qdd_d[j])
-            && isfinite(q_meas[j]) && isfinite(qd_meas[j]);
+        finite = finite && tl_isfinite(q_d[j]) && tl_isfinite(qd_d[j]) && tl_isfinite(qdd_d[j])
+            && tl_isfinite(q_meas[j]) && tl_isfinite(qd_meas[j]);
     if (!finite || dt_s <= 0.0) {
         if (!c->has_output) {
             memset(&c->last, 0, sizeof c->last);

@@ -16,6 +16,18 @@
 #ifndef TL_CONTROL_H
 #define TL_CONTROL_H
 
+#include <stdint.h>
+#include <string.h>
+
+/* isfinite(x) from the exponent bits: the same answer for every double, without the two
+ * soft-float comparisons (about 60 instructions) the Cortex-M3 build calls for isfinite */
+static inline int tl_isfinite(double x)
+{
+    uint64_t bits;
+    memcpy(&bits, &x, sizeof bits);
+    return ((bits >> 52) & 0x7FFu) != 0x7FFu;
+}
+
 /* kernel.PLANT_FIELDS: the controller's model of the arm (feedforward) */
 enum { TL_P_A, TL_P_B, TL_P_D, TL_P_D22, TL_P_G1, TL_P_G2, TL_P_K_TAU, TL_P_K_EMF,
        TL_P_V_STICK, TL_PLANT_FIELDS };

@@ -127,7 +127,7 @@ static void answer_config(tl_device *d, uint8_t section, uint8_t joint, uint8_t 
 static bool all_finite(const double *v, unsigned n)
 {
     for (unsigned k = 0; k < n; ++k)
-        if (!isfinite(v[k]))
+        if (!tl_isfinite(v[k]))
             return false;
     return true;
 }
@@ -179,7 +179,7 @@ static uint8_t apply_config(tl_device *d, const tl_config *c)
     }
     /* every value finite but a gains row's tracking time (inf: no back-calculation) */
     for (unsigned k = 0; k < n; ++k)
-        if (!isfinite(c->values[k]) &&
+        if (!tl_isfinite(c->values[k]) &&
             !(c->section == TL_SECTION_GAINS && k == TL_G_TRACKING_TIME && c->values[k] > 0))
             return TL_CONFIG_INVALID;
     memcpy(row, c->values, n * sizeof(double));

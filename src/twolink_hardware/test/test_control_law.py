@@ -265,7 +265,8 @@ def test_one_control_update_fits_the_tick_on_a_cortex_m3(m3_programs, tmp_path):
 def test_the_device_loops_whole_tick_fits_the_1_ms_budget_on_a_cortex_m3(m3_programs, mode):
     """firmware/test/device_tick.c: tl_device_tick with the loop on the device (measure,
     reference, law, duty, STATE and TERMS framed) and the receipt of a tick's host frames
-    (REF and a keepalive), instructions counted in QEMU over 200 ticks."""
+    (REF and a keepalive), instructions counted in QEMU over 200 ticks. Deterministic, so
+    held to issue 19's aim: a quarter of the budget, the worst tick and receipt summed."""
     done = firmware.run_in_qemu(m3_programs / 'device_tick.elf', ['200', mode], icount=True)
     assert done.returncode == 0, done.stderr
     counts = {kind: [int(line.split()[1]) for line in done.stdout.splitlines()
@@ -275,4 +276,4 @@ def test_the_device_loops_whole_tick_fits_the_1_ms_budget_on_a_cortex_m3(m3_prog
     print(f'FIGURE m3_device_tick_{mode}_instructions_median='
           f'{statistics.median(counts["tick"]):.0f}+rx {statistics.median(counts["rx"]):.0f}')
     print(f'FIGURE m3_device_tick_{mode}_share_of_1ms_at_96MHz={worst / TICK_BUDGET_CYCLES:.1%}')
-    assert worst < TICK_BUDGET_CYCLES
+    assert worst <= TICK_BUDGET_CYCLES / 4, (max(counts['tick']), max(counts['rx']))
