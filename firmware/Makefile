@@ -58,7 +58,8 @@ build/mps2_an385/%.elf: test/%.c $(CORE) $(HDRS) mps2_an385/vectors.c mps2_an385
 	@mkdir -p $(@D)
 	$(ARM)gcc $(CFLAGS_PORT) $(QEMU_FLAGS) -o $@ mps2_an385/vectors.c $< $(CORE) -lm
 
-# The graph port for mps2-an385 (main.c: host protocol on UART0, the plant on UART1)
+# The graph port for mps2-an385 (main.c: the tick and the host protocol through a mailbox
+# in PSRAM that the plant's process maps, a doorbell on UART1)
 mps2: build/mps2_an385/twolink.elf
 	$(ARM)size $<
 

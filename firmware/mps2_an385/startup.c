@@ -4,11 +4,7 @@
 
 extern uint32_t _sbss, _ebss, _estack;
 int main(void);
-void systick_handler(void);
-void uart0_rx_handler(void);
-void uart0_tx_handler(void);
 void uart1_rx_handler(void);
-void uart1_tx_handler(void);
 
 static void default_handler(void)
 {
@@ -28,11 +24,8 @@ __attribute__((section(".isr_vector"), used)) void (*const vectors[16 + 4])(void
     [6] = default_handler,         /* UsageFault */
     [11] = default_handler,        /* SVCall */
     [14] = default_handler,        /* PendSV */
-    [15] = systick_handler,
-    [16 + 0] = uart0_rx_handler,
-    [16 + 1] = uart0_tx_handler,
+    [15] = default_handler,        /* SysTick: not used, the plant's doorbell is the timer */
     [16 + 2] = uart1_rx_handler,
-    [16 + 3] = uart1_tx_handler,
 };
 
 void Reset_Handler(void)

@@ -1,5 +1,9 @@
-"""The firmware's graph port on QEMU's mps2-an385 (``--hardware qemu``): the plant channel's
-frames, and the board itself ticking the plant from its own 1 kHz timer."""
+"""The firmware's graph port on QEMU's mps2-an385 (``--hardware qemu``): the mailbox the
+plant's process shares with the emulated board, and the board itself booting and
+answering its ticks."""
+import ctypes
+import os
+import select
 import threading
 
 from hypothesis import given
@@ -7,19 +11,12 @@ from hypothesis import strategies as st
 import pytest
 
 from twolink_core.parameter_file import build_scenario
-from twolink_hardware import qemu_mcu
-from twolink_hardware.qemu_mcu import BridgeFrames
+from twolink_hardware.qemu_mcu import D2H_SIZE
+from twolink_hardware.qemu_mcu import H2D_SIZE
+from twolink_hardware.qemu_mcu import Mailbox
+from twolink_hardware.qemu_mcu import MailboxLink
 from twolink_hardware.qemu_mcu import QemuBoard
 from twolink_hardware.qemu_mcu import bridge_pwm
-from twolink_hardware.qemu_mcu import pins_frame
-
-
-def bridge_frame(d1, a1, b1, d2, a2, b2, corrupt=False):
-    payload = bytes((d1, a1, b1, d2, a2, b2))
-    check = qemu_mcu.BRIDGE
-    for byte in payload:
-        check ^= byte
-    return bytes((qemu_mcu.SYNC, qemu_mcu.BRIDGE)) + payload + bytes((check ^ corrupt,))
 
 
 def test_the_l298n_pins_give_the_signed_duty():
@@ -28,36 +25,49 @@ def test_the_l298n_pins_give_the_signed_duty():
     assert bridge_pwm(120, 0, 0) == 0 and bridge_pwm(120, 1, 1) == 0
 
 
-@given(st.lists(st.tuples(st.integers(0, 255), st.integers(0, 1), st.integers(0, 1),
-                          st.integers(0, 255), st.integers(0, 1), st.integers(0, 1)),
-                max_size=20),
-       st.integers(1, 12))
-def test_bridge_frames_cut_anywhere_come_out_whole_and_in_order(frames, cut):
-    data = b''.join(bridge_frame(*f) for f in frames)
-    rx, out = BridgeFrames(), []
-    for k in range(0, len(data), cut):
-        out += rx.feed(data[k:k + cut])
-    assert out == [(bridge_pwm(*f[:3]), bridge_pwm(*f[3:])) for f in frames]
-    assert rx.bad_frames == 0
+def test_the_mailbox_layout_is_the_firmwares():
+    """main.c's ``mailbox``: the offsets the firmware's fields have (it reports its size;
+    a test here checks the fields' places, which a size alone would not)."""
+    offsets = {name: getattr(Mailbox, name).offset for name, _ in Mailbox._fields_}
+    assert offsets['tick_seq'] == 4 and offsets['counts'] == 12
+    assert offsets['done_seq'] == 24 and offsets['bridge'] == 28
+    assert offsets['h2d_head'] == 36 and offsets['d2h_tail'] == 48
+    assert offsets['h2d'] == 68 and offsets['d2h'] == 68 + H2D_SIZE
+    assert ctypes.sizeof(Mailbox) == 68 + H2D_SIZE + D2H_SIZE
 
 
-def test_a_corrupted_bridge_frame_is_dropped_and_counted_and_the_next_one_read():
-    rx = BridgeFrames()
-    out = rx.feed(b'\x00\x17' + bridge_frame(10, 1, 0, 0, 0, 0, corrupt=True)
-                  + bridge_frame(30, 0, 1, 40, 1, 0))
-    assert out == [(-30, 40)] and rx.bad_frames == 1
+@given(st.lists(st.binary(min_size=0, max_size=1500), max_size=30))
+def test_host_bytes_cross_the_rings_whole_and_in_order_across_the_wrap(chunks):
+    """The plant's side writes the host's bytes and reads the device's; here a second
+    view of the same buffer plays the firmware: the rings wrap, indices run free, and a
+    full ring takes only what fits."""
+    buffer = bytearray(ctypes.sizeof(Mailbox))
+    link, core = MailboxLink(buffer), Mailbox.from_buffer(buffer)
+    core.h2d_tail = core.h2d_head = core.d2h_head = core.d2h_tail = 0xFFFFFF00  # wrap soon
+    sent, got_by_core, got_by_plant = b'', b'', b''
+    for chunk in chunks:
+        n = link.to_device(chunk)
+        assert n == min(len(chunk), H2D_SIZE - (core.h2d_head - core.h2d_tail) % 2**32)
+        sent += chunk[:n]
+        while core.h2d_tail != core.h2d_head:           # the core takes them
+            got_by_core += bytes((core.h2d[core.h2d_tail % H2D_SIZE],))
+            core.h2d_tail = (core.h2d_tail + 1) % 2**32
+        for byte in chunk[:n]:                          # and echoes them back
+            core.d2h[core.d2h_head % D2H_SIZE] = byte
+            core.d2h_head = (core.d2h_head + 1) % 2**32
+        got_by_plant += link.from_device()
+    assert got_by_core == sent and got_by_plant == sent
 
 
-def test_a_pins_frame_carries_negative_counts_and_the_estop():
-    frame = pins_frame(-3, 70000, True)
-    assert frame[:2] == bytes((qemu_mcu.SYNC, qemu_mcu.PINS)) and len(frame) == 12
-    assert int.from_bytes(frame[2:6], 'little', signed=True) == -3
-    assert int.from_bytes(frame[6:10], 'little', signed=True) == 70000
-    assert frame[10] == 1
-    check = 0
-    for byte in frame[1:-1]:
-        check ^= byte
-    assert check == frame[-1]
+def test_a_tick_is_posted_whole_and_answered_by_its_number():
+    buffer = bytearray(ctypes.sizeof(Mailbox))
+    link, core = MailboxLink(buffer), Mailbox.from_buffer(buffer)
+    link.post_tick(123000, (-3, 70000), True)
+    assert (core.tick_time_us, list(core.counts), core.estop) == (123000, [-3, 70000], 1)
+    assert not link.answered()
+    core.bridge[:6] = (200, 0, 1, 17, 1, 0)
+    core.done_seq = core.tick_seq
+    assert link.answered() and link.bridge_pwm() == (-200, 17)
 
 
 @pytest.fixture
@@ -73,20 +83,18 @@ def board():
 
 
 @pytest.mark.wallclock
-def test_the_board_ticks_the_plant_and_its_pty_is_silent_until_a_hello(board):
-    """The firmware sends a BRIDGE frame at every tick of its own timer (0 duty: it boots
-    disarmed) and the plant answers each; the host pty stays silent (the device never
-    speaks first)."""
-    import os
-    import select
+def test_the_board_boots_answers_its_ticks_and_is_silent_until_a_hello(board):
+    """The firmware boots (its magic and the mailbox's size), answers every tick the
+    plant posts with the bridge's pins (0 duty: it boots disarmed), and the host pty
+    stays silent (the device never speaks first)."""
+    assert board.mailbox.booted() and board.mailbox.layout_matches()
     stop = threading.Event()
     served = threading.Thread(target=board.serve, args=(stop,))
     served.start()
     try:
         fd = os.open(board.link_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-        deadline_ticks = 300
         spoke = b''
-        while board.stats['ticks'] < deadline_ticks:
+        while board.mailbox.box.done_seq < 300:         # the firmware's answers
             if select.select([fd], [], [], 0.05)[0]:
                 spoke += os.read(fd, 4096)
             assert served.is_alive()
@@ -95,4 +103,6 @@ def test_the_board_ticks_the_plant_and_its_pty_is_silent_until_a_hello(board):
         stop.set()
         served.join()
     assert spoke == b''
-    assert board.frames.bad_frames == 0
+    assert board.pwm == (0, 0)
+    print(f'FIGURE qemu_ticks_unanswered={board.stats["unanswered_ticks"]}'
+          f'/{board.stats["ticks"]}')

@@ -366,8 +366,9 @@ def build_qemu_programs() -> Path:
 
 
 def build_board_firmware() -> Path:
-    """Cross-compile the firmware's graph port for mps2-an385 (``make mps2``: host
-    protocol on UART0, the plant channel on UART1); returns the ELF."""
+    """Cross-compile the firmware's graph port for mps2-an385 (``make mps2``: the tick
+    and the host protocol through a mailbox in PSRAM, a doorbell on UART1); returns the
+    ELF."""
     root = firmware_dir()
     if shutil.which('arm-none-eabi-gcc') is None:
         raise FirmwareBuildError('the Cortex-M3 build needs arm-none-eabi-gcc '

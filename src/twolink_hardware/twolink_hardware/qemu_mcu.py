@@ -3,24 +3,30 @@ qemu`` and ``python -m twolink_hardware.qemu_mcu``.
 
 ``qemu-system-arm -M mps2-an385`` runs the firmware's graph port
 (``firmware/mps2_an385/main.c``, built by ``make -C firmware mps2``): the cross-compiled
-core, soft-float, newlib's libm, its own SysTick at 1 kHz. Its UART0 carries the host
-protocol on a pty (the device path printed first, a stable symlink to it), which the
-serial driver bridge opens as it would the LPC1768's USB serial. Its UART1 is the plant
-channel, a Unix socket this process serves: every firmware tick sends a BRIDGE frame
-(both L298N channels' duty and direction pins), and this process answers with a PINS
-frame after advancing the plant by that tick with the bridge's voltage: both encoders'
-counts (from 0 at power-up, as the quadrature decoder counts) and the e-stop input. The
-plant thus steps on the emulated MCU's clock, one tick at a time, however late this
-process reads.
+core, soft-float, newlib's libm. This process is its surroundings, through a mailbox in
+the board's PSRAM, which QEMU maps from a file this process maps too (:class:`Mailbox`):
 
-Faults from stdin, one per line: ``estop on|off``, ``quit`` (the virtual MCU's byte
-faults, stall and unplug are not emulated here).
+* the timer: at every 1 ms of the wall clock the plant is stepped with the duties the
+  firmware drove last (both L298N channels' pins), the tick's time, both encoders'
+  counts (from 0 at power-up, as the quadrature decoder counts) and the e-stop input
+  are posted, and a doorbell byte on UART1 wakes the core, which runs its tick and rings
+  back;
+* the USB serial: the host protocol's bytes between two rings in the mailbox and a pty
+  (the device path printed first, a stable symlink to it), which the serial driver bridge
+  opens as it would the LPC1768's. A host that does not read loses bytes at the pty, as
+  from a USB CDC device; the emulated core never waits for it.
+
+QEMU's UART models pass one byte per system call, and its WFI wake-ups on SysTick were
+irregular: a byte stream and a timer inside the emulator could not keep 1 kHz beside the
+graph on two cores (README). Faults from stdin, one per line: ``estop on|off``, ``quit``
+(the virtual MCU's byte faults, stall and unplug are not emulated here).
 """
 from __future__ import annotations
 
+import ctypes
+import mmap
 import os
 import random
-import re
 import select
 import shutil
 import signal
@@ -37,6 +43,7 @@ from twolink_core.model.plant import Plant
 from twolink_core.sim.simulation import Scenario
 from twolink_hardware.firmware import FirmwareBuildError
 from twolink_hardware.firmware import build_board_firmware
+from twolink_hardware.mcu_sim import PtyLink
 from twolink_hardware.mcu_sim import add_board_arguments
 from twolink_hardware.mcu_sim import check_board_arguments
 from twolink_hardware.mcu_sim import command_main
@@ -46,14 +53,27 @@ from twolink_hardware.mcu_sim import take_timer_priority
 MACHINE = 'mps2-an385'
 #: where the firmware's two strap words live (``power_up_words`` in main.c, board.ld)
 STRAPS_ADDRESS = 0x20000000
-#: the plant channel's frames (main.c): SYNC, type, payload, XOR of type and payload
-SYNC = 0xA5
-BRIDGE = ord('B')          # duty1 in1 in2 duty2 in1 in2
-PINS = ord('E')            # count1 count2 (int32 little-endian), e-stop (0/1)
-BRIDGE_PAYLOAD = 6
-#: the firmware's tick (SysTick at 1 kHz)
+#: the board's 16 MB PSRAM at 0x21000000, which QEMU maps from a file: the mailbox
+PSRAM_BYTES = 16 * 1024 * 1024
+MAILBOX_MAGIC = 0x31514C54               # "TLQ1"
+H2D_SIZE, D2H_SIZE = 4096, 8192
+#: the firmware's tick
 TICK_S = 1e-3
-_PTY_LINE = re.compile(rb'char device redirected to (\S+) \(label host\)')
+DOORBELL = b'T'
+
+
+class Mailbox(ctypes.Structure):
+    """``mailbox`` in firmware/mps2_an385/main.c (keep both alike): the tick's inputs
+    and outputs and the host protocol's two byte rings; each side writes its own
+    fields, ring indices run free and are masked."""
+    _fields_ = [('magic', ctypes.c_uint32), ('tick_seq', ctypes.c_uint32),
+                ('tick_time_us', ctypes.c_uint32), ('counts', ctypes.c_int32 * 2),
+                ('estop', ctypes.c_uint32), ('done_seq', ctypes.c_uint32),
+                ('bridge', ctypes.c_uint8 * 8), ('h2d_head', ctypes.c_uint32),
+                ('h2d_tail', ctypes.c_uint32), ('d2h_head', ctypes.c_uint32),
+                ('d2h_tail', ctypes.c_uint32), ('size', ctypes.c_uint32),
+                ('reserved', ctypes.c_uint32 * 3), ('h2d', ctypes.c_uint8 * H2D_SIZE),
+                ('d2h', ctypes.c_uint8 * D2H_SIZE)]
 
 
 def bridge_pwm(duty: int, in1: int, in2: int) -> int:
@@ -66,47 +86,59 @@ def bridge_pwm(duty: int, in1: int, in2: int) -> int:
     return 0
 
 
-class BridgeFrames:
-    """The plant channel's receiver: bytes in, (pwm1, pwm2) per complete BRIDGE frame
-    out; a frame with a wrong check byte is dropped and counted."""
+class MailboxLink:
+    """The plant's side of the mailbox: the tick's inputs out, the bridge in, and the
+    host protocol's bytes relayed through the two rings."""
 
-    def __init__(self) -> None:
-        self._buf = bytearray()
-        self.bad_frames = 0
+    def __init__(self, buffer) -> None:
+        self.box = Mailbox.from_buffer(buffer)
 
-    def feed(self, data: bytes) -> list[tuple[int, int]]:
-        self._buf += data
-        out = []
-        size = 2 + BRIDGE_PAYLOAD + 1
-        while True:
-            start = self._buf.find(bytes((SYNC, BRIDGE)))
-            if start < 0:
-                del self._buf[:max(0, len(self._buf) - 1)]
-                return out
-            if len(self._buf) - start < size:
-                del self._buf[:start]
-                return out
-            frame = self._buf[start:start + size]
-            check = 0
-            for byte in frame[1:-1]:
-                check ^= byte
-            if check != frame[-1]:
-                self.bad_frames += 1
-                del self._buf[:start + 1]
-                continue
-            d1, a1, b1, d2, a2, b2 = frame[2:2 + BRIDGE_PAYLOAD]
-            out.append((bridge_pwm(d1, a1, b1), bridge_pwm(d2, a2, b2)))
-            del self._buf[:start + size]
+    def booted(self) -> bool:
+        """The firmware has set up its side (its magic and layout size written)."""
+        return self.box.magic == MAILBOX_MAGIC
 
+    def layout_matches(self) -> bool:
+        return self.box.size == ctypes.sizeof(Mailbox)
 
-def pins_frame(count1: int, count2: int, estop: bool) -> bytes:
-    """A PINS frame: both encoders' counts and the e-stop input."""
-    payload = (count1 & 0xFFFFFFFF).to_bytes(4, 'little') + \
-        (count2 & 0xFFFFFFFF).to_bytes(4, 'little') + bytes((1 if estop else 0,))
-    check = PINS
-    for byte in payload:
-        check ^= byte
-    return bytes((SYNC, PINS)) + payload + bytes((check,))
+    def post_tick(self, time_us: int, counts, estop: bool) -> None:
+        box = self.box
+        box.tick_time_us = time_us & 0xFFFFFFFF
+        box.counts[0], box.counts[1] = counts
+        box.estop = 1 if estop else 0
+        box.tick_seq = (box.tick_seq + 1) & 0xFFFFFFFF     # last: the inputs are whole
+
+    def answered(self) -> bool:
+        """The firmware has run the tick posted last."""
+        return self.box.done_seq == self.box.tick_seq
+
+    def bridge_pwm(self) -> tuple[int, int]:
+        b = self.box.bridge
+        return bridge_pwm(b[0], b[1], b[2]), bridge_pwm(b[3], b[4], b[5])
+
+    def to_device(self, data: bytes) -> int:
+        """Host bytes into the ring, as many as fit; returns how many."""
+        box = self.box
+        head = box.h2d_head
+        n = min(len(data), H2D_SIZE - ((head - box.h2d_tail) & 0xFFFFFFFF))
+        at = head % H2D_SIZE
+        first = min(n, H2D_SIZE - at)
+        base = ctypes.addressof(box.h2d)
+        ctypes.memmove(base + at, data, first)
+        ctypes.memmove(base, data[first:n], n - first)
+        box.h2d_head = (head + n) & 0xFFFFFFFF          # last: the bytes are there
+        return n
+
+    def from_device(self) -> bytes:
+        """The firmware's bytes since the last call."""
+        box = self.box
+        tail, head = box.d2h_tail, box.d2h_head
+        n = (head - tail) & 0xFFFFFFFF
+        at = tail % D2H_SIZE
+        first = min(n, D2H_SIZE - at)
+        base = ctypes.addressof(box.d2h)
+        data = ctypes.string_at(base + at, first) + ctypes.string_at(base, n - first)
+        box.d2h_tail = head
+        return data
 
 
 class QemuBoard:
@@ -128,85 +160,152 @@ class QemuBoard:
         self.watchdog_ms = watchdog_ms
         self.estop = estop
         self.noise = random.Random(seed).getrandbits(32)
-        self._dir = tempfile.mkdtemp(prefix='twolink-qemu-')
-        self.link_path = link_path or os.path.join(self._dir, 'tty')
-        self.frames = BridgeFrames()
+        shm = '/dev/shm' if os.path.isdir('/dev/shm') else None
+        self._dir = tempfile.mkdtemp(prefix='twolink-qemu-', dir=shm)
+        self.link = PtyLink(link_path)
+        self.link_path = self.link.link_path
         self.qemu: subprocess.Popen | None = None
-        self.conn: socket.socket | None = None
-        self.stats = {'ticks': 0, 'late_reads': 0, 'max_ticks_per_read': 0}
+        self.doorbell: socket.socket | None = None
+        self.mailbox: MailboxLink | None = None
+        self._map: mmap.mmap | None = None
+        self._to_device = bytearray()           # host bytes the ring had no room for
+        self.pwm = (0, 0)
+        self._t0_ns = time.monotonic_ns()
+        self.stats = {'ticks': 0, 'unanswered_ticks': 0, 'late_wakeups': 0,
+                      'bytes_in': 0, 'bytes_out': 0}
 
     def start(self, timeout_s: float = 30.0) -> str:
-        """Build the firmware, start QEMU, accept its plant channel; return the device
-        path (a symlink to QEMU's pty)."""
+        """Build the firmware, start QEMU with the mailbox mapped, wait for the
+        firmware's boot; return the device path (the pty's stable symlink)."""
         elf = build_board_firmware()
         if shutil.which('qemu-system-arm') is None:
             raise FirmwareBuildError('--hardware qemu needs qemu-system-arm '
                                      '(scripts/setup.sh installs it)')
-        sock_path = os.path.join(self._dir, 'plant.sock')
+        psram = os.path.join(self._dir, 'psram')
+        with open(psram, 'wb') as f:
+            f.truncate(PSRAM_BYTES)
+        fd = os.open(psram, os.O_RDWR)
+        try:
+            self._map = mmap.mmap(fd, mmap.PAGESIZE * (1 + ctypes.sizeof(Mailbox)
+                                                       // mmap.PAGESIZE))
+        finally:
+            os.close(fd)
+        self.mailbox = MailboxLink(self._map)
         server = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        server.bind(sock_path)
+        server.bind(os.path.join(self._dir, 'doorbell.sock'))
         server.listen(1)
-        argv = ['qemu-system-arm', '-M', MACHINE, '-nographic', '-monitor', 'none',
-                '-chardev', 'pty,id=host', '-chardev', f'socket,id=plant,path={sock_path}',
-                '-serial', 'chardev:host', '-serial', 'chardev:plant', '-kernel', str(elf),
+        server.settimeout(timeout_s)
+        argv = ['qemu-system-arm', '-M', f'{MACHINE},memory-backend=psram',
+                '-object', f'memory-backend-file,id=psram,size={PSRAM_BYTES},'
+                           f'mem-path={psram},share=on',
+                '-nographic', '-monitor', 'none',
+                '-chardev', f'socket,id=doorbell,path={self._dir}/doorbell.sock',
+                '-serial', 'null', '-serial', 'chardev:doorbell', '-kernel', str(elf),
                 '-device', f'loader,addr={STRAPS_ADDRESS:#x},data={self.noise:#x},'
                            'data-len=4',
                 '-device', f'loader,addr={STRAPS_ADDRESS + 4:#x},data={self.watchdog_ms},'
                            'data-len=4']
         self.qemu = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + timeout_s
-        server.settimeout(timeout_s)
         try:
-            self.conn, _ = server.accept()
+            self.doorbell, _ = server.accept()
+        except OSError as err:
+            raise FirmwareBuildError(f'QEMU did not connect its UART ({err}): '
+                                     f'{self._qemu_output()}') from err
         finally:
             server.close()
-        out = b''
-        while (match := _PTY_LINE.search(out)) is None:
-            if time.monotonic() > deadline or self.qemu.poll() is not None:
-                raise FirmwareBuildError(f'QEMU gave no host pty: {out.decode().strip()}')
-            if select.select([self.qemu.stdout], [], [], 0.2)[0]:
-                out += os.read(self.qemu.stdout.fileno(), 4096)
-        pty = match.group(1).decode()
-        tmp = f'{self.link_path}.new'
-        os.symlink(pty, tmp)
-        os.replace(tmp, self.link_path)
-        self.log(f'QEMU {MACHINE} pid {self.qemu.pid}: host protocol on {pty}, '
+        # the firmware rings once when its side of the mailbox is set up
+        if not select.select([self.doorbell], [], [], timeout_s)[0] \
+                or not self.doorbell.recv(16) or not self.mailbox.booted():
+            raise FirmwareBuildError(f'the firmware did not boot in QEMU: '
+                                     f'{self._qemu_output()}')
+        self.doorbell.setblocking(False)
+        if not self.mailbox.layout_matches():
+            raise FirmwareBuildError(
+                f'the firmware\'s mailbox is {self.mailbox.box.size} bytes, this side\'s '
+                f'{ctypes.sizeof(Mailbox)}: rebuild both (make -C firmware mps2)')
+        self.log(f'QEMU {MACHINE} pid {self.qemu.pid}: host protocol on {self.link_path}, '
                  f'boot noise {self.noise:08x}')
         return self.link_path
+
+    def _qemu_output(self) -> str:
+        if self.qemu is not None and self.qemu.poll() is not None and self.qemu.stdout:
+            return self.qemu.stdout.read().decode(errors='replace').strip()
+        return '(QEMU still running)'
 
     def counts(self) -> tuple[int, int]:
         return tuple(kernel.encoder_counts(q, self.rad_per_count) - z
                      for q, z in zip(self.plant.position, self.zero_counts))
 
-    def tick(self, pwm: tuple[int, int]) -> bytes:
-        """One firmware tick with these duties on the bridge: the plant's answer."""
-        volts = [duty_to_voltage(p, self.driver) for p in pwm]
-        for _ in range(self.steps_per_tick):
+    def now_us(self) -> int:
+        return (time.monotonic_ns() - self._t0_ns) // 1000
+
+    def tick(self, time_us: int, plant_ticks: int = 1) -> None:
+        """The plant advanced by ``plant_ticks`` firmware ticks with the bridge's duties
+        held, then the firmware's tick at ``time_us`` posted and its doorbell rung."""
+        volts = [duty_to_voltage(p, self.driver) for p in self.pwm]
+        for _ in range(self.steps_per_tick * plant_ticks):
             self.plant.step(*volts)
+        if self.stats['ticks'] and not self.mailbox.answered():
+            self.stats['unanswered_ticks'] += 1     # the firmware late for its tick
+        self.mailbox.post_tick(time_us, self.counts(), self.estop)
         self.stats['ticks'] += 1
-        return pins_frame(*self.counts(), self.estop)
+        try:
+            self.doorbell.send(DOORBELL)
+        except BlockingIOError:
+            pass                                    # QEMU not reading: rung already
+
+    def _relay(self) -> None:
+        """The host protocol's bytes between the pty and the mailbox's rings: from the
+        host as they come, to the host through the pty's buffer (a host that does not
+        read loses bytes there, as from a USB CDC device; the emulated core never
+        waits for it)."""
+        incoming = self.link.read()
+        if incoming:
+            self.stats['bytes_in'] += len(incoming)
+            self._to_device += incoming
+        if self._to_device:
+            del self._to_device[:self.mailbox.to_device(bytes(self._to_device))]
+        out = self.mailbox.from_device()
+        if out:
+            self.stats['bytes_out'] += len(out)
+            self.link.write(out)
 
     def serve(self, stop: threading.Event) -> None:
-        """Answer every BRIDGE frame until ``stop`` or QEMU ends."""
-        assert self.conn is not None
-        self.conn.sendall(pins_frame(0, 0, self.estop))     # the pins at power-up
+        """The firmware's 1 kHz timer on the wall clock's 1 ms grid until ``stop`` or
+        QEMU ends: the plant stepped with the duties the firmware answered last, the
+        tick posted; between ticks the host's bytes relayed both ways as they come. A
+        late wake-up (this process descheduled) integrates the plant ticks it missed
+        with the duties held and posts one tick at the grid point due last, as mcu_sim's
+        timer does."""
+        assert self.doorbell is not None and self.mailbox is not None
+        period_us = round(TICK_S * 1e6)
+        self._t0_ns = time.monotonic_ns()
+        next_us = 0
         while not stop.is_set():
-            if not select.select([self.conn], [], [], 0.1)[0]:
-                if self.qemu is not None and self.qemu.poll() is not None:
-                    self.log(f'QEMU ended with {self.qemu.returncode}')
-                    return
+            now = self.now_us()
+            if now >= next_us:
+                ticks = 1 + (now - next_us) // period_us
+                self.stats['late_wakeups'] += ticks > 1
+                self.tick(next_us + (ticks - 1) * period_us, ticks)
+                next_us += ticks * period_us
                 continue
-            data = self.conn.recv(65536)
-            if not data:
-                self.log('QEMU closed the plant channel')
+            watched = [self.doorbell]
+            if self.link.master is not None:
+                watched.append(self.link.master)
+            readable = select.select(watched, [], [], (next_us - now) / 1e6)[0]
+            if self.doorbell in readable:
+                try:
+                    if not self.doorbell.recv(4096):
+                        self.log('QEMU closed the doorbell channel')
+                        return
+                except BlockingIOError:
+                    pass
+                self.pwm = self.mailbox.bridge_pwm()
+            self._relay()
+            if self.qemu is not None and self.qemu.poll() is not None:
+                self.log(f'QEMU ended with {self.qemu.returncode}')
                 return
-            ticks = self.frames.feed(data)
-            self.stats['late_reads'] += len(ticks) > 1
-            self.stats['max_ticks_per_read'] = max(self.stats['max_ticks_per_read'],
-                                                   len(ticks))
-            if ticks:
-                self.conn.sendall(b''.join(self.tick(pwm) for pwm in ticks))
 
     def command(self, line: str) -> str:
         words = line.split()
@@ -219,8 +318,8 @@ class QemuBoard:
                          'emulated board')
 
     def close(self) -> None:
-        if self.conn is not None:
-            self.conn.close()
+        if self.doorbell is not None:
+            self.doorbell.close()
         if self.qemu is not None and self.qemu.poll() is None:
             self.qemu.terminate()
             try:
@@ -230,8 +329,13 @@ class QemuBoard:
                 self.qemu.wait()
         if self.qemu is not None and self.qemu.stdout is not None:
             self.qemu.stdout.close()
-        if os.path.lexists(self.link_path):
-            os.unlink(self.link_path)
+        self.mailbox = None                   # its view of the map goes before the map
+        if self._map is not None:
+            try:
+                self._map.close()
+            except BufferError:
+                pass
+        self.link.close()
         shutil.rmtree(self._dir, ignore_errors=True)
 
 
@@ -258,8 +362,7 @@ def run(args) -> int:
         board.close()
         st = board.stats
         board.log(f'stats: seconds={time.monotonic() - started:.2f} '
-                  + ' '.join(f'{k}={v}' for k, v in st.items())
-                  + f' bad_frames={board.frames.bad_frames}')
+                  + ' '.join(f'{k}={v}' for k, v in st.items()))
     return 0
 
 

@@ -45,8 +45,8 @@ def add_graph_arguments(parser, plan_for: str) -> None:
     parser.add_argument('--hardware', metavar='PORT', default=None,
                         help='run against the device on PORT (a path or pyserial URL) '
                         'instead of the plant node, in realtime; "sim": a virtual MCU '
-                        '(twolink mcu-sim); "qemu": the firmware on an emulated Cortex-M3 '
-                        '(mps2-an385), experimental')
+                        '(twolink mcu-sim); "qemu": the firmware cross-compiled, on an '
+                        'emulated Cortex-M3 (mps2-an385)')
     parser.add_argument('--plan', action='append', default=[], metavar='NAME:=VALUE',
                         help=f'{plan_for}: a setting of the identification plan, e.g. '
                         'speeds:=16, max_speed_rad_s:=[0.6,1.2], joints:=[2] (repeatable; '

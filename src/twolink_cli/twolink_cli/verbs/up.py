@@ -71,8 +71,8 @@ def add_graph_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--hardware', metavar='PORT', default=None,
                         help='drive the device on PORT (a path or pyserial URL) instead of '
                         'the plant node, in realtime; "sim": start a virtual MCU for it; '
-                        '"qemu": the firmware on an emulated Cortex-M3 (mps2-an385), '
-                        'experimental (README)')
+                        '"qemu": the firmware cross-compiled, on an emulated Cortex-M3 '
+                        '(mps2-an385, README)')
     add_arrangement_options(parser)
 
 
