@@ -44,12 +44,12 @@ DOMAIN = 95
 STALLS_S = (0.0, 0.05, 0.2, 0.5)
 
 
-def run(location: str, stall_s: float, seconds: float) -> dict:
-    log_dir = tempfile.mkdtemp(prefix=f'twolink-loop-{location}-')
+def run(board: str, location: str, stall_s: float, seconds: float) -> dict:
+    log_dir = tempfile.mkdtemp(prefix=f'twolink-loop-{board}-{location}-')
     overrides = ['trajectory.kind:=sinusoid', 'controller.mode:=pid_friction_feedforward',
                  f'controller.location:={location}']
     session = GraphSession(overrides=overrides, domain_id=DOMAIN, log_dir=log_dir,
-                           hardware='sim')
+                           hardware=board)
     try:
         states = session.record(interfaces.JOINT_STATES, JointState)
         device_terms = session.record(interfaces.DEVICE_TERMS, Float64MultiArray) \
@@ -75,26 +75,39 @@ def run(location: str, stall_s: float, seconds: float) -> dict:
     ref = np.array([traj.sample(t / 1e9).position for t in stamps])
     keep = stamps >= 1e9                           # after the first second
     rmse = np.degrees(np.sqrt(np.mean((ref[keep] - pos[keep]) ** 2, axis=0)))
-    trips = open(session.mcu.log_path).read().count('watchdog tripped')
+    # the bridge names every latched stop the device reports (both boards)
+    bridge_log = open(session.graph.node(interfaces.BRIDGE_NODE).log_path).read()
+    trips = bridge_log.count('device disarmed (watchdog)')
     return {'rmse_deg': rmse, 'trips': trips, 'underruns': underruns}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=6.0)
+    parser.add_argument('--boards', default='sim',
+                        help='comma-separated: sim (the virtual MCU), qemu (the firmware '
+                             'on an emulated Cortex-M3)')
+    parser.add_argument('--stalls', default=','.join(f'{s:g}' for s in STALLS_S),
+                        help='host stalls in s, comma-separated (0: none)')
     args = parser.parse_args()
+    stalls = [float(s) for s in args.stalls.split(',')]
     show_bare('baseline (bare 1 ms sleep loop)', bare_loop(2.0))
     rows = {}
-    for location in ('host', 'device'):
-        for stall in STALLS_S:
-            rows[location, stall] = got = run(location, stall, args.seconds)
-            print(f'{location:6s} stall {stall * 1000:4.0f} ms: RMSE '
-                  f'{got["rmse_deg"][0]:.2f} / {got["rmse_deg"][1]:.2f} deg, watchdog trips '
-                  f'{got["trips"]}, underrun ticks {got["underruns"]}', flush=True)
+    for board in args.boards.split(','):
+        for location in ('host', 'device'):
+            for stall in stalls:
+                rows[board, location, stall] = got = run(board, location, stall,
+                                                         args.seconds)
+                print(f'{board:4s} {location:6s} stall {stall * 1000:4.0f} ms: RMSE '
+                      f'{got["rmse_deg"][0]:.2f} / {got["rmse_deg"][1]:.2f} deg, watchdog '
+                      f'trips {got["trips"]}, underrun ticks {got["underruns"]}', flush=True)
     show_bare('baseline again', bare_loop(2.0))
-    host, device = rows['host', 0.0]['rmse_deg'], rows['device', 0.0]['rmse_deg']
-    print(f'device / host RMSE without stalls: {device[0] / host[0]:.2f} / '
-          f'{device[1] / host[1]:.2f}')
+    for board in args.boards.split(','):
+        if (board, 'host', 0.0) in rows and (board, 'device', 0.0) in rows:
+            host = rows[board, 'host', 0.0]['rmse_deg']
+            device = rows[board, 'device', 0.0]['rmse_deg']
+            print(f'{board}: device / host RMSE without stalls: {device[0] / host[0]:.2f} / '
+                  f'{device[1] / host[1]:.2f}')
 
 
 if __name__ == '__main__':

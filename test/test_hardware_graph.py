@@ -181,6 +181,30 @@ def test_the_loop_on_the_device_holds_the_set_point_and_rides_out_host_stalls(
     assert np.all(held < 0.5), held                   # held the set point through both
 
 
+def test_the_firmware_in_qemu_closes_the_loop_and_holds_the_set_point(make_session,
+                                                                      tmp_path):
+    """``--hardware qemu``, controller.location device: the cross-compiled firmware on
+    the emulated Cortex-M3 (soft-float, newlib's libm) runs the law on the points the
+    host streams, its 1 ms tick kept by the plant's process, the host protocol through
+    both sides' codecs. Issue 19's aim for the 60 deg set point is 0.25 deg; the
+    assertion is the virtual MCU's device test's bound."""
+    session = make_session(hardware='qemu', overrides=['controller.location:=device'],
+                           log_dir=str(tmp_path / 'logs'))
+    states = session.record(interfaces.JOINT_STATES, JointState)
+    session.start(timeout_s=60)
+    session.run_until_sim_time(3.0, timeout_s=60)
+    session.close()
+    stamps, pos, _ = joint_state_arrays(states.messages)
+    err = steady_error_deg(stamps, pos, TARGET)
+    figure('qemu_device_loop_setpoint_error_deg', f'{err[0]:.3f}/{err[1]:.3f}')
+    print('(virtual MCU, device location: 0.08 / 0.17 deg in the README)')
+    assert 'the device closes the loop' in bridge_log(session)
+    assert 'device disarmed' not in bridge_log(session), bridge_log(session)
+    assert np.all(err < 0.5), (err, mcu_log(session))
+    stats = re.search(r'stats: .*', mcu_log(session))
+    figure('qemu_board_stats', stats.group(0) if stats else '(none)')
+
+
 LOCATIONS = pytest.mark.parametrize('location', ['host', 'device'])
 
 
