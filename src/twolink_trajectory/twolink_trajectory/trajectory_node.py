@@ -15,6 +15,8 @@ while it runs. Parameters: ``robot.arm.*`` and ``timing.*`` (read-only), ``traje
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path
 from sensor_msgs.msg import JointState
@@ -42,6 +44,22 @@ from twolink_ros.node_support import Throttled
 from twolink_ros.parameters import ConfigParameters
 from twolink_ros.process import run_node
 
+
+@dataclass(frozen=True)
+class TipInput:
+    """One tip point as a message gave it, with the fields a refusal names: ``frame_field``
+    (its frame), ``point_field`` (its coordinates) and ``name`` (the waypoint in the
+    planner's messages); ``time_s`` the graph time it is reached at (None: timed by
+    the speed)."""
+
+    frame_id: str
+    x: float
+    y: float
+    z: float
+    time_s: float | None
+    frame_field: str
+    point_field: str
+    name: str
 
 class TrajectoryNode(CountingNode):
     """Thin ROS wrapper around :class:`twolink_core.control.trajectory.Trajectory`."""
@@ -132,9 +150,9 @@ class TrajectoryNode(CountingNode):
         stamp (graph time; 0: now)."""
         p = msg.point
         topic = interfaces.TIP_TARGET
-        self._follow_tip(topic, msg.header.stamp, [(
+        self._follow_tip(topic, msg.header.stamp, [TipInput(
             msg.header.frame_id, p.x, p.y, p.z, None, f'{topic}.header.frame_id',
-            f'{topic}.point')])
+            f'{topic}.point', topic)])
 
     def _on_tip_path(self, msg: Path) -> None:
         """Tip waypoints: each pose's stamp the graph time it is reached at, or all 0
@@ -153,24 +171,25 @@ class TrajectoryNode(CountingNode):
             p = pose.pose.position
             frame_field = (f'{topic}.poses[{k}].header.frame_id' if pose.header.frame_id
                            else f'{topic}.header.frame_id')
-            points.append((pose.header.frame_id or msg.header.frame_id, p.x, p.y, p.z,
-                           stamp / NS_PER_S if timed else None, frame_field,
-                           f'{topic}.poses[{k}].pose.position'))
+            points.append(TipInput(pose.header.frame_id or msg.header.frame_id,
+                                   p.x, p.y, p.z, stamp / NS_PER_S if timed else None,
+                                   frame_field, f'{topic}.poses[{k}].pose.position',
+                                   f'{topic}.poses[{k}]'))
         self._follow_tip(topic, msg.header.stamp, points)
 
-    def _follow_tip(self, topic: str, stamp, points: list) -> None:
+    def _follow_tip(self, topic: str, stamp, points: list[TipInput]) -> None:
         """Plan the tip path (:class:`twolink_core.control.tip_path.TipPath`) and follow it;
         refused (the reason logged, throttled): the reference goes on as it was."""
         cfg = self._params.configs['trajectory']
         arm = self._params.configs['robot.arm']
         try:
-            for frame, x, y, z, _, frame_field, point_field in points:
-                validate_point(frame, x, y, z, frame_field, point_field)
+            for point in points:
+                validate_point(point.frame_id, point.x, point.y, point.z,
+                               point.frame_field, point.point_field)
             start_s = self._start_s(stamp)
             path = TipPath(start_s, self._sample(start_s),
-                           [TipWaypoint(x, y, t, name=point_field.rsplit('.', 2)[0]
-                                        if topic == interfaces.TIP_PATH else topic)
-                            for _, x, y, _, t, _, point_field in points],
+                           [TipWaypoint(point.x, point.y, point.time_s, name=point.name)
+                            for point in points],
                            arm.link1_length_m, arm.link2_length_m, cfg.tip_elbow,
                            TipLimits(cfg.tip_speed_m_s, cfg.tip_singular_margin,
                                      cfg.position_limit_rad, cfg.velocity_limit_rad_s),
