@@ -99,42 +99,32 @@ def hardware_session(make_session, tmp_path, overrides=(), record_to=None,
     return session, states, voltage
 
 
-def test_setpoint_and_tracking_through_the_virtual_mcu_recorded_and_analysed(
-        make_session, tmp_path):
-    """60 deg set point and 0.5 Hz tracking, realtime through the device, recorded, then
-    `twolink analyze`'s code on the bag. Figures printed beside lockstep's."""
+def test_tracking_through_the_virtual_mcu_recorded_and_analysed(make_session, tmp_path):
+    """0.5 Hz tracking, realtime through the device in host location, recorded, then
+    `twolink analyze`'s code on the bag; the samples on the plant-step grid and in order.
+    (The set point through the device: the device-location tests below, on the virtual
+    MCU and in QEMU; benchmarks/device_loop.py prints both locations' figures.)"""
     from twolink_analysis.analysis import analyze
-    figures = {}
-    # the step settles within 1.2 s and its error is taken over the last 1 s; the
-    # sinusoid's RMSE covers more than one 2 s period
-    for kind, seconds in (('step', 3.0), ('sinusoid', 3.0)):
-        bag = str(tmp_path / f'bag_{kind}')
-        session, states, _ = hardware_session(make_session, tmp_path / kind,
-                                              [f'trajectory.kind:={kind}'], record_to=bag,
-                                              watch_voltage=False)
-        session.start(timeout_s=60)
-        session.run_until_sim_time(seconds, timeout_s=60)
-        session.close()
-        result = analyze(bag, str(tmp_path / f'analysis_{kind}'), title=kind)
-        figures[kind] = result.metrics
-        if kind == 'step':
-            stamps, pos, _ = joint_state_arrays(states.messages)
-            err = steady_error_deg(stamps, pos, TARGET)
-            # the error is a figure, not a pass mark: the loop runs on this host in
-            # Python, so how close it holds depends on how much of 1 kHz the machine
-            # gives it (measured: 0.4 / 24 deg beside another test; the paper's loop on
-            # the microcontroller is issue 19)
-            figure('virtual_mcu_setpoint_error_deg', f'{err[0]:.3f}/{err[1]:.3f}')
-            print('(lockstep: 0.10 / 0.07 deg)')
-            assert np.all(np.isfinite(err)), err
-            # on the plant-step grid, in order (how many: a figure, it depends on load)
-            assert np.all(stamps % 1_000_000 == 0) and np.all(np.diff(stamps) > 0)
-            assert stamps[-1] >= seconds * 1e9
-            print(f'samples received {len(stamps)} in {stamps[-1] / 1e9:.2f} s')
-        else:
-            rmse = [figures[kind][j]['rmse_deg'] for j in interfaces.JOINT_NAMES]
-            figure('virtual_mcu_tracking_rmse_deg', f'{rmse[0]:.2f}/{rmse[1]:.2f}')
-            assert all(np.isfinite(rmse)), (rmse, mcu_log(session))
+    seconds = 3.0                       # more than one 2 s period of the sinusoid
+    bag = str(tmp_path / 'bag_sinusoid')
+    session, states, _ = hardware_session(make_session, tmp_path / 'sinusoid',
+                                          ['trajectory.kind:=sinusoid'], record_to=bag,
+                                          watch_voltage=False)
+    session.start(timeout_s=60)
+    session.run_until_sim_time(seconds, timeout_s=60)
+    session.close()
+    result = analyze(bag, str(tmp_path / 'analysis_sinusoid'), title='sinusoid')
+    rmse = [result.metrics[j]['rmse_deg'] for j in interfaces.JOINT_NAMES]
+    # the RMSE is a figure, not a pass mark: the loop runs on this host in Python, so how
+    # close it follows depends on how much of 1 kHz the machine gives it (the paper's loop
+    # on the microcontroller: controller.location device)
+    figure('virtual_mcu_tracking_rmse_deg', f'{rmse[0]:.2f}/{rmse[1]:.2f}')
+    assert all(np.isfinite(rmse)), (rmse, mcu_log(session))
+    stamps, _, _ = joint_state_arrays(states.messages)
+    # on the plant-step grid, in order (how many: a figure, it depends on load)
+    assert np.all(stamps % 1_000_000 == 0) and np.all(np.diff(stamps) > 0)
+    assert stamps[-1] >= seconds * 1e9
+    print(f'samples received {len(stamps)} in {stamps[-1] / 1e9:.2f} s')
 
 
 def test_the_loop_on_the_device_holds_the_set_point_and_rides_out_host_stalls(
