@@ -221,7 +221,13 @@ def test_a_host_killed_the_other_warns_and_holds_safe(hosts, tmp_path, domain_id
               extra=['--set', 'timing.realtime_priority:=0'])
     run.wait_for('a', 'graph matched')
     run.wait_for('b', 'graph matched')
-    wait_for_text(lambda: run.log('b'), 'first control sample', 30.0)   # the loop closed
+    wait_for_text(lambda: run.log('b'), 'first control sample', 30.0)
+    # the loop closed through host a: its bridge has forwarded a command of each joint
+    # (b's first sample alone is not enough: under load b was once killed before its
+    # first commands reached a, so a's watchdog never armed, never tripped, and
+    # 'commands resumed' never came)
+    for pwm in interfaces.PWM:
+        wait_for_text(lambda: run.log('a'), f'{pwm}: first command', 30.0)
     killed_at = time.time()
     for pid in run.node_pids('b'):
         os.kill(pid, signal.SIGKILL)

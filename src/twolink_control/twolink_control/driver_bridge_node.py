@@ -164,7 +164,10 @@ class DriverBridgeNode(CountingNode):
         if not self._lockstep:
             self._answers.command(joint, now)
         verdict = self._watchdog.command(joint, now)
-        if verdict == 'resumed':
+        if verdict == 'first':
+            self.get_logger().info(f'{interfaces.PWM[joint]}: first command: the loop is '
+                                   'closed through the bridge')
+        elif verdict == 'resumed':
             self.get_logger().info(f'{interfaces.PWM[joint]}: commands resumed')
             self._warn.rearm(f'watchdog{joint}')     # the next trip is a new one: log it
             if self._lockstep and not self._pace.take(joint):

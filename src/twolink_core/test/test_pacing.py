@@ -69,16 +69,18 @@ def test_command_watchdog_lockstep_and_realtime():
     dog = CommandWatchdog(lockstep=True, timeout_s=2.0)
     assert dog.command(0, 0.0) == 'unsolicited'
     assert dog.control_step(1.0) == []
-    assert dog.command(0, 1.1) == 'forward' and dog.check(3.1) == [1]
+    assert dog.command(0, 1.1) == 'first' and dog.check(3.1) == [1]
     assert dog.control_step(4.0) == [1]                   # tripped: answered at once
     assert dog.command(1, 4.1) == 'resumed'
     assert dog.check(6.2) == [0]                          # joint 0 trips again
     dog.reset()                                           # the plant restarted
-    assert dog.control_step(7.0) == [] and dog.command(0, 7.1) == 'forward'
+    assert dog.control_step(7.0) == [] and dog.command(0, 7.1) == 'first'
+    assert dog.control_step(8.0) == [] and dog.command(0, 8.1) == 'forward'
     rt = CommandWatchdog(lockstep=False, timeout_s=0.25)
     assert rt.check(100.0) == []                          # not armed before a command
-    assert rt.command(0, 1.0) == 'forward' and rt.check(1.2) == [] and rt.check(1.3) == [0]
+    assert rt.command(0, 1.0) == 'first' and rt.check(1.2) == [] and rt.check(1.3) == [0]
     assert rt.check(1.4) == [] and rt.command(0, 1.5) == 'resumed'
+    assert rt.command(0, 1.6) == 'forward'
     rt.reset()
     assert rt.check(100.0) == []                          # disarmed until a command
 

@@ -326,6 +326,7 @@ class CommandWatchdog:
         self.awaiting = [False] * joints
         self.awaiting_since = 0.0
         self.last_command: list[float | None] = [None] * joints
+        self.forwarded = [False] * joints       # a command of this joint went out
 
     def reset(self) -> None:
         """A new lockstep timeline (the plant restarted at t = 0): nothing tripped or
@@ -338,6 +339,7 @@ class CommandWatchdog:
         self.tripped = [False] * joints
         self.awaiting = [False] * joints
         self.last_command = [None] * joints
+        self.forwarded = [False] * joints
 
     def control_step(self, now: float) -> list[int]:
         """Lockstep: a control step's sample went out; returns the tripped joints, to be
@@ -353,8 +355,9 @@ class CommandWatchdog:
 
     def command(self, joint: int, now: float) -> str:
         """A command for ``joint``: 'resumed' (it was tripped; in lockstep that step was
-        answered already, so drop it), 'forward' or 'unsolicited' (lockstep, outside a
-        control step: drop it)."""
+        answered already, so drop it), 'first' (the joint's first command to go out since
+        the start or a reset: the loop is closed through the bridge), 'forward', or
+        'unsolicited' (lockstep, outside a control step: drop it)."""
         self.last_command[joint] = now
         if self.tripped[joint]:
             self.tripped[joint] = False
@@ -362,6 +365,9 @@ class CommandWatchdog:
         if self.lockstep and not self.awaiting[joint]:
             return 'unsolicited'
         self.awaiting[joint] = False
+        if not self.forwarded[joint]:
+            self.forwarded[joint] = True
+            return 'first'
         return 'forward'
 
     def check(self, now: float) -> list[int]:
