@@ -140,6 +140,8 @@ def test_realtime_link_outage_gives_0_v_then_resumes_bumpless(hosts, tmp_path, d
     # runner's own view of /clock, at normal priority beside the loop's, lags seconds):
     # 2 s of control, for the arm to reach its set point, then 1 s without the link
     wait_for_text(lambda: run.log('b'), 'first control sample', 60.0)
+    for pwm in interfaces.PWM:                # and its commands reached host a's bridge
+        wait_for_text(lambda: run.log('a'), f'{pwm}: first command', 30.0)
     time.sleep(2.0)                                   # the fault's schedule, not a wait
     hosts.link(False)
     down_ns = time.time_ns()
