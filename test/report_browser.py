@@ -3,6 +3,16 @@ and check it as a user would see it."""
 import math
 import shutil
 
+#: Chromium, even headless on a file:// page, looks names up and opens HTTPS
+#: connections in the background (measured: 48 packets off the machine in one 3 s
+#: launch; they made test_fault_isolation's off-loopback count 9 when the two tests
+#: overlapped). Test traffic stays on this machine: no background services, every name
+#: unresolvable, every connection to a closed local port (measured with these: 0).
+OFFLINE = ('--disable-background-networking', '--disable-component-update',
+           '--disable-domain-reliability', '--disable-sync', '--no-pings',
+           '--disable-breakpad', '--dns-prefetch-disable', '--no-first-run',
+           '--host-resolver-rules=MAP * ~NOTFOUND', '--proxy-server=127.0.0.1:9')
+
 
 def check_report(path, bag_states):
     """Load ``path``; return (console errors, images (complete, width), animations checked).
@@ -17,7 +27,7 @@ def check_report(path, bag_states):
     errors, checked = [], []
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=browser_path,
-                                     args=['--no-sandbox', '--disable-gpu'])
+                                     args=['--no-sandbox', '--disable-gpu', *OFFLINE])
         try:
             page = browser.new_page()
             page.on('console', lambda m: errors.append(m.text) if m.type == 'error' else None)
