@@ -10,11 +10,11 @@ import pytest
 from twolink_core.errors import ParameterError
 from twolink_core.ident import fit as ident_fit
 from twolink_core.ident import program as ident_program
+from twolink_core.ident import trial as ident_trial
 from twolink_core.model.dynamics import ArmModel
 from twolink_core.model.dynamics import gravity
 from twolink_core.model.dynamics import gravity_moments
 from twolink_core.model.dynamics import mass_matrix
-from twolink_core.model.params import StribeckParams
 from twolink_core.parameter_file import load_scenario
 from twolink_core.parameter_file import node_key
 from twolink_core.parameter_file import with_overrides
@@ -25,40 +25,8 @@ from twolink_core.studies.study import _scaled_friction
 FRICTION_NAMES = ('fs', 'fc', 'fv', 'vs')
 
 
-def random_plant(seed, masses=True, flat_dip=None):
-    """Scenario whose plant has randomly scaled friction (and masses); the controller's
-    model is the nominal arm (Table 2). ``flat_dip``: every side's Fc that share below its
-    Fs (a nearly flat Stribeck dip, as a worn or lubricated gearbox shows)."""
-    rng = np.random.default_rng(seed)
-    base = Scenario(duration_s=1.0)
-    robot = base.robot
-    while True:                       # redraw a side whose Fs fell below its Fc
-        try:
-            joints = {name: StribeckParams(**{k: v * rng.uniform(0.7, 1.3) for k, v in
-                                              getattr(robot.friction, name).to_dict().items()})
-                      for name in ('joint1', 'joint2')}
-            break
-        except ParameterError:
-            continue
-    if flat_dip is not None:
-        joints = {name: StribeckParams(**{**p.to_dict(), **{
-            f'fc_{side}': getattr(p, f'fs_{side}') * (1.0 - flat_dip) for side in ('pos', 'neg')}})
-            for name, p in joints.items()}
-    arm = robot.arm
-    if masses:
-        arm = arm.replace(link_density_kg_m3=arm.link_density_kg_m3 * rng.uniform(0.85, 1.15),
-                          elbow_motor_mass_kg=arm.elbow_motor_mass_kg * rng.uniform(0.85, 1.15),
-                          payload_mass_kg=rng.uniform(0.0, 0.1))
-    plant = robot.replace(friction=robot.friction.replace(**joints), arm=arm)
-    return base.replace(robot=plant, controller_model=robot)
-
-
-def identify(scenario, plan=None):
-    plan = plan or ident_program.IdentificationPlan()
-    program = ident_program.IdentificationProgram(plan, scenario.believed_robot,
-                                          scenario.timing.control_period_s)
-    record = ident_program.run_offline(program, scenario)
-    return ident_fit.analyze(record, scenario.believed_robot, plan), record
+random_plant = ident_trial.random_plant
+identify = ident_trial.identify_offline
 
 
 def gravity_truth(robot):
@@ -265,3 +233,4 @@ def test_the_stribeck_fit_starts_inside_its_bounds():
     assert 0.0 <= fc <= 0.15 and fv >= 0.0 and vs > 0.0 and math.isfinite(rms)
     fit = ident_fit.fit_stribeck_side([20.0, 30.0, 40.0, 50.0], [0.1, 0.1, 0.1, 0.1], 0.15)
     assert all(math.isfinite(x) for x in fit[:4])
+

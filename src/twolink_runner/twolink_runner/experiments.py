@@ -326,6 +326,7 @@ def identify_friction(ctx: Context, plan=None):
     Raises RuntimeError when the program stopped or a parameter could not be found."""
     from twolink_core.ident import fit as ident_fit
     from twolink_core.ident import program as ident_program
+    from twolink_core.ident import trial as ident_trial
     scenario = ctx.scenario()
     nominal = scenario.believed_robot
     plan = plan or ctx.plan or ident_program.IdentificationPlan()
@@ -345,7 +346,7 @@ def identify_friction(ctx: Context, plan=None):
     result = ident_fit.analyze(rec, nominal, plan)
     out = {'identification': result.to_dict(), 'problems': result.problems,
            'seconds': float(rec.time[-1]) if len(rec.time) else 0.0,
-           'errors_percent': identification_errors(result, scenario.robot)}
+           'errors_percent': ident_trial.errors_percent(result, scenario.robot)}
     if any(f is None for f in result.friction[:len(plan.joints)]) or \
             not all(math.isfinite(x) for x in result.gravity_nm):
         raise RuntimeError('identification incomplete: ' + '; '.join(result.problems[-3:]))
@@ -394,22 +395,6 @@ def identify(ctx: Context) -> dict:
         ctx, [ident_fit.controller_section(ident_fit.identified_robot(nominal, result))],
         [u.text() for u in result.unresolved_vs])
     out['bench'] = friction_bench(ctx)
-    return out
-
-
-def identification_errors(result, robot) -> dict:
-    """Percent error of every identified number against a (simulated) plant's truth."""
-    model = dyn.ArmModel.from_params(robot.arm, robot.motor)
-    truth = dyn.gravity_moments(model)
-    out = {f'gravity_theta{i + 1}': 100.0 * (result.gravity_nm[i] - truth[i]) / truth[i]
-           for i in (0, 1)}
-    for j, fitted in enumerate(result.friction):
-        if fitted is None:
-            continue
-        true = robot.friction.joint(j)
-        for name, value in fitted.to_dict().items():
-            out[f'joint{j + 1}.{name}'] = 100.0 * (value - getattr(true, name)) / \
-                getattr(true, name)
     return out
 
 
