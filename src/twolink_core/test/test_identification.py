@@ -234,3 +234,84 @@ def test_the_stribeck_fit_starts_inside_its_bounds():
     fit = ident_fit.fit_stribeck_side([20.0, 30.0, 40.0, 50.0], [0.1, 0.1, 0.1, 0.1], 0.15)
     assert all(math.isfinite(x) for x in fit[:4])
 
+
+def test_runs_pair_outside_the_vs_band_and_run_alone_inside_it():
+    """Runs together: a speed index runs both joints at once where both speeds lie below
+    or both above the band about the nominal vs, else one joint after the other; a pair
+    shares its start, window and end, and joint 2 moves against joint 1."""
+    robot = Scenario().robot
+    plan = ident_program.IdentificationPlan()
+    program = ident_program.IdentificationProgram(plan, robot, 1e-3)
+    vs = [max(robot.friction.joint(j).vs_pos, robot.friction.joint(j).vs_neg) for j in (0, 1)]
+    runs = [s for s in program.segments if s.kind == 'run']
+    pairs = [s for s in runs if s.companion is not None]
+    alone = [s for s in runs if s.companion is None]
+    assert pairs and alone
+    lo, hi = plan.solo_band_vs
+    for s in pairs:
+        c = s.companion
+        assert (s.joint, c.joint) == (0, 1) and c.direction == -s.direction
+        assert (s.window_s, s.duration_s, s.target) == (c.window_s, c.duration_s, c.target)
+        below = s.speed_rad_s < lo * vs[0] and c.speed_rad_s < lo * vs[1]
+        above = s.speed_rad_s > hi * vs[0] and c.speed_rad_s > hi * vs[1]
+        assert below or above
+    assert any(lo * vs[s.joint] <= s.speed_rad_s <= hi * vs[s.joint] for s in alone)
+    # every joint still runs every speed of its list in both directions
+    for j in (0, 1):
+        for d in (1.0, -1.0):
+            got = sorted(p.speed_rad_s for s in runs for p in s.with_companions()
+                         if p.joint == j and p.direction == d)
+            assert got == pytest.approx(list(plan.speed_list(j)))
+    serial = ident_program.IdentificationProgram(
+        plan.replace(runs_together=False), robot, 1e-3)
+    run_s = [sum(s.duration_s for s in p.segments if s.kind == 'run')
+             for p in (program, serial)]
+    assert run_s[0] < 0.7 * run_s[1]
+
+
+def test_the_held_joint_stands_still_while_the_other_is_probed():
+    """While a joint is probed the other is held without an integral (one that wound up
+    against static friction held it at the edge of slipping: it hunted by a count, and
+    a slip moved the probed joint's breakaway by up to 21 mN m): its count does not
+    change during any ramp, and every probe lies within a duty step of the truth."""
+    scenario = random_plant(1)
+    plan = ident_program.IdentificationPlan()
+    program = ident_program.IdentificationProgram(plan, scenario.believed_robot, 1e-3)
+    record = ident_program.run_offline(program, scenario, max_s=90.0)
+    rpc = scenario.robot.encoder.rad_per_count
+    ramps = [s for s in record.segments if s.kind == 'ramp' and not math.isnan(s.t_end)]
+    assert {s.joint for s in ramps} == {0, 1}
+    for s in ramps:
+        sel = (record.time >= s.t_start) & (record.time <= s.t_end)
+        other = np.floor(record.position[sel, 1 - s.joint] / rpc)
+        assert other.min() == other.max(), (s.joint, s.pose_rad, s.direction)
+    probes, _ = ident_fit._probes(record, scenario.believed_robot, rpc, 4)
+    model = ArmModel.from_params(scenario.robot.arm, scenario.robot.motor)
+    step_nm = scenario.robot.motor.torque_per_volt * 12.0 / 255
+    for p in probes:
+        side = scenario.robot.friction.joint(p.joint)
+        fs = side.fs_pos if p.direction > 0 else side.fs_neg
+        truth = gravity(model, np.array(p.angles))[p.joint] + p.direction * fs
+        assert abs(p.torque_nm - truth) < step_nm, p
+
+
+def test_a_probe_that_breaks_before_its_band_is_repeated_and_left_out():
+    """With slow bands far narrower than the predictions are good, some probes break away
+    in their fast part: each is repeated at once with the whole band, and the analysis
+    takes the repeat, not it."""
+    scenario = random_plant(2)
+    plan = ident_program.IdentificationPlan(band_spreads=0.01, min_band_v=0.0)
+    program = ident_program.IdentificationProgram(plan, scenario.believed_robot, 1e-3)
+    record = ident_program.run_offline(program, scenario, max_s=40.0)
+    ramps = [s for s in record.segments if s.kind == 'ramp' and not math.isnan(s.t_end)]
+    superseded = [i for i, s in enumerate(ramps) if s.superseded]
+    assert superseded
+    for i in superseded:
+        again = ramps[i + 1]
+        assert again.repeat and not again.superseded
+        assert (again.joint, again.pose_rad, again.direction) == \
+            (ramps[i].joint, ramps[i].pose_rad, ramps[i].direction)
+        assert again.band_v == plan.slow_ramp_band_v
+    rpc = scenario.robot.encoder.rad_per_count
+    probes, _ = ident_fit._probes(record, scenario.believed_robot, rpc, 4)
+    assert len(probes) == len([s for s in ramps if s.broke and not s.superseded])

@@ -1,5 +1,7 @@
 """The small state machines of the loop: arrangements, reference matching, sample
 intervals, latency figures, the encoder with missing samples."""
+import math
+
 import pytest
 
 from twolink_core import interfaces
@@ -90,3 +92,26 @@ def test_realtime_streams_may_skip_up_to_the_watchdog_timeout():
     assert lockstep.max_gap_steps(1_000_000) == 0
     assert realtime.max_gap_steps(1_000_000) == 250
     assert realtime.max_gap_steps(4_000_000) == 62
+
+
+def test_count_interpolator_follows_a_steady_slide_between_counts():
+    """A joint sliding at 0.03 rad/s (a count every 32 ms) seen once per ms: between
+    counts the estimate is the true angle and speed (after the first interval), never
+    outside the current count; a joint that stops decays towards 0 rad/s."""
+    from twolink_core.model.encoder import CountInterpolator
+    rpc = EncoderParams().rad_per_count
+    est = CountInterpolator(rpc)
+    speed = -0.03
+    for k in range(1, 400):
+        t = k * 1e-3
+        true = -1.5 + speed * t
+        q = math.floor(true / rpc) * rpc
+        est.update(t, q)
+        if t > 0.1:
+            assert est.velocity(t) == pytest.approx(speed, rel=0.05)
+            # (a change is seen up to a sample late: 0.03 rad/s x 1 ms = 0.03 counts)
+            assert est.angle(t) == pytest.approx(true, abs=0.1 * rpc)
+        assert q - 1e-12 <= est.angle(t) <= q + rpc + 1e-12
+    stopped = 0.399
+    assert abs(est.velocity(stopped + 1.0)) < 0.1 * abs(speed)
+    assert est.still_for_s(stopped + 1.0) > 1.0

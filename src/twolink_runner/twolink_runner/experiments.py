@@ -342,7 +342,7 @@ def identify_friction(ctx: Context, plan=None):
     np.savez(os.path.join(case_dir, 'record.npz'), time=rec.time, position=rec.position,
              voltage=rec.voltage)
     with open(os.path.join(case_dir, 'segments.json'), 'w') as stream:
-        json.dump([vars(seg) for seg in rec.segments], stream, default=float)
+        json.dump([seg.to_dict() for seg in rec.segments], stream, default=float)
     result = ident_fit.analyze(rec, nominal, plan)
     out = {'identification': result.to_dict(), 'problems': result.problems,
            'seconds': float(rec.time[-1]) if len(rec.time) else 0.0,

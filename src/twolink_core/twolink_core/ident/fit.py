@@ -13,10 +13,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twolink_core.errors import ParameterError
+from twolink_core.ident.program import PROBE_FIRST_COUNT
 from twolink_core.ident.program import RUN_TAIL_S
 from twolink_core.ident.program import IdentificationPlan
 from twolink_core.ident.program import Record
 from twolink_core.model.dynamics import ArmModel
+from twolink_core.model.dynamics import coriolis
 from twolink_core.model.dynamics import gravity
 from twolink_core.model.dynamics import gravity_moments
 from twolink_core.model.dynamics import mass_matrix
@@ -28,9 +30,11 @@ from twolink_core.model.params import StribeckParams
 STICK_SLIP_CV = 0.5
 #: ... or whose longest count interval exceeds this many times the interval its speed gives
 STICK_FACTOR = 2.0
-#: the runs the Stribeck fit uses are at least this many times its vs
-#: (see :func:`fit_stribeck_runs`)
-SLIDE_FROM_VS = 1.3
+#: the runs the Stribeck fit uses are at least this many times its vs (see
+#: :func:`fit_stribeck_runs`): below about 2 vs a run's speed still swings enough for its
+#: mean friction to lie above eq. (42) at its mean speed (seen: +2.4 mN m at 1.9 vs on
+#: joint 2), which took vs up to 6.5 % high with 1.3
+SLIDE_FROM_VS = 2.0
 #: ... of the sets of runs consistent with that, the largest whose RMS residual is within
 #: this factor (plus the floor) of the best set's
 FIT_RMS_SLACK = 1.5
@@ -40,6 +44,8 @@ FIT_RMS_FLOOR_NM = 2e-4
 #: dip is a fifth or more of Fs (vs then within 5 %), 4-74 % or unbounded where Fs - Fc
 #: is 2 % of Fs (vs off by 12-140 %)
 VS_RESOLVED_REL = 0.02
+#: the Stribeck fit keeps vs at most the fastest run's speed over this
+VS_MAX_SHARE = 5.0
 
 
 @dataclass
@@ -137,17 +143,11 @@ def breakaway_time(times: NDArray, counts_moved: NDArray, later: int = 4,
     return float(t1 - (tk - t1) * r1 / (rk - r1))
 
 
-#: a probe's motion counts from its second count: a joint resting on a count's edge can
-#: flicker one count as its ramp starts (a jolt from the other joint), which is no
-#: breakaway
-PROBE_FIRST_COUNT = 2
-
-
 def _probes(record: Record, robot: RobotParams, rpc: float, later: int) -> tuple[list, list]:
     probes, problems = [], []
     kt = robot.motor.torque_per_volt
     for seg in record.segments:
-        if seg.kind != 'ramp' or math.isnan(seg.t_end):
+        if seg.kind != 'ramp' or math.isnan(seg.t_end) or seg.superseded:
             continue
         if not seg.broke:
             problems.append(f'joint {seg.joint + 1} never broke away '
@@ -164,9 +164,17 @@ def _probes(record: Record, robot: RobotParams, rpc: float, later: int) -> tuple
         # steps, so it broke away at a step: the one nearest the extrapolated instant. The
         # static friction lies between the level before that step and the level after it:
         # take the middle (at most half a duty step off).
+        # Only the levels of the ramp's slow part count (and the one it entered it with):
+        # a joint that creeps away (a flat dip: little torque left to accelerate it) puts
+        # the extrapolated instant far back, into the fast part, where the levels pass
+        # in milliseconds (seen: 0.4 V early with a 0.1 V band); a probe that moved
+        # before its slow part was repeated (Segment.superseded).
         volts_seen = record.voltage[sel, seg.joint]
         switches = np.flatnonzero(np.diff(volts_seen) != 0.0) + 1
         switches = switches[t[switches] <= t[int(np.argmax(moved >= PROBE_FIRST_COUNT))]]
+        entered = switches[t[switches] <= seg.t_slow + 1e-9]
+        if len(entered):
+            switches = switches[switches >= entered[-1]]
         if not len(switches):
             problems.append(f'joint {seg.joint + 1}: a breakaway at pose '
                             f'{math.degrees(seg.pose_rad):+.1f} deg came before its ramp '
@@ -263,22 +271,30 @@ def window_balance(t: NDArray, q: NDArray, volts: NDArray, j: int, model: ArmMod
     moves every derivative onto the window (``int w qd = -int w' q``, ``int w qdd =
     int w'' q``, the end terms being 0), so only encoder angles enter, never a
     differentiated count; averaged over the window their quantisation cancels. The mass
-    matrix is taken at the window's middle (the other joint is held)."""
+    matrix is taken at the window's middle. The inertia mean includes the Coriolis and
+    centrifugal torque of eq. (17)-(18) at both joints' window speeds (the weighted mean
+    of ``sin q2`` times the speeds' products): nought when the other joint is held, and
+    what a run of both joints together couples into each (its ``b`` is the identified
+    gravity's, as the rest of ``model``)."""
     w, w1, w2 = window_weights(t)
     area = float(np.trapezoid(w, t))
-    speed = float(-np.trapezoid(w1 * q[:, j], t) / area)
+    speeds = [float(-np.trapezoid(w1 * q[:, k], t) / area) for k in (0, 1)]
     qdd = [float(np.trapezoid(w2 * q[:, k], t) / area) for k in (0, 1)]
     m_row = mass_matrix(model, q[len(q) // 2])[j]
-    inertia = float(m_row[0] * qdd[0] + m_row[1] * qdd[1])
-    tau_motor = kt * (float(np.trapezoid(w * volts, t) / area) - ke * speed)
+    # coriolis() is linear in sin q2: its mean at the mean speeds, from one unit of it
+    sin_q2 = float(np.trapezoid(w * np.sin(q[:, 1]), t) / area)
+    unit_sin = np.array([0.0, math.pi / 2.0])
+    coupling = float(coriolis(model, unit_sin, np.array(speeds))[j]) * sin_q2
+    inertia = float(m_row[0] * qdd[0] + m_row[1] * qdd[1]) + coupling
+    tau_motor = kt * (float(np.trapezoid(w * volts, t) / area) - ke * speeds[j])
     g_mean = float(np.trapezoid(w * gravity(model, q)[:, j], t) / area)
-    return tau_motor, speed, g_mean, inertia
+    return tau_motor, speeds[j], g_mean, inertia
 
 
 def _runs(record: Record, robot: RobotParams, model: ArmModel, rpc: float) -> list:
     out = []
     kt, ke = robot.motor.torque_per_volt, robot.motor.back_emf_v_s_rad
-    for seg in record.segments:
+    for seg in (part for s in record.segments for part in s.with_companions()):
         if seg.kind != 'run' or math.isnan(seg.t_end):
             continue
         t0 = seg.t_start + (seg.duration_s - seg.window_s - RUN_TAIL_S)
@@ -319,17 +335,21 @@ def fit_stribeck_side(speeds: NDArray, friction: NDArray, fs: float) -> tuple:
     that Fc reached Fs, or fewer runs than parameters plus one)."""
     from scipy.optimize import least_squares
     v, f = np.asarray(speeds, float), np.asarray(friction, float)
+    # vs at most a fifth of the fastest run: a Stribeck term that has not decayed within
+    # the runs is a straight line there, the same as Fs with Fv, and on a flat dip such a
+    # fit took Fc to a third of Fs (seen once in 13 plants)
+    vs_max = max(float(v.max()) / VS_MAX_SHARE, 2e-5)
     # the first guess inside the bounds: a run can measure a negative friction, and the
     # median slow speed can lie outside vs's range
     fc0 = min(max(float(np.min(f)), 0.0), fs)
     vs0 = float(np.median(v[v < np.median(v)])) if len(v) > 3 else float(v.min())
-    vs0 = min(max(vs0, 1e-4), 10.0)
+    vs0 = min(max(vs0, 1e-4), 0.5 * vs_max)
 
     def residual(x):
         fc, fv, vs = x
         return fc + (fs - fc) * np.exp(-v / vs) + fv * v - f
     sol = least_squares(residual, [fc0, 0.1, vs0],
-                        bounds=([0.0, 0.0, 1e-5], [fs, 10.0, 10.0]), x_scale='jac')
+                        bounds=([0.0, 0.0, 1e-5], [fs, 10.0, vs_max]), x_scale='jac')
     rms = float(np.sqrt(np.mean(sol.fun ** 2)))
     vs_std = math.inf
     dof = len(v) - 3
@@ -343,10 +363,10 @@ def fit_stribeck_side(speeds: NDArray, friction: NDArray, fs: float) -> tuple:
 def fit_stribeck_runs(runs: list, fs: float) -> tuple[float, float, float, list, float]:
     """(Fc, Fv, vs, the runs used, vs's standard deviation) of one side:
     :func:`fit_stribeck_side` on the runs at or above ``SLIDE_FROM_VS`` times the fitted
-    vs. Below it a run slides by the encoder's
-    count intervals, but its speed swings by tens of percent within a count (the
-    friction's negative slope outruns the damping), so its mean friction is not eq. (42)
-    at its mean speed, and lies below it.
+    vs. Below it a run slides by the encoder's count intervals, but its speed swings by
+    tens of percent within a count (the friction's negative slope outruns the damping),
+    so its mean friction is not eq. (42) at its mean speed (the curve is convex: the mean
+    over a swinging speed lies above it; a stick lies off it).
 
     Such a set is found from each of the slower runs up (refitting until the set stops
     changing); of the sets found, the largest whose RMS residual is within

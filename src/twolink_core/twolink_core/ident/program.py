@@ -6,25 +6,33 @@ control sample it takes the encoder angles and answers a PWM per joint, the join
 test moving while the other is held by a PID. It is a pure function of the samples it
 is fed, so the same program gives the same record offline (:func:`run_offline`, the
 lockstep schedule of :mod:`twolink_core.sim.simulation`) and through the node graph (the
-runner feeds it the bridge's encoder samples). What it does, per joint:
+runner feeds it the bridge's encoder samples). What it does:
 
-* **probes** at ``poses`` poses about the hanging pose, outward from it (the other joint
-  hanging too): hold, then a slow open-loop voltage ramp up until the encoder moves
-  ``breakaway_counts``, hold again, the same ramp down. Up, the motor torque at breakaway
-  is ``G + Fs+``; down, ``G - Fs-``. Each ramp is placed on the breakaway the program
-  predicts from the nominal gravity and the probes done so far (it learns the nominal
-  model's gravity error), so that it breaks away in its slow part.
-* **constant-velocity runs** at ``speeds`` log-spaced speeds per direction: a PID tracks a
-  ramp at that speed (gravity feedforward from the nominal model), and the friction is the
-  torque balance over a smooth window (:func:`~twolink_core.ident.fit.window_balance`:
-  motor torque minus the
-  identified gravity and the inertia, from encoder angles only). The window is centred
-  on the hanging pose and is long enough for the encoder to resolve the speed
-  (``window_counts`` counts). Below the Stribeck velocity sliding is unstable under any
-  controller this encoder allows (the friction's negative slope outruns a derivative
-  term on a 10 ms count difference): the joint sticks and slips. Such runs are
-  recognised by their irregular count intervals, or by lying below the fit's range
-  (:func:`~twolink_core.ident.fit.fit_stribeck_runs`), reported, and left out of the fit.
+* **probes**, per joint, at ``poses`` poses about the hanging pose, outward from it, one
+  side and then the other (the other joint hanging, held without an integral so that it
+  stands still): hold (the PID takes the joint to within ``arrive_rad`` of the pose and
+  lets it go, held by its gravity feedforward), then an open-loop voltage ramp up until
+  the encoder moves ``breakaway_counts``, hold again, the same ramp down. Up, the motor
+  torque at breakaway is ``G + Fs+``; down, ``G - Fs-``. Each ramp is placed on the
+  breakaway the program predicts from the nominal gravity and the probes done so far (it
+  learns the nominal model's gravity error): fast up to a slow band about it, whose width
+  follows how well the joint's breakaways were predicted; one that breaks away before its
+  band is repeated with the whole band.
+* **constant-velocity runs** at ``speeds`` log-spaced speeds per direction and joint: a
+  PID tracks a ramp at that speed (gravity feedforward from the nominal model; the angle
+  and velocity between counts, :class:`~twolink_core.model.encoder.CountInterpolator`),
+  and the friction is the torque balance over a smooth window
+  (:func:`~twolink_core.ident.fit.window_balance`: motor torque minus the identified
+  gravity, the inertia and the Coriolis torque, from encoder angles only). The window is
+  centred on the hanging pose and is long enough for the encoder to resolve the speed
+  (``window_counts`` counts). With ``runs_together`` both joints run at once where both
+  speeds lie below or both above a band about the nominal Stribeck velocity
+  (``solo_band_vs``); inside it, where the runs resolve vs, one joint at a time. Below
+  the Stribeck velocity sliding is unstable under any controller this encoder allows
+  (the friction's negative slope outruns the damping): the joint sticks and slips. Such
+  runs are recognised by their irregular count intervals, or by lying below the fit's
+  range (:func:`~twolink_core.ident.fit.fit_stribeck_runs`), reported, and left out of
+  the fit.
 
 :func:`~twolink_core.ident.fit.analyze` turns a record into the eight eq. (42) parameters
 per joint (Fs and the gravity parameters ``g (m1 lg1 + m2 l1)`` and ``g m2 lg2`` of eq.
@@ -51,6 +59,7 @@ from twolink_core.model.dynamics import ArmModel
 from twolink_core.model.dynamics import gravity
 from twolink_core.model.dynamics import gravity_at
 from twolink_core.model.dynamics import plant_row
+from twolink_core.model.encoder import CountInterpolator
 from twolink_core.model.params import RobotParams
 
 HANGING = (-math.pi / 2.0, 0.0)
@@ -58,11 +67,17 @@ HANGING = (-math.pi / 2.0, 0.0)
 HANGING_REPEATS = 3
 #: a run goes on this long after its window closes
 RUN_TAIL_S = 0.05
+#: the gravity error is learnt only once the probes' gravity shapes spread this far
+MIN_SHAPE_SPREAD = 0.05
+#: a probe's motion counts from its second count: a joint resting on a count's edge can
+#: flicker one count as its ramp starts (a jolt from the other joint), which is no
+#: breakaway
+PROBE_FIRST_COUNT = 2
 
 
 @dataclass(frozen=True)
 class IdentificationPlan(Config):
-    """What the identification program does (defaults: about 4 minutes of motion)."""
+    """What the identification program does (defaults: about 2.5 minutes of motion)."""
 
     speeds: int = spec(12, 'Constant-velocity runs per direction and joint', lo=12, hi=40)
     min_speed_rad_s: float = spec(0.01, 'Slowest run (below the Stribeck velocity; the fit '
@@ -89,7 +104,16 @@ class IdentificationPlan(Config):
                                      'the breakaway seen before (so that the duty level in '
                                      'force at breakaway is known)', lo=0.001, hi=50.0,
                                      unit='V/s')
-    slow_ramp_band_v: float = spec(0.3, 'See slow_ramp_rate_v_s', lo=0.0, hi=12.0, unit='V')
+    slow_ramp_band_v: float = spec(0.3, 'See slow_ramp_rate_v_s: the band of a joint\'s '
+                                   'first probes, and of a probe repeated because it broke '
+                                   'away before its band', lo=0.0, hi=12.0, unit='V')
+    band_spreads: float = spec(4.0, 'Once a joint\'s breakaways were predicted a few times, '
+                               'its slow band is this many times their spread (a robust '
+                               'standard deviation), within min_band_v and '
+                               'slow_ramp_band_v; 0: always slow_ramp_band_v', lo=0.0,
+                               hi=100.0)
+    min_band_v: float = spec(0.1, 'Narrowest slow band (about two duty steps)', lo=0.0,
+                             hi=12.0, unit='V')
     ramp_limit_v: float = spec(11.5, 'A ramp that reaches this voltage without moving: '
                                'the joint never broke away', lo=0.5, hi=12.0, unit='V')
     breakaway_counts: int = spec(4, 'Counts moved that end a breakaway ramp', lo=3, hi=50)
@@ -99,9 +123,22 @@ class IdentificationPlan(Config):
                           unit='V/(rad*s)')
     hold_kd: tuple = spec((20.0, 5.0), 'Program PID per joint: derivative gain (on the '
                           'measured velocity)', unit='V*s/rad')
-    still_s: float = spec(0.2, 'A ramp starts only after the joint stood still this long',
-                          lo=0.0, hi=5.0, unit='s')
+    still_s: float = spec(0.2, 'A ramp starts only after both joints stood still this '
+                          'long', lo=0.0, hi=5.0, unit='s')
+    arrive_rad: float = spec(0.03, 'A probed joint within this of its pose is let go: '
+                             'held by its gravity feedforward and static friction, as its '
+                             'ramp starts (the probe records where it stood)', lo=0.0,
+                             hi=0.2, unit='rad')
     joints: tuple = spec((1, 2), 'Joints to identify (1, 2)')
+    runs_together: bool = spec(True, 'Both joints\' constant-velocity runs at once (each '
+                               'pair shares its lead and window; the balance takes off '
+                               'their coupling: gravity, Coriolis, inertia); false: one '
+                               'joint at a time')
+    solo_band_vs: tuple = spec((0.8, 5.0), 'Runs together: a speed index where either joint\'s '
+                               'speed lies between these multiples of its nominal Stribeck '
+                               'velocity runs one joint at a time (those runs resolve vs, '
+                               'and a partner\'s slips or transients disturb them); the '
+                               'slower and the faster ones run in pairs')
 
     def validate(self) -> None:
         for name in ('max_speed_rad_s', 'half_range_rad', 'hold_kp', 'hold_ki', 'hold_kd'):
@@ -114,6 +151,11 @@ class IdentificationPlan(Config):
             if self.max_speed_rad_s[j] <= self.min_speed_rad_s:
                 raise ParameterError(self._prefix + 'max_speed_rad_s', self.max_speed_rad_s[j],
                                      f'must exceed min_speed_rad_s {self.min_speed_rad_s}')
+        band = self.solo_band_vs
+        if len(band) != 2 or not all(isinstance(v, (int, float)) and v >= 0 for v in band) \
+                or band[0] > band[1]:
+            raise ParameterError(self._prefix + 'solo_band_vs', list(band),
+                                 'needs two multiples of vs, low <= high')
         if self.poses % 2 == 0:
             raise ParameterError(self._prefix + 'poses', self.poses,
                                  'must be odd: the hanging pose is the middle one')
@@ -139,6 +181,16 @@ class IdentificationPlan(Config):
         want = max(self.min_window_s, self.window_counts * rad_per_count / speed)
         return lead, min(want, self.max_window_s, travel_s - 2.0 * lead)
 
+    def pair_lead_and_window_s(self, speeds: tuple, rad_per_count: float
+                               ) -> tuple[float, float]:
+        """The lead and window both joints share in a run together at ``speeds`` (joint
+        1, joint 2): the shorter lead and the longer window the two want, within the
+        travel each joint's range leaves."""
+        solo = [self.lead_and_window_s(j, speeds[j], rad_per_count) for j in (0, 1)]
+        lead = min(s[0] for s in solo)
+        caps = [2.0 * self.half_range_rad[j] / speeds[j] - 2.0 * lead for j in (0, 1)]
+        return lead, min(max(s[1] for s in solo), *caps)
+
 
 @dataclass
 class Segment:
@@ -160,6 +212,24 @@ class Segment:
     ramp_ff_v: float = 0.0         #: ramp: the nominal gravity feedforward at its start
     ramp_shape: list = field(default_factory=list)  #: ramp: gravity's shape at its start
     broke: bool = False            #: ramp: it moved before the limit
+    band_v: float = math.nan       #: ramp: its slow band (NaN: no breakaway seen before)
+    t_slow: float = math.nan       #: ramp: when its slow part began (the start if all slow)
+    t_moved: float = math.nan      #: ramp: when it had moved PROBE_FIRST_COUNT counts
+    superseded: bool = False       #: ramp: it broke before its slow band and was repeated
+    repeat: bool = False           #: ramp: the repeat of one that broke before its band
+    #: run: the other joint's run at the same time (same start, lead, window and end),
+    #: which the program drives alongside; it is not in the program's list itself
+    companion: Segment | None = None
+
+    def with_companions(self) -> list[Segment]:
+        """This segment and its companion run, if any."""
+        return [self] if self.companion is None else [self, self.companion]
+
+    def to_dict(self) -> dict:
+        """The segment's fields for a JSON file (its companion's nested)."""
+        out = {k: v for k, v in vars(self).items() if k != 'companion'}
+        out['companion'] = None if self.companion is None else self.companion.to_dict()
+        return out
 
 
 def check_reachable(plan: IdentificationPlan, robot: RobotParams) -> None:
@@ -183,14 +253,20 @@ def check_reachable(plan: IdentificationPlan, robot: RobotParams) -> None:
                                  f'{robot.driver.supply_voltage_v:g} V: unreachable')
 
 
-def build_segments(plan: IdentificationPlan, rad_per_count: float) -> list[Segment]:
-    """The program as a list of segments: per joint, the probes, then the runs."""
+def build_segments(plan: IdentificationPlan, rad_per_count: float,
+                   vs_rad_s: tuple = (0.0, 0.0)) -> list[Segment]:
+    """The program as a list of segments: per joint, the probes, then its runs; or, with
+    ``runs_together`` and both joints, every probe first and then the runs of both."""
     out: list[Segment] = []
+    together = plan.runs_together and len(plan.joints) == 2
+    band = tuple(tuple(k * vs_rad_s[j] for k in plan.solo_band_vs) for j in (0, 1))
     for jn in plan.joints:
         j = jn - 1
-        # outward from the hanging pose, alternating sides: each probe's breakaway is
-        # predicted from the ones nearer the hanging pose (see IdentificationProgram)
-        order = sorted(plan.pose_list(j), key=lambda p: (round(abs(p), 12), p))
+        # outward from the hanging pose, one side and then the other: each probe's
+        # breakaway is predicted from the ones nearer the hanging pose (see
+        # IdentificationProgram), and the joint moves a pose step between probes but once
+        # (alternating sides moved it three times as far, 7.2 rad against 2.4 at 9 poses)
+        order = sorted(plan.pose_list(j), key=lambda p: (p > 1e-12, round(abs(p), 12)))
         for pose in order:
             target = list(HANGING)
             target[j] += float(pose)
@@ -201,16 +277,56 @@ def build_segments(plan: IdentificationPlan, rad_per_count: float) -> list[Segme
                                        pose_rad=float(pose)))
                     out.append(Segment('ramp', j, tuple(target), direction=direction,
                                        pose_rad=float(pose)))
-        for speed in plan.speed_list(j):
-            lead, window = plan.lead_and_window_s(j, float(speed), rad_per_count)
-            for direction in (1.0, -1.0):
-                start = list(HANGING)
-                start[j] -= direction * speed * (lead + window / 2.0)
-                out.append(Segment('hold', j, tuple(start), duration_s=plan.settle_s))
-                out.append(Segment('run', j, tuple(start), direction=direction,
-                                   speed_rad_s=float(speed), window_s=window,
-                                   duration_s=lead + window + RUN_TAIL_S))
+        if not together:
+            out += _runs_of(plan, (j,), rad_per_count, band)
+    if together:
+        out += _runs_of(plan, (0, 1), rad_per_count, band)
     out.append(Segment('hold', 0, HANGING, duration_s=plan.settle_s))
+    return out
+
+
+def _runs_of(plan: IdentificationPlan, joints: tuple, rad_per_count: float,
+             solo_band_rad_s: tuple) -> list[Segment]:
+    """The hold and run segments of the constant-velocity runs of ``joints`` (indices), by
+    speed index: one joint's; or both joints', the i-th speed of each in one run where
+    both lie below or both above their ``solo_band_rad_s`` (per joint: low, high), else
+    one joint after the other."""
+    out: list[Segment] = []
+    speed_lists = [plan.speed_list(j) for j in joints]
+    for index in range(plan.speeds):
+        speeds = tuple(float(lst[index]) for lst in speed_lists)
+        side = [-1 if v < band[0] else 1 if v > band[1] else 0
+                for v, band in zip(speeds, (solo_band_rad_s[j] for j in joints))]
+        if len(joints) == 2 and (side[0] == 0 or side[0] != side[1]):
+            out += _runs_at(plan, (0,), speeds[:1], rad_per_count)
+            out += _runs_at(plan, (1,), speeds[1:], rad_per_count)
+        else:
+            out += _runs_at(plan, joints, speeds, rad_per_count)
+    return out
+
+
+def _runs_at(plan: IdentificationPlan, joints: tuple, speeds: tuple, rad_per_count: float
+             ) -> list[Segment]:
+    """A hold and a run each way for ``joints`` at ``speeds``: one joint, or both together
+    (joint 2 against joint 1, so that link 2's absolute angle sweeps less; one lead and
+    window, both windows centred on the hanging pose at the same time)."""
+    if len(joints) == 2:
+        lead, window = plan.pair_lead_and_window_s(speeds, rad_per_count)
+    else:
+        lead, window = plan.lead_and_window_s(joints[0], speeds[0], rad_per_count)
+    out: list[Segment] = []
+    for direction in (1.0, -1.0):
+        directions = (direction, -direction)[:len(joints)]
+        start = list(HANGING)
+        for j, v, d in zip(joints, speeds, directions):
+            start[j] -= d * v * (lead + window / 2.0)
+        runs = [Segment('run', j, tuple(start), direction=d, speed_rad_s=v,
+                        window_s=window, duration_s=lead + window + RUN_TAIL_S)
+                for j, v, d in zip(joints, speeds, directions)]
+        if len(runs) == 2:
+            runs[0].companion = runs[1]
+        out.append(Segment('hold', joints[0], tuple(start), duration_s=plan.settle_s))
+        out.append(runs[0])
     return out
 
 
@@ -233,15 +349,27 @@ class IdentificationProgram:
         self.v_per_count = robot.driver.supply_voltage_v / robot.driver.pwm_max_counts
         self.vmax = robot.driver.supply_voltage_v
         self._per_volt = robot.motor.torque_per_volt      # a property: once, not per sample
-        self.segments = build_segments(plan, self.rad_per_count)
+        # the band of speeds run alone, from the nominal model's Stribeck velocities
+        vs_nominal = tuple(max(robot.friction.joint(j).vs_pos, robot.friction.joint(j).vs_neg)
+                           for j in (0, 1))
+        self.segments = build_segments(plan, self.rad_per_count, vs_nominal)
         self.index = 0
         self.pids = [Pid(PidGains(p=plan.hold_kp[j], i=plan.hold_ki[j], d=plan.hold_kd[j],
                                   u_clamp_max=self.vmax, u_clamp_min=-self.vmax))
                      for j in range(2)]
-        self._counts = [0, 0]
-        self._still_since = [0.0, 0.0]
+        #: per joint, when its count changed: whether it stands still, and its angle and
+        #: velocity between counts for the runs' PID
+        self._timing = [CountInterpolator(self.rad_per_count) for _ in range(2)]
+        #: the probed joint reached its pose in the current hold and was let go (True),
+        #: not yet (False), or slid off and is held by the PID for the rest of it (None);
+        #: see _arrival
+        self._arrived: bool | None = False
+        self._let_go_correction_v = 0.0
         #: breakaway voltage beyond the gravity feedforward seen first, per joint and side
         self._breakaway_v: dict[tuple[int, float], float] = {}
+        #: per joint, how far each breakaway lay from the prediction its band was placed
+        #: on [V] (positive: later), for the width of the next bands (see _band_v)
+        self._prediction_errors: list[list[float]] = [[], []]
         #: per joint, the finished probes' gravity shape at their pose, direction and how
         #: far their breakaway lay from the nominal prediction [V] (see _gravity_correction)
         self._gravity_log: list[list[tuple[list, float, float]]] = [[], []]
@@ -274,13 +402,19 @@ class IdentificationProgram:
         breakaway seen) the next breakaway at ``q`` will be [V], from the probes done so
         far: least squares of ``c . shape(q) + b_direction`` (the nominal model's gravity
         error, and each side's offset from its first probe), refitted without the probes
-        more than 3 x the median residual off; 0 before any."""
+        more than 3 x the median residual off; 0 before any. ``direction`` 0: the
+        gravity error alone."""
         log = self._gravity_log[j]
         if not log:
             return 0.0
         rows = np.array([list(shape) + [1.0 if d > 0 else 0.0, 1.0 if d < 0 else 0.0]
                          for shape, d, _ in log])
         errs = np.array([err for _, _, err in log])
+        if float(np.ptp(rows[:, 0])) < MIN_SHAPE_SPREAD:
+            # every probe so far at one pose (the hanging one's repeats): gravity's shape
+            # does not vary there, and a fit of it extrapolated a count's rounding into
+            # volts (seen: a ramp 3.7 V past its band, 18.7 s long)
+            rows[:, 0] = 0.0
         keep = np.ones(len(errs), dtype=bool)
         for _ in range(2):
             coef, *_ = np.linalg.lstsq(rows[keep], errs[keep], rcond=None)
@@ -299,13 +433,67 @@ class IdentificationProgram:
         g1, g2 = gravity_at(self.model, float(q[0]), float(q[1]))
         return [float(g1) / self._per_volt, float(g2) / self._per_volt]
 
+    def _band_v(self, seg: Segment) -> float:
+        """The slow band of ramp ``seg`` [V]: ``band_spreads`` times the spread of the
+        joint's breakaways about their predictions so far (1.4826 x their median absolute
+        value: a robust standard deviation, an outlier of a probe that broke late
+        counting little), within ``min_band_v`` and ``slow_ramp_band_v``; the whole
+        ``slow_ramp_band_v`` for a joint's first probes (fewer than four predicted) and
+        for a repeat. Most of a probe's time is its slow part, so a band fitted to how
+        well the program predicts saves most of it (seen: predictions within 0.03 V,
+        against the 0.3 V band)."""
+        plan = self.plan
+        errors = self._prediction_errors[seg.joint]
+        if seg.repeat or plan.band_spreads == 0.0 or len(errors) < 4:
+            return plan.slow_ramp_band_v
+        spread = 1.4826 * float(np.median(np.abs(errors)))
+        return min(plan.slow_ramp_band_v, max(plan.min_band_v, plan.band_spreads * spread))
+
+    def _after_ramp(self, seg: Segment) -> None:
+        """Learn from a finished ramp: its prediction error, and a repeat (hold and
+        ramp, the whole band) if it broke away before its band, where the ramp is fast and
+        the duty level at the breakaway is not known well."""
+        if not seg.broke or math.isnan(seg.slow_from_v):
+            return
+        v_break = self._ramp_voltage(seg, seg.t_moved)
+        centre = seg.slow_from_v + seg.direction * seg.band_v
+        self._prediction_errors[seg.joint].append(seg.direction * (v_break - centre))
+        if seg.t_moved < seg.t_slow and not seg.repeat:
+            seg.superseded = True
+            again = [Segment('hold', seg.joint, seg.target, duration_s=self.plan.settle_s,
+                             pose_rad=seg.pose_rad),
+                     Segment('ramp', seg.joint, seg.target, direction=seg.direction,
+                             pose_rad=seg.pose_rad, repeat=True)]
+            self.segments[self.index:self.index] = again
+
     def _pid(self, j: int, ref: float, vref: float, q: tuple, qd: tuple,
-             offset: float) -> float:
-        u = self.pids[j].update(ref - q[j], self.dt, error_dot=vref - qd[j], offset=offset)
+             offset: float, dt: float) -> float:
+        u = self.pids[j].update(ref - q[j], dt, error_dot=vref - qd[j], offset=offset)
         return kernel.clamp(u + offset, -self.vmax, self.vmax)
 
+    def _probed_joint(self) -> int | None:
+        """The joint whose breakaway probe the current segment is part of (its ramp, or
+        the hold before it), or None."""
+        for seg in self.segments[self.index:self.index + 2]:
+            if seg.kind == 'ramp':
+                return seg.joint
+            if seg.kind != 'hold':
+                return None
+        return None
+
     def _begin(self, seg: Segment, t: float, q: tuple) -> None:
-        seg.t_start = t
+        for part in seg.with_companions():
+            part.t_start = t
+        self._arrived = False
+        probed = self._probed_joint()
+        if probed is not None and self.pids[1 - probed].i_term != 0.0:
+            # while a joint is probed the other is held without an integral: one that
+            # wound up against static friction holds it at the edge of slipping (the hold
+            # hunts by a count), and a jolt of the probed joint then slips it, which moves
+            # the probed joint's breakaway (seen: joint 2's up probes at negative poses
+            # 15-21 mN m early, joint 1 slipping 10 ms before them) and keeps the hold
+            # before the next probe from ever standing still
+            self.pids[1 - probed].reset()
         if seg.kind == 'ramp':
             # start unloaded: a hold can leave the joint pressed against its static friction
             # on one side (the PID's integral stops wherever the joint sticks), so the ramp
@@ -317,8 +505,12 @@ class IdentificationProgram:
             ff = seg.ramp_ff_v + self._gravity_correction(seg.joint, seg.direction, q)
             seen = self._breakaway_v.get((seg.joint, seg.direction))
             seg.ramp_v0 = ff if seen is None else ff - 0.25 * seen
+            seg.t_slow = t
             if seen is not None:
-                seg.slow_from_v = ff + seen - seg.direction * self.plan.slow_ramp_band_v
+                seg.band_v = self._band_v(seg)
+                seg.slow_from_v = ff + seen - seg.direction * seg.band_v
+                gap = max(0.0, seg.direction * (seg.slow_from_v - seg.ramp_v0))
+                seg.t_slow = t + gap / self.plan.approach_rate_v_s
 
     def _hold_from(self, j: int, offset: float) -> None:
         """Bumpless hand-over to the PID: its integral takes the voltage in force."""
@@ -329,17 +521,15 @@ class IdentificationProgram:
         """PWM counts for both joints at control sample ``t`` [s] with encoder angles ``q``
         and velocities ``qd``."""
         for j in (0, 1):
-            counts = int(math.floor(q[j] / self.rad_per_count))
-            if counts != self._counts[j]:
-                self._counts[j] = counts
-                self._still_since[j] = t
+            self._timing[j].update(t, q[j])
         while not self.done:
             seg = self.segments[self.index]
             if math.isnan(seg.t_start):
                 self._begin(seg, t, q)
             if not self._finished(seg, t, q):
                 break
-            seg.t_end = t
+            for part in seg.with_companions():
+                part.t_end = t
             self.index += 1
             if seg.kind == 'ramp' and not seg.broke:
                 self.failure = (f'joint {seg.joint + 1} never broke away '
@@ -349,7 +539,8 @@ class IdentificationProgram:
                                 'friction beyond the motor, or a jammed joint)')
             if seg.kind == 'ramp':
                 ff = self._feedforward(q)[seg.joint]
-                if seg.broke:
+                self._after_ramp(seg)
+                if seg.broke and not seg.superseded:
                     key = (seg.joint, seg.direction)
                     first = key not in self._breakaway_v
                     self._breakaway_v.setdefault(key, self.volts[seg.joint] - ff)
@@ -359,20 +550,58 @@ class IdentificationProgram:
                             self.volts[seg.joint] - seg.ramp_ff_v - self._breakaway_v[key]))
                 self._hold_from(seg.joint, ff)
         seg = self.segments[self.index] if not self.done else Segment('hold', 0, HANGING)
+        probed = None if self.done else self._probed_joint()
         ff = self._feedforward(q)
         volts = [0.0, 0.0]
+        moving = {part.joint: part for part in seg.with_companions()} \
+            if seg.kind == 'run' else {}
         for j in (0, 1):
             ref, vref = seg.target[j], 0.0
-            if seg.kind == 'run' and j == seg.joint:
-                ref = seg.target[j] + seg.direction * seg.speed_rad_s * (t - seg.t_start)
-                vref = seg.direction * seg.speed_rad_s
+            if j in moving:
+                vref = moving[j].direction * moving[j].speed_rad_s
+                ref = seg.target[j] + vref * (t - seg.t_start)
             if seg.kind == 'ramp' and j == seg.joint:
                 volts[j] = kernel.clamp(self._ramp_voltage(seg, t), -self.vmax, self.vmax)
                 continue
+            if seg.kind == 'hold' and j == probed and self._arrival(seg, j, q):
+                volts[j] = kernel.clamp(ff[j] + self._let_go_correction_v, -self.vmax,
+                                        self.vmax)
+                continue
             offset = ff[j] + (self.robot.motor.back_emf_v_s_rad * vref)
-            volts[j] = self._pid(j, ref, vref, q, qd, offset)
+            # (the joint not probed while the other is: no integration, see _begin)
+            dt = 0.0 if probed is not None and j != probed else self.dt
+            if j in moving:
+                # a run's PID sees the angle and velocity between counts: fed whole counts
+                # and a windowed count difference it pushed the joint with a step at every
+                # count, and the speed's swings biased each run's mean friction above eq.
+                # (42) at its mean speed near vs (the curve is convex there): vs came out
+                # up to 7 % high
+                q = list(q)
+                qd = list(qd)
+                q[j] = self._timing[j].angle(t)
+                qd[j] = self._timing[j].velocity(t)
+            volts[j] = self._pid(j, ref, vref, q, qd, offset, dt)
         self.volts = volts
         return volts[0] / self.v_per_count, volts[1] / self.v_per_count
+
+    def _arrival(self, seg: Segment, j: int, q: tuple) -> bool:
+        """Whether the probed joint ``j`` is let go in hold ``seg``: once within
+        ``arrive_rad`` of its pose (and until it is pushed twice as far off), it is held
+        by its gravity feedforward (with the gravity error learnt so far), its static
+        friction carrying only what is left of the model's error, as at its ramp's start;
+        a joint that slides off anyway stays with the PID for the rest of the hold. The
+        PID's last approach to a pose is a creep against the friction (seen: the last
+        0.03 rad in 2 s, the hold ending at its limit with the joint still moving); the
+        pose itself need not be met, since the probe records the angles it stood at."""
+        off = abs(seg.target[j] - q[j])
+        if self._arrived is True and off > 2.0 * self.plan.arrive_rad:
+            # its gravity error exceeds its static friction: the PID holds it from here on
+            self._arrived = None
+            self._hold_from(j, self._feedforward(q)[j])
+        elif self._arrived is False and off <= self.plan.arrive_rad:
+            self._arrived = True
+            self._let_go_correction_v = self._gravity_correction(j, 0.0, q)
+        return self._arrived is True
 
     def _ramp_voltage(self, seg: Segment, t: float) -> float:
         """Fast up to the slow band (if a breakaway was seen before), then slowly."""
@@ -389,21 +618,23 @@ class IdentificationProgram:
     def _finished(self, seg: Segment, t: float, q: tuple) -> bool:
         elapsed = t - seg.t_start
         if seg.kind == 'hold':
-            # a hold before a ramp lasts until the joint has stood still (at most 5 x)
+            # a hold before a ramp lasts until both joints have stood still (at most 5 x)
             nxt = self.segments[self.index + 1] if self.index + 1 < len(self.segments) \
                 else None
             still = nxt is None or nxt.kind != 'ramp' or \
-                t - self._still_since[nxt.joint] >= self.plan.still_s
+                min(c.still_for_s(t) for c in self._timing) >= self.plan.still_s
             return elapsed >= seg.duration_s - 1e-9 and (still or
                                                          elapsed >= 5.0 * seg.duration_s)
         if seg.kind == 'run':
             return elapsed >= seg.duration_s - 1e-9
         moved = seg.direction * (math.floor(q[seg.joint] / self.rad_per_count)
                                  - seg.start_counts)
+        if moved >= PROBE_FIRST_COUNT and math.isnan(seg.t_moved):
+            seg.t_moved = t
         if moved >= self.plan.breakaway_counts:
             seg.broke = True
             return True
-        return abs(self.volts[seg.joint]) >= self.plan.ramp_limit_v
+        return abs(self._ramp_voltage(seg, t)) >= self.plan.ramp_limit_v
 
 
 @dataclass
