@@ -179,3 +179,25 @@ def test_a_recorder_leaves_the_feed_out_unless_it_is_named():
     assert selects(RecorderConfig(), '/twolink/joint_states', '/twolink')
     assert selects(RecorderConfig(topics=(interfaces.live_topic('joint_states'),)), live,
                    '/twolink')
+
+
+def test_a_push_is_an_arrow_whose_head_is_at_the_tip():
+    """The live view's push arrow (twolink_runner.live.tip_wrench_arrow): along the
+    force, its head at the tip, 5 cm per newton; no force deletes it."""
+    from twolink_runner.live import ARROW_M_PER_N
+    from twolink_runner.live import tip_wrench_arrow
+    arm = ArmParams()
+    q = (-1.2, 0.6)
+    tip = forward(*q, arm.link1_length_m, arm.link2_length_m)
+    scene = tip_wrench_arrow(arm, 5, *q, 0.6, -0.8)
+    arrow = scene['entities'][0]['arrows'][0]
+    length = arrow['shaft_length'] + arrow['head_length']
+    assert length == pytest.approx(ARROW_M_PER_N * 1.0)
+    o = arrow['pose']['orientation']
+    angle = 2.0 * math.atan2(o['z'], o['w'])
+    assert angle == pytest.approx(math.atan2(-0.8, 0.6))
+    p = arrow['pose']['position']
+    head = (p['x'] + length * math.cos(angle), p['y'] + length * math.sin(angle))
+    assert head == pytest.approx((float(tip[0]), float(tip[1])), abs=1e-12)
+    gone = tip_wrench_arrow(arm, 6, *q, 0.0, 0.0)
+    assert gone['entities'] == [] and gone['deletions'][0]['id'] == 'tip_wrench'

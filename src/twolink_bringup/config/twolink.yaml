@@ -69,6 +69,12 @@
       stop_after_s: 0.0
       autostart: true
       startup_settle_s: 0.5
+      push_force_n:
+      - 0.0
+      - 0.0
+      push_start_s: 0.0
+      push_duration_s: 0.0
+      max_tip_force_n: 20.0
     driver:
       backend: sim
       port: ''

@@ -18,6 +18,13 @@ TIP_TARGET = 'tip_target'
 #: nav_msgs/Path input of the trajectory generator: tip waypoints in base_link, straight
 #: lines between them (each pose's stamp the graph time it is reached at, or all 0)
 TIP_PATH = 'tip_path'
+#: geometry_msgs/WrenchStamped input of the (simulated) plant: a wrench at the tip in
+#: base_link (force x, y and torque z; the rest is carried by the bearings), in force from
+#: its stamp (graph time; 0: now) until the next one (:mod:`twolink_core.model.tip_load`)
+TIP_WRENCH = 'tip_wrench'
+#: geometry_msgs/WrenchStamped, plant -> recorder, your tools, latched: the wrench at the
+#: tip in force, published when it changes, stamped with the step it takes effect at
+PLANT_TIP_WRENCH = 'plant/tip_wrench'
 #: sensor_msgs/JointState, plant -> bridge, trajectory (its stamps are the graph's time),
 #: recorder: true position, velocity, and effort = motor output torque at the joint [N*m].
 JOINT_STATES = 'joint_states'

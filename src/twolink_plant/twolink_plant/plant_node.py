@@ -1,7 +1,10 @@
 """Plant node: two gearmotors, gearbox friction and the two-link dynamics (the simulator).
 
-Subscribes ``joint1/voltage``, ``joint2/voltage`` (std_msgs/Float64, V); publishes
-``joint_states`` (true position, velocity, effort = motor torque) and ``/clock``.
+Subscribes ``joint1/voltage``, ``joint2/voltage`` (std_msgs/Float64, V) and ``tip_wrench``
+(geometry_msgs/WrenchStamped: a push at the tip, from its stamp on; with the scripted
+``plant.push_*`` it is applied as joint torques J^T F, :mod:`twolink_core.model.tip_load`);
+publishes ``joint_states`` (true position, velocity, effort = motor torque), ``/clock`` and,
+when it changes, the wrench in force on ``plant/tip_wrench``.
 It owns simulated time: step k is stamped ``k * plant_period``.
 
 * lockstep (default): after publishing step k it integrates to k+1 only once both
@@ -27,6 +30,7 @@ from __future__ import annotations
 
 import time
 
+from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -35,16 +39,23 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from twolink_core import interfaces
+from twolink_core.control.tip_path import BASE_FRAME
+from twolink_core.errors import InputError
 from twolink_core.graph.health import ERROR
 from twolink_core.graph.health import OK
 from twolink_core.graph.health import WARN
 from twolink_core.model.plant import Plant
+from twolink_core.model.tip_load import TipLoad
+from twolink_core.model.tip_load import TipWrench
+from twolink_core.model.tip_load import tip_joint_torques
+from twolink_core.model.tip_load import wrench_problem
 from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_core.timing.pacing import InputHold
 from twolink_core.timing.pacing import LockstepStep
 from twolink_core.timing.pacing import RealtimeClock
 from twolink_core.timing.pacing import RecorderPacing
 from twolink_core.timing.pacing import StartGate
+from twolink_core.timing.rates import NS_PER_S
 from twolink_core.wire.cdr import encode_clock
 from twolink_ros import qos
 from twolink_ros.messages import MessageError
@@ -85,6 +96,14 @@ class PlantNode(CountingNode):
         self._progress_pub = self.create_publisher(ClockMsg, interfaces.PLANT_PROGRESS,
                                                    qos.LOOP)
         self._live = LiveFeed(self, timing, {interfaces.JOINT_STATES: JointState})
+        self._tip = TipLoad.from_config(self.plant_cfg)
+        arm = cfg['robot'].arm
+        self._links_m = (arm.link1_length_m, arm.link2_length_m)
+        self._tip_in_force: TipWrench | None = None
+        self._tip_pub = self.create_publisher(WrenchStamped, interfaces.PLANT_TIP_WRENCH,
+                                              qos.LATCHED)
+        self.create_subscription(WrenchStamped, interfaces.TIP_WRENCH, self._on_tip_wrench,
+                                 qos.LOOP)
         self._idle_published = False
         self._voltage = [0.0, 0.0]
         self._start = StartGate(self.plant_cfg.autostart, self.plant_cfg.startup_settle_s)
@@ -166,7 +185,48 @@ class PlantNode(CountingNode):
             if control_step:
                 self._step.begin(time.monotonic())
                 return
-            self.plant.step(*self._voltage)          # zero-order hold between commands
+            self._step_plant()                      # zero-order hold between commands
+
+    def _step_plant(self) -> None:
+        """One plant step with the voltages held and the wrench at the tip in force."""
+        stamp_ns = self.timing.stamp_ns(self.plant.steps)
+        wrench = self._tip.at(stamp_ns)
+        if wrench != self._tip_in_force:
+            self._tip_in_force = wrench
+            self._publish_tip_wrench(stamp_ns, wrench)
+        self.plant.step(*self._voltage, external_nm=tip_joint_torques(
+            self.plant.q1, self.plant.q2, *self._links_m, wrench))
+
+    def _publish_tip_wrench(self, stamp_ns: int, wrench: TipWrench) -> None:
+        msg = WrenchStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, NS_PER_S)
+        msg.header.frame_id = BASE_FRAME
+        msg.wrench.force.x, msg.wrench.force.y = wrench.fx_n, wrench.fy_n
+        msg.wrench.torque.z = wrench.tz_nm
+        self._tip_pub.publish(msg)
+
+    def _on_tip_wrench(self, msg: WrenchStamped) -> None:
+        """A push at the tip, in force from its stamp (graph time; 0: the next step)."""
+        topic = interfaces.TIP_WRENCH
+        f, m = msg.wrench.force, msg.wrench.torque
+        try:
+            if msg.header.frame_id not in ('', BASE_FRAME):
+                raise InputError(f'{topic}.header.frame_id: {msg.header.frame_id!r}: the '
+                                 f'wrench is taken in {BASE_FRAME!r}, or empty for it')
+            problem = wrench_problem(f.x, f.y, m.z, self.plant_cfg.max_tip_force_n)
+            if problem is not None:
+                raise InputError(f'{topic}.wrench.{problem[0]}: {problem[1]}')
+        except InputError as err:
+            self._warn.reject(topic, err)
+            return
+        if f.z != 0.0 or m.x != 0.0 or m.y != 0.0:
+            self._warn.warn('tip_plane', f'{topic}: force.z, torque.x and torque.y are '
+                            'carried by the bearings of the planar arm: no effect')
+        stamp_ns = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
+        self._tip.command(stamp_ns, TipWrench(f.x, f.y, m.z))
+        self.get_logger().info(f'{topic}: in force from {stamp_ns / NS_PER_S:.3f} s: force '
+                               f'({f.x:g}, {f.y:g}) N, torque {m.z:g} N m',
+                               throttle_duration_sec=1.0)
 
     def _on_voltage(self, joint: int, msg: bytes) -> None:
         try:
@@ -223,7 +283,7 @@ class PlantNode(CountingNode):
             self._pacing.hold(time.monotonic())     # _on_progress resumes
             return
         self._step.done(time.monotonic())
-        self.plant.step(*self._voltage)
+        self._step_plant()
         self._publish_state()
 
     def _publish_idle(self) -> None:
@@ -239,7 +299,7 @@ class PlantNode(CountingNode):
             return
         for _ in range(self._rt_clock.due(self.plant.steps, time.monotonic())):
             self._rt_clock.taken(self.plant.steps + 1, time.monotonic())
-            self.plant.step(*self._voltage)
+            self._step_plant()
             self._publish_state()
 
     def destroy_node(self) -> None:

@@ -10,7 +10,9 @@ LiveFeed`), so no 1 kHz stream leaves the graph's process for the view:
 * ``/tf``: ``foxglove.FrameTransforms`` base_link -> link1 -> link2 -> tip, computed from
   ``joint_states`` with the URDF's own tree (:func:`twolink_core.model.urdf.joint_transforms`);
 * ``/scene``: ``foxglove.SceneUpdate`` drawing the two links as boxes in their frames,
-  and ``/robot_description``: the URDF (both once a second, for late subscribers);
+  and ``/robot_description``: the URDF (both once a second, for late subscribers); while
+  a push acts at the tip (``plant/tip_wrench``), an arrow of its force ending at the tip
+  (5 cm per newton), with every ``/tf``;
 * the loop's signals as JSON, on channels named after the loop's topics:
   ``/twolink/joint_states`` and ``reference`` (name, position, velocity, effort),
   ``joint1/pwm``, ``joint2/pwm`` and ``controller/terms`` (by term and joint), for the
@@ -27,6 +29,7 @@ import math
 
 from twolink_core import interfaces
 from twolink_core.errors import StartupError
+from twolink_core.model.kinematics import forward
 from twolink_core.model.urdf import joint_transforms
 from twolink_core.model.urdf import urdf_text
 from twolink_core.wire.cdr import decode_float64
@@ -92,6 +95,35 @@ def scene_update(arm, stamp_ns: int) -> dict:
     return {'deletions': [], 'entities': entities}
 
 
+#: the push arrow's length per newton of force [m/N]
+ARROW_M_PER_N = 0.05
+
+
+def tip_wrench_arrow(arm, stamp_ns: int, q1: float, q2: float, fx_n: float,
+                     fy_n: float) -> dict:
+    """A push at the tip as a foxglove.SceneUpdate (dict): an arrow in base_link along
+    the force, its head at the tip, :data:`ARROW_M_PER_N` long per newton; no force: the
+    arrow deleted."""
+    size = math.hypot(fx_n, fy_n)
+    if size == 0.0:
+        return {'deletions': [{'timestamp': stamp(stamp_ns), 'type': 0, 'id': 'tip_wrench'}],
+                'entities': []}
+    x, y = (float(v) for v in forward(q1, q2, arm.link1_length_m, arm.link2_length_m))
+    length = ARROW_M_PER_N * size
+    angle = math.atan2(fy_n, fx_n)
+    start = (x - length * fx_n / size, y - length * fy_n / size)
+    return {'deletions': [], 'entities': [{
+        'timestamp': stamp(stamp_ns), 'frame_id': 'base_link', 'id': 'tip_wrench',
+        'lifetime': {'sec': 0, 'nsec': 0}, 'frame_locked': False,
+        'metadata': [{'key': 'force_n', 'value': f'{fx_n:g}, {fy_n:g}'}],
+        'arrows': [{'pose': {'position': {'x': start[0], 'y': start[1], 'z': 0.0},
+                             'orientation': {'x': 0.0, 'y': 0.0, 'z': math.sin(angle / 2.0),
+                                             'w': math.cos(angle / 2.0)}},
+                    'shaft_length': 0.8 * length, 'shaft_diameter': 0.006,
+                    'head_length': 0.2 * length, 'head_diameter': 0.015,
+                    'color': {'r': 0.9, 'g': 0.1, 'b': 0.1, 'a': 1.0}}]}]}
+
+
 class LiveView:
     """A Foxglove WebSocket server fed from a :class:`GraphSession`'s probe."""
 
@@ -139,6 +171,13 @@ class LiveView:
         probe.create_subscription(
             Log, '/rosout', self._on_log,
             QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        from geometry_msgs.msg import WrenchStamped
+        from rclpy.qos import DurabilityPolicy
+        self._push = (0.0, 0.0)
+        self._push_drawn = (0.0, 0.0)
+        probe.create_subscription(       # latched, a message when it changes
+            WrenchStamped, session.topic(interfaces.PLANT_TIP_WRENCH), self._on_push,
+            QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self._clock_ns = 0
         # advertise every channel now, so the app lists them before the first message
         for topic, schema in (('/tf', 'foxglove.FrameTransforms'),
@@ -196,6 +235,10 @@ class LiveView:
             self._log('/tf', 'foxglove.FrameTransforms',
                       frame_transforms(self.robot.arm, ns, data.position[0],
                                        data.position[1]), ns)
+            if self._push != (0.0, 0.0) or self._push_drawn != (0.0, 0.0):
+                self._push_drawn = self._push
+                self._log('/scene', 'foxglove.SceneUpdate', tip_wrench_arrow(
+                    self.robot.arm, ns, data.position[0], data.position[1], *self._push), ns)
             if ns - self._last_scene_ns >= 1_000_000_000 or ns < self._last_scene_ns:
                 self._last_scene_ns = ns
                 self._log('/scene', 'foxglove.SceneUpdate', scene_update(self.robot.arm, ns),
@@ -222,6 +265,9 @@ class LiveView:
         terms = {name: {'joint1': data[2 * i], 'joint2': data[2 * i + 1]}
                  for i, name in enumerate(interfaces.CONTROLLER_TERM_NAMES)}
         self._log(topic, 'twolink.ControllerTerms', terms, self._clock_ns)
+
+    def _on_push(self, msg) -> None:
+        self._push = (float(msg.wrench.force.x), float(msg.wrench.force.y))
 
     def _on_log(self, msg) -> None:
         ns = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec

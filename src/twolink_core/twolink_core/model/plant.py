@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike
 
 from twolink_core.errors import ParameterError
 from twolink_core.loop import kernel
+from twolink_core.loop.kernel import P_K_TAU
 from twolink_core.model.dynamics import ArmModel
 from twolink_core.model.dynamics import plant_row
 from twolink_core.model.friction import lugre_rates
@@ -91,9 +92,19 @@ class Plant:
         self._tau_f = [0.0, 0.0]
 
     # -- dynamics -------------------------------------------------------------------
-    def step(self, voltage1: float, voltage2: float) -> None:
-        """Advance one ``dt_s`` with the terminal voltages held constant."""
+    def step(self, voltage1: float, voltage2: float,
+             external_nm: tuple[float, float] = (0.0, 0.0)) -> None:
+        """Advance one ``dt_s`` with the terminal voltages held constant, and joint
+        torques ``external_nm`` from outside the arm (a push at the tip:
+        :func:`~twolink_core.model.tip_load.tip_joint_torques`) held the same way. The
+        kernel's motor line is ``k_tau (V - k_emf w)``; an external torque ``e`` enters it
+        as ``e / k_tau`` more volts, the same sum, so that no kernel function changes
+        (with none, the arithmetic is the one it always was)."""
         self.voltage = (voltage1, voltage2)
+        if external_nm[0] != 0.0 or external_nm[1] != 0.0:
+            k_tau = self._row[P_K_TAU]
+            voltage1 += external_nm[0] / k_tau
+            voltage2 += external_nm[1] / k_tau
         h = self.dt_s / self.substeps
         if self._friction_model == 'lugre':
             for _ in range(self.substeps):

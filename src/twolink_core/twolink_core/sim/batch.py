@@ -28,6 +28,7 @@ from twolink_core.errors import ParameterError
 from twolink_core.loop import kernel
 from twolink_core.model.dynamics import plant_row
 from twolink_core.model.encoder import Encoder
+from twolink_core.model.tip_load import TipLoad
 from twolink_core.sim.metrics import tracking_figures
 from twolink_core.sim.simulation import Scenario
 from twolink_core.timing.rates import NS_PER_S
@@ -78,8 +79,10 @@ def _batch_key(scenario: Scenario) -> tuple:
 
 
 def compatible(scenario: Scenario) -> bool:
-    """Whether :func:`simulate_batch` can run this scenario (not LuGre)."""
-    return scenario.robot.friction.model in FRICTION_CODES
+    """Whether :func:`simulate_batch` can run this scenario (not LuGre, no push at the
+    tip: the compiled kernel has no external load; :func:`simulate` has both)."""
+    return scenario.robot.friction.model in FRICTION_CODES and \
+        not TipLoad.from_config(scenario.plant).scripted
 
 
 def warm_up() -> float:
@@ -114,9 +117,13 @@ def simulate_batch(scenarios: Sequence[Scenario], record_period_s: float | None 
         for name, mine, theirs in zip(names, _batch_key(scen), key):
             if mine != theirs:
                 raise ParameterError(name, mine, f'must be equal in a batch ({theirs})')
-    if not compatible(first):
+    if first.robot.friction.model not in FRICTION_CODES:
         raise ParameterError('robot.friction.model', first.robot.friction.model,
                              'the compiled batch runs stribeck and none; use simulate()')
+    for scen in scenarios:
+        if TipLoad.from_config(scen.plant).scripted:
+            raise ParameterError('plant.push_force_n', list(scen.plant.push_force_n),
+                                 'the compiled batch has no push at the tip; use simulate()')
     timing = first.timing
     dt = timing.plant_period_s
     n_steps = first.n_steps

@@ -31,6 +31,9 @@ from twolink_core.model.encoder import Encoder
 from twolink_core.model.motor import pwm_to_voltage
 from twolink_core.model.params import RobotParams
 from twolink_core.model.plant import Plant
+from twolink_core.model.tip_load import TipLoad
+from twolink_core.model.tip_load import tip_joint_torques
+from twolink_core.model.tip_load import wrench_problem
 from twolink_core.timing.rates import NS_PER_S
 from twolink_core.timing.rates import LoopTiming
 
@@ -51,12 +54,29 @@ class PlantConfig(Config):
     startup_settle_s: float = spec(0.5, 'After every loop topic has a publisher and a '
                                    'subscriber, wait this long (wall) before the first step',
                                    lo=0.0, hi=60.0, unit='s')
+    push_force_n: tuple = spec((0.0, 0.0), 'Scripted push: a force at the tip (x, y in the '
+                               'base frame) from push_start_s for push_duration_s',
+                               unit='N')
+    push_start_s: float = spec(0.0, 'Scripted push: start (graph time)', lo=0.0, hi=1.0e9,
+                               unit='s')
+    push_duration_s: float = spec(0.0, 'Scripted push: how long (0: no push)', lo=0.0,
+                                  hi=1.0e9, unit='s')
+    max_tip_force_n: float = spec(20.0, 'Largest tip force taken from tip_wrench or the '
+                                  'scripted push (the motors hold about 10 N at the tip)',
+                                  lo=0.0, lo_open=True, hi=1000.0, unit='N')
 
     def validate(self) -> None:
         q = self.initial_position_rad
         if len(q) != 2 or not all(isinstance(v, (int, float)) and np.isfinite(v) for v in q):
             raise ParameterError('initial_position_rad', q, 'must be two finite angles')
         object.__setattr__(self, 'initial_position_rad', (float(q[0]), float(q[1])))
+        f = self.push_force_n
+        if len(f) != 2 or not all(isinstance(v, (int, float)) for v in f):
+            raise ParameterError(self._prefix + 'push_force_n', f, 'must be two forces (x, y)')
+        problem = wrench_problem(float(f[0]), float(f[1]), 0.0, self.max_tip_force_n)
+        if problem is not None:
+            raise ParameterError(self._prefix + 'push_force_n', list(f), problem[1])
+        object.__setattr__(self, 'push_force_n', (float(f[0]), float(f[1])))
 
 
 @dataclass(frozen=True)
@@ -119,6 +139,10 @@ class LoopStep:
         self.pwm = (0.0, 0.0)
         self.voltage = (0.0, 0.0)
         self.step_index = 0
+        self.tip_load = TipLoad.from_config(scenario.plant)
+        arm = scenario.robot.arm
+        self._links_m = (arm.link1_length_m, arm.link2_length_m)
+        self.tip_wrench = self.tip_load.at(0)
 
     def advance(self) -> None:
         """Run one plant step of the schedule."""
@@ -135,7 +159,9 @@ class LoopStep:
             drv = self.scenario.robot.driver
             self.pwm = out.pwm
             self.voltage = (pwm_to_voltage(out.pwm[0], drv), pwm_to_voltage(out.pwm[1], drv))
-        self.plant.step(*self.voltage)
+        self.tip_wrench = self.tip_load.at(self.timing.stamp_ns(k))
+        self.plant.step(*self.voltage, external_nm=tip_joint_torques(
+            self.plant.q1, self.plant.q2, *self._links_m, self.tip_wrench))
         self.step_index += 1
 
 

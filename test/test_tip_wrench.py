@@ -1,0 +1,81 @@
+"""A push at the tip of the simulated arm through the graph: the scripted push of the
+parameter file and tip_wrench messages (geometry_msgs/WrenchStamped) act as joint
+torques J^T F from their stamps, the run equals the offline loop given the same pushes
+bit for bit, the wrench in force is published on plant/tip_wrench, and bad wrenches
+are refused with the field named while the run goes on."""
+from geometry_msgs.msg import WrenchStamped
+import numpy as np
+import pytest
+from rclpy.duration import Duration
+from sensor_msgs.msg import JointState
+
+from graph_helpers import joint_state_arrays
+from graph_helpers import wait_for_log
+from twolink_core import interfaces
+from twolink_core.model.tip_load import TipWrench
+from twolink_core.parameter_file import build_scenario
+from twolink_core.sim.simulation import LoopStep
+from twolink_ros.messages import stamp_to_ns
+
+pytestmark = pytest.mark.ros
+
+#: scripted: 1 N along +x from 0.3 s for 0.2 s; by message: 1.5 N up and 0.05 N m from
+#: 0.6 s, nothing from 0.9 s (the second message sent first)
+SCRIPTED = ('plant.push_force_n:=[1.0, 0.0]', 'plant.push_start_s:=0.3',
+            'plant.push_duration_s:=0.2')
+MESSAGES = ((0.9, TipWrench()), (0.6, TipWrench(0.0, 1.5, 0.05)))
+END_S = 1.2
+
+
+def wrench(t_s, w, frame='base_link'):
+    msg = WrenchStamped()
+    msg.header.frame_id = frame
+    msg.header.stamp.sec, msg.header.stamp.nanosec = int(t_s), int(round(t_s % 1.0 * 1e9))
+    msg.wrench.force.x, msg.wrench.force.y, msg.wrench.torque.z = w.fx_n, w.fy_n, w.tz_nm
+    return msg
+
+
+def offline_positions(n_steps):
+    scenario = build_scenario(None, list(SCRIPTED), END_S)
+    loop = LoopStep(scenario)
+    for t_s, w in MESSAGES:
+        loop.tip_load.command(round(t_s * 1e9), w)
+    out = np.zeros((n_steps, 2))
+    for k in range(n_steps):
+        out[k] = loop.plant.position
+        loop.advance()
+    return out
+
+
+def test_scripted_and_message_pushes_equal_the_offline_loop(make_session):
+    session = make_session(overrides=list(SCRIPTED))
+    states = session.record(interfaces.JOINT_STATES, JointState)
+    applied = session.record(interfaces.PLANT_TIP_WRENCH, WrenchStamped)
+    pub = session.publisher(interfaces.TIP_WRENCH, WrenchStamped)
+    session.start(start_simulation=False)
+    session.spin_until(lambda: pub.get_subscription_count() >= 1, 30, 'the plant')
+    logs = lambda: ''.join(open(p.log_path).read() for p in session.graph.nodes)  # noqa: E731
+    for bad, needle in ((wrench(0.7, TipWrench(float('nan'), 0.0)), 'wrench.force.x'),
+                        (wrench(0.7, TipWrench(25.0, 0.0)), 'max_tip_force_n'),
+                        (wrench(0.7, TipWrench(1.0, 0.0), frame='world'), 'frame_id')):
+        pub.publish(bad)
+        wait_for_log(session, logs, needle)
+    for t_s, w in MESSAGES:
+        pub.publish(wrench(t_s, w))
+    # both in the plant's reader before it starts (acknowledged), the first taken
+    assert pub.wait_for_all_acked(Duration(seconds=30))
+    wait_for_log(session, logs, 'tip_wrench: in force from')
+    session.start_simulation()
+    session.run_until_sim_time(END_S, timeout_s=120)
+    session.settle_last_step()
+    session.close()
+    stamps, pos, _ = joint_state_arrays(states.messages)
+    n = len(stamps)
+    assert n >= 1000
+    assert np.array_equal(pos, offline_positions(n))
+    # the wrench in force, when it changed: none, the script's, none, the message's, none
+    got = [(stamp_to_ns(m.header.stamp), m.wrench.force.x, m.wrench.force.y,
+            m.wrench.torque.z) for m in applied.messages]
+    assert got == [(0, 0.0, 0.0, 0.0), (300_000_000, 1.0, 0.0, 0.0),
+                   (500_000_000, 0.0, 0.0, 0.0), (600_000_000, 0.0, 1.5, 0.05),
+                   (900_000_000, 0.0, 0.0, 0.0)]
