@@ -2,7 +2,8 @@
 parameter file and tip_wrench messages (geometry_msgs/WrenchStamped) act as joint
 torques J^T F from their stamps, the run equals the offline loop given the same pushes
 bit for bit, the wrench in force is published on plant/tip_wrench, and bad wrenches
-are refused with the field named while the run goes on."""
+are refused with the field named while the run goes on; the controller's momentum
+observer publishes what the offline one estimates."""
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
 import pytest
@@ -22,7 +23,7 @@ pytestmark = pytest.mark.ros
 #: scripted: 1 N along +x from 0.3 s for 0.2 s; by message: 1.5 N up and 0.05 N m from
 #: 0.6 s, nothing from 0.9 s (the second message sent first)
 SCRIPTED = ('plant.push_force_n:=[1.0, 0.0]', 'plant.push_start_s:=0.3',
-            'plant.push_duration_s:=0.2')
+            'plant.push_duration_s:=0.2', 'controller.observer_gain_per_s:=50.0')
 MESSAGES = ((0.9, TipWrench()), (0.6, TipWrench(0.0, 1.5, 0.05)))
 END_S = 1.2
 
@@ -35,22 +36,28 @@ def wrench(t_s, w, frame='base_link'):
     return msg
 
 
-def offline_positions(n_steps):
+def offline(n_steps):
+    """The offline loop's positions, and its observer's (stamp, estimate) per sample."""
     scenario = build_scenario(None, list(SCRIPTED), END_S)
     loop = LoopStep(scenario)
     for t_s, w in MESSAGES:
         loop.tip_load.command(round(t_s * 1e9), w)
     out = np.zeros((n_steps, 2))
+    estimates = []
+    observer = loop.controller.observer
     for k in range(n_steps):
         out[k] = loop.plant.position
         loop.advance()
-    return out
+        if observer.ready:
+            estimates.append(((k - observer.delay_samples) * 1_000_000, *observer.estimate))
+    return out, np.array(estimates)
 
 
 def test_scripted_and_message_pushes_equal_the_offline_loop(make_session):
     session = make_session(overrides=list(SCRIPTED))
     states = session.record(interfaces.JOINT_STATES, JointState)
     applied = session.record(interfaces.PLANT_TIP_WRENCH, WrenchStamped)
+    observed = session.record(interfaces.EXTERNAL_TORQUE_ESTIMATE, JointState)
     pub = session.publisher(interfaces.TIP_WRENCH, WrenchStamped)
     session.start(start_simulation=False)
     session.spin_until(lambda: pub.get_subscription_count() >= 1, 30, 'the plant')
@@ -72,7 +79,12 @@ def test_scripted_and_message_pushes_equal_the_offline_loop(make_session):
     stamps, pos, _ = joint_state_arrays(states.messages)
     n = len(stamps)
     assert n >= 1000
-    assert np.array_equal(pos, offline_positions(n))
+    want_pos, want_est = offline(n)
+    assert np.array_equal(pos, want_pos)
+    # the controller's observer (controller.observer_gain_per_s) is the offline one's
+    got_est = np.array([(stamp_to_ns(m.header.stamp), *m.effort) for m in observed.messages])
+    m = min(len(got_est), len(want_est))
+    assert m > 900 and np.array_equal(got_est[:m], want_est[:m])
     # the wrench in force, when it changed: none, the script's, none, the message's, none
     got = [(stamp_to_ns(m.header.stamp), m.wrench.force.x, m.wrench.force.y,
             m.wrench.torque.z) for m in applied.messages]

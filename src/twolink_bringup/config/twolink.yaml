@@ -128,6 +128,8 @@
       location: host
       device_watchdog_s: 1.0
       model_base_parameters: []
+      observer_gain_per_s: 0.0
+      observer_window_s: 0.08
     trajectory:
       kind: step
       start_time_s: 0.0

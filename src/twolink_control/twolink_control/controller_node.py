@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import time
 
+from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
 from sensor_msgs.msg import JointState
@@ -35,8 +36,10 @@ from std_msgs.msg import Float64MultiArray
 
 from twolink_core import interfaces
 from twolink_core.control.controller import ArmController
+from twolink_core.control.observer import tip_force_estimate
 from twolink_core.control.sampling import ReferenceBuffer
 from twolink_core.control.sampling import SampleClock
+from twolink_core.control.tip_path import BASE_FRAME
 from twolink_core.control.trajectory import ReferenceSample
 from twolink_core.device.loop_setup import law_sections
 from twolink_core.device.loop_setup import pack_law
@@ -50,6 +53,7 @@ from twolink_core.timing.rates import NS_PER_S
 from twolink_core.wire.cdr import Float64MultiArrayEncoder
 from twolink_core.wire.cdr import encode_float64
 from twolink_ros import qos
+from twolink_ros.messages import joint_state_bytes
 from twolink_ros.messages import parse_joint_state
 from twolink_ros.node_support import CountingNode
 from twolink_ros.node_support import LiveFeed
@@ -83,6 +87,12 @@ class ControllerNode(CountingNode):
             Float64MultiArray, interfaces.CONTROLLER_TERMS, qos.LOOP)
         self._live = LiveFeed(self, self.timing, {interfaces.CONTROLLER_TERMS: Float64MultiArray,
                                                   **{t: Float64 for t in interfaces.PWM}})
+        # the momentum observer's estimates (controller.observer_gain_per_s > 0): made at
+        # start-up, or when a parameter change turns the observer on
+        self._estimate_pubs = None
+        if cfg['controller'].observer_gain_per_s > 0.0:
+            self._estimate_pubs = self._make_estimate_pubs()
+        self._links_m = (cfg['robot'].arm.link1_length_m, cfg['robot'].arm.link2_length_m)
         self._on_device = cfg['controller'].location == 'device'
         if self._on_device:
             self._law_pub = self.create_publisher(Float64MultiArray, interfaces.DEVICE_CONFIG,
@@ -240,6 +250,33 @@ class ControllerNode(CountingNode):
         for name in interfaces.CONTROLLER_TERM_NAMES:
             terms.extend(getattr(out, name))
         self._publish_outputs(stamp, terms, out.pwm)
+        observer = self.controller.observer
+        if observer is not None and observer.ready:
+            self._publish_estimate(stamp - observer.delay_samples * self._sample_clock.period_ns,
+                                   observer)
+
+    def _make_estimate_pubs(self) -> tuple:
+        return (self.create_counted_publisher(JointState, interfaces.EXTERNAL_TORQUE_ESTIMATE,
+                                              qos.LOOP),
+                self.create_counted_publisher(WrenchStamped, interfaces.TIP_WRENCH_ESTIMATE,
+                                              qos.LOOP))
+
+    def _publish_estimate(self, stamp: int, observer) -> None:
+        """The observer's external torques and tip force, stamped with the sample they
+        are at (half its window back)."""
+        if self._estimate_pubs is None:
+            self._estimate_pubs = self._make_estimate_pubs()
+        tau = observer.estimate
+        self._estimate_pubs[0].publish(joint_state_bytes(stamp, observer.at_q,
+                                                         observer.at_qd, tau))
+        force = tip_force_estimate(*observer.at_q, *self._links_m, tau)
+        if force is None:
+            return
+        msg = WrenchStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, NS_PER_S)
+        msg.header.frame_id = BASE_FRAME
+        msg.wrench.force.x, msg.wrench.force.y = force
+        self._estimate_pubs[1].publish(msg)
 
     def _publish_outputs(self, stamp: int, terms: list, pwm) -> None:
         """The sample's terms, then its PWM commands (and their live-feed copies)."""

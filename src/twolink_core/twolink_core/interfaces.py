@@ -25,6 +25,13 @@ TIP_WRENCH = 'tip_wrench'
 #: geometry_msgs/WrenchStamped, plant -> recorder, your tools, latched: the wrench at the
 #: tip in force, published when it changes, stamped with the step it takes effect at
 PLANT_TIP_WRENCH = 'plant/tip_wrench'
+#: sensor_msgs/JointState, controller -> you, recorder, with controller.observer_gain_per_s
+#: > 0: the momentum observer's external joint torques (effort) [N m] at the sample it is
+#: at (half its velocity window back; position and velocity of that sample)
+EXTERNAL_TORQUE_ESTIMATE = 'external_torque_estimate'
+#: geometry_msgs/WrenchStamped, the same: the tip force J^-T tau_ext in base_link (none
+#: sent where the arm is straight or folded)
+TIP_WRENCH_ESTIMATE = 'tip_wrench_estimate'
 #: sensor_msgs/JointState, plant -> bridge, trajectory (its stamps are the graph's time),
 #: recorder: true position, velocity, and effort = motor output torque at the joint [N*m].
 JOINT_STATES = 'joint_states'

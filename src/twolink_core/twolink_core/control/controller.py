@@ -38,6 +38,7 @@ from typing import NamedTuple
 
 from twolink_core.config import Config
 from twolink_core.config import spec
+from twolink_core.control.observer import MomentumObserver
 from twolink_core.control.pid import Pid
 from twolink_core.control.pid import PidGains
 from twolink_core.control.pid import PidTerms
@@ -48,6 +49,7 @@ from twolink_core.loop.codes import MODES
 from twolink_core.loop.codes import VELOCITY_SOURCES
 from twolink_core.model.dynamics import ArmModel
 from twolink_core.model.dynamics import plant_row
+from twolink_core.model.motor import pwm_to_voltage
 from twolink_core.model.params import DriverParams
 from twolink_core.model.params import PwmFrictionTable
 from twolink_core.model.params import RobotParams
@@ -121,8 +123,20 @@ class ControllerConfig(Config):
         (), 'The feedforward model\'s six base parameters a, b, d, d22 [kg m^2], g1, g2 '
         '[N m] (the kernel\'s plant row, eq. 19-24 with the rotor armature), as an inertia '
         'identification writes them; empty: from robot.*')
+    observer_gain_per_s: float = spec(0.0, 'Momentum observer of the external torques '
+                                      '(twolink_core.control.observer): its bandwidth K; '
+                                      '0: off. On, the controller publishes '
+                                      'external_torque_estimate and tip_wrench_estimate',
+                                      lo=0.0, hi=1000.0, unit='1/s')
+    observer_window_s: float = spec(0.08, 'The observer\'s velocity: the encoder angles\' '
+                                    'central difference over this long (its estimate is '
+                                    'half of it late)', lo=0.002, hi=1.0, unit='s')
 
     def validate(self) -> None:
+        if self.observer_gain_per_s > 0.0 and self.location == 'device':
+            raise ParameterError(self._prefix + 'observer_gain_per_s',
+                                 self.observer_gain_per_s, 'the observer runs on the host '
+                                 'with the command it sends: not with location device')
         theta = self.model_base_parameters
         if not theta:
             return
@@ -143,6 +157,10 @@ class ControllerConfig(Config):
     def gains(self, index: int) -> PidGains:
         """PID gains of joint ``index``."""
         return (self.joint1, self.joint2)[index]
+
+
+#: eq. (42) rows of an arm without friction (Fs = Fc = Fv = 0; vs 1, never divided by 0)
+NO_FRICTION_ROWS = ((0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),) * 2
 
 
 def model_row(config: ControllerConfig, robot: RobotParams) -> tuple:
@@ -194,12 +212,24 @@ class ArmController:
         self._ctrl_row = kernel.control_row(config, self.robot)
         self._model_row = model_row(config, self.robot)
         self._comp_rows = (config.compensator.joint1.row, config.compensator.joint2.row)
+        window = max(2, round(config.observer_window_s / self.dt_s))
+        key = (config.observer_gain_per_s, window, self._model_row)
+        if config.observer_gain_per_s <= 0.0:
+            self.observer = None
+        elif getattr(self, '_observer_key', None) != key:
+            friction = (tuple(kernel.stribeck_row(self.robot.friction.joint(j)) for j in (0, 1))
+                        if self.robot.friction.model != 'none' else NO_FRICTION_ROWS)
+            self.observer = MomentumObserver(config.observer_gain_per_s, self._model_row,
+                                             friction, window)
+        self._observer_key = key
 
     def reset(self) -> None:
         """Forget integral and derivative history (e.g. after a restart or a fault)."""
         for pid in self._pids:
             pid.reset()
         self.last = None
+        if self.observer is not None:
+            self.observer.reset()
 
     def feedforward_torque(self, q_d, qd_d, qdd_d) -> tuple[float, float]:
         """Inverse-dynamics torque of the reference, eq. (15)-(16) with rotor inertia
@@ -237,4 +267,9 @@ class ArmController:
                                   p=(out[0][2], out[1][2]), i=(out[0][3], out[1][3]),
                                   d=(out[0][4], out[1][4]), friction=(out[0][5], out[1][5]),
                                   feedforward=ff, error=(out[0][6], out[1][6]))
+        if self.observer is not None:
+            # the voltage the bridge applies for this command (its integer duty)
+            drv = self.robot.driver
+            self.observer.update(q_meas, (pwm_to_voltage(self.last.pwm[0], drv),
+                                          pwm_to_voltage(self.last.pwm[1], drv)), dt)
         return self.last

@@ -172,7 +172,7 @@ def simulate(scenario: Scenario) -> SimulationResult:
     cols = {name: np.zeros((n, 2)) for name in (
         'position', 'velocity', 'encoder_position', 'encoder_velocity', 'reference_position',
         'reference_velocity', 'pwm', 'voltage', 'motor_torque', 'friction_torque',
-        'p', 'i', 'd', 'friction', 'feedforward')}
+        'p', 'i', 'd', 'friction', 'feedforward', 'external_torque')}
     time = np.zeros(n)
     for k in range(n):
         time[k] = loop.timing.stamp_ns(k) / NS_PER_S
@@ -191,5 +191,8 @@ def simulate(scenario: Scenario) -> SimulationResult:
         if last is not None:
             for name in ('p', 'i', 'd', 'friction', 'feedforward'):
                 cols[name][k] = getattr(last, name)
-    parts = {name: cols.pop(name) for name in ('p', 'i', 'd', 'friction', 'feedforward')}
+        if loop.controller.observer is not None:
+            cols['external_torque'][k] = loop.controller.observer.estimate
+    parts = {name: cols.pop(name) for name in ('p', 'i', 'd', 'friction', 'feedforward',
+                                               'external_torque')}
     return SimulationResult(time=time, parts=parts, **cols)
