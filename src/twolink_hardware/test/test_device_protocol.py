@@ -1,7 +1,6 @@
 """The device protocol: Python codec properties, the C codec byte for byte on golden
 frames, the firmware core's own unit tests, and the schema both sides hash."""
 import re
-import subprocess
 
 from hypothesis import given
 from hypothesis import settings
@@ -78,8 +77,7 @@ def test_schema_text_and_hash_match_the_firmware():
 
 
 def test_firmware_core_unit_tests_pass_on_the_host():
-    done = subprocess.run(['make', '-s', '-C', str(firmware.firmware_dir()), 'test'],
-                          capture_output=True, text=True, check=False)
+    done = firmware.make('test')
     assert done.returncode == 0, done.stdout + done.stderr
     assert 'all checks passed' in done.stdout
 
@@ -167,8 +165,7 @@ def test_payload_of_zeros_and_wrong_sizes():
 
 
 def test_lpc1768_port_cross_compiles_and_reports_its_size():
-    done = subprocess.run(['make', '-s', '-C', str(firmware.firmware_dir()), 'lpc1768'],
-                          capture_output=True, text=True, check=False)
+    done = firmware.make('lpc1768')
     assert done.returncode == 0, done.stdout + done.stderr
     sizes = re.search(r'^\s*(\d+)\s+(\d+)\s+(\d+)\s+\d+\s+\w+\s+\S*twolink\.elf', done.stdout,
                       re.M)

@@ -43,11 +43,29 @@ def build_host_library() -> Path:
     root = firmware_dir()
     if shutil.which('make') is None or shutil.which(os.environ.get('CC', 'cc')) is None:
         raise FirmwareBuildError('building the firmware core needs make and a C compiler')
-    done = subprocess.run(['make', '-s', '-C', str(root), 'build/host/libtwolink_fw.so'],
-                          capture_output=True, text=True, check=False)
-    if done.returncode != 0:
-        raise FirmwareBuildError(f'make -C {root} host failed:\n{done.stderr.strip()}')
+    _make(root, 'build/host/libtwolink_fw.so', 'host')
     return root / 'build' / 'host' / 'libtwolink_fw.so'
+
+
+def make(target: str) -> subprocess.CompletedProcess:
+    """``make -s target`` in the firmware tree (its output captured), one process at a
+    time: two processes making the same tree at once (the suite's workers, each building
+    on first use) write the same files, and one ran QEMU on an ELF the other was still
+    linking (found: a lockup at reset, every register 0, beside a busy core). A file lock
+    (fcntl) holds the others until the first is done; they then find it up to date."""
+    import fcntl
+    root = firmware_dir()
+    (root / 'build').mkdir(exist_ok=True)
+    with open(root / 'build' / '.make.lock', 'w') as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        return subprocess.run(['make', '-s', '-C', str(root), target], capture_output=True,
+                              text=True, check=False)
+
+
+def _make(root: Path, target: str, what: str) -> None:
+    done = make(target)
+    if done.returncode != 0:
+        raise FirmwareBuildError(f'make -C {root} {what} failed:\n{done.stderr.strip()}')
 
 
 class DeviceConfig(ctypes.Structure):
@@ -358,10 +376,7 @@ def build_qemu_programs() -> Path:
     if shutil.which('arm-none-eabi-gcc') is None:
         raise FirmwareBuildError('the Cortex-M3 build needs arm-none-eabi-gcc '
                                  '(scripts/setup.sh installs it)')
-    done = subprocess.run(['make', '-s', '-C', str(root), 'qemu'], capture_output=True,
-                          text=True, check=False)
-    if done.returncode != 0:
-        raise FirmwareBuildError(f'make -C {root} qemu failed:\n{done.stderr.strip()}')
+    _make(root, 'qemu', 'qemu')
     return root / 'build' / 'mps2_an385'
 
 
@@ -373,10 +388,7 @@ def build_board_firmware() -> Path:
     if shutil.which('arm-none-eabi-gcc') is None:
         raise FirmwareBuildError('the Cortex-M3 build needs arm-none-eabi-gcc '
                                  '(scripts/setup.sh installs it)')
-    done = subprocess.run(['make', '-s', '-C', str(root), 'build/mps2_an385/twolink.elf'],
-                          capture_output=True, text=True, check=False)
-    if done.returncode != 0:
-        raise FirmwareBuildError(f'make -C {root} mps2 failed:\n{done.stderr.strip()}')
+    _make(root, 'build/mps2_an385/twolink.elf', 'mps2')
     return root / 'build' / 'mps2_an385' / 'twolink.elf'
 
 
