@@ -21,6 +21,10 @@ echo "test: ruff check (lint)"
 ruff check --quiet src test benchmarks
 echo "test: lint-imports (layer contracts in pyproject.toml)"
 lint-imports --no-cache
+# the firmware the tests load or run, built once here: built by the tests on first use,
+# a worker waited for another's build (twolink_hardware.firmware.make locks the tree)
+echo "test: building the firmware (host library, QEMU programs, the two board ports)"
+make -s -C firmware host qemu build/mps2_an385/twolink.elf build/lpc1768/twolink.bin >/dev/null
 if [ "$load" = 1 ]; then
   python3 -c 'while True: pass' &
   load_pid=$!
