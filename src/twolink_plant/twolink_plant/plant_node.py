@@ -47,7 +47,6 @@ from twolink_core.graph.health import WARN
 from twolink_core.model.plant import Plant
 from twolink_core.model.tip_load import TipLoad
 from twolink_core.model.tip_load import TipWrench
-from twolink_core.model.tip_load import tip_joint_torques
 from twolink_core.model.tip_load import wrench_problem
 from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_core.timing.pacing import InputHold
@@ -190,12 +189,12 @@ class PlantNode(CountingNode):
     def _step_plant(self) -> None:
         """One plant step with the voltages held and the wrench at the tip in force."""
         stamp_ns = self.timing.stamp_ns(self.plant.steps)
-        wrench = self._tip.at(stamp_ns)
+        wrench, external = self._tip.torques_at(stamp_ns, self.plant.q1, self.plant.q2,
+                                                self._links_m)
         if wrench != self._tip_in_force:
             self._tip_in_force = wrench
             self._publish_tip_wrench(stamp_ns, wrench)
-        self.plant.step(*self._voltage, external_nm=tip_joint_torques(
-            self.plant.q1, self.plant.q2, *self._links_m, wrench))
+        self.plant.step(*self._voltage, external_nm=external)
 
     def _publish_tip_wrench(self, stamp_ns: int, wrench: TipWrench) -> None:
         msg = WrenchStamped()

@@ -61,11 +61,10 @@ class MomentumObserver:
         #: the angles and velocity of the sample the estimate is at
         self.at_q = self.at_qd = (0.0, 0.0)
 
-    def momentum(self, q: tuple, qd: tuple) -> tuple[float, float]:
-        """``M(q) qd`` (from the kernel's inverse dynamics: ``M qd + G`` less ``G``)."""
-        row = self._row
-        mg = kernel.inverse_dynamics(row, q[0], q[1], 0.0, 0.0, qd[0], qd[1])
-        g = kernel.inverse_dynamics(row, q[0], q[1], 0.0, 0.0, 0.0, 0.0)
+    def momentum(self, q: tuple, qd: tuple, g: tuple) -> tuple[float, float]:
+        """``M(q) qd``, from the kernel's inverse dynamics (``M qd + G``) less the gravity
+        ``g`` at ``q``."""
+        mg = kernel.inverse_dynamics(self._row, q[0], q[1], 0.0, 0.0, qd[0], qd[1])
         return mg[0] - g[0], mg[1] - g[1]
 
     def update(self, q: tuple, volts: tuple, dt_s: float) -> tuple[float, float]:
@@ -92,11 +91,11 @@ class MomentumObserver:
         """The observer at one sample: its residual, then the sample's signals integrated
         over ``dt_s`` (held, as the voltages are) for the next."""
         row = self._row
-        p = self.momentum(q, qd)
+        g = kernel.inverse_dynamics(row, q[0], q[1], 0.0, 0.0, 0.0, 0.0)
+        p = self.momentum(q, qd, g)
         if self._p0 is None:
             self._p0 = p
         k_tau, k_emf = row[P_K_TAU], row[P_K_EMF]
-        g = kernel.inverse_dynamics(row, q[0], q[1], 0.0, 0.0, 0.0, 0.0)
         h = -row[P_B] * math.sin(q[1])
         ctq = (0.0, h * qd[0] * (qd[0] + qd[1]))            # C(q, qd)^T qd
         out = []

@@ -97,6 +97,13 @@ class TipLoad:
         self._stamps.insert(i, stamp_ns)
         self._pending.insert(i, wrench)
 
+    def torques_at(self, stamp_ns: int, q1: float, q2: float, links_m: tuple
+                   ) -> tuple[TipWrench, tuple[float, float]]:
+        """The wrench over the step that starts at ``stamp_ns`` and its joint torques at
+        ``(q1, q2)`` (``links_m``: the two link lengths), for the plant's step."""
+        wrench = self.at(stamp_ns)
+        return wrench, tip_joint_torques(q1, q2, *links_m, wrench)
+
     def at(self, stamp_ns: int) -> TipWrench:
         """The wrench over the plant step that starts at ``stamp_ns``."""
         while self._stamps and self._stamps[0] <= stamp_ns:

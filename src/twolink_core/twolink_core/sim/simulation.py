@@ -32,7 +32,6 @@ from twolink_core.model.motor import pwm_to_voltage
 from twolink_core.model.params import RobotParams
 from twolink_core.model.plant import Plant
 from twolink_core.model.tip_load import TipLoad
-from twolink_core.model.tip_load import tip_joint_torques
 from twolink_core.model.tip_load import wrench_problem
 from twolink_core.timing.rates import NS_PER_S
 from twolink_core.timing.rates import LoopTiming
@@ -159,9 +158,9 @@ class LoopStep:
             drv = self.scenario.robot.driver
             self.pwm = out.pwm
             self.voltage = (pwm_to_voltage(out.pwm[0], drv), pwm_to_voltage(out.pwm[1], drv))
-        self.tip_wrench = self.tip_load.at(self.timing.stamp_ns(k))
-        self.plant.step(*self.voltage, external_nm=tip_joint_torques(
-            self.plant.q1, self.plant.q2, *self._links_m, self.tip_wrench))
+        self.tip_wrench, external = self.tip_load.torques_at(
+            self.timing.stamp_ns(k), self.plant.q1, self.plant.q2, self._links_m)
+        self.plant.step(*self.voltage, external_nm=external)
         self.step_index += 1
 
 
