@@ -156,7 +156,9 @@ def test_realtime_link_outage_gives_0_v_then_resumes_bumpless(hosts, tmp_path, d
     # pacing.CommandWatchdog's unit test, and here it adds however long the machine
     # keeps the bridge from running
     trip_s = zero_volts_after(log_a, down_ns / 1e9)
-    resumed = [line for line in log_a.splitlines() if 'commands resumed' in line]
+    # (after the outage: a stall at start-up can trip and resume the watchdog before it)
+    resumed = [line for line in lines_since(log_a, down_ns / 1e9).splitlines()
+               if 'commands resumed' in line]
     assert resumed, log_a
     resume_s = float(resumed[0].split('[')[2].split(']')[0]) - up_ns / 1e9
     # bumpless: the controller restarted from a clean state after the gap
@@ -182,6 +184,19 @@ def test_realtime_link_outage_gives_0_v_then_resumes_bumpless(hosts, tmp_path, d
     figure('multi_host_realtime_outage_0v_after_s', round(trip_s, 3))
     figure('multi_host_realtime_resumed_after_link_up_s', round(resume_s, 3))
     figure('multi_host_realtime_final_error_deg', np.round(final_error, 3).tolist())
+
+
+def lines_since(log, since):
+    """The lines of a ROS log stamped after ``since`` (wall clock): what a node wrote
+    after an event, never a line from before it (a continuation line goes with its
+    line)."""
+    kept, keep = [], False
+    for line in log.splitlines():
+        if line.startswith('['):
+            keep = float(line.split('[')[2].split(']')[0]) > since
+        if keep:
+            kept.append(line)
+    return '\n'.join(kept)
 
 
 def zero_volts_after(log, fault_at):
@@ -234,20 +249,28 @@ def test_a_host_killed_the_other_warns_and_holds_safe(hosts, tmp_path, domain_id
     for pid in run.node_pids('b'):
         os.kill(pid, signal.SIGKILL)
     run.wait_for('b', 'respawned')
-    # a hang detector, not a bound (the respawn's time is the figure below)
-    wait_for_text(lambda: run.log('a'), 'commands resumed', 150.0)
+    # the respawned controller's commands reached host a, each joint's after the kill (a
+    # bridge that tripped and resumed in a stall at start-up has the line already: CI
+    # once went on at once, killed host a before b's new controller had any input, and
+    # that controller, never having had a message, rightly never warned); a hang
+    # detector, not a bound (the respawn's time is the figure below)
+    for pwm in interfaces.PWM:
+        wait_for_text(lambda: lines_since(run.log('a'), killed_at),
+                      f'{pwm}: commands resumed', 150.0)
     log_a = run.log('a')
     zero_after_s = zero_volts_after(log_a, killed_at)    # a figure (see the outage test)
     assert run.procs['a'].poll() is None and 'exited' not in run.output('a')
     figure('multi_host_killed_host_0v_after_s', round(zero_after_s, 3))
-    resumed = [line for line in log_a.splitlines() if 'commands resumed' in line]
+    resumed = [line for line in lines_since(log_a, killed_at).splitlines()
+               if 'commands resumed' in line]
     figure('multi_host_kill_to_respawned_control_s',
            round(float(resumed[0].split('[')[2].split(']')[0]) - killed_at, 3))
     # now host a's nodes: host b's controller warns, and its process stays up
+    a_killed_at = time.time()
     for pid in run.node_pids('a'):
         os.kill(pid, signal.SIGKILL)
     run.wait_for('a', 'exited')
-    wait_for_text(lambda: run.log('b').rsplit('respawn', 1)[-1],
+    wait_for_text(lambda: lines_since(run.log('b'), a_killed_at),
                   'no encoder/joint_states for', 10.0)
     assert 'exited' not in run.output('b').rsplit('respawned', 1)[-1]
     for proc in run.procs.values():
