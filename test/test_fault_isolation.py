@@ -146,9 +146,10 @@ def _tx_packets():
     return total
 
 
-def _talk(domain_id, discovery_range):
-    """A short-lived publisher with the given discovery range; packets sent off-loopback."""
-    env = dict(graph_env(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE=discovery_range)
+def _talk(domain_id, localhost):
+    """A short-lived publisher in the graph's environment, on this host only or
+    (``localhost=False``, ``--network``'s) the subnet; packets sent off-loopback."""
+    env = graph_env(domain_id, localhost=localhost)
     code = ('import rclpy; from std_msgs.msg import Float64; rclpy.init(); '
             'n = rclpy.create_node("talker"); p = n.create_publisher(Float64, "t", 10)\n'
             'for _ in range(200):\n    p.publish(Float64(data=1.0)); '
@@ -195,7 +196,7 @@ def test_graphs_in_other_domains_and_namespaces_are_invisible_and_stay_on_loopba
         reference = offline(0.801, **ref_changes).position
         assert np.max(np.abs(pos[seen] - reference[steps[seen]])) <= 1e-9
     figure('packets_off_loopback_during_two_graphs', sent_off_loopback)
-    control = _talk(201 + domain_id % 30, 'SUBNET')
+    control = _talk(201 + domain_id % 30, localhost=False)
     figure('packets_off_loopback_subnet_control', control)
     if control == 0:
         pytest.skip('no packet leaves this machine even with SUBNET: cannot tell')

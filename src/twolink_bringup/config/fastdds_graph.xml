@@ -3,8 +3,26 @@
   Fast DDS profile of every twolink process (nodes, runner, probe, player): each sets
   FASTRTPS_DEFAULT_PROFILES_FILE to this file before it starts ROS, unless you set your own.
   ROS QoS (reliability, history, depth, durability) still comes from the nodes; this file
-  only sets what ROS QoS has no word for. The transports stay Fast DDS's defaults (shared
-  memory on one host, UDP between hosts): twolink_ros/fastdds.py says what was tried.
+  only sets what ROS QoS has no word for, and the transport.
+
+  Transport, UDPv4 only (Fast DDS default: shared memory on one host as well). Fast DDS's
+  shared-memory port is a queue behind a mutex in the shared segment; a process killed
+  with kill -9 while it holds its own port's mutex (its receive thread pops under it)
+  leaves it locked, and every process sending to that port then waits 1 s in each send
+  (Boost's timed lock, Fast DDS's setting) with the writer's lock held, until the dead
+  participant's lease runs out. Seen (stacks taken with gdb during the stall): the
+  plant's publish() waiting on a writer whose heartbeat, on the participant's one event
+  thread, was inside SharedMemManager::Port::try_push; a composed process stalled for
+  3-4 s after the controller's kill -9 (1 kill in 63 over the fresh-clone suite runs,
+  1 in 15 in a loop beside a busy core), and its participant announcements, queued
+  behind those sends on the same thread, stopped for longer than its 3 s lease: the
+  test probe dropped it and never saw its nodes again (Fast DDS does not re-send
+  discovery data a peer acknowledged before it dropped the participant). UDP holds no
+  lock across processes: 0 stalls in 60 kills in the same loop, and the lockstep pace
+  and start-up time are the same as with shared memory (measured here, default and
+  isolated arrangements). With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST rmw_fastrtps
+  would add its own shared-memory transport, so twolink confines discovery to loopback
+  in a variant of this profile instead (twolink_ros/fastdds.py).
 
   Writers, a 50 ms heartbeat: a reliable writer repairs a lost sample only after the
   reader learns of it, from a heartbeat (Fast DDS default: every 3 s) or from a later
@@ -38,8 +56,18 @@
   they fall behind for a moment; a reader of depth 1 still keeps one sample.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>twolink_udp</transport_id>
+      <type>UDPv4</type>
+    </transport_descriptor>
+  </transport_descriptors>
   <participant profile_name="twolink_participant" is_default_profile="true">
     <rtps>
+      <userTransports>
+        <transport_id>twolink_udp</transport_id>
+      </userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
       <builtin>
         <discovery_config>
           <leaseDuration>

@@ -22,6 +22,7 @@ from typing import IO
 
 from twolink_core import interfaces
 from twolink_core.graph.arrangement import parse_arrangement
+from twolink_ros.fastdds import RANGE_VARIABLE
 from twolink_ros.fastdds import use_graph_profile
 
 
@@ -61,14 +62,17 @@ def default_params_file() -> str:
 def set_discovery(env, localhost: bool = True, static_peers: str | None = None) -> None:
     """DDS settings in ``env`` (a dict or ``os.environ``): the graph's Fast DDS profile
     unless the user named one (:mod:`twolink_ros.fastdds`); discovery on localhost only
-    (the default, unless the environment already chose) or the subnet (``--network``: a
+    (the default, unless the environment already chose: a range, or twolink's loopback
+    profile from the process that started this one) or the subnet (``--network``: a
     LOCALHOST left by scripts/env.sh becomes SUBNET), plus static peers
     (``ROS_STATIC_PEERS``, ``;``-separated hosts) for networks without multicast."""
-    use_graph_profile(env)
     if localhost:
-        env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    elif env.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST') == 'LOCALHOST':
-        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
+        env.setdefault(RANGE_VARIABLE, 'LOCALHOST')
+        use_graph_profile(env)
+    else:
+        if env.get(RANGE_VARIABLE, 'LOCALHOST') == 'LOCALHOST':
+            env[RANGE_VARIABLE] = 'SUBNET'
+        use_graph_profile(env, localhost=False)
     if static_peers:
         env['ROS_STATIC_PEERS'] = static_peers
 
