@@ -2,6 +2,7 @@
 plants unlike Table 2: every friction parameter of both joints scaled at random by
 0.7-1.3 (each side on its own), the link density, elbow motor and payload changed. The
 draws are seeded and printed (``FIGURE`` lines, ``pytest -s``)."""
+import functools
 import math
 
 import numpy as np
@@ -27,6 +28,17 @@ FRICTION_NAMES = ('fs', 'fc', 'fv', 'vs')
 
 random_plant = ident_trial.random_plant
 identify = ident_trial.identify_offline
+#: the tests that read one whole seeded identification run (it takes 5-8 s), on one
+#: pytest-xdist worker so that it runs once
+SHARED_RUN = pytest.mark.xdist_group('identification_seeded_runs')
+
+
+@functools.cache
+def identified(seed, flat_dip=None):
+    """(scenario, result, record) of the whole program on ``random_plant(seed, flat_dip)``,
+    run once per process."""
+    scenario = random_plant(seed, flat_dip=flat_dip)
+    return (scenario, *identify(scenario))
 
 
 def gravity_truth(robot):
@@ -37,6 +49,7 @@ def pct(a, b):
     return 100.0 * (a - b) / b
 
 
+@SHARED_RUN
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize('seed, flat_dip', [(1, None), (3, 0.02)])
 def test_identification_on_a_random_plant(seed, flat_dip):
@@ -45,8 +58,7 @@ def test_identification_on_a_random_plant(seed, flat_dip):
     which the runs cannot resolve there, is reported as such with its bound (measured on
     seeds 1-3: 4-74 % relative deviation or unbounded, against 0.4-1.0 % on ordinary
     dips; the criterion is fit.VS_RESOLVED_REL)."""
-    scenario = random_plant(seed, flat_dip=flat_dip)
-    result, record = identify(scenario)
+    scenario, result, record = identified(seed, flat_dip)
     unresolved = {(u.joint, u.side) for u in result.unresolved_vs}
     # what may be reported: runs left out (stick-slip, below the fit's range), probes
     # off the others' fit, an unresolved vs; nothing that stops a parameter (or the
@@ -269,15 +281,15 @@ def test_runs_pair_outside_the_vs_band_and_run_alone_inside_it():
     assert run_s[0] < 0.7 * run_s[1]
 
 
+@SHARED_RUN
+@pytest.mark.timeout(120)
 def test_the_held_joint_stands_still_while_the_other_is_probed():
     """While a joint is probed the other is held without an integral (one that wound up
     against static friction held it at the edge of slipping: it hunted by a count, and
     a slip moved the probed joint's breakaway by up to 21 mN m): its count does not
-    change during any ramp, and every probe lies within a duty step of the truth."""
-    scenario = random_plant(1)
-    plan = ident_program.IdentificationPlan()
-    program = ident_program.IdentificationProgram(plan, scenario.believed_robot, 1e-3)
-    record = ident_program.run_offline(program, scenario, max_s=90.0)
+    change during any ramp of seed 1's whole program (the run the test above reads), and
+    every probe lies within a duty step of the truth."""
+    scenario, _, record = identified(1, None)
     rpc = scenario.robot.encoder.rad_per_count
     ramps = [s for s in record.segments if s.kind == 'ramp' and not math.isnan(s.t_end)]
     assert {s.joint for s in ramps} == {0, 1}
