@@ -18,9 +18,9 @@
   behind those sends on the same thread, stopped for longer than its 3 s lease: the
   test probe dropped it and never saw its nodes again (Fast DDS does not re-send
   discovery data a peer acknowledged before it dropped the participant). UDP holds no
-  lock across processes: 0 stalls in 60 kills in the same loop, and the lockstep pace
-  and start-up time are the same as with shared memory (measured here, default and
-  isolated arrangements). With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST rmw_fastrtps
+  lock across processes: 0 stalls in 60 kills in the same loop; the lockstep pace and
+  start-up time of the default and isolated arrangements are as with shared memory, and
+  a lockstep round trip between two processes on every step costs 7 % more (README). With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST rmw_fastrtps
   would add its own shared-memory transport, so twolink confines discovery to loopback
   in a variant of this profile instead (twolink_ros/fastdds.py).
 
