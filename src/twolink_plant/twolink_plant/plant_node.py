@@ -100,7 +100,7 @@ class PlantNode(CountingNode):
         self._links_m = (arm.link1_length_m, arm.link2_length_m)
         self._tip_in_force: TipWrench | None = None
         self._tip_pub = self.create_publisher(WrenchStamped, interfaces.PLANT_TIP_WRENCH,
-                                              qos.LATCHED)
+                                              qos.CHANGES)
         self.create_subscription(WrenchStamped, interfaces.TIP_WRENCH, self._on_tip_wrench,
                                  qos.LOOP)
         self._idle_published = False

@@ -44,6 +44,15 @@ def loop_input(mode: str) -> QoSProfile:
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: A state that changes now and then, every change to be seen by every reader
+#: (``plant/tip_wrench``): reliable and latched like :data:`LATCHED`, but a writer one
+#: deep replaces a change its readers have not acknowledged yet with the next (seen once
+#: in a fresh-clone suite run: the end of a scripted push, 100 ms of graph time before
+#: the next message's push, never reached the probe); a late joiner gets the last
+#: changes, in order, the last one in force.
+CHANGES = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: The live view's decimated feed (``live/<topic>``, tens of messages a second): reliable,
 #: so every kind of reader matches; a short history, for a reader that stalls a moment.
 LIVE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
