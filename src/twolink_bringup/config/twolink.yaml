@@ -130,6 +130,19 @@
       model_base_parameters: []
       observer_gain_per_s: 0.0
       observer_window_s: 0.08
+      admittance:
+        x:
+          mass_kg: 1.5
+          damping_n_s_per_m: 19.0
+          stiffness_n_per_m: 60.0
+        y:
+          mass_kg: 1.5
+          damping_n_s_per_m: 19.0
+          stiffness_n_per_m: 60.0
+        max_offset_m: 0.1
+        max_force_n: 5.0
+        force_threshold_n: 0.5
+        singular_margin: 0.3
     trajectory:
       kind: step
       start_time_s: 0.0

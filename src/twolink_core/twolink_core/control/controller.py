@@ -7,6 +7,9 @@ Modes (``ControllerConfig.mode``):
 * ``pid_friction_feedforward``: both, plus inverse-dynamics feedforward from the model
   ``tau_ff = M(q_d) qdd_d + h(q_d, qd_d) + G(q_d)`` (eq. 15-24 with rotor inertia), turned
   into volts through the motor model. The paper lacks it.
+* ``admittance``: ``pid_friction`` on a reference that yields to the tip force the
+  momentum observer estimates (:mod:`twolink_core.control.admittance`): the paper's
+  future work. Needs the observer (``observer_gain_per_s`` > 0).
 
 Every part is a voltage at the motor terminals; the command is converted to PWM counts
 (the topic's unit) only at the output, and the total is clamped to the bridge's range with
@@ -38,14 +41,17 @@ from typing import NamedTuple
 
 from twolink_core.config import Config
 from twolink_core.config import spec
+from twolink_core.control.admittance import Admittance
+from twolink_core.control.admittance import AdmittanceConfig
 from twolink_core.control.observer import MomentumObserver
 from twolink_core.control.pid import Pid
 from twolink_core.control.pid import PidGains
 from twolink_core.control.pid import PidTerms
 from twolink_core.errors import ParameterError
 from twolink_core.loop import kernel
+from twolink_core.loop.codes import ADMITTANCE
+from twolink_core.loop.codes import CONTROLLER_MODES
 from twolink_core.loop.codes import LOCATIONS
-from twolink_core.loop.codes import MODES
 from twolink_core.loop.codes import VELOCITY_SOURCES
 from twolink_core.model.dynamics import ArmModel
 from twolink_core.model.dynamics import plant_row
@@ -104,7 +110,7 @@ class CompensatorConfig(Config):
 class ControllerConfig(Config):
     """Everything the controller is tuned with (the YAML's controller section)."""
 
-    mode: str = spec('pid_friction', 'Control law', choices=MODES)
+    mode: str = spec('pid_friction', 'Control law', choices=CONTROLLER_MODES)
     joint1: PidGains = spec(PidGains(), 'Joint 1 PID (default: Table 3 at 1 kHz)')
     joint2: PidGains = spec(PidGains(), 'Joint 2 PID (default: Table 3 at 1 kHz)')
     compensator: CompensatorConfig = spec(CompensatorConfig(), 'Friction compensator')
@@ -131,12 +137,21 @@ class ControllerConfig(Config):
     observer_window_s: float = spec(0.08, 'The observer\'s velocity: the encoder angles\' '
                                     'central difference over this long (its estimate is '
                                     'half of it late)', lo=0.002, hi=1.0, unit='s')
+    admittance: AdmittanceConfig = spec(AdmittanceConfig(), 'Mode admittance: the virtual '
+                                        'mass-spring-damper at the tip')
 
     def validate(self) -> None:
         if self.observer_gain_per_s > 0.0 and self.location == 'device':
             raise ParameterError(self._prefix + 'observer_gain_per_s',
                                  self.observer_gain_per_s, 'the observer runs on the host '
                                  'with the command it sends: not with location device')
+        if self.mode == ADMITTANCE:
+            if self.observer_gain_per_s <= 0.0:
+                raise ParameterError(self._prefix + 'mode', self.mode, 'admittance yields '
+                                     'to the observer\'s force estimate: set '
+                                     'observer_gain_per_s > 0 (e.g. 50)')
+            self.admittance.check_delay(self.estimate_delay_s(),
+                                        self._prefix + 'admittance')
         theta = self.model_base_parameters
         if not theta:
             return
@@ -153,6 +168,11 @@ class ControllerConfig(Config):
                 raise ParameterError(name, list(theta), 'the mass matrix they give is not '
                                      f'positive definite (at cos q2 = {c:+g}): no arm has '
                                      'them')
+
+    def estimate_delay_s(self) -> float:
+        """How late the observer's estimate is: half its velocity window and its own
+        first-order lag ``1 / K``."""
+        return 0.5 * self.observer_window_s + 1.0 / self.observer_gain_per_s
 
     def gains(self, index: int) -> PidGains:
         """PID gains of joint ``index``."""
@@ -222,6 +242,19 @@ class ArmController:
             self.observer = MomentumObserver(config.observer_gain_per_s, self._model_row,
                                              friction, window)
         self._observer_key = key
+        if config.mode != ADMITTANCE:
+            self.admittance = None
+        elif getattr(self, 'admittance', None) is None:
+            arm, friction = self.robot.arm, self.robot.friction
+            band = tuple(0.0 if friction.model == 'none' else
+                         max(friction.joint(j).fs_pos, friction.joint(j).fs_neg)
+                         for j in (0, 1))
+            self.admittance = Admittance(config.admittance,
+                                         (arm.link1_length_m, arm.link2_length_m), band,
+                                         config.compensator.dead_zone_rad_s)
+        else:                                   # new M, D, K: the state goes on
+            self.admittance.config = config.admittance
+            self.admittance.dead_zone_rad_s = config.compensator.dead_zone_rad_s
 
     def reset(self) -> None:
         """Forget integral and derivative history (e.g. after a restart or a fault)."""
@@ -230,6 +263,8 @@ class ArmController:
         self.last = None
         if self.observer is not None:
             self.observer.reset()
+        if self.admittance is not None:
+            self.admittance.reset()
 
     def feedforward_torque(self, q_d, qd_d, qdd_d) -> tuple[float, float]:
         """Inverse-dynamics torque of the reference, eq. (15)-(16) with rotor inertia
@@ -253,6 +288,14 @@ class ArmController:
                 zero = (0.0, 0.0)
                 self.last = ControlOutput(zero, zero, zero, zero, zero, zero, zero, zero)
             return self.last
+        if self.admittance is not None:
+            # the estimate of the samples before (the observer takes this one's command
+            # below) moves the virtual system (or not: its standstill rule), whose
+            # offset moves the reference
+            observer = self.observer
+            if observer is not None and observer.ready:
+                self.admittance.update(observer.estimate, observer.at_q, qd_meas, dt)
+            q_d, qd_d, qdd_d = self.admittance.reference(q_d, qd_d, qdd_d)
         ff = kernel.feedforward_volts(self._ctrl_row, self._model_row, q_d[0], q_d[1],
                                       qd_d[0], qd_d[1], qdd_d[0], qdd_d[1])
         out = [kernel.control_joint(self._ctrl_row, pid._row, comp, pid.i_term, dt, q_d[j],

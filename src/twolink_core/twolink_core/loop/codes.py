@@ -10,6 +10,15 @@ kernel imports no module of the core (this module imports nothing).
 
 #: controller.mode (kernel MODE_*)
 MODES = ('pid', 'pid_friction', 'pid_friction_feedforward')
+#: controller.mode admittance: pid_friction on a reference the estimated tip force moves
+#: (twolink_core.control.admittance); the kernel computes it as pid_friction
+ADMITTANCE = 'admittance'
+CONTROLLER_MODES = (*MODES, ADMITTANCE)
+
+
+def law_mode(mode: str) -> str:
+    """The kernel's law (one of :data:`MODES`) of a controller mode."""
+    return 'pid_friction' if mode == ADMITTANCE else mode
 #: controller.compensator.velocity_source (kernel SOURCE_*)
 VELOCITY_SOURCES = ('measured', 'desired', 'hybrid')
 #: controller.location: this host's controller node, or the microcontroller

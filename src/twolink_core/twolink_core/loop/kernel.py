@@ -37,6 +37,7 @@ from twolink_core.loop.codes import ANTI_WINDUP
 from twolink_core.loop.codes import MODES
 from twolink_core.loop.codes import TRAJECTORY_KINDS
 from twolink_core.loop.codes import VELOCITY_SOURCES
+from twolink_core.loop.codes import law_mode
 
 # numba is pinned in the requirements and optional here; it is imported only when a
 # compiled function is first called (:func:`compile_kernel`): the nodes call the plain
@@ -159,9 +160,10 @@ def control_row(config, robot) -> tuple:
     """The controller row of a :class:`~twolink_core.control.controller.ControllerConfig` with the
     controller's model of the robot (bridge scale, motor for the feedforward)."""
     comp = config.compensator
+    mode = MODES.index(law_mode(config.mode))
     ff = config.feedforward_gain / robot.motor.torque_per_volt \
-        if MODES.index(config.mode) == MODE_PID_FRICTION_FEEDFORWARD else 0.0
-    return (float(MODES.index(config.mode)), float(VELOCITY_SOURCES.index(comp.velocity_source)),
+        if mode == MODE_PID_FRICTION_FEEDFORWARD else 0.0
+    return (float(mode), float(VELOCITY_SOURCES.index(comp.velocity_source)),
             comp.dead_zone_rad_s, comp.standstill_error_band_rad,
             robot.driver.supply_voltage_v / robot.driver.pwm_max_counts, ff)
 

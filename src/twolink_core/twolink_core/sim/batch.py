@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from twolink_core.control.controller import model_row
 from twolink_core.errors import ParameterError
 from twolink_core.loop import kernel
+from twolink_core.loop.codes import ADMITTANCE
 from twolink_core.model.dynamics import plant_row
 from twolink_core.model.encoder import Encoder
 from twolink_core.model.tip_load import TipLoad
@@ -80,9 +81,11 @@ def _batch_key(scenario: Scenario) -> tuple:
 
 def compatible(scenario: Scenario) -> bool:
     """Whether :func:`simulate_batch` can run this scenario (not LuGre, no push at the
-    tip: the compiled kernel has no external load; :func:`simulate` has both)."""
+    tip, not the admittance mode: the compiled kernel has no external load and no force
+    estimate; :func:`simulate` has them)."""
     return scenario.robot.friction.model in FRICTION_CODES and \
-        not TipLoad.from_config(scenario.plant).scripted
+        not TipLoad.from_config(scenario.plant).scripted and \
+        scenario.controller.mode != ADMITTANCE
 
 
 def warm_up() -> float:
@@ -124,6 +127,9 @@ def simulate_batch(scenarios: Sequence[Scenario], record_period_s: float | None 
         if TipLoad.from_config(scen.plant).scripted:
             raise ParameterError('plant.push_force_n', list(scen.plant.push_force_n),
                                  'the compiled batch has no push at the tip; use simulate()')
+        if scen.controller.mode == ADMITTANCE:
+            raise ParameterError('controller.mode', ADMITTANCE, 'the compiled batch has no '
+                                 'force estimate; use simulate()')
     timing = first.timing
     dt = timing.plant_period_s
     n_steps = first.n_steps
