@@ -91,3 +91,47 @@ def test_scripted_and_message_pushes_equal_the_offline_loop(make_session):
     assert got == [(0, 0.0, 0.0, 0.0), (300_000_000, 1.0, 0.0, 0.0),
                    (500_000_000, 0.0, 0.0, 0.0), (600_000_000, 0.0, 1.5, 0.05),
                    (900_000_000, 0.0, 0.0, 0.0)]
+
+
+def test_the_admittance_experiment_equals_the_offline_loop_and_reports_each_aim(
+        cli, tmp_path, domain_id):
+    """`twolink experiment admittance`, shortened (2.5 s, the push from 0.8 s for 0.5 s;
+    the full run's figures are the offline loop's, test_admittance): the controller in
+    mode admittance yields to the push it estimates (the tip leaves its nominal point
+    by centimetres) exactly as the offline loop's does; the response in the summary,
+    the four aims with a verdict each in the report, and the plot."""
+    import json
+
+    from twolink_analysis.bagread import read_bag
+    from twolink_core.model.kinematics import forward
+    from twolink_runner.experiments import admittance_defaults
+    shorter = ['plant.push_start_s:=0.8', 'plant.push_duration_s:=0.5']
+    res = cli('experiment', 'admittance', '--seconds', '2.5',
+              *[arg for item in shorter for arg in ('--set', item)], '--out',
+              str(tmp_path), '--domain-id', str(domain_id), '--json', timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    states = read_bag(str(tmp_path / 'admittance' / 'bag')).find(interfaces.JOINT_STATES)
+    pos = states.fields['position']
+    scenario = build_scenario(None, [*admittance_defaults(), *shorter], 2.5)
+    loop = LoopStep(scenario)
+    want = np.zeros_like(pos)
+    for k in range(len(pos)):
+        want[k] = loop.plant.position
+        loop.advance()
+    assert len(pos) == 2501 and np.array_equal(pos, want)
+    arm = scenario.robot.arm
+    tip = np.stack(forward(pos[:, 0], pos[:, 1], arm.link1_length_m, arm.link2_length_m))
+    nominal = np.array(forward(-np.pi / 2, np.pi / 2, arm.link1_length_m,
+                               arm.link2_length_m))[:, None]
+    assert np.hypot(*(tip - nominal))[800:1300].max() > 0.02     # it yielded: 2 cm
+    summary = json.loads(res.stdout)
+    response = summary['admittance']['response']
+    assert response['force_n'] == [0.0, -3.0]
+    assert response['expected_offset_m'] == pytest.approx([0.0, -0.05])
+    assert abs(response['estimate_n'][1] + 3.0) < 1.0
+    claims = [c for c in summary['claims'] if c['claim'].startswith('admittance')]
+    assert len(claims) == 4
+    assert claims[-1]['verdict'].startswith('not measured')     # the run ended at 2.5 s
+    report = (tmp_path / 'report.html').read_text()
+    assert '<h2>admittance</h2>' in report and 'back at the target' in report
+    assert (tmp_path / 'admittance.png').is_file()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import html
 import json
+import math
 import os
 
 import numpy as np
@@ -146,9 +147,48 @@ def _table2_claim(fid: dict) -> dict:
                        'within: ' + ', '.join(sorted(within))}
 
 
+def _admittance_claims(adm: dict) -> list[dict]:
+    """Beyond the paper (its future work): admittance with a sensorless force estimate,
+    against the issue's aims."""
+    r, aims = adm['response'], adm['aims']
+    expected_m = math.hypot(*r['expected_offset_m'])
+    force = ', '.join(f'{v:g}' for v in r['force_n'])
+
+    def verdict(value, ok):
+        return 'not measured (the run ended too soon)' if not math.isfinite(value) else \
+            'met' if ok else 'not met'
+    mm = [round(1e3 * v, 1) for v in r['steady_offset_m']]
+    share = r['steady_peak_to_peak_m'] / expected_m
+    return [
+        {'claim': f'admittance: the tip force estimate 100 ms after a ({force}) N push',
+         'measured': f'({", ".join(f"{v:.3g}" for v in r["estimate_n"])}) N, '
+                     f'{r["estimate_error_percent"]:.1f} % off',
+         'criterion': f'within {aims["estimate_error_percent"]:g} %',
+         'verdict': verdict(r['estimate_error_percent'],
+                            r['estimate_error_percent'] <= aims['estimate_error_percent'])},
+        {'claim': 'admittance: the tip displaced by F / K while the push holds',
+         'measured': f'{mm} mm against {1e3 * expected_m:.1f} mm, '
+                     f'{r["steady_error_percent"]:.1f} % off',
+         'criterion': f'within {aims["steady_error_percent"]:g} % of F / K',
+         'verdict': verdict(r['steady_error_percent'],
+                            r['steady_error_percent'] <= aims['steady_error_percent'])},
+        {'claim': 'admittance: no limit cycle while the push holds',
+         'measured': f'peak to peak {1e3 * r["steady_peak_to_peak_m"]:.2f} mm over its last '
+                     '0.5 s',
+         'criterion': f'within {100 * aims["steady_peak_to_peak_share"]:g} % of F / K',
+         'verdict': verdict(share, share <= aims['steady_peak_to_peak_share'])},
+        {'claim': 'admittance: back at the target after the release',
+         'measured': f'within {1e3 * r["returned_within_m"]:.2f} mm from 2 s after it',
+         'criterion': f'within {1e3 * aims["returned_within_m"]:g} mm',
+         'verdict': verdict(r['returned_within_m'],
+                            r['returned_within_m'] <= aims['returned_within_m'])}]
+
+
 def claims(summary: dict) -> list[dict]:
     """The paper's claims beside our numbers, each with its criterion and verdict."""
     out = []
+    if summary.get('admittance'):
+        out += _admittance_claims(summary['admittance'])
     if summary.get('setpoint', {}).get('modes'):
         out += _setpoint_claims(summary['setpoint']['modes'])
     if summary.get('tracking', {}).get('modes'):
@@ -287,7 +327,7 @@ def write_report(out_dir: str, summary: dict) -> str:
     body = ['<h1>twolink: the paper\'s experiments on the simulated arm</h1>',
             '<table><tr><th>paper</th><th>measured here</th><th>criterion</th>'
             f'<th>verdict</th></tr>{rows}</table>']
-    for name in ('setpoint', 'tracking', 'friction-id'):
+    for name in ('setpoint', 'tracking', 'friction-id', 'admittance'):
         if name in summary and os.path.exists(summary[name].get('plot', '')):
             body.append(f'<h2>{name}</h2>' + embed_png(summary[name]['plot'])
                         + animation_html(summary[name].get('animation', {})))

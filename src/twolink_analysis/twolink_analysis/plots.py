@@ -140,3 +140,25 @@ def torque_profiles(profile, with_rotor, limit_nm: float, path: str, title: str)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def admittance(time, applied, estimate, offset, expected, path: str) -> None:
+    """Mode admittance under a push: the applied tip force and its estimate, and the tip's
+    offset from its nominal point beside F / K, per base-frame axis."""
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for i, (axis, color) in enumerate((('x', 'tab:blue'), ('y', 'tab:orange'))):
+        axes[0].plot(time, applied[:, i], '--', color=color, label=f'applied {axis}')
+        axes[0].plot(time, estimate[:, i], '-', color=color, lw=0.8, alpha=0.8,
+                     label=f'estimate {axis}')
+        axes[1].plot(time, 1e3 * offset[:, i], '-', color=color, label=f'tip offset {axis}')
+        if np.isfinite(expected[i]) and expected[i] != 0.0:
+            axes[1].axhline(1e3 * expected[i], ls=':', color=color, label=f'F / K {axis}')
+    axes[0].set_ylabel('tip force [N]')
+    axes[1].set_ylabel('tip offset [mm]')
+    axes[1].set_xlabel('time [s]')
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

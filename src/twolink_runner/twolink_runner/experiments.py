@@ -59,7 +59,8 @@ class Context:
     hardware: str | None = None
     #: friction-id: the identification plan (None: the defaults)
     plan: object = None
-    #: setpoint, tracking: simulated seconds of each run (None: the experiment's own)
+    #: setpoint, tracking, admittance: simulated seconds of each run (None: the
+    #: experiment's own)
     seconds: float | None = None
     started: float = field(default_factory=time.monotonic)
 
@@ -75,8 +76,9 @@ def _progress(case: str, total: float, started: float) -> Callable[[float], None
 
 
 def run_case(ctx: Context, case: str, overrides: list[str], seconds: float,
-             skip: tuple = (), driver=None):
-    """One graph run with the recorder, then its analysis."""
+             skip: tuple = (), driver=None, defaults: tuple = ()):
+    """One graph run with the recorder, then its analysis. ``defaults``: settings of the
+    experiment that the user's ``--set`` may change (``overrides`` win over it)."""
     case_dir = os.path.join(ctx.out, case)
     bag = os.path.join(case_dir, 'bag')
     if os.path.exists(bag):
@@ -86,7 +88,8 @@ def run_case(ctx: Context, case: str, overrides: list[str], seconds: float,
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
     overrides = overrides + [f'plant.stop_after_s:={seconds}']
-    with GraphSession(params_file=ctx.params, overrides=list(ctx.set) + overrides,
+    with GraphSession(params_file=ctx.params,
+                      overrides=list(defaults) + list(ctx.set) + overrides,
                       domain_id=ctx.domain_id, log_dir=os.path.join(case_dir, 'logs'),
                       record_to=bag, skip_nodes=skip,
                       arrangement=ctx.arrangement, hardware=ctx.hardware) as session:
@@ -398,9 +401,81 @@ def identify(ctx: Context) -> dict:
     return out
 
 
+#: admittance: the arm at (-90, 90) deg (holding it takes 36 of 255 counts a joint, so
+#: a push does not saturate a motor, as it does at the 60 deg set point's (-30, 60)),
+#: 3 N down at the tip (three times the static friction at the joints) from 3 s for 3 s
+ADMITTANCE_POSE_RAD = (-math.pi / 2.0, math.pi / 2.0)
+ADMITTANCE_PUSH_N = (0.0, -3.0)
+ADMITTANCE_PUSH_AT_S, ADMITTANCE_PUSH_FOR_S, ADMITTANCE_SECONDS = 3.0, 3.0, 9.0
+#: the issue's aims: the estimate 100 ms after the step, the steady offset against
+#: F / K, the limit cycle's peak to peak against F / K, the return 2 s after the release
+ADMITTANCE_AIMS = {'estimate_error_percent': 10.0, 'steady_error_percent': 10.0,
+                   'steady_peak_to_peak_share': 0.1, 'returned_within_m': 1e-3}
+
+
+def admittance_defaults() -> list[str]:
+    """The admittance experiment's settings, which ``--set`` may change."""
+    return ['controller.mode:=admittance', 'controller.observer_gain_per_s:=50.0',
+            'trajectory.kind:=step',
+            f'trajectory.joint1.target_rad:={ADMITTANCE_POSE_RAD[0]}',
+            f'trajectory.joint2.target_rad:={ADMITTANCE_POSE_RAD[1]}',
+            f'plant.push_force_n:={list(ADMITTANCE_PUSH_N)}',
+            f'plant.push_start_s:={ADMITTANCE_PUSH_AT_S}',
+            f'plant.push_duration_s:={ADMITTANCE_PUSH_FOR_S}']
+
+
+def _wrench_records(record: dict):
+    """The probe records the controller's tip force estimate (the bag has the loop's
+    topics only)."""
+    def attach(session: GraphSession) -> None:
+        from geometry_msgs.msg import WrenchStamped
+        record['estimate'] = session.record(interfaces.TIP_WRENCH_ESTIMATE, WrenchStamped)
+    return attach
+
+
+def admittance(ctx: Context) -> dict:
+    """The paper's future work, an admittance-type control: the arm in mode admittance
+    (twolink_core.control.admittance) yields to a push at the tip it estimates without
+    a sensor, and comes back after it; force against displacement, estimate against
+    the applied force, the return, each beside the issue's aim."""
+    from twolink_core.control.admittance import push_response
+    from twolink_core.model.kinematics import forward
+    from twolink_ros.messages import stamp_to_ns
+    defaults = admittance_defaults()
+    scenario = build_scenario(ctx.params, [*defaults, *ctx.set])
+    record = {}
+    res = run_case(ctx, 'admittance', [], ctx.seconds or ADMITTANCE_SECONDS,
+                   driver=_wrench_records(record), defaults=tuple(defaults))
+    sig = res.signals
+    arm, plant = scenario.robot.arm, scenario.plant
+    links = (arm.link1_length_m, arm.link2_length_m)
+    tip = np.stack(forward(sig.position[:, 0], sig.position[:, 1], *links), axis=1)
+    nominal = np.stack(forward(sig.reference_position[:, 0], sig.reference_position[:, 1],
+                               *links), axis=1)
+    offset = tip - nominal
+    estimate = np.full_like(offset, np.nan)
+    t_ns = np.round(sig.time * NS_PER_S).astype(np.int64)
+    for msg in record['estimate'].messages:
+        k = int(np.searchsorted(t_ns, stamp_to_ns(msg.header.stamp)))
+        if k < len(t_ns):
+            estimate[k] = (msg.wrench.force.x, msg.wrench.force.y)
+    cfg = scenario.controller.admittance
+    start, end = plant.push_start_s, plant.push_start_s + plant.push_duration_s
+    force = tuple(plant.push_force_n)
+    response = push_response(sig.time, offset, estimate, force,
+                             (cfg.x.stiffness_n_per_m, cfg.y.stiffness_n_per_m), start, end)
+    applied = np.zeros_like(offset)
+    applied[(sig.time >= start) & (sig.time < end)] = force
+    plot = os.path.join(ctx.out, 'admittance.png')
+    plots.admittance(sig.time, applied, estimate, offset, response.expected_offset_m, plot)
+    return {'response': response.to_dict(), 'aims': ADMITTANCE_AIMS, 'plot': plot,
+            'admittance': cfg.to_dict(), 'pose_rad': list(ADMITTANCE_POSE_RAD),
+            'observer_gain_per_s': scenario.controller.observer_gain_per_s}
+
+
 EXPERIMENTS = {'setpoint': setpoint, 'tracking': tracking,
                'inverse-dynamics': inverse_dynamics, 'friction-id': identify,
-               'friction-bench': friction_bench}
+               'friction-bench': friction_bench, 'admittance': admittance}
 #: the paper's own experiments ('paper' runs these): the bench friction identification
 PAPER = {'setpoint': setpoint, 'tracking': tracking, 'inverse-dynamics': inverse_dynamics,
          'friction-id': friction_bench}

@@ -16,9 +16,9 @@ from twolink_core.parameter_file import build_scenario
 from twolink_runner.processes import eprint
 
 NAMES = ('setpoint', 'tracking', 'friction-id', 'friction-bench', 'inverse-dynamics',
-         'paper')
+         'admittance', 'paper')
 #: the experiments whose run length --seconds sets
-SECONDS_EXPERIMENTS = ('setpoint', 'tracking')
+SECONDS_EXPERIMENTS = ('setpoint', 'tracking', 'admittance')
 
 
 def add_parsers(subparsers) -> None:
@@ -28,8 +28,8 @@ def add_parsers(subparsers) -> None:
     e.add_argument('--out', help='results folder (default: results/<name>)')
     add_graph_arguments(e, 'friction-id')
     e.add_argument('--seconds', type=float, default=None, metavar='S',
-                   help='setpoint, tracking: simulated seconds of each run (default: '
-                   'the experiment\'s own, 5 and 4)')
+                   help='setpoint, tracking, admittance: simulated seconds of each run '
+                   '(default: the experiment\'s own, 5, 4 and 9)')
     e.add_argument('--json', action='store_true', help='print the summary as JSON')
     e.set_defaults(func=run_experiment)
 
