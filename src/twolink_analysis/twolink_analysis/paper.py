@@ -154,34 +154,30 @@ def _admittance_claims(adm: dict) -> list[dict]:
     expected_m = math.hypot(*r['expected_offset_m'])
     force = ', '.join(f'{v:g}' for v in r['force_n'])
 
-    def verdict(value, ok):
-        return 'not measured (the run ended too soon)' if not math.isfinite(value) else \
-            'met' if ok else 'not met'
+    def row(claim, measured, criterion, value, limit):
+        verdict = ('not measured (the run ended too soon)' if not math.isfinite(value)
+                   else 'met' if value <= limit else 'not met')
+        return {'claim': f'admittance: {claim}', 'measured': measured,
+                'criterion': criterion, 'verdict': verdict}
     mm = [round(1e3 * v, 1) for v in r['steady_offset_m']]
-    share = r['steady_peak_to_peak_m'] / expected_m
+    estimate = ', '.join(f'{v:.3g}' for v in r['estimate_n'])
     return [
-        {'claim': f'admittance: the tip force estimate 100 ms after a ({force}) N push',
-         'measured': f'({", ".join(f"{v:.3g}" for v in r["estimate_n"])}) N, '
-                     f'{r["estimate_error_percent"]:.1f} % off',
-         'criterion': f'within {aims["estimate_error_percent"]:g} %',
-         'verdict': verdict(r['estimate_error_percent'],
-                            r['estimate_error_percent'] <= aims['estimate_error_percent'])},
-        {'claim': 'admittance: the tip displaced by F / K while the push holds',
-         'measured': f'{mm} mm against {1e3 * expected_m:.1f} mm, '
-                     f'{r["steady_error_percent"]:.1f} % off',
-         'criterion': f'within {aims["steady_error_percent"]:g} % of F / K',
-         'verdict': verdict(r['steady_error_percent'],
-                            r['steady_error_percent'] <= aims['steady_error_percent'])},
-        {'claim': 'admittance: no limit cycle while the push holds',
-         'measured': f'peak to peak {1e3 * r["steady_peak_to_peak_m"]:.2f} mm over its last '
-                     '0.5 s',
-         'criterion': f'within {100 * aims["steady_peak_to_peak_share"]:g} % of F / K',
-         'verdict': verdict(share, share <= aims['steady_peak_to_peak_share'])},
-        {'claim': 'admittance: back at the target after the release',
-         'measured': f'within {1e3 * r["returned_within_m"]:.2f} mm from 2 s after it',
-         'criterion': f'within {1e3 * aims["returned_within_m"]:g} mm',
-         'verdict': verdict(r['returned_within_m'],
-                            r['returned_within_m'] <= aims['returned_within_m'])}]
+        row(f'the tip force estimate 100 ms after a ({force}) N push',
+            f'({estimate}) N, {r["estimate_error_percent"]:.1f} % off',
+            f'within {aims["estimate_error_percent"]:g} %', r['estimate_error_percent'],
+            aims['estimate_error_percent']),
+        row('the tip displaced by F / K while the push holds',
+            f'{mm} mm against {1e3 * expected_m:.1f} mm, {r["steady_error_percent"]:.1f} % off',
+            f'within {aims["steady_error_percent"]:g} % of F / K', r['steady_error_percent'],
+            aims['steady_error_percent']),
+        row('no limit cycle while the push holds',
+            f'peak to peak {1e3 * r["steady_peak_to_peak_m"]:.2f} mm over its last 0.5 s',
+            f'within {100 * aims["steady_peak_to_peak_share"]:g} % of F / K',
+            r['steady_peak_to_peak_m'] / expected_m, aims['steady_peak_to_peak_share']),
+        row('back at the target after the release',
+            f'within {1e3 * r["returned_within_m"]:.2f} mm from 2 s after it',
+            f'within {1e3 * aims["returned_within_m"]:g} mm', r['returned_within_m'],
+            aims['returned_within_m'])]
 
 
 def claims(summary: dict) -> list[dict]:
