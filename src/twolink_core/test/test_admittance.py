@@ -11,8 +11,8 @@ from twolink_core.control.admittance import Admittance
 from twolink_core.control.admittance import AdmittanceConfig
 from twolink_core.control.admittance import AxisAdmittance
 from twolink_core.control.admittance import push_response
-from twolink_core.control.admittance import tip_force
 from twolink_core.control.controller import ControllerConfig
+from twolink_core.control.observer import tip_force_estimate as tip_force
 from twolink_core.errors import ParameterError
 from twolink_core.model.kinematics import forward
 from twolink_core.model.kinematics import jacobian

@@ -38,6 +38,8 @@ import math
 
 from twolink_core.config import Config
 from twolink_core.config import spec
+from twolink_core.control.observer import MIN_ABS_SIN_Q2
+from twolink_core.control.observer import tip_force_estimate
 from twolink_core.errors import ParameterError
 from twolink_core.errors import UnreachableError
 from twolink_core.model.kinematics import ELBOW_DOWN
@@ -48,8 +50,6 @@ from twolink_core.model.kinematics import joint_rates
 
 #: the largest ``|s| * delay`` of the virtual system's fastest pole that is accepted
 MAX_POLE_DELAY_RAD = 0.5
-#: the arm is taken as straight or folded (J singular) within this |sin q2|
-MIN_ABS_SIN_Q2 = 0.05
 
 
 @dataclass(frozen=True)
@@ -107,20 +107,6 @@ class AdmittanceConfig(Config):
                     'D/M or K/M, or a faster observer')
 
 
-def tip_force(q1: float, q2: float, l1: float, l2: float,
-              tau_nm: tuple) -> tuple[float, float] | None:
-    """``F = J^-T tau`` [N], or None within :data:`MIN_ABS_SIN_Q2` of a singular pose."""
-    s1, c1 = math.sin(q1), math.cos(q1)
-    s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
-    a, b = -l1 * s1 - l2 * s12, -l2 * s12            # J = [[a, b], [c, d]]
-    c, d = l1 * c1 + l2 * c12, l2 * c12
-    det = a * d - b * c                              # = l1 l2 sin q2
-    if abs(math.sin(q2)) < MIN_ABS_SIN_Q2:
-        return None
-    t1, t2 = tau_nm                                  # J^T F = tau
-    return (d * t1 - c * t2) / det, (-b * t1 + a * t2) / det
-
-
 class Admittance:
     """The virtual system's state, stepped once per control sample, and the admitted
     reference. ``band_nm``: the believed static friction per joint (the standstill band);
@@ -159,7 +145,7 @@ class Admittance:
         else:
             self._stuck_at = None
             self._moving = tau_nm
-        f = tip_force(*at_q, *self.links_m, tau_nm)
+        f = tip_force_estimate(*at_q, *self.links_m, tau_nm)
         if f is None:
             f = (0.0, 0.0)
         size, limit = math.hypot(*f), self.config.max_force_n
@@ -192,7 +178,7 @@ class Admittance:
         within ``singular_margin`` of a singular pose, the offset of the sample before,
         at rest (``held`` says so); the nominal reference if even that is not."""
         admitted = self._admitted(q_d, qd_d, qdd_d)
-        if admitted is None and getattr(self, '_before', None) is not None:
+        if admitted is None and self._before is not None:
             self.offset_m, self.rate_m_s = self._before[0], [0.0, 0.0]
             admitted = self._admitted(q_d, qd_d, qdd_d)
             self.held = True

@@ -23,13 +23,13 @@ from __future__ import annotations
 from collections import deque
 import math
 
-import numpy as np
-
 from twolink_core.loop import kernel
 from twolink_core.loop.kernel import P_B
 from twolink_core.loop.kernel import P_K_EMF
 from twolink_core.loop.kernel import P_K_TAU
-from twolink_core.model.kinematics import jacobian
+
+#: the arm is taken as straight or folded (J singular) within this |sin q2|
+MIN_ABS_SIN_Q2 = 0.05
 
 
 class MomentumObserver:
@@ -109,11 +109,18 @@ class MomentumObserver:
 
 
 def tip_force_estimate(q1: float, q2: float, l1: float, l2: float,
-                       tau_ext: tuple, min_abs_sin_q2: float = 0.05
+                       tau_ext: tuple, min_abs_sin_q2: float = MIN_ABS_SIN_Q2
                        ) -> tuple[float, float] | None:
-    """The tip force ``F = J^-T tau_ext`` [N] (base frame x, y), or None where the arm
-    is within ``|sin q2| < min_abs_sin_q2`` of straight or folded (J singular there)."""
+    """The tip force ``F = J^-T tau_ext`` [N] (base frame x, y; ``J`` as
+    :func:`twolink_core.model.kinematics.jacobian`, inverted in closed form), or None
+    where the arm is within ``|sin q2| < min_abs_sin_q2`` of straight or folded (J
+    singular there)."""
     if abs(math.sin(q2)) < min_abs_sin_q2:
         return None
-    fx, fy = np.linalg.solve(jacobian(q1, q2, l1, l2).T, np.asarray(tau_ext, float))
-    return float(fx), float(fy)
+    s1, c1 = math.sin(q1), math.cos(q1)
+    s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
+    a, b = -l1 * s1 - l2 * s12, -l2 * s12            # J = [[a, b], [c, d]]
+    c, d = l1 * c1 + l2 * c12, l2 * c12
+    det = a * d - b * c                              # = l1 l2 sin q2
+    t1, t2 = tau_ext                                 # J^T F = tau
+    return (d * t1 - c * t2) / det, (-b * t1 + a * t2) / det
