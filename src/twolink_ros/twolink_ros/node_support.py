@@ -80,22 +80,39 @@ class CountingPublisher:
         return getattr(self.publisher, name)
 
 
-def report_published(node: Node, publishers, flush_s: float = 1.0) -> None:
-    """At shutdown: give reliable readers (a recorder) up to ``flush_s`` in all to
-    acknowledge the last messages, then log ``published: <topic>=<count>, ...`` (tests
-    compare it with bag counts); a writer still unacknowledged then is named. Never
-    called from a callback: waiting there would stall the loop."""
+def flush_published(publishers, flush_s: float = 1.0) -> list[str]:
+    """Give reliable readers (a recorder) up to ``flush_s`` in all to acknowledge the last
+    messages of every writer in ``publishers``, all at once (a reader that died never
+    acknowledges, and waiting for one writer after another gave each its own second);
+    returns the topics still unacknowledged then. Never called from a callback: waiting
+    there would stall the loop. Raises RCLError if the context is already shut down."""
     from rclpy.duration import Duration
     deadline = time.monotonic() + flush_s
-    unacked = []
-    for pub in publishers:
-        left = max(0.0, deadline - time.monotonic())
+    waiting = list(publishers)
+    now = Duration(seconds=0)
+    while True:
+        waiting = [pub for pub in waiting if not pub.wait_for_all_acked(now)]
+        if not waiting or time.monotonic() >= deadline:
+            return [pub.topic_name for pub in waiting]
+        time.sleep(FLUSH_POLL_S)              # polling acknowledgements: no event for them
+
+
+#: how often :func:`flush_published` asks the writers again
+FLUSH_POLL_S = 0.005
+
+
+def report_published(node: Node, publishers, unacked: list[str] | None = None,
+                     flush_s: float = 1.0) -> None:
+    """At shutdown: log ``published: <topic>=<count>, ...`` (tests compare it with bag
+    counts), after :func:`flush_published` unless the process already flushed every node
+    (``unacked``: what was still unacknowledged then); a writer still unacknowledged is
+    named."""
+    if unacked is None:
         try:
-            if not pub.wait_for_all_acked(Duration(seconds=left)):
-                unacked.append(pub.topic_name)
+            unacked = flush_published(publishers, flush_s)
         except RCLError as err:         # context shut down (not by our signals): no flush
             node.get_logger().warning(f'could not wait for acknowledgements: {err}')
-            break
+            unacked = []
     if unacked:
         node.get_logger().warning(f'not acknowledged within {flush_s:g} s: '
                                   + ', '.join(unacked))
@@ -123,6 +140,7 @@ class CountingNode(IntraProcessNode):
 
     def __init__(self, name: str, **kwargs) -> None:
         self._published: list[CountingPublisher] = []
+        self._unacked: list[str] | None = None
         super().__init__(name, **kwargs)
         from std_srvs.srv import Trigger
         self.create_service(Trigger, MATCHED_SERVICE, self._on_matched_request)
@@ -141,8 +159,19 @@ class CountingNode(IntraProcessNode):
         self._published.append(counted)
         return counted
 
+    @property
+    def counted_publishers(self) -> list[CountingPublisher]:
+        """The writers this node counts, and flushes at shutdown."""
+        return self._published
+
+    def flushed(self, unacked: list[str]) -> None:
+        """The process flushed this node's writers with its others'
+        (:func:`twolink_ros.process.flush_nodes`); ``unacked``: the topics still
+        unacknowledged then. :meth:`destroy_node` then only reports."""
+        self._unacked = unacked
+
     def destroy_node(self) -> None:
-        report_published(self, self._published)
+        report_published(self, self._published, self._unacked)
         super().destroy_node()
 
 

@@ -28,7 +28,9 @@ from twolink_core.errors import ParameterError
 from twolink_core.errors import StartupError
 from twolink_ros import intra_process
 from twolink_ros.fastdds import use_graph_profile
+from twolink_ros.node_support import CountingNode
 from twolink_ros.node_support import Throttled
+from twolink_ros.node_support import flush_published
 from twolink_ros.rclpy_compat import RCLError
 from twolink_ros.rclpy_compat import raised_in_take
 from twolink_ros.rclpy_compat import take_waiting
@@ -195,6 +197,24 @@ def _exit_stalled(status: int) -> None:
     os._exit(status)
 
 
+def flush_nodes(nodes, flush_s: float = 1.0) -> None:
+    """Every node's writers flushed at once (one bound for the process: a reader killed
+    with its process never acknowledges, and one node after another each waited its
+    own second for it), before any node is destroyed; each node then reports its counts
+    (:class:`twolink_ros.node_support.CountingNode`)."""
+    counted = [node for node in nodes if isinstance(node, CountingNode)]
+    try:
+        unacked = set(flush_published([pub for node in counted
+                                       for pub in node.counted_publishers], flush_s))
+    except RCLError as err:         # context shut down (not by our signals): no flush
+        if nodes:
+            nodes[0].get_logger().warning(f'could not wait for acknowledgements: {err}')
+        unacked = set()
+    for node in counted:
+        node.flushed([pub.topic_name for pub in node.counted_publishers
+                      if pub.topic_name in unacked])
+
+
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None) -> int:
     """demo_nodes_py's main for one or several nodes in one process under one executor:
     init, build every node, spin, and a clean exit with status 0 on Ctrl-C/SIGTERM. A bad
@@ -246,12 +266,13 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         sys.stderr.flush()
         status = EXIT_BAD_PARAMETER
     finally:
-        # the nodes' own flush (report_published: up to 1 s each) comes on top
+        # the nodes' last flush (node_support.flush_published: up to 1 s) comes on top
         failing = sys.exc_info()[0] is not None          # a bug propagating: status 1
-        guard = threading.Timer(EXIT_STALL_S + len(nodes), _exit_stalled,
+        guard = threading.Timer(EXIT_STALL_S + 1.0, _exit_stalled,
                                 (1 if failing else status,))
         guard.daemon = True
         guard.start()
+        flush_nodes(nodes)
         for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
