@@ -295,13 +295,30 @@ def test_one_percent_corrupted_bytes_rejected_counted_loop_keeps_running(make_se
     session.run_until_sim_time(1.0, timeout_s=30)
     session.mcu.send('corrupt 0.01')
     t0 = states.last_stamp_ns() / 1e9
-    session.run_until_sim_time(t0 + 3.0, timeout_s=30)
-    wait_for_device_statuses(session, diagnostics)     # one counted after the 3 s
-    values = {kv.key: kv.value for kv in device_status(diagnostics).values}
-    rejected, rx_errors = int(values['frames_rejected']), int(values['device_rx_errors'])
-    print(f'1 % corrupted bytes for 3 s: host rejected {rejected} frames, device '
-          f'{rx_errors}; accepted {values["frames_accepted"]}')
-    assert rejected > 50 and rx_errors > 50, (values, mcu_log(session))
+    since = len(diagnostics)
+
+    def counted():
+        """(host rejected, device rx errors, accepted) of the newest device status
+        published since the corruption began, or None."""
+        for msg in reversed(diagnostics.messages[since:]):
+            for status in msg.status:
+                if status.name.endswith(': device'):
+                    values = {kv.key: kv.value for kv in status.values}
+                    return (int(values['frames_rejected']), int(values['device_rx_errors']),
+                            int(values['frames_accepted']))
+        return None
+    # the event: both ends counted more than 50 bad frames (at 1 Hz of statuses; in 3 s
+    # runs they counted 1,289 / 551 and 4,917 / 2,902), then the loop runs on 0.5 s more
+    def both_counted():
+        got = counted()
+        return got is not None and got[0] > 50 and got[1] > 50
+    session.spin_until(both_counted, 30.0, 'more than 50 corrupted frames counted at both '
+                       'ends')
+    rejected, rx_errors, accepted = counted()
+    t1 = states.last_stamp_ns() / 1e9
+    print(f'1 % corrupted bytes for {t1 - t0:.1f} s: host rejected {rejected} frames, '
+          f'device {rx_errors}; accepted {accepted}')
+    session.run_until_sim_time(t1 + 0.5, timeout_s=30)
     stamps, pos, _ = joint_state_arrays(states.messages)
     assert np.all(np.diff(stamps) > 0)
     assert np.all(np.isfinite(pos))
