@@ -7,6 +7,7 @@ No rclpy here: the recorder node wraps :class:`BagWriter`; the analysis uses
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Callable
 from collections.abc import Iterable
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -54,24 +55,57 @@ def minimal_cdr(data: bytes, msgtype: str) -> bytes:
     encoding and refuses more than 3 bytes past it ("CDR message size mismatch"), so
     ``rosbags-convert`` could not convert such a bag. Bytes that are not a message of the
     type are returned unchanged (the bag keeps what was on the wire)."""
-    if len(data) < 4 or bytes(data[:2]) != b'\x00\x01':
-        return data
+    return cdr_trimmer(msgtype)(data)
+
+
+def cdr_trimmer(msgtype: str) -> Callable[[bytes], bytes]:
+    """:func:`minimal_cdr` for one message type, as a function of the bytes alone (chosen
+    once per type: the recorder calls it for every message)."""
+    trim = _TRIMMERS.get(msgtype)
+    if trim is None:
+        trim = _TRIMMERS[msgtype] = _make_trimmer(msgtype)
+    return trim
+
+
+_TRIMMERS: dict[str, Callable[[bytes], bytes]] = {}
+_LITTLE_ENDIAN_CDR = b'\x00\x01'
+
+
+def _make_trimmer(msgtype: str) -> Callable[[bytes], bytes]:
     fast = _MESSAGE_END.get(msgtype)
     if fast is not None:                       # the loop's own types: lengths only
-        try:
-            end = fast(data)
-        except (CdrError, struct.error):
-            return data
-        return data[:end] if len(data) > end else data
+        def trim(data):
+            if len(data) < 4 or data[:2] != _LITTLE_ENDIAN_CDR:
+                return data
+            try:
+                end = fast(data)
+            except (CdrError, struct.error):
+                return data
+            return data[:end] if len(data) > end else data
+        return trim
     try:
-        msgdef = TYPESTORE.get_msgdef(msgtype)
-        if msgdef.size_cdr:                    # no strings or sequences: a fixed size
-            end = msgdef.size_cdr
-            return data[:4 + end] if len(data) > 4 + end else data
-        end, _ = msgdef.getsize_cdr_to_ros1(memoryview(data)[4:], 0, None, 0, TYPESTORE)
-    except (SerdeError, struct.error, ValueError, IndexError, KeyError):
-        return data
-    return data[:4 + end] if len(data) > 4 + end else data
+        fixed = TYPESTORE.get_msgdef(msgtype).size_cdr
+    except KeyError:
+        fixed = 0
+    if fixed:                                  # no strings or sequences: a fixed size
+        whole = 4 + fixed
+
+        def trim(data):
+            if len(data) > whole and data[:2] == _LITTLE_ENDIAN_CDR:
+                return data[:whole]
+            return data
+        return trim
+
+    def trim(data):
+        if len(data) < 4 or data[:2] != _LITTLE_ENDIAN_CDR:
+            return data
+        try:
+            msgdef = TYPESTORE.get_msgdef(msgtype)
+            end, _ = msgdef.getsize_cdr_to_ros1(memoryview(data)[4:], 0, None, 0, TYPESTORE)
+        except (SerdeError, struct.error, ValueError, IndexError, KeyError):
+            return data
+        return data[:4 + end] if len(data) > 4 + end else data
+    return trim
 
 
 def make_qos(reliable: bool, transient_local: bool = False, depth: int = 0,
@@ -94,6 +128,7 @@ class _Topic:
     name: str
     msgtype: str
     qos: list
+    trim: Callable[[bytes], bytes]             #: its minimal encoding (:func:`cdr_trimmer`)
     connection: Any = None
 
 
@@ -202,7 +237,7 @@ class BagWriter:
             return
         if msgtype not in TYPESTORE.fielddefs:
             raise BagError(f'{name}: message type {msgtype} is unknown to the Jazzy typestore')
-        topic = _Topic(name, msgtype, list(qos))
+        topic = _Topic(name, msgtype, list(qos), cdr_trimmer(msgtype))
         topic.connection = self._add(topic)
         self.topics[name] = topic
 
@@ -215,7 +250,7 @@ class BagWriter:
         if self._part_start_ns is None:
             self._part_start_ns = timestamp_ns
         topic = self.topics[name]
-        self._writer.write(topic.connection, timestamp_ns, minimal_cdr(data, topic.msgtype))
+        self._writer.write(topic.connection, timestamp_ns, topic.trim(data))
         self.counts[name] += 1
 
     def _due(self, timestamp_ns: int) -> bool:

@@ -10,6 +10,7 @@ Parameters: ``recorder.*``.
 """
 from __future__ import annotations
 
+from functools import partial
 import time
 
 from rclpy.clock import Clock
@@ -128,11 +129,11 @@ class RecorderNode(IntraProcessNode):
                 continue
             is_clock = topic == '/clock'
             self._subs[topic] = self.create_subscription(
-                get_message(msgtype), topic,
-                lambda data, t=topic, c=is_clock: self._on_message(t, data, c), qos, raw=True)
+                get_message(msgtype), topic, partial(self._on_message, topic, is_clock), qos,
+                raw=True)
             self.get_logger().info(f'recording {topic} [{msgtype}]')
 
-    def _on_message(self, topic: str, data: bytes, is_clock: bool) -> None:
+    def _on_message(self, topic: str, is_clock: bool, data: bytes) -> None:
         if is_clock:
             self._clock_ns = header_stamp_ns(data)
         # the graph's time (/clock) as log time; messages before the first /clock (topic
