@@ -59,20 +59,12 @@ def minimal_cdr(data: bytes, msgtype: str) -> bytes:
 
 
 def cdr_trimmer(msgtype: str) -> Callable[[bytes], bytes]:
-    """:func:`minimal_cdr` for one message type, as a function of the bytes alone (chosen
-    once per type: the recorder calls it for every message)."""
-    trim = _TRIMMERS.get(msgtype)
-    if trim is None:
-        trim = _TRIMMERS[msgtype] = _make_trimmer(msgtype)
-    return trim
-
-
-_TRIMMERS: dict[str, Callable[[bytes], bytes]] = {}
-_LITTLE_ENDIAN_CDR = b'\x00\x01'
-
-
-def _make_trimmer(msgtype: str) -> Callable[[bytes], bytes]:
+    """:func:`minimal_cdr` for one stream of messages of a type, as a function of the
+    bytes alone, its rule chosen once (the recorder makes one per topic and calls it for
+    every message; a JointState's remembers the last layout: :class:`cdr.JointStateEnds`)."""
     fast = _MESSAGE_END.get(msgtype)
+    if fast is cdr.joint_state_end:
+        fast = cdr.JointStateEnds()
     if fast is not None:                       # the loop's own types: lengths only
         def trim(data):
             if len(data) < 4 or data[:2] != _LITTLE_ENDIAN_CDR:
@@ -83,6 +75,14 @@ def _make_trimmer(msgtype: str) -> Callable[[bytes], bytes]:
                 return data
             return data[:end] if len(data) > end else data
         return trim
+    return _typestore_trimmer(msgtype)
+
+
+_LITTLE_ENDIAN_CDR = b'\x00\x01'
+
+
+def _typestore_trimmer(msgtype: str) -> Callable[[bytes], bytes]:
+    """A trimmer from the type's definition in the Jazzy typestore."""
     try:
         fixed = TYPESTORE.get_msgdef(msgtype).size_cdr
     except KeyError:

@@ -41,6 +41,29 @@ def test_rclpy_reads_what_we_write_and_we_read_what_it_writes(stamp, arrays):
     assert cdr.decode_joint_state(theirs) == cdr.decode_joint_state(raw)
 
 
+def _end_or_error(find, raw):
+    try:
+        return find(raw)
+    except cdr.CdrError:
+        return 'refused'
+
+
+@settings(max_examples=200, deadline=None)
+@given(messages=st.lists(st.tuples(
+    stamps, st.sampled_from([('joint1', 'joint2'), ('joint2', 'joint1'), ('jointA', 'jointB'),
+                             ('j1', 'j2', 'j3'), ()]),
+    st.lists(st.lists(finite, max_size=3), min_size=3, max_size=3),
+    st.integers(min_value=0, max_value=8), st.booleans()), min_size=1, max_size=12))
+def test_the_remembered_layout_ends_every_message_where_the_walk_does(messages):
+    """JointStateEnds (the recorder's, one per topic) against joint_state_end on a stream
+    of mixed layouts, padded or cut short: the same end, or the same refusal."""
+    ends = cdr.JointStateEnds()
+    for stamp, name, arrays, extra, cut in messages:
+        raw = cdr.encode_joint_state(stamp, name, *arrays)
+        raw = raw[:len(raw) - 1 - extra % len(raw)] if cut else raw + b'\x00' * extra
+        assert _end_or_error(ends, raw) == _end_or_error(cdr.joint_state_end, raw)
+
+
 @settings(max_examples=300, deadline=None)
 @given(data=st.binary(max_size=200))
 def test_garbage_is_refused_never_crashes(data):

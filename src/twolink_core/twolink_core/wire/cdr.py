@@ -233,7 +233,9 @@ def _message_end(raw, least: int, walk) -> int:
     return off
 
 
-def _walk_joint_state(raw, end: int) -> int:
+def _walk_joint_state(raw, end: int, counts: list | None = None) -> int:
+    """The end of a JointState's last field; ``counts`` (if given) gets the offsets of
+    its three array counts."""
     unpack = _U32.unpack_from
     off = (_ORIGIN + 12 + unpack(raw, _ORIGIN + 8)[0] + 3) & -4       # stamp, frame_id
     names = unpack(raw, off)[0]
@@ -243,6 +245,8 @@ def _walk_joint_state(raw, end: int) -> int:
     for _ in range(names):
         off = (off + 7 + unpack(raw, off)[0]) & -4
     for _ in range(3):                                         # position, velocity, effort
+        if counts is not None:
+            counts.append(off)
         n = unpack(raw, off)[0]
         off = ((off + 7) & -8) + 4 + 8 * n if n else off + 4
     return off
@@ -266,6 +270,42 @@ def joint_state_end(raw) -> int:
     included): what its minimal encoding keeps. CdrError if the bytes are shorter than
     their lengths say."""
     return _message_end(raw, _ORIGIN + 12, _walk_joint_state)
+
+
+class JointStateEnds:
+    """:func:`joint_state_end` for a stream of JointStates that remembers the layout of
+    the last one: a message of the same length whose header, frame id, names and array
+    counts (every byte the walk reads) are the last one's bytes ends where it did, found
+    without the walk (a recorder takes a thousand a second of one layout: the walk was a
+    twentieth of a recorded lockstep step)."""
+
+    def __init__(self) -> None:
+        self._length = -1
+        self._head = b''                   # encapsulation header
+        self._names = b''                  # frame id .. the position count, included
+        self._names_end = 0
+        self._velocity_at = self._effort_at = 0
+        self._velocity = self._effort = b''
+        self._end = 0
+
+    def __call__(self, raw) -> int:
+        if len(raw) == self._length and raw[:4] == self._head \
+                and raw[_ORIGIN + 8:self._names_end] == self._names \
+                and raw[self._velocity_at:self._velocity_at + 4] == self._velocity \
+                and raw[self._effort_at:self._effort_at + 4] == self._effort:
+            return self._end
+        counts: list[int] = []
+        end = _message_end(raw, _ORIGIN + 12,
+                           lambda data, size: _walk_joint_state(data, size, counts))
+        position_at, velocity_at, effort_at = counts
+        self._length, self._end = len(raw), end
+        self._head = bytes(raw[:4])
+        self._names_end = position_at + 4
+        self._names = bytes(raw[_ORIGIN + 8:self._names_end])
+        self._velocity_at, self._effort_at = velocity_at, effort_at
+        self._velocity = bytes(raw[velocity_at:velocity_at + 4])
+        self._effort = bytes(raw[effort_at:effort_at + 4])
+        return end
 
 
 def float64_multiarray_end(raw) -> int:
