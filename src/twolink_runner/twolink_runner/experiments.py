@@ -63,6 +63,8 @@ class Context:
     #: experiment's own)
     seconds: float | None = None
     started: float = field(default_factory=time.monotonic)
+    #: where the cases' analyses run (:func:`run` sets it): None, in this process
+    analyses: object = None
 
     def scenario(self):
         return build_scenario(self.params, self.set)
@@ -107,9 +109,43 @@ def run_case(ctx: Context, case: str, overrides: list[str], seconds: float,
                                    clock_topic=clock,
                                    idle_ends=ctx.hardware is None)
         session.settle_last_step()
-    result = analyze(bag, os.path.join(case_dir, 'analysis'), title=case)
-    eprint(f'[{case}] done: {result.files["report"]}')
-    return result
+    if ctx.analyses is None:
+        result = analyze(bag, os.path.join(case_dir, 'analysis'), title=case)
+        eprint(f'[{case}] done: {result.files["report"]}')
+        return result
+    return PendingAnalysis(case, ctx.analyses.submit(
+        analyze, bag, os.path.join(case_dir, 'analysis'), title=case))
+
+
+class PendingAnalysis:
+    """A case's analysis running in the experiment's analysis process while the next
+    case's graph runs (on the second core: the analysis, plots and report of a case took
+    about 1 s, a fifth of its time); reading any attribute of its
+    :class:`~twolink_analysis.analysis.AnalysisResult` waits for it (and raises what the
+    analysis raised)."""
+
+    def __init__(self, case: str, future) -> None:
+        self._case, self._future, self._result = case, future, None
+
+    def result(self):
+        """The analysis, once it is done."""
+        if self._result is None:
+            self._result = self._future.result()
+            eprint(f'[{self._case}] done: {self._result.files["report"]}')
+        return self._result
+
+    def __getattr__(self, name: str):
+        if name.startswith('_'):
+            raise AttributeError(name)
+        return getattr(self.result(), name)
+
+
+def analysis_process():
+    """One process for the analyses of an experiment's cases (spawned: this process has
+    ROS contexts and threads that a fork would copy half-way)."""
+    from concurrent.futures import ProcessPoolExecutor
+    import multiprocessing
+    return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context('spawn'))
 
 
 def _joint_summary(result, keys) -> dict:
@@ -153,7 +189,7 @@ def inverse_dynamics(ctx: Context) -> dict:
     robot = scenario.robot
     paper_model = dyn.ArmModel.from_params(robot.arm)              # the paper's equations
     rotor_model = dyn.ArmModel.from_params(robot.arm, robot.motor)
-    out = {}
+    out, runs = {}, {}
     for move in sorted(PAPER_MOVES_DEG):
         cfg = paper_move(move)
         prof = torque_profile(cfg, paper_model, robot.motor.stall_torque_nm)
@@ -170,7 +206,9 @@ def inverse_dynamics(ctx: Context) -> dict:
                      f'trajectory.joint2.initial_rad:={q0[1]}',
                      f'trajectory.joint2.target_rad:={cfg.joint2.target_rad}',
                      f'plant.initial_position_rad:=[{q0[0]}, {q0[1]}]']
-        res = run_case(ctx, f'move_{move}', overrides, cfg.duration_s + MOVE_HOLD_SECONDS)
+        runs[move] = (cfg, prof, prof_r, torque_plot, run_case(
+            ctx, f'move_{move}', overrides, cfg.duration_s + MOVE_HOLD_SECONDS))
+    for move, (cfg, prof, prof_r, torque_plot, res) in runs.items():
         measured = np.nanmax(np.abs(res.signals.effort), axis=0)
         out[move] = {
             'move_deg': PAPER_MOVES_DEG[move], 'duration_s': cfg.duration_s,
@@ -486,7 +524,12 @@ def run(name: str, ctx: Context) -> dict:
     os.makedirs(ctx.out, exist_ok=True)
     table = PAPER if name == 'paper' else EXPERIMENTS
     names = list(PAPER) if name == 'paper' else [name]
-    summary = {n: table[n](ctx) for n in names}
+    with analysis_process() as analyses:
+        ctx.analyses = analyses
+        try:
+            summary = {n: table[n](ctx) for n in names}
+        finally:
+            ctx.analyses = None
     if 'friction-bench' in summary:                 # the paper's claim reads it there
         summary['friction-id'] = summary.pop('friction-bench')
     summary['claims'] = paper.claims(summary)
