@@ -302,15 +302,19 @@ def friction_bench(ctx: Context) -> dict:
 
 def _program_driver(program, record: dict):
     """The identification program in the controller's place: it answers every encoder
-    sample with a PWM per joint (lockstep waits for it), and keeps what it saw."""
+    sample with a PWM per joint (lockstep waits for it), and keeps what it saw. In
+    realtime (a device) it reads the newest sample only, as the realtime controller does
+    (:func:`twolink_ros.qos.loop_input`): a backlog answered sample by sample put commands
+    computed from states up to a second old on the arm (measured against the virtual MCU:
+    half the samples unanswered, the excitation tracked for 7.7 s, then the arm swung
+    through full turns)."""
     def attach(session: GraphSession) -> None:
-        from rclpy.qos import QoSProfile
-        from rclpy.qos import ReliabilityPolicy
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64
 
         from twolink_core.model.motor import pwm_to_voltage
         from twolink_ros.messages import JOINT_STATE_CODEC
+        from twolink_ros.qos import loop_input
         pubs = [session.publisher(t, Float64) for t in interfaces.PWM]
         session.record(interfaces.REFERENCE, JointState)            # the plant wants a reader
         drv = program.robot.driver
@@ -329,7 +333,7 @@ def _program_driver(program, record: dict):
             record['voltage'].append((pwm_to_voltage(pwm[0], drv), pwm_to_voltage(pwm[1], drv)))
         session.probe.create_subscription(
             JointState, session.topic(interfaces.ENCODER_STATES), on_encoder,
-            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+            loop_input(session.mode), raw=True)
     return attach
 
 
