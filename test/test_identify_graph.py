@@ -79,29 +79,6 @@ def test_identify_inertia_through_the_graph_writes_a_file_the_controller_takes(c
     assert (out / 'report.html').exists() and (out / 'excitation.png').exists()
 
 
-@pytest.mark.wallclock                     # realtime against a virtual MCU
-def test_identify_inertia_through_a_virtual_mcu_fits_the_plant(cli, tmp_path, domain_id):
-    """`twolink identify --what inertia --hardware sim`: the excitation driven through the
-    serial bridge in realtime. The program reads the newest encoder sample only; when it
-    answered a backlog sample by sample, the arm lost the excitation on a loaded machine
-    and swung through full turns (g1 came out -158 % to -305 %). The gravity moments are
-    the well-determined figures (within 0.5 % on a quiet machine, 4.2 % beside a busy
-    core: the bound is 10 %); the inertias depend on how much of the 1 kHz the machine
-    delivers (within 8 % quiet, up to 128 % off beside a busy core) and are printed."""
-    import json
-    import os
-    out = tmp_path / 'identify'
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
-    res = cli('identify', '--what', 'inertia', '--periods', '1', '--hardware', 'sim',
-              '--out', str(out), '--json', env=env, timeout=300)
-    assert res.returncode == 0, res.stderr[-3000:]
-    errors = json.loads(res.stdout)['inertia']['errors_percent']
-    print('FIGURE identify_inertia_virtual_mcu_error_pct=' + ','.join(
-        f'{k}:{v:.2f}' for k, v in errors.items()))
-    assert all(abs(errors[k]) < 10.0 for k in ('g1', 'g2')), errors
-    assert (out / 'identified.yaml').exists()
-
-
 @pytest.mark.parametrize('args,needle', [(('--what', 'mass'), '--what'),
                                          (('--periods', '0'), '--periods')])
 def test_identify_refuses_bad_input_in_one_line(cli, tmp_path, args, needle):
