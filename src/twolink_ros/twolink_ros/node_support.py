@@ -92,13 +92,16 @@ def flush_published(publishers, flush_s: float = 1.0) -> list[str]:
     now = Duration(seconds=0)
     while True:
         waiting = [pub for pub in waiting if not pub.wait_for_all_acked(now)]
-        if not waiting or time.monotonic() >= deadline:
+        left = deadline - time.monotonic()
+        if not waiting or left <= 0.0:
             return [pub.topic_name for pub in waiting]
-        time.sleep(FLUSH_POLL_S)              # polling acknowledgements: no event for them
+        # wait on the first writer's acknowledgements (an event), a slice at a time, so a
+        # dead reader of one writer never keeps the others from being asked again
+        waiting[0].wait_for_all_acked(Duration(seconds=min(FLUSH_SLICE_S, left)))
 
 
-#: how often :func:`flush_published` asks the writers again
-FLUSH_POLL_S = 0.005
+#: the longest :func:`flush_published` waits on one writer before asking all again
+FLUSH_SLICE_S = 0.05
 
 
 def report_published(node: Node, publishers, unacked: list[str] | None = None,
