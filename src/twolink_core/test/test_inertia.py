@@ -191,3 +191,45 @@ def test_an_excitation_no_voltage_allows_is_refused_naming_the_limit():
     from twolink_core.errors import ParameterError
     with pytest.raises(ParameterError, match='max_volts'):
         inertia.design_excitation(Scenario().robot, max_volts=0.5, candidates=3)
+
+
+def test_the_excitation_as_points_is_the_programs_reference_through_the_interpolation():
+    """What a device's loop tracks: the program's reference sent as points every 20 ms,
+    interpolated (quintic, as the trajectory generator does), within 1e-7 rad of the
+    program's own reference at every control sample; first point the hanging pose at
+    rest, last at the program's end."""
+    from twolink_core.control.point_trajectory import PointTrajectory
+    from twolink_core.control.point_trajectory import validate
+    from twolink_core.control.trajectory import ReferenceSample
+    from twolink_core.ident.program import HANGING
+    base = Scenario()
+    program = inertia.ExcitationProgram(nominal_excitation(), base.robot,
+                                        base.timing.control_period_s, periods=1)
+    points = inertia.excitation_points(program)
+    assert points[0]['positions'] == pytest.approx(HANGING, abs=1e-15)
+    assert points[0]['velocities'] == pytest.approx((0.0, 0.0), abs=1e-15)
+    assert points[-1]['time_s'] == program.total_s()
+    checked = validate(('joint1', 'joint2'), points, ('joint1', 'joint2'), 2 * math.pi, 10.0)
+    held = ReferenceSample(0.0, HANGING, (0.0, 0.0), (0.0, 0.0))
+    path = PointTrajectory(0.0, held, checked)
+    for t in np.arange(0.0, program.total_s(), 0.001):
+        assert path.sample(t).position == pytest.approx(tuple(program.reference(t)[0]),
+                                                        abs=1e-7), t
+
+
+def test_device_samples_pair_by_tick_and_count_what_was_held_or_lost():
+    """Encoder samples and the device's terms meet at their tick's stamp; a sample whose
+    terms were lost is counted and left out, terms outside the window are not taken, the
+    voltage is the integer duty the law's volts give, and held ticks are counted."""
+    from twolink_core.model.motor import pwm_to_voltage
+    driver = Scenario().robot.driver
+    ms = 1_000_000
+    states = [(k * ms, (0.1 * k, -0.1 * k)) for k in range(10)]
+    terms = [(k * ms, k == 6, (1.234 * k, -0.5)) for k in range(12) if k != 4]
+    rec = inertia.pair_device_samples(2 * ms, 8 * ms, reversed(states), terms, driver)
+    assert rec.time.tolist() == pytest.approx([0.0, 0.001, 0.003, 0.004, 0.005, 0.006])
+    assert rec.position[0].tolist() == pytest.approx([0.2, -0.2])
+    per_count = driver.supply_voltage_v / driver.pwm_max_counts
+    assert rec.voltage[1, 0] == pwm_to_voltage(1.234 * 3 / per_count, driver)
+    assert rec.voltage[1, 0] != 1.234 * 3                 # what the duty gives, not the law
+    assert rec.unpaired_samples == 1 and rec.underrun_ticks == 1

@@ -365,6 +365,85 @@ def run_program(ctx: Context, program, case: str) -> dict:
     return record
 
 
+#: graph time between the excitation's trajectory being sent and its start: past the
+#: trajectory's lead (0.25 s on a device, at most 1 s) and the message's way
+EXCITATION_START_AFTER_S = 2.0
+
+
+def run_excitation_on_device(ctx: Context, program, case: str):
+    """The inertia excitation tracked by the device's own loop (``controller.location
+    device``, as the paper closes the loop on the microcontroller): the runner sends the
+    program's reference as one ``joint_trajectory``, the trajectory generator streams it
+    ``trajectory.lead_s`` ahead, the device's law tracks it at every tick of its clock,
+    and the encoder samples and the device's terms (the voltage it put out, stamped with
+    its tick) are recorded and paired (:func:`~twolink_core.ident.inertia.
+    pair_device_samples`). A host that falls behind then thins the record without
+    disturbing the motion, unless it stalls past the lead: the device holds its last
+    point, which the record counts. Driving the excitation from this process instead (the
+    program in the controller's place, :func:`run_program`) put its stalls into the
+    motion and the fit took the voltage it commanded as the one applied: beside a busy
+    core the inertias came out up to 128 % off, once the whole fit was lost."""
+    from builtin_interfaces.msg import Duration
+    from rclpy.duration import Duration as WaitDuration
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from trajectory_msgs.msg import JointTrajectory
+    from trajectory_msgs.msg import JointTrajectoryPoint
+
+    from twolink_core.device.loop_setup import unpack_terms
+    from twolink_core.device.protocol import TermsFlags
+    from twolink_core.ident.inertia import excitation_points
+    from twolink_core.ident.inertia import pair_device_samples
+    from twolink_core.ident.program import HANGING
+    from twolink_ros.messages import JOINT_STATE_CODEC
+    case_dir = os.path.join(ctx.out, case)
+    os.makedirs(case_dir, exist_ok=True)
+    # the device's loop, holding the hanging pose until the excitation starts from it
+    hold = ['controller.location:=device', 'trajectory.kind:=step',
+            *(f'trajectory.{joint}.{end}:={HANGING[j]!r}'
+              for j, joint in enumerate(interfaces.JOINT_NAMES)
+              for end in ('initial_rad', 'target_rad'))]
+    eprint(f'[{case}] {program.total_s():.0f} s of motion, the loop on the device')
+    with GraphSession(params_file=ctx.params, overrides=[*ctx.set, *hold],
+                      domain_id=ctx.domain_id, log_dir=os.path.join(case_dir, 'logs'),
+                      arrangement=ctx.arrangement, hardware=ctx.hardware) as session:
+        states = session.record(interfaces.ENCODER_STATES, JointState)
+        terms = session.record(interfaces.DEVICE_TERMS, Float64MultiArray)
+        pub = session.publisher(interfaces.JOINT_TRAJECTORY, JointTrajectory)
+        session.start(timeout_s=90.0)
+        session.spin_until(lambda: pub.get_subscription_count() >= 1 and len(states) > 0,
+                           30.0, 'the trajectory generator and the first encoder sample')
+        start_ns = states.last_stamp_ns() + int(EXCITATION_START_AFTER_S * NS_PER_S)
+        msg = JointTrajectory()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(start_ns, NS_PER_S)
+        msg.joint_names = list(interfaces.JOINT_NAMES)
+        for point in excitation_points(program):
+            sec, nsec = divmod(int(round(point['time_s'] * NS_PER_S)), NS_PER_S)
+            msg.points.append(JointTrajectoryPoint(
+                positions=list(point['positions']), velocities=list(point['velocities']),
+                accelerations=list(point['accelerations']),
+                time_from_start=Duration(sec=sec, nanosec=nsec)))
+        pub.publish(msg)
+        if not pub.wait_for_all_acked(WaitDuration(seconds=30)):
+            raise RuntimeError(f'{interfaces.JOINT_TRAJECTORY} not acknowledged by the '
+                               'trajectory generator within 30 s')
+        end_ns = start_ns + int(round(program.total_s() * NS_PER_S))
+        session.run_until_sim_time(
+            end_ns / NS_PER_S, 120.0 + 3.0 * program.total_s(),
+            _progress(case, end_ns / NS_PER_S, time.monotonic()),
+            clock_topic=interfaces.ENCODER_STATES)
+    samples = []
+    for raw in states.raw:
+        data = JOINT_STATE_CODEC.decode(raw)
+        samples.append((data.stamp_ns, tuple(data.position[:2])))
+    ticks = []
+    for message in terms.messages:
+        stamp, flags, _, values = unpack_terms(message.data)
+        ticks.append((stamp, bool(flags & TermsFlags.UNDERRUN), values['voltage']))
+    return pair_device_samples(start_ns, end_ns, samples, ticks,
+                               ctx.scenario().believed_robot.driver)
+
+
 def identify_friction(ctx: Context, plan=None):
     """Friction (both joints, eq. 42, all eight parameters) and gravity with gravity on,
     through the graph (:mod:`twolink_core.ident`): (the result, the record, a summary).

@@ -51,9 +51,26 @@ def identify_model(ctx: experiments.Context, what: set[str], periods: int = 3) -
         excitation = inertia.design_excitation(nominal)
         program = inertia.ExcitationProgram(excitation, nominal,
                                             scenario.timing.control_period_s, periods=periods)
-        record = experiments.run_program(ctx, program, 'excitation')
-        rec = Record(np.array(record['time']), np.array(record['position']),
-                     np.array(record['voltage']))
+        loop: dict = {}
+        if ctx.hardware is None:           # lockstep: the program in the controller's place
+            record = experiments.run_program(ctx, program, 'excitation')
+            rec = Record(np.array(record['time']), np.array(record['position']),
+                         np.array(record['voltage']))
+            loop['tracked_by'] = 'the program in the controller\'s place'
+        else:                              # a device: its own loop tracks the excitation
+            device = experiments.run_excitation_on_device(ctx, program, 'excitation')
+            loop.update({'tracked_by': 'the device\'s loop (controller.location device)',
+                         'underrun_ticks': device.underrun_ticks,
+                         'unpaired_samples': device.unpaired_samples})
+            if device.underrun_ticks:
+                raise RuntimeError(
+                    f'the device held its reference for {device.underrun_ticks} ticks of '
+                    'the excitation (the host sent its points later than trajectory.lead_s): '
+                    'the motion did not repeat each period; run again on a less busy host '
+                    'or with a larger trajectory.lead_s; no parameter file written')
+            rec = Record(device.time, device.position, device.voltage)
+        np.savez(os.path.join(ctx.out, 'excitation', 'record.npz'), time=rec.time,
+                 position=rec.position, voltage=rec.voltage)
         fit = inertia.fit_base_parameters(rec, believed, program)
         sections.append(fit.controller_section())
         true = inertia.base_parameters(scenario.robot)
@@ -61,7 +78,7 @@ def identify_model(ctx: experiments.Context, what: set[str], periods: int = 3) -
         reference = np.array([program.reference(t)[0] for t in rec.time])
         excitation_plot(rec.time, rec.position, reference, plot)
         summary['inertia'] = {
-            **fit.to_dict(), 'plot': plot, 'periods': periods,
+            **fit.to_dict(), **loop, 'plot': plot, 'periods': periods,
             'seconds': float(rec.time[-1]) if len(rec.time) else 0.0,
             'excitation': {'period_s': excitation.period_s,
                            'condition': inertia.condition(
@@ -143,6 +160,14 @@ def write_report(out_dir: str, summary: dict) -> str:
                  f'{inert["rows"]} samples; regressor condition {inert["condition"]:.0f} '
                  f'(scaled); b g / (l1 g2) = {inert["b_over_g2_ratio"]:.3f} (1 for this '
                  f'model); friction taken off the torque: {inert["friction_from"]}.</p>',
+                 f'<p>Excitation tracked by {html.escape(inert["tracked_by"])}; left out '
+                 'as stuck (one encoder count held 20 ms or longer, and a filter window '
+                 'around): ' + ', '.join(f'joint {j + 1} {held:.1f} s' for j, held in
+                                         enumerate(inert['stuck_s']))
+                 + (f'; encoder samples lost on the way: {inert["unpaired_samples"]}'
+                    if 'unpaired_samples' in inert else '') + '. The standard deviations '
+                 'add the residual\'s share and how far the fit moves with the filter '
+                 'window.</p>',
                  '<table><tr><th>parameter</th><th>value</th><th>standard deviation</th>'
                  '<th>unit</th><th>against the simulated plant</th></tr>' + ''.join(rows)
                  + '</table>']

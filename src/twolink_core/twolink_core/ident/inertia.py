@@ -12,18 +12,23 @@ eq. 19-24 with the rotor armature): ``theta = (a, b, d, d22, g1, g2)`` with
 
 (Gautier and Khalil's base parameters of a planar two-link arm whose links have their
 centres of mass on their axes, as the model's bars and point masses do; an offset centre
-would add two more.) The excitation is a
-finite Fourier series per joint (Swevers et al.), periodic, so the measured angles are
-fitted on the same harmonics and differentiated exactly: no numerical differentiation of
-encoder counts. The joint torque is the motor's, ``k_tau (V - k_emf qd)``, less the
-friction of eq. (42) (the friction identification's, :mod:`twolink_core.ident.fit`): the
-friction is taken as known rather than fitted jointly, because its Stribeck part is not
-linear in its parameters and near a velocity reversal it is set-valued; samples slower
-than :data:`SLOW_RAD_S` are left out for that reason.
+would add two more.) The excitation is a finite Fourier series per joint (Swevers et
+al.), periodic and well conditioned. The measured angles are smoothed and differentiated
+by a local cubic (Savitzky-Golay), the voltages filtered alike: a fit of the angles on
+the period's harmonics differentiates exactly only a motion that repeats smoothly, and
+a joint that sticks at a reversal (the device's own loop lets it, for up to 0.8 s) put
+its smeared corners into the derivatives and the inertias 20-170 % off. The joint
+torque is the motor's, ``k_tau (V - k_emf qd)``, less the friction of eq. (42) (the
+friction identification's, :mod:`twolink_core.ident.fit`): the friction is taken as
+known rather than fitted jointly, because its Stribeck part is not linear in its
+parameters and near a velocity reversal it is set-valued; samples slower than
+:data:`SLOW_RAD_S`, and those near a stuck joint (:func:`stuck_rows`), are left out for
+that reason.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from dataclasses import replace
 import math
 
 import numpy as np
@@ -41,7 +46,16 @@ from twolink_core.model.params import RobotParams
 
 BASE_FIELDS = kernel.PLANT_FIELDS[:6]
 #: samples with a joint slower than this [rad/s] are left out of that joint's rows
-SLOW_RAD_S = 0.05
+SLOW_RAD_S = 0.1
+#: a joint whose encoder count holds this long [s] is stuck: left out (with a window)
+STUCK_S = 0.02
+#: the local polynomial that smooths and differentiates the angles: cubic over 0.1 s
+SMOOTH_WINDOW_S = 0.1
+SMOOTH_ORDER = 3
+#: the fit's rows are this far apart [s] (the filtered samples between repeat them)
+ROW_STRIDE_S = 0.01
+#: the windows (times SMOOTH_WINDOW_S) whose fits say how much the filter moves the result
+SENSITIVITY_WINDOWS = (0.6, 1.6)
 #: an excitation scaled below this share of its position/speed-limited amplitude to meet
 #: the voltage limit excites too little to be worth it
 MIN_AMPLITUDE_SHARE = 0.25
@@ -232,18 +246,89 @@ class ExcitationProgram:
         return out[0], out[1]
 
 
+#: the spacing of the excitation's points when the controller tracks it as a trajectory
+#: (quintic segments between them: within 1e-8 rad of the series at 20 ms)
+POINT_STEP_S = 0.02
+
+
+def excitation_points(program: ExcitationProgram, step_s: float = POINT_STEP_S
+                      ) -> list[dict]:
+    """The program's reference (its fade from the hanging pose, then its periods) as
+    trajectory points every ``step_s`` from 0 to :meth:`~ExcitationProgram.total_s`:
+    dicts of ``time_s``, ``positions``, ``velocities``, ``accelerations`` (the form of
+    :func:`twolink_core.control.point_trajectory.validate`), for a controller that tracks
+    it on its own (the device's loop) instead of the program."""
+    n = int(math.ceil(program.total_s() / step_s - 1e-9))
+    points = []
+    for k in range(n + 1):
+        t = min(k * step_s, program.total_s())
+        q, qd, qdd = program.reference(t)
+        points.append({'time_s': t, 'positions': tuple(map(float, q)),
+                       'velocities': tuple(map(float, qd)),
+                       'accelerations': tuple(map(float, qdd))})
+    return points
+
+
+@dataclass(frozen=True)
+class DeviceRecord:
+    """What a device reported while its own loop tracked the excitation: the rows of
+    :class:`~twolink_core.ident.program.Record` (time from the excitation's start [s],
+    encoder angles [rad], the voltage its bridge applied [V]) and the ticks on which it
+    held its reference because the host's points came late (``underrun_ticks``)."""
+
+    time: NDArray
+    position: NDArray
+    voltage: NDArray
+    underrun_ticks: int
+    unpaired_samples: int          #: encoder samples without the tick's terms (lost)
+
+
+def pair_device_samples(start_ns: int, end_ns: int, states, terms, driver) -> DeviceRecord:
+    """Pair the encoder samples ``states`` ((stamp_ns, (q1, q2)) each) with the device's
+    terms of the same tick (``terms``: (stamp_ns, underrun, (v1, v2)) each; the law's
+    voltage, put out as the integer duty :func:`~twolink_core.model.motor.pwm_to_voltage`
+    gives), between ``start_ns`` and ``end_ns`` of graph time. Both streams are stamped
+    at the device's tick, so samples lost on the way (a busy host) only thin the rows."""
+    from twolink_core.model.motor import pwm_to_voltage
+    per_count = driver.supply_voltage_v / driver.pwm_max_counts
+    volts, held = {}, 0
+    for stamp, underrun, v in terms:
+        if start_ns <= stamp <= end_ns:
+            volts[stamp] = tuple(pwm_to_voltage(x / per_count, driver) for x in v)
+            held += bool(underrun)
+    rows, lost = [], 0
+    for stamp, q in states:
+        if not start_ns <= stamp <= end_ns:
+            continue
+        v = volts.get(stamp)
+        if v is None:
+            lost += 1
+            continue
+        rows.append(((stamp - start_ns) / 1e9, tuple(q), v))
+    rows.sort()
+    return DeviceRecord(np.array([r[0] for r in rows]),
+                        np.array([r[1] for r in rows]).reshape(-1, 2),
+                        np.array([r[2] for r in rows]).reshape(-1, 2), held, lost)
+
+
 @dataclass(frozen=True)
 class BaseFit:
     """The fitted base parameters and their evidence."""
 
     theta: NDArray                 #: :data:`BASE_FIELDS` [kg m^2 (four), N m (two)]
-    std: NDArray                   #: their standard deviations
+    std: NDArray                   #: their standard deviations (noise and filter)
     residual_rms_nm: float         #: of the joint torques
     condition: float               #: of the stacked regressor, columns scaled by theta
     rows: int                      #: torque samples used
     #: ``b g / (l1 g2)``: 1 for the model's arm (both are m2 lg2, times l1 and g), so how
     #: far from 1 it is checks the fit and the model's assumptions
     b_over_g2_ratio: float
+    #: per joint, the seconds the encoder count held still for :data:`STUCK_S` or longer
+    #: (left out of the fit, with a filter window around each)
+    stuck_s: tuple = (0.0, 0.0)
+    #: the two parts of ``std``: from the residual, and from changing the filter window
+    noise_std: NDArray | None = None
+    filter_std: NDArray | None = None
 
     def controller_section(self) -> dict:
         """The ``/**/controller`` section of a parameter file whose feedforward takes this
@@ -255,53 +340,142 @@ class BaseFit:
         return {'theta': dict(zip(BASE_FIELDS, self.theta.tolist())),
                 'std': dict(zip(BASE_FIELDS, self.std.tolist())),
                 'residual_rms_nm': self.residual_rms_nm, 'condition': self.condition,
-                'rows': self.rows, 'b_over_g2_ratio': self.b_over_g2_ratio}
+                'rows': self.rows, 'b_over_g2_ratio': self.b_over_g2_ratio,
+                'stuck_s': list(self.stuck_s),
+                **{name: dict(zip(BASE_FIELDS, part.tolist()))
+                   for name, part in (('noise_std', self.noise_std),
+                                      ('filter_std', self.filter_std)) if part is not None}}
 
 
-def fourier_fit(t: NDArray, x: NDArray, period_s: float, harmonics: int
-                ) -> tuple[NDArray, NDArray, NDArray]:
-    """Least squares of samples ``x`` (n,) at ``t`` on a constant and ``harmonics``
-    harmonics of ``period_s``: the fitted values and their first two derivatives."""
-    wk = 2.0 * math.pi / period_s * np.arange(1, harmonics + 1)
-    s, c = np.sin(np.outer(t, wk)), np.cos(np.outer(t, wk))
-    basis = np.hstack([np.ones((len(t), 1)), s, c])
-    coef, *_ = np.linalg.lstsq(basis, x, rcond=None)
-    a, b = coef[1:harmonics + 1], coef[harmonics + 1:]
-    value = basis @ coef
-    rate = (c * wk) @ a - (s * wk) @ b
-    accel = -(s * wk ** 2) @ a - (c * wk ** 2) @ b
-    return value, rate, accel
+def stuck_rows(counts: NDArray, min_samples: int) -> NDArray:
+    """Where an encoder count stays the same for at least ``min_samples`` samples in a
+    row: a joint static friction holds (eq. 42's sliding law does not apply), (n,) bool."""
+    counts = np.asarray(counts)
+    change = np.flatnonzero(np.diff(counts) != 0) + 1
+    starts = np.r_[0, change]
+    ends = np.r_[change, len(counts)]
+    stuck = np.zeros(len(counts), dtype=bool)
+    for a, b in zip(starts, ends):
+        if b - a >= min_samples:
+            stuck[a:b] = True
+    return stuck
+
+
+def correlation_inflation(residual: NDArray, joint: NDArray, lags: int) -> float:
+    """How much the residual's correlation from row to row (per joint, in time order)
+    widens the parameters' variance over that of independent rows: ``1 + 2 sum rho_k``
+    over ``lags`` lags (at least 1). Rows filtered by one window are not independent,
+    and without this the standard deviations came out two to three times too small."""
+    factor = 1.0
+    for j in (0, 1):
+        r = residual[joint == j]
+        if len(r) <= lags + 1:
+            continue
+        r = r - r.mean()
+        var = float(r @ r)
+        if var <= 0.0:
+            continue
+        rho = [float(r[:-k] @ r[k:]) / var for k in range(1, lags + 1)]
+        factor = max(factor, 1.0 + 2.0 * sum(rho))
+    return factor
+
+
+def _widened(mask: NDArray, half: int) -> NDArray:
+    """``mask`` with every true sample spread ``half`` samples either side."""
+    if half <= 0 or not mask.any():
+        return mask
+    kernel_ = np.ones(2 * half + 1)
+    return np.convolve(mask.astype(float), kernel_, mode='same') > 0.0
 
 
 def fit_base_parameters(record, robot: RobotParams, program: ExcitationProgram,
-                        harmonics: int = 12) -> BaseFit:
-    """Least squares of the base parameters from a record of ``program`` (whole periods
-    after its fade): the angles fitted on ``harmonics`` harmonics of the period, the
-    torques from the voltages through the motor line less ``robot``'s friction (the
-    identified one). Standard deviations from the residual, as Gautier's weighted least
-    squares does with one weight."""
-    t = np.asarray(record.time)
-    keep = t >= program.fade_s
-    t, q_meas, volts = t[keep], np.asarray(record.position)[keep], \
-        np.asarray(record.voltage)[keep]
-    period = program.excitation.period_s
-    tt = t - program.fade_s
-    fits = [fourier_fit(tt, q_meas[:, j], period, harmonics) for j in (0, 1)]
-    q, qd, qdd = (np.stack([f[k] for f in fits], axis=1) for k in range(3))
+                        window_s: float = SMOOTH_WINDOW_S, order: int = SMOOTH_ORDER
+                        ) -> BaseFit:
+    """:func:`least_squares_fit` with ``window_s``, its standard deviations widened by
+    how far the fit moves when the window changes (half the spread of the fits over
+    :data:`SENSITIVITY_WINDOWS` times it, added in quadrature): the residual alone gives
+    the noise's share, and on records of this arm it was two to ten times smaller than
+    the error left by the filter and the friction near reversals, so the true parameters
+    fell up to six of those deviations away; with the filter's share, within three."""
+    fit = least_squares_fit(record, robot, program, window_s, order)
+    thetas = np.array([fit.theta] + [least_squares_fit(record, robot, program,
+                                                       factor * window_s, order).theta
+                                     for factor in SENSITIVITY_WINDOWS])
+    filter_std = 0.5 * (thetas.max(axis=0) - thetas.min(axis=0))
+    return replace(fit, std=np.hypot(fit.std, filter_std), noise_std=fit.std,
+                   filter_std=filter_std)
+
+
+def least_squares_fit(record, robot: RobotParams, program: ExcitationProgram,
+                      window_s: float = SMOOTH_WINDOW_S, order: int = SMOOTH_ORDER
+                      ) -> BaseFit:
+    """Least squares of the base parameters from a record of ``program`` after its fade.
+
+    The angles are smoothed and differentiated by a local polynomial (Savitzky-Golay,
+    ``order`` over ``window_s``) on the control period's grid, and the voltages filtered
+    by the same filter (Gautier's parallel filtering: both sides of ``tau = Y theta`` see
+    the same delay and band); the torques come from the voltages through the motor line
+    less ``robot``'s friction (eq. 42, the identified one). Left out, per joint: samples
+    slower than :data:`SLOW_RAD_S`, a window around each run of one encoder count held
+    :data:`STUCK_S` or longer (static friction, not eq. 42, holds the joint there: a
+    global fit on the period's harmonics smeared those runs into its derivatives and
+    took the inertias 20-170 % off on a device's stick-slip), and a window around gaps
+    in the record (samples lost on the way). Rows every :data:`ROW_STRIDE_S`, so that
+    neighbouring rows are not the same filtered sample again and the standard
+    deviations from the residual (Gautier's weighted least squares with one weight, with
+    :func:`correlation_inflation`) are not too small: the noise's share only."""
+    from scipy.signal import savgol_filter
+    t_all = np.asarray(record.time, dtype=float)
+    keep = t_all >= program.fade_s
+    t = t_all[keep]
+    q_meas = np.asarray(record.position, dtype=float)[keep]
+    volts_meas = np.asarray(record.voltage, dtype=float)[keep]
+    dt = program.dt
+    grid = t[0] + dt * np.arange(int(round((t[-1] - t[0]) / dt)) + 1)
+    # a sample's row: the newest at or before each grid time (a voltage holds until the
+    # next command); angles interpolated across a gap, which the gap mask then drops
+    at = np.clip(np.searchsorted(t, grid + 0.5 * dt) - 1, 0, len(t) - 1)
+    q_grid = np.column_stack([np.interp(grid, t, q_meas[:, j]) for j in (0, 1)])
+    volts = volts_meas[at]
+    window = 2 * int(round(0.5 * window_s / dt)) + 1
+    half = window // 2
+    q = savgol_filter(q_grid, window, order, axis=0)
+    qd = savgol_filter(q_grid, window, order, deriv=1, delta=dt, axis=0)
+    qdd = savgol_filter(q_grid, window, order, deriv=2, delta=dt, axis=0)
+    volts = savgol_filter(volts, window, order, axis=0)
+    gap = np.zeros(len(grid), dtype=bool)
+    late = np.flatnonzero(np.diff(t) > 3.5 * dt)
+    for k in late:
+        gap[(grid > t[k]) & (grid < t[k + 1])] = True
+    gap = _widened(gap, half)
+    gap[:half] = gap[len(grid) - half:] = True            # the filter's ends
     motor = robot.motor
+    per_count = robot.encoder.rad_per_count
     tau = np.empty_like(q)
+    use = np.empty_like(q, dtype=bool)
+    stuck_s = []
     for j, friction in enumerate((robot.friction.joint1, robot.friction.joint2)):
         tau[:, j] = motor.torque_per_volt * (volts[:, j] - motor.back_emf_v_s_rad
                                              * qd[:, j]) - stribeck(qd[:, j], friction)
+        stuck = stuck_rows(np.round(q_grid[:, j] / per_count),
+                           int(round(STUCK_S / dt)))
+        stuck_s.append(float(stuck.sum() * dt))
+        use[:, j] = (np.abs(qd[:, j]) >= SLOW_RAD_S) & ~_widened(stuck, half) & ~gap
+    stride = max(1, int(round(ROW_STRIDE_S / dt)))
+    use[np.arange(len(grid)) % stride != 0] = False
     y = regressor(q, qd, qdd)
-    use = np.abs(qd) >= SLOW_RAD_S                     # (n, 2): per joint's row
     ys, taus = y[use], tau[use]
+    if len(taus) < 10 * len(BASE_FIELDS):
+        raise ParameterError('record', len(taus), 'too few usable samples for the fit '
+                             '(the joints stuck, or the record lost most of its samples)')
     theta, *_ = np.linalg.lstsq(ys, taus, rcond=None)
     residual = taus - ys @ theta
     dof = max(1, len(taus) - 6)
     sigma2 = float(residual @ residual) / dof
-    cov = sigma2 * np.linalg.inv(ys.T @ ys)
+    cov = sigma2 * correlation_inflation(residual, np.nonzero(use)[1],
+                                         int(round(window_s / ROW_STRIDE_S))) \
+        * np.linalg.inv(ys.T @ ys)
     arm = robot.arm
     ratio = float(theta[1] * arm.gravity_m_s2 / (arm.link1_length_m * theta[5]))
     return BaseFit(theta, np.sqrt(np.diag(cov)), math.sqrt(sigma2),
-                   float(np.linalg.cond(ys * theta)), int(len(taus)), ratio)
+                   float(np.linalg.cond(ys * theta)), int(len(taus)), ratio, tuple(stuck_s))
