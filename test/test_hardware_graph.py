@@ -251,9 +251,29 @@ def test_mcu_reset_latches_reference_lost_until_rehome(make_session, tmp_path, l
     wait_until_driving(session, voltage)
 
 
+class InterruptedProgram:
+    """What the identification's fault handling sees of its program."""
+
+    def __init__(self) -> None:
+        self.interruptions, self.failure = [], None
+
+    def interrupt(self, t: float) -> None:
+        self.interruptions.append(t)
+
+    def stop(self, reason: str) -> None:
+        self.failure = reason
+
+
 def test_host_stall_mcu_zeroes_pwm_within_50_ms_and_waits_for_enable(make_session,
                                                                      tmp_path):
+    """The firmware's 50 ms watchdog trips on a stalled host and latches 0 V until
+    ``~/enable``; the bridge reports the fault on /diagnostics at once (``faults``,
+    ``last_fault_bits``), which is how the identification program learns it, arms the
+    device again and repeats what the fault touched (twolink_runner.experiments)."""
+    from twolink_runner.experiments import _device_faults
     session, states, voltage = hardware_session(make_session, tmp_path, mcu_args=())
+    program = InterruptedProgram()
+    check_faults = _device_faults(session, program)
     session.start(timeout_s=60)
     session.run_until_sim_time(1.0, timeout_s=30)
     pid = session.graph.node(BRIDGE).pid
@@ -273,7 +293,10 @@ def test_host_stall_mcu_zeroes_pwm_within_50_ms_and_waits_for_enable(make_sessio
     assert 50.0 <= silent_ms < 500.0, mcu_log(session)
     assert 'watchdog 50 ms' in bridge_log(session)                # the firmware's default
     wait_for_zero_volts(session, voltage)
-    assert trigger(session, 'enable').success
+    # the identification's handling: the fault once, as a watchdog trip; it enables
+    session.spin_until(lambda: check_faults(session.now_ns() / 1e9) or
+                       program.interruptions, 10.0, 'the fault reported on /diagnostics')
+    assert len(program.interruptions) == 1 and program.failure is None
     wait_until_driving(session, voltage)
 
 

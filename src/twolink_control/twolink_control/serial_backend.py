@@ -23,12 +23,15 @@ from __future__ import annotations
 
 import time
 
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from twolink_core import interfaces
+from twolink_core.device.link import FAULT_EVENT
 from twolink_core.device.link import DeviceTimeline
 from twolink_core.device.link import LinkState
 from twolink_core.device.loop_setup import encoder_section
@@ -49,6 +52,9 @@ from twolink_ros.messages import MessageError
 from twolink_ros.messages import joint_state_bytes
 from twolink_ros.messages import parse_joint_state
 from twolink_ros.node_support import LiveFeed
+
+#: how soon a device fault is on /diagnostics [s]
+FAULT_REPORT_S = 0.02
 
 
 class SerialBackend:
@@ -94,6 +100,14 @@ class SerialBackend:
         node.create_service(Trigger, '~/enable', self._srv_enable)
         node.create_service(Trigger, '~/rehome', self._srv_rehome)
         diagnostics.add_task('device', self._device_status, hardware_id=config.port)
+        # a fault is published within FAULT_REPORT_S, from the executor's thread (the
+        # /diagnostics timer's; the EventsExecutor takes no guard conditions)
+        self._fault_reported = 0
+        node.create_timer(FAULT_REPORT_S, lambda: self._report_fault(diagnostics),
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        #: the device faults seen (disarmed by its watchdog or e-stop), in /diagnostics as
+        #: ``faults``: a program that re-arms after a watchdog trip counts them there
+        self._faults = 0
         self.device.configure()
         # Ctrl-C shuts the context down before the node is destroyed: stop the device
         # thread first, so it never publishes through a dead context
@@ -174,6 +188,16 @@ class SerialBackend:
             log.warning(f'device: {text}')
         else:
             log.info(f'device: {text}')
+        if text.startswith(FAULT_EVENT) and self.node.context.ok():
+            self._faults += 1
+
+    def _report_fault(self, diagnostics) -> None:
+        """A new device fault on /diagnostics at once, not at the next second
+        (diagnostic_updater's force_update): a program that drives the arm from elsewhere
+        learns within milliseconds that the device stopped."""
+        if self._faults != self._fault_reported:
+            self._fault_reported = self._faults
+            diagnostics.publish()
 
     def _on_fatal(self, text: str) -> None:
         self._fatal = text
@@ -246,7 +270,9 @@ class SerialBackend:
                   'device_rx_errors': str(sample.rx_errors if sample else 0),
                   'reconnects': str(self.device.reconnects),
                   'cycles_resent': str(self.device.resent),
-                  'status_bits': str(int(sample.status) if sample else 0)}
+                  'status_bits': str(int(sample.status) if sample else 0),
+                  'faults': str(self._faults),
+                  'last_fault_bits': str(int(link.last_fault))}
         return level, text, values
 
     def close(self) -> None:

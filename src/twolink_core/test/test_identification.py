@@ -327,3 +327,33 @@ def test_a_probe_that_breaks_before_its_band_is_repeated_and_left_out():
     rpc = scenario.robot.encoder.rad_per_count
     probes, _ = ident_fit._probes(record, scenario.believed_robot, rpc, 4)
     assert len(probes) == len([s for s in ramps if s.broke and not s.superseded])
+
+
+@SHARED_RUN
+@pytest.mark.timeout(120)
+def test_device_faults_void_their_segments_which_run_again():
+    """A device whose watchdog trips (a stalled host) drives 0 V until it is armed again;
+    the program, told so 80 ms later (:meth:`IdentificationProgram.interrupt`), voids what
+    the fault touched, holds the pose again and repeats it. Three faults (in a probe's
+    hold or ramp, in a run, wherever they fall) and the result is as good as without
+    them: no segment the analysis reads overlaps a fault, every parameter within the
+    issue's aim (5 %, gravity 2 %)."""
+    scenario = random_plant(1)
+    plan = ident_program.IdentificationPlan()
+    program = ident_program.IdentificationProgram(plan, scenario.believed_robot,
+                                                  scenario.timing.control_period_s)
+    faults = tuple((t, t + 0.08) for t in (20.0, 61.3, 112.7))
+    record = ident_program.run_offline(program, scenario, faults=faults)
+    assert program.failure is None and len(program.interruptions) == 3
+    for seg in record.segments:
+        for part in seg.with_companions():
+            if math.isnan(part.t_end):
+                continue
+            assert not any(part.t_start < seen and part.t_end > start
+                           for start, seen in faults), (part.kind, part.t_start)
+    result = ident_fit.analyze(record, scenario.believed_robot, plan)
+    errors = ident_trial.errors_percent(result, scenario.robot)
+    print(f'FIGURE identification_with_3_device_faults seconds={record.time[-1]:.0f} '
+          + ' '.join(f'{k}={v:+.1f}%' for k, v in errors.items()))
+    for key, err in errors.items():
+        assert abs(err) <= (2.0 if key.startswith('gravity') else 5.0), (key, err)

@@ -320,3 +320,18 @@ def test_a_gain_change_reaches_the_running_device_with_the_integral_kept():
     assert after['p'][0] == pytest.approx(2 * last['p'][0], rel=0.01)    # joint 1 only
     assert after['p'][1] == pytest.approx(last['p'][1], rel=0.01)
     assert abs(after['i'][0] - last['i'][0]) < 0.01               # no jump of the integral
+
+
+def test_fault_watch_reports_each_new_fault_once_by_its_kind():
+    """The identification re-arms after a watchdog trip and stops at anything else; a
+    /diagnostics message repeated, or one from before a fault it has seen, is nothing
+    new."""
+    from twolink_core.device.link import FaultWatch
+    from twolink_core.device.protocol import Status
+    watch = FaultWatch()
+    latched = int(Status.WATCHDOG | Status.DISARMED)
+    assert watch.update(0, 0) is None
+    assert watch.update(1, latched) == 'watchdog'
+    assert watch.update(1, latched) is None and watch.update(0, 0) is None
+    assert watch.update(2, int(Status.ESTOP | Status.DISARMED)) == 'estop'
+    assert watch.update(4, int(Status.DISARMED)) == 'disarmed'

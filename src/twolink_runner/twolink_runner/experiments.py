@@ -319,11 +319,14 @@ def _program_driver(program, record: dict):
         session.record(interfaces.REFERENCE, JointState)            # the plant wants a reader
         drv = program.robot.driver
         msg = Float64()
+        faults = _device_faults(session, program) if session.hardware is not None else None
 
         def on_encoder(raw: bytes) -> None:
             data = JOINT_STATE_CODEC.decode(raw)
             t = data.stamp_ns / NS_PER_S
             q, qd = tuple(data.position[:2]), tuple(data.velocity[:2])
+            if faults is not None:
+                faults(t)
             pwm = program.command(t, q, qd)
             for j in (0, 1):
                 msg.data = float(pwm[j])
@@ -335,6 +338,55 @@ def _program_driver(program, record: dict):
             JointState, session.topic(interfaces.ENCODER_STATES), on_encoder,
             loop_input(session.mode), raw=True)
     return attach
+
+
+#: the device watchdog trips a program re-arms after before it gives up on the host
+MAX_DEVICE_FAULTS = 20
+
+
+def _device_faults(session: GraphSession, program):
+    """Against a device: the bridge's device task on /diagnostics, which reports a fault
+    within milliseconds (:class:`~twolink_core.device.link.FaultWatch`). A watchdog trip
+    (this host stalled past the device's 50 ms: on this VM now and then) arms the device
+    again (``~/enable``) and interrupts the program, which voids and repeats what the
+    fault touched (:meth:`~twolink_core.ident.program.IdentificationProgram.interrupt`);
+    the e-stop, or more than :data:`MAX_DEVICE_FAULTS` trips, stops it. Returns the
+    check the program's sample handler calls with the sample's graph time."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_srvs.srv import Trigger
+
+    from twolink_core.device.link import FaultWatch
+    watch = FaultWatch()
+    pending: list[str] = []
+    name = f'{interfaces.BRIDGE_NODE}: device'
+
+    def on_diagnostics(msg) -> None:
+        for status in msg.status:
+            if status.name != name or status.hardware_id != session.hardware_port:
+                continue
+            values = {kv.key: kv.value for kv in status.values}
+            kind = watch.update(int(values.get('faults', 0)),
+                                int(values.get('last_fault_bits', 0)))
+            if kind is not None:
+                pending.append(kind)
+    session.probe.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+    enable = session.probe.create_client(Trigger,
+                                         session.topic(f'{interfaces.BRIDGE_NODE}/enable'))
+
+    def check(t: float) -> None:
+        while pending:
+            kind = pending.pop(0)
+            if kind != 'watchdog':
+                program.stop(f'the device disarmed ({kind}) at {t:.2f} s')
+            elif len(program.interruptions) >= MAX_DEVICE_FAULTS:
+                program.stop(f'the device\'s watchdog tripped {MAX_DEVICE_FAULTS + 1} times '
+                             '(this host stalls past its 50 ms): run it on a less busy host')
+            else:
+                eprint(f'[identify] the device\'s watchdog tripped (the host stalled) at '
+                       f'{t:.2f} s: armed again, the interrupted part runs again')
+                enable.call_async(Trigger.Request())
+                program.interrupt(t)
+    return check
 
 
 def run_program(ctx: Context, program, case: str) -> dict:
@@ -470,6 +522,7 @@ def identify_friction(ctx: Context, plan=None):
     result = ident_fit.analyze(rec, nominal, plan)
     out = {'identification': result.to_dict(), 'problems': result.problems,
            'seconds': float(rec.time[-1]) if len(rec.time) else 0.0,
+           'device_faults_repeated': len(program.interruptions),
            'errors_percent': ident_trial.errors_percent(result, scenario.robot)}
     if any(f is None for f in result.friction[:len(plan.joints)]) or \
             not all(math.isfinite(x) for x in result.gravity_nm):

@@ -60,6 +60,29 @@ class HandshakeError(InputError):
     """The device speaks another protocol version or message schema."""
 
 
+#: how the event of a device that disarmed itself (its watchdog, its e-stop) begins
+FAULT_EVENT = 'fault: device disarmed'
+
+
+class FaultWatch:
+    """What a program that drives the arm from the host (the identification) learns from
+    the bridge's device task on /diagnostics (``faults``, ``last_fault_bits``): each new
+    fault once, as ``'watchdog'`` (a stalled host: the program may arm the device again
+    and go on), ``'estop'`` (the operator's: it stops) or ``'disarmed'`` (anything else)."""
+
+    def __init__(self) -> None:
+        self.seen = 0
+
+    def update(self, faults: int, status_bits: int) -> str | None:
+        """The kind of a fault not seen before, or None."""
+        if faults <= self.seen:
+            return None
+        self.seen = faults
+        if status_bits & proto.Status.ESTOP:
+            return 'estop'
+        return 'watchdog' if status_bits & proto.Status.WATCHDOG else 'disarmed'
+
+
 class LinkState(enum.Enum):
     DISCONNECTED = 'disconnected'
     HANDSHAKING = 'handshaking'
@@ -133,6 +156,8 @@ class DeviceLink:
         self.state = LinkState.DISCONNECTED
         self.info: DeviceInfo | None = None
         self.boot_id: int | None = None
+        #: the status bits of the STATE with which the device last disarmed itself
+        self.last_fault = proto.Status(0)
         self.reference_lost = False
         self.reader = proto.FrameReader()
         self._sequence = 0
@@ -321,7 +346,8 @@ class DeviceLink:
             self._want_active = False
             why = ', '.join(s.name.lower() for s in (proto.Status.WATCHDOG,
                                                      proto.Status.ESTOP) if status & s)
-            self.events.append(f'fault: device disarmed ({why or "disabled"})')
+            self.last_fault = status
+            self.events.append(f'{FAULT_EVENT} ({why or "disabled"})')
         return DeviceSample(self._time(frame.mcu_time_us),
                             (self._counts[0](frame.counts1), self._counts[1](frame.counts2)),
                             (frame.pwm1, frame.pwm2), status, frame.rx_errors,

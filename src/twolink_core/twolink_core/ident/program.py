@@ -42,6 +42,7 @@ throughout; PWM counts only at the program's output.
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from dataclasses import field
 import math
@@ -63,6 +64,9 @@ from twolink_core.model.encoder import CountInterpolator
 from twolink_core.model.params import RobotParams
 
 HANGING = (-math.pi / 2.0, 0.0)
+#: a segment that ended this long [s] before a device fault was reported is voided with
+#: the one in progress: the report comes some milliseconds after the fault
+FAULT_VOID_S = 0.2
 #: probes of the hanging pose per direction (their median is Fs)
 HANGING_REPEATS = 3
 #: a run goes on this long after its window closes
@@ -376,6 +380,48 @@ class IdentificationProgram:
         self.volts = [0.0, 0.0]
         #: why the program stopped early (a joint that never broke away), or None
         self.failure: str | None = None
+        #: (segment, the program's state just before it began), for :meth:`interrupt`
+        self._snapshots: list[tuple[Segment, dict]] = []
+        #: the graph times of the device faults the program went back over
+        self.interruptions: list[float] = []
+
+    #: what :meth:`interrupt` puts back: everything the samples change
+    _STATE = ('segments', 'index', 'pids', '_arrived', '_let_go_correction_v',
+              '_breakaway_v', '_prediction_errors', '_gravity_log', 'volts', 'failure')
+
+    def stop(self, reason: str) -> None:
+        """End the program now (:attr:`failure` says why); it then holds the hanging pose."""
+        self.failure = reason
+
+    def interrupt(self, t: float) -> None:
+        """The device stopped driving the arm (its watchdog tripped on a stalled host and
+        it was armed again), reported at graph time ``t``: the segment in progress, and
+        any that ended within :data:`FAULT_VOID_S` before ``t``, are void. The program
+        goes back to the state it had before the first of them began (what it learnt
+        from them forgotten, a failure they caused undone), holds that segment's start
+        pose again and runs them afresh; the analysis then sees only the new ones."""
+        void_from = t - FAULT_VOID_S
+        chosen = None
+        for seg, state in reversed(self._snapshots):
+            if math.isnan(seg.t_end) or seg.t_end >= void_from:
+                chosen = state
+            else:
+                break
+        self.interruptions.append(t)
+        if chosen is None:
+            return                     # nothing had begun since: nothing is lost
+        for name, value in copy.deepcopy(chosen).items():
+            setattr(self, name, value)
+        self._snapshots = []
+        seg = self.segments[self.index]
+        if seg.kind != 'hold':         # back to its start pose first, from 0 V
+            self.segments.insert(self.index, Segment('hold', seg.joint, seg.target,
+                                                     duration_s=self.plan.settle_s,
+                                                     pose_rad=seg.pose_rad))
+        for pid in self.pids:
+            pid.reset()
+        self.volts = [0.0, 0.0]
+        self._timing = [CountInterpolator(self.rad_per_count) for _ in range(2)]
 
     @property
     def done(self) -> bool:
@@ -525,6 +571,8 @@ class IdentificationProgram:
         while not self.done:
             seg = self.segments[self.index]
             if math.isnan(seg.t_start):
+                self._snapshots = self._snapshots[-3:] + [(seg, copy.deepcopy(
+                    {name: getattr(self, name) for name in self._STATE}))]
                 self._begin(seg, t, q)
             if not self._finished(seg, t, q):
                 break
@@ -647,10 +695,13 @@ class Record:
     segments: list[Segment] = field(default_factory=list)
 
 
-def run_offline(program: IdentificationProgram, scenario, max_s: float | None = None
-                ) -> Record:
+def run_offline(program: IdentificationProgram, scenario, max_s: float | None = None,
+                faults: tuple = ()) -> Record:
     """Run ``program`` against the scenario's plant on the lockstep schedule of
     :class:`twolink_core.sim.simulation.LoopStep` (the program in the controller's place).
+    ``faults``: (start_s, seen_s) pairs of a device whose watchdog tripped: from
+    ``start_s`` the arm gets 0 V, at ``seen_s`` the fault is reported, the device armed
+    again and the program interrupted (:meth:`IdentificationProgram.interrupt`).
     The plant steps through :func:`twolink_core.loop.kernel.plant_step`, compiled (the
     arithmetic of :class:`~twolink_core.model.plant.Plant`, which the graph's plant runs; the
     graph test checks the two bit for bit); LuGre, which is not compiled, through Plant."""
@@ -682,8 +733,13 @@ def run_offline(program: IdentificationProgram, scenario, max_s: float | None = 
             t = timing.stamp_ns(k) / 1e9
             if program.done:
                 break
+            for _start_s, seen_s in faults:
+                if seen_s <= t < seen_s + timing.control_period_s:
+                    program.interrupt(t)
             pwm = program.command(t, q_enc, qd_enc)
             voltage = (pwm_to_voltage(pwm[0], drv), pwm_to_voltage(pwm[1], drv))
+            if any(start_s <= t < seen_s for start_s, seen_s in faults):
+                voltage = (0.0, 0.0)               # the device holds its PWM at 0
             times.append(t)
             qs.append(q_enc)
             vs.append(voltage)
