@@ -357,3 +357,14 @@ def test_device_faults_void_their_segments_which_run_again():
           + ' '.join(f'{k}={v:+.1f}%' for k, v in errors.items()))
     for key, err in errors.items():
         assert abs(err) <= (2.0 if key.startswith('gravity') else 5.0), (key, err)
+
+
+def test_every_sample_holds_the_last_command_over_the_unanswered_ones():
+    """A realtime run's record: every encoder sample, with the newest command at or
+    before it (0 V before the first), as the bridge resends the last command."""
+    t, q, v = ident_program.every_sample(
+        [0.0, 0.001, 0.002, 0.003, 0.004], [(k, -k) for k in range(5)],
+        [0.001, 0.003], [(1.0, -1.0), (2.0, -2.0)])
+    assert t.tolist() == [0.0, 0.001, 0.002, 0.003, 0.004]
+    assert q[2].tolist() == [2.0, -2.0]
+    assert v[:, 0].tolist() == [0.0, 1.0, 1.0, 2.0, 2.0]

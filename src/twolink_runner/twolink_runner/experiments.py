@@ -393,6 +393,7 @@ def run_program(ctx: Context, program, case: str) -> dict:
     """Run an identification ``program`` (``command(t, q, qd)`` -> PWM, ``done``,
     ``total_s()``) in the controller's place through the graph until it is done; returns
     what it saw, {'time', 'position', 'voltage'} (lists, one row per control sample)."""
+    from sensor_msgs.msg import JointState
     case_dir = os.path.join(ctx.out, case)
     os.makedirs(case_dir, exist_ok=True)
     record = {'time': [], 'position': [], 'voltage': []}
@@ -402,6 +403,10 @@ def run_program(ctx: Context, program, case: str) -> dict:
                       skip_nodes=(interfaces.CONTROLLER_NODE,), arrangement=ctx.arrangement,
                       hardware=ctx.hardware) as session:
         _program_driver(program, record)(session)
+        # realtime (a device): the program answers the newest sample only; the fit
+        # takes every sample (program.every_sample)
+        every = session.record(interfaces.ENCODER_STATES, JointState) \
+            if session.mode == 'realtime' else None
         session.start(timeout_s=90.0)
         last = [0.0]
 
@@ -414,6 +419,19 @@ def run_program(ctx: Context, program, case: str) -> dict:
                        f'{program.total_s():.0f})')
             return program.done
         session.spin_until(finished, 120.0 + 30.0 * program.total_s(), 'the program')
+    if every is not None and record['time']:
+        from twolink_core.ident.program import every_sample
+        from twolink_ros.messages import JOINT_STATE_CODEC
+        samples = [JOINT_STATE_CODEC.decode(raw) for raw in every.raw]
+        samples = [d for d in samples if record['time'][0] <= d.stamp_ns / NS_PER_S
+                   <= record['time'][-1]]
+        answered = len(record['time'])
+        t, q, v = every_sample([d.stamp_ns / NS_PER_S for d in samples],
+                               [tuple(d.position[:2]) for d in samples], record['time'],
+                               record['voltage'])
+        record = {'time': t.tolist(), 'position': q.tolist(), 'voltage': v.tolist(),
+                  'answered': answered}
+        eprint(f'[{case}] the program answered {answered} of {len(samples)} samples')
     return record
 
 
