@@ -195,7 +195,7 @@ def test_an_excitation_no_voltage_allows_is_refused_naming_the_limit():
 
 def test_the_excitation_as_points_is_the_programs_reference_through_the_interpolation():
     """What a device's loop tracks: the program's reference sent as points every 20 ms,
-    interpolated (quintic, as the trajectory generator does), within 1e-7 rad of the
+    interpolated (quintic, as the trajectory generator does), within 1e-10 rad of the
     program's own reference at every control sample; first point the hanging pose at
     rest, last at the program's end."""
     from twolink_core.control.point_trajectory import PointTrajectory
@@ -214,7 +214,7 @@ def test_the_excitation_as_points_is_the_programs_reference_through_the_interpol
     path = PointTrajectory(0.0, held, checked)
     for t in np.arange(0.0, program.total_s(), 0.001):
         assert path.sample(t).position == pytest.approx(tuple(program.reference(t)[0]),
-                                                        abs=1e-7), t
+                                                        abs=1e-10), t
 
 
 def test_device_samples_pair_by_tick_and_count_what_was_held_or_lost():

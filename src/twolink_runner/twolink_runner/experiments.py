@@ -392,7 +392,9 @@ def _device_faults(session: GraphSession, program):
 def run_program(ctx: Context, program, case: str) -> dict:
     """Run an identification ``program`` (``command(t, q, qd)`` -> PWM, ``done``,
     ``total_s()``) in the controller's place through the graph until it is done; returns
-    what it saw, {'time', 'position', 'voltage'} (lists, one row per control sample)."""
+    what it saw, {'time', 'position', 'voltage'} (lists, one row per control sample; in
+    realtime every encoder sample, :func:`~twolink_core.ident.program.every_sample`, and
+    'answered', how many the program answered)."""
     from sensor_msgs.msg import JointState
     case_dir = os.path.join(ctx.out, case)
     os.makedirs(case_dir, exist_ok=True)
@@ -421,18 +423,26 @@ def run_program(ctx: Context, program, case: str) -> dict:
         session.spin_until(finished, 120.0 + 30.0 * program.total_s(), 'the program')
     if every is not None and record['time']:
         from twolink_core.ident.program import every_sample
-        from twolink_ros.messages import JOINT_STATE_CODEC
-        samples = [JOINT_STATE_CODEC.decode(raw) for raw in every.raw]
-        samples = [d for d in samples if record['time'][0] <= d.stamp_ns / NS_PER_S
-                   <= record['time'][-1]]
+        first, last = (int(round(x * NS_PER_S)) for x in (record['time'][0],
+                                                             record['time'][-1]))
+        samples = [(ns, q) for ns, q in _stamped_angles(every) if first <= ns <= last]
         answered = len(record['time'])
-        t, q, v = every_sample([d.stamp_ns / NS_PER_S for d in samples],
-                               [tuple(d.position[:2]) for d in samples], record['time'],
-                               record['voltage'])
+        t, q, v = every_sample([ns / NS_PER_S for ns, _ in samples],
+                               [q for _, q in samples], record['time'], record['voltage'])
         record = {'time': t.tolist(), 'position': q.tolist(), 'voltage': v.tolist(),
                   'answered': answered}
         eprint(f'[{case}] the program answered {answered} of {len(samples)} samples')
     return record
+
+
+def _stamped_angles(recorded) -> list[tuple[int, tuple]]:
+    """(stamp [ns], (q1, q2)) of every recorded JointState, in arrival order."""
+    from twolink_ros.messages import JOINT_STATE_CODEC
+    out = []
+    for raw in recorded.raw:
+        data = JOINT_STATE_CODEC.decode(raw)
+        out.append((data.stamp_ns, tuple(data.position[:2])))
+    return out
 
 
 #: graph time between the excitation's trajectory being sent and its start: past the
@@ -465,7 +475,6 @@ def run_excitation_on_device(ctx: Context, program, case: str):
     from twolink_core.ident.inertia import excitation_points
     from twolink_core.ident.inertia import pair_device_samples
     from twolink_core.ident.program import HANGING
-    from twolink_ros.messages import JOINT_STATE_CODEC
     case_dir = os.path.join(ctx.out, case)
     os.makedirs(case_dir, exist_ok=True)
     # the device's loop, holding the hanging pose until the excitation starts from it
@@ -502,10 +511,7 @@ def run_excitation_on_device(ctx: Context, program, case: str):
             end_ns / NS_PER_S, 120.0 + 3.0 * program.total_s(),
             _progress(case, end_ns / NS_PER_S, time.monotonic()),
             clock_topic=interfaces.ENCODER_STATES)
-    samples = []
-    for raw in states.raw:
-        data = JOINT_STATE_CODEC.decode(raw)
-        samples.append((data.stamp_ns, tuple(data.position[:2])))
+    samples = _stamped_angles(states)
     ticks = []
     for message in terms.messages:
         stamp, flags, _, values = unpack_terms(message.data)

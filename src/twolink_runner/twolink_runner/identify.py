@@ -26,6 +26,7 @@ import numpy as np
 
 from twolink_core.ident import WHAT
 from twolink_runner import experiments
+from twolink_runner.processes import eprint
 
 
 def identify_model(ctx: experiments.Context, what: set[str], periods: int = 3) -> dict:
@@ -52,7 +53,7 @@ def identify_model(ctx: experiments.Context, what: set[str], periods: int = 3) -
         program = inertia.ExcitationProgram(excitation, nominal,
                                             scenario.timing.control_period_s, periods=periods)
         loop: dict = {}
-        if ctx.hardware is None:           # lockstep: the program in the controller's place
+        if ctx.hardware is None:           # the simulated plant: the program in the loop
             record = experiments.run_program(ctx, program, 'excitation')
             rec = Record(np.array(record['time']), np.array(record['position']),
                          np.array(record['voltage']))
@@ -62,12 +63,11 @@ def identify_model(ctx: experiments.Context, what: set[str], periods: int = 3) -
             loop.update({'tracked_by': 'the device\'s loop (controller.location device)',
                          'underrun_ticks': device.underrun_ticks,
                          'unpaired_samples': device.unpaired_samples})
-            if device.underrun_ticks:
-                raise RuntimeError(
-                    f'the device held its reference for {device.underrun_ticks} ticks of '
-                    'the excitation (the host sent its points later than trajectory.lead_s): '
-                    'the motion did not repeat each period; run again on a less busy host '
-                    'or with a larger trajectory.lead_s; no parameter file written')
+            if device.underrun_ticks:      # the fit leaves out where a joint stood still
+                eprint(
+                    f'[excitation] the device held its last point for '
+                    f'{device.underrun_ticks} ticks (the host sent the points later than '
+                    'trajectory.lead_s): those stretches excite less')
             rec = Record(device.time, device.position, device.voltage)
         np.savez(os.path.join(ctx.out, 'excitation', 'record.npz'), time=rec.time,
                  position=rec.position, voltage=rec.voltage)

@@ -73,14 +73,15 @@ class FaultWatch:
     def __init__(self) -> None:
         self.seen = 0
 
-    def update(self, faults: int, status_bits: int) -> str | None:
-        """The kind of a fault not seen before, or None."""
+    def update(self, faults: int, fault_bits: int) -> str | None:
+        """The kind of a fault not seen before (``fault_bits``: the status of the STATE
+        that disarmed), or None."""
         if faults <= self.seen:
             return None
         self.seen = faults
-        if status_bits & proto.Status.ESTOP:
+        if fault_bits & proto.Status.ESTOP:
             return 'estop'
-        return 'watchdog' if status_bits & proto.Status.WATCHDOG else 'disarmed'
+        return 'watchdog' if fault_bits & proto.Status.WATCHDOG else 'disarmed'
 
 
 class LinkState(enum.Enum):

@@ -247,7 +247,7 @@ class ExcitationProgram:
 
 
 #: the spacing of the excitation's points when the controller tracks it as a trajectory
-#: (quintic segments between them: within 1e-8 rad of the series at 20 ms)
+#: (quintic segments between them: 5e-13 rad from the series at most, measured)
 POINT_STEP_S = 0.02
 
 
@@ -273,7 +273,7 @@ def excitation_points(program: ExcitationProgram, step_s: float = POINT_STEP_S
 class DeviceRecord:
     """What a device reported while its own loop tracked the excitation: the rows of
     :class:`~twolink_core.ident.program.Record` (time from the excitation's start [s],
-    encoder angles [rad], the voltage its bridge applied [V]) and the ticks on which it
+    encoder angles [rad], the voltage the device put out [V]) and the ticks on which it
     held its reference because the host's points came late (``underrun_ticks``)."""
 
     time: NDArray
@@ -361,25 +361,6 @@ def stuck_rows(counts: NDArray, min_samples: int) -> NDArray:
     return stuck
 
 
-def correlation_inflation(residual: NDArray, joint: NDArray, lags: int) -> float:
-    """How much the residual's correlation from row to row (per joint, in time order)
-    widens the parameters' variance over that of independent rows: ``1 + 2 sum rho_k``
-    over ``lags`` lags (at least 1). Rows filtered by one window are not independent,
-    and without this the standard deviations came out two to three times too small."""
-    factor = 1.0
-    for j in (0, 1):
-        r = residual[joint == j]
-        if len(r) <= lags + 1:
-            continue
-        r = r - r.mean()
-        var = float(r @ r)
-        if var <= 0.0:
-            continue
-        rho = [float(r[:-k] @ r[k:]) / var for k in range(1, lags + 1)]
-        factor = max(factor, 1.0 + 2.0 * sum(rho))
-    return factor
-
-
 def _widened(mask: NDArray, half: int) -> NDArray:
     """``mask`` with every true sample spread ``half`` samples either side."""
     if half <= 0 or not mask.any():
@@ -394,9 +375,9 @@ def fit_base_parameters(record, robot: RobotParams, program: ExcitationProgram,
     """:func:`least_squares_fit` with ``window_s``, its standard deviations widened by
     how far the fit moves when the window changes (half the spread of the fits over
     :data:`SENSITIVITY_WINDOWS` times it, added in quadrature): the residual alone gives
-    the noise's share, and on records of this arm it was two to ten times smaller than
+    the noise's share, and on records of this arm it was up to ten times smaller than
     the error left by the filter and the friction near reversals, so the true parameters
-    fell up to six of those deviations away; with the filter's share, within three."""
+    fell up to 9.6 of those deviations away; with the filter's share, within three."""
     fit = least_squares_fit(record, robot, program, window_s, order)
     thetas = np.array([fit.theta] + [least_squares_fit(record, robot, program,
                                                        factor * window_s, order).theta
@@ -421,9 +402,9 @@ def least_squares_fit(record, robot: RobotParams, program: ExcitationProgram,
     global fit on the period's harmonics smeared those runs into its derivatives and
     took the inertias 20-170 % off on a device's stick-slip), and a window around gaps
     in the record (samples lost on the way). Rows every :data:`ROW_STRIDE_S`, so that
-    neighbouring rows are not the same filtered sample again and the standard
-    deviations from the residual (Gautier's weighted least squares with one weight, with
-    :func:`correlation_inflation`) are not too small: the noise's share only."""
+    neighbouring rows are not the same filtered sample again. The standard deviations
+    come from the residual (Gautier's weighted least squares with one weight): the
+    noise's share only (:func:`fit_base_parameters` adds the filter's)."""
     from scipy.signal import savgol_filter
     t_all = np.asarray(record.time, dtype=float)
     keep = t_all >= program.fade_s
@@ -472,9 +453,7 @@ def least_squares_fit(record, robot: RobotParams, program: ExcitationProgram,
     residual = taus - ys @ theta
     dof = max(1, len(taus) - 6)
     sigma2 = float(residual @ residual) / dof
-    cov = sigma2 * correlation_inflation(residual, np.nonzero(use)[1],
-                                         int(round(window_s / ROW_STRIDE_S))) \
-        * np.linalg.inv(ys.T @ ys)
+    cov = sigma2 * np.linalg.inv(ys.T @ ys)
     arm = robot.arm
     ratio = float(theta[1] * arm.gravity_m_s2 / (arm.link1_length_m * theta[5]))
     return BaseFit(theta, np.sqrt(np.diag(cov)), math.sqrt(sigma2),
