@@ -368,3 +368,37 @@ def test_every_sample_holds_the_last_command_over_the_unanswered_ones():
     assert t.tolist() == [0.0, 0.001, 0.002, 0.003, 0.004]
     assert q[2].tolist() == [2.0, -2.0]
     assert v[:, 0].tolist() == [0.0, 1.0, 1.0, 2.0, 2.0]
+
+
+def test_lost_samples_are_not_a_stick_but_a_stop_is():
+    """The count intervals of a run: a steady slide (1.6 ms a count, sampled at 1 kHz)
+    reads steady also with stretches of samples lost (up to 15 ms, as through QEMU
+    beside a busy core), and a slide with stops of 20 ms reads as stick-slip."""
+    t = np.arange(0.0, 0.5, 0.001)
+    counts = np.floor(t / 0.0016)
+    lost = np.ones(len(t), dtype=bool)
+    for start in range(20, 480, 37):
+        lost[start:start + 1 + start % 15] = False
+    raw_intervals = np.diff(t[lost][1:][np.diff(counts[lost]) != 0])
+    assert raw_intervals.std() / raw_intervals.mean() > ident_fit.STICK_SLIP_CV
+    for keep in (np.ones(len(t), dtype=bool), lost):
+        intervals, steps = ident_fit.count_intervals(t[keep], counts[keep])
+        assert ident_fit.interval_spread(intervals, steps) < 0.4
+        assert intervals.max() < 2.0 * 0.0016 + 0.002
+    stuck = np.floor((t - 0.02 * np.floor(t / 0.05)) / 0.0016)     # 20 ms stops
+    intervals, steps = ident_fit.count_intervals(t, stuck)
+    assert ident_fit.interval_spread(intervals, steps) > ident_fit.STICK_SLIP_CV
+    assert ident_fit.interval_spread(intervals[:2], steps[:2]) == math.inf
+
+
+def test_the_voltage_mean_holds_each_sample_over_a_gap():
+    """The window's voltage mean holds each sample's voltage to the next sample, also over
+    samples lost on the way, and equals the window mean of a held voltage sampled
+    densely."""
+    t = np.arange(0.0, 0.5005, 0.001)
+    volts = np.where(t < 0.25, 1.0, 3.0)
+    dense = ident_fit.held_mean(t, volts)
+    keep = (t < 0.24) | (t >= 0.25)              # 10 ms lost before the step
+    assert ident_fit.held_mean(t[keep], volts[keep]) == pytest.approx(dense, abs=1e-12)
+    assert dense == pytest.approx(2.0, abs=2e-3)
+    assert ident_fit.held_mean(t, np.full(len(t), 1.7)) == pytest.approx(1.7, rel=1e-12)

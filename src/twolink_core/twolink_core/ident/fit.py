@@ -264,6 +264,18 @@ def window_weights(t: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     return w, w1, w2
 
 
+def held_mean(t: NDArray, volts: NDArray) -> float:
+    """The :func:`window_weights` mean of a voltage held from each sample to the next (as
+    the bridge holds a duty), integrated exactly (``int sin^2`` in closed form): where
+    samples were lost on the way (through QEMU beside a busy core, stretches of 2-15 ms
+    while a run's PID swung its voltage by 4 V) a trapezoid across the gap would weight
+    the voltage after it as if applied before."""
+    span = t[-1] - t[0]
+    cumulative = 0.5 * (t - t[0]) - span / (4.0 * math.pi) * np.sin(2.0 * math.pi
+                                                                      * (t - t[0]) / span)
+    return float(np.dot(volts[:-1], np.diff(cumulative)) / (0.5 * span))
+
+
 def window_balance(t: NDArray, q: NDArray, volts: NDArray, j: int, model: ArmModel,
                    kt: float, ke: float) -> tuple[float, float, float, float]:
     """Joint ``j``'s torque balance of eq. (10) averaged with :func:`window_weights`:
@@ -286,9 +298,32 @@ def window_balance(t: NDArray, q: NDArray, volts: NDArray, j: int, model: ArmMod
     unit_sin = np.array([0.0, math.pi / 2.0])
     coupling = float(coriolis(model, unit_sin, np.array(speeds))[j]) * sin_q2
     inertia = float(m_row[0] * qdd[0] + m_row[1] * qdd[1]) + coupling
-    tau_motor = kt * (float(np.trapezoid(w * volts, t) / area) - ke * speeds[j])
+    tau_motor = kt * (held_mean(t, volts) - ke * speeds[j])
     g_mean = float(np.trapezoid(w * gravity(model, q)[:, j], t) / area)
     return tau_motor, speeds[j], g_mean, inertia
+
+
+def count_intervals(t: NDArray, counts: NDArray) -> tuple[NDArray, NDArray]:
+    """The time per count between successive count changes of one joint [s], and how many
+    counts each change moved. A change of several counts at once spreads its interval over
+    them: at speed, or where encoder samples were lost on the way (seen through QEMU: up
+    to 15 ms without a sample at 0.8 rad/s, where the raw intervals' spread read 0.5-0.8,
+    as a stick), the joint is taken to have moved evenly in between, as the window
+    balance integrates it."""
+    at = np.flatnonzero(np.diff(counts) != 0) + 1
+    steps = np.abs(counts[at] - counts[at - 1])[1:]
+    return np.diff(t[at]) / np.maximum(steps, 1.0), steps
+
+
+def interval_spread(intervals: NDArray, steps: NDArray) -> float:
+    """The coefficient of variation of the time per count, each interval weighted by the
+    counts it covers (infinite with fewer than three intervals). A steady slide sampled
+    at a fixed period reads at most about 0.33 (intervals of one and two periods); a
+    stick-slip reads well above :data:`STICK_SLIP_CV`."""
+    if len(intervals) <= 2:
+        return math.inf
+    mean = float(np.average(intervals, weights=steps))
+    return math.sqrt(float(np.average((intervals - mean) ** 2, weights=steps))) / mean
 
 
 def _runs(record: Record, robot: RobotParams, model: ArmModel, rpc: float) -> list:
@@ -306,9 +341,8 @@ def _runs(record: Record, robot: RobotParams, model: ArmModel, rpc: float) -> li
         j = seg.joint
         counts = np.floor(q[:, j] / rpc)
         moved = counts[-1] - counts[0]
-        changes = t[1:][np.diff(counts) != 0]
-        intervals = np.diff(changes)
-        cv = float(intervals.std() / intervals.mean()) if len(intervals) > 2 else math.inf
+        intervals, steps = count_intervals(t, counts)
+        cv = interval_spread(intervals, steps)
         tau_motor, velocity, g_mean, inertia = window_balance(
             t, count_centre(q, rpc), record.voltage[sel, j], j, model, kt, ke)
         friction = seg.direction * (tau_motor - g_mean - inertia)
@@ -316,7 +350,7 @@ def _runs(record: Record, robot: RobotParams, model: ArmModel, rpc: float) -> li
         # sliding: the counts come steadily; a stop of several count intervals is a stick
         expected = rpc / max(abs(speed), 1e-12)
         longest = float(intervals.max()) if len(intervals) else math.inf
-        steady = longest < STICK_FACTOR * expected + 2.0 * (t[1] - t[0])
+        steady = longest < STICK_FACTOR * expected + 2.0 * float(np.median(np.diff(t)))
         # saturated: slower than commanded with the bridge at its limit
         saturated = abs(speed) < 0.8 * seg.speed_rad_s and \
             float(np.abs(record.voltage[sel, j]).max()) >= 0.95 * robot.driver.supply_voltage_v
