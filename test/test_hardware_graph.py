@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
+from std_msgs.msg import Float64MultiArray
 
 from graph_helpers import figure
 from graph_helpers import joint_state_arrays
@@ -101,15 +102,20 @@ def hardware_session(make_session, tmp_path, overrides=(), record_to=None,
 
 def test_tracking_through_the_virtual_mcu_recorded_and_analysed(make_session, tmp_path):
     """0.5 Hz tracking, realtime through the device in host location, recorded, then
-    `twolink analyze`'s code on the bag; the samples on the plant-step grid and in order.
-    (The set point through the device: the device-location tests below, on the virtual
-    MCU and in QEMU; benchmarks/device_loop.py prints both locations' figures.)"""
+    `twolink analyze`'s code on the bag; the samples on the plant-step grid and in order;
+    ``device/terms`` carries the voltage each STATE says the device applied, stamped like
+    its sample. (The set point through the device: the device-location tests below, on
+    the virtual MCU and in QEMU; benchmarks/device_loop.py prints both locations'
+    figures.)"""
     from twolink_analysis.analysis import analyze
+    from twolink_core.device.loop_setup import unpack_terms
+    from twolink_core.sim.simulation import Scenario
     seconds = 3.0                       # more than one 2 s period of the sinusoid
     bag = str(tmp_path / 'bag_sinusoid')
     session, states, _ = hardware_session(make_session, tmp_path / 'sinusoid',
                                           ['trajectory.kind:=sinusoid'], record_to=bag,
                                           watch_voltage=False)
+    applied = session.record(interfaces.DEVICE_TERMS, Float64MultiArray)
     session.start(timeout_s=60)
     session.run_until_sim_time(seconds, timeout_s=60)
     session.close()
@@ -125,6 +131,13 @@ def test_tracking_through_the_virtual_mcu_recorded_and_analysed(make_session, tm
     assert np.all(stamps % 1_000_000 == 0) and np.all(np.diff(stamps) > 0)
     assert stamps[-1] >= seconds * 1e9
     print(f'samples received {len(stamps)} in {stamps[-1] / 1e9:.2f} s')
+    driver = Scenario().robot.driver
+    per_count = driver.supply_voltage_v / driver.pwm_max_counts
+    ticks = [unpack_terms(m.data) for m in applied.messages]
+    assert set(stamps) <= {stamp for stamp, _, _, _ in ticks}, 'a sample without its terms'
+    volts = np.array([values['voltage'] for _, _, _, values in ticks])
+    assert np.abs(volts).max() > 0.5 and np.all(np.isnan([values['p'] for *_, values in ticks]))
+    assert np.allclose(volts / per_count, np.round(volts / per_count), atol=1e-9)
 
 
 def test_the_loop_on_the_device_holds_the_set_point_and_rides_out_host_stalls(

@@ -17,7 +17,9 @@ With ``controller.location`` device the controller node sends the control law's 
 the device: it adds the encoder's section, configures the device
 (:meth:`SerialDevice.set_loop`), streams every ``reference`` point to it in device time,
 ignores ``joint{1,2}/pwm`` and publishes what the device reports on ``device/terms``
-(stamped like the samples) for the controller node to republish.
+(stamped like the samples) for the controller node to republish. With the loop on the
+host, ``device/terms`` (while someone reads it) carries the voltage of the duty each
+STATE says the device applied, the law's parts NaN.
 """
 from __future__ import annotations
 
@@ -35,6 +37,7 @@ from twolink_core.device.link import FAULT_EVENT
 from twolink_core.device.link import DeviceTimeline
 from twolink_core.device.link import LinkState
 from twolink_core.device.loop_setup import encoder_section
+from twolink_core.device.loop_setup import pack_applied
 from twolink_core.device.loop_setup import pack_terms
 from twolink_core.device.loop_setup import unpack_law
 from twolink_core.device.protocol import Status
@@ -133,8 +136,16 @@ class SerialBackend:
         self._enc_pub.publish(state)
         if self.timing.is_control_step(stamp // self.timing.plant_period_ns):
             self._answers.sample_sent(time.monotonic())
+        volts = tuple(duty_to_voltage(duty, self.driver) for duty in sample.pwm)
         for j in (0, 1):
-            self._publish_voltage(j, duty_to_voltage(sample.pwm[j], self.driver))
+            self._publish_voltage(j, volts[j])
+        if self._law is None and self._terms_pub.get_subscription_count():
+            # the loop on the host: what the device applied at this tick, stamped, for a
+            # reader that pairs it with the samples (the identification's record: the
+            # command it sent is not what a late or lost CMD left the motor with)
+            msg = Float64MultiArray()
+            msg.data = pack_applied(stamp, volts)
+            self._terms_pub.publish(msg)
 
     def _on_terms(self, terms, boot_id) -> None:
         """TERMS of the device loop -> ``device/terms``, stamped like their samples."""

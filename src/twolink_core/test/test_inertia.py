@@ -233,3 +233,25 @@ def test_device_samples_pair_by_tick_and_count_what_was_held_or_lost():
     assert rec.voltage[1, 0] == pwm_to_voltage(1.234 * 3 / per_count, driver)
     assert rec.voltage[1, 0] != 1.234 * 3                 # what the duty gives, not the law
     assert rec.unpaired_samples == 1 and rec.underrun_ticks == 1
+
+
+def test_the_voltage_a_device_applied_pairs_back_exactly():
+    """With the loop on the host the bridge reports the duty's voltage each STATE says was
+    applied (``pack_applied``); paired with the samples it comes back unchanged, the
+    law's parts NaN."""
+    from twolink_core.device.loop_setup import pack_applied
+    from twolink_core.device.loop_setup import unpack_terms
+    from twolink_core.model.motor import duty_to_voltage
+    driver = Scenario().robot.driver
+    volts = [(duty_to_voltage(d, driver), duty_to_voltage(-3 * d, driver))
+             for d in range(-40, 41)]
+    terms = []
+    for k, v in enumerate(volts):
+        stamp, flags, ref, values = unpack_terms(pack_applied(k * 1_000_000, v))
+        assert (stamp, int(flags), ref) == (k * 1_000_000, 0, -1)
+        assert all(math.isnan(x) for name, pair in values.items() if name != 'voltage'
+                   for x in pair)
+        terms.append((stamp, False, values['voltage']))
+    states = [(k * 1_000_000, (0.0, 0.0)) for k in range(len(volts))]
+    rec = inertia.pair_device_samples(0, len(volts) * 1_000_000, states, terms, driver)
+    assert rec.voltage.tolist() == [list(v) for v in volts]

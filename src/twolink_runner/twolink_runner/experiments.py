@@ -29,6 +29,9 @@ from twolink_core import interfaces
 from twolink_core.control.torque_profile import torque_profile
 from twolink_core.control.trajectory import PAPER_MOVES_DEG
 from twolink_core.control.trajectory import paper_move
+from twolink_core.device.loop_setup import unpack_terms
+from twolink_core.device.protocol import TermsFlags
+from twolink_core.ident.inertia import pair_device_samples
 from twolink_core.loop.codes import MODES
 from twolink_core.model import dynamics as dyn
 from twolink_core.model.params import PwmFrictionTable
@@ -393,9 +396,15 @@ def run_program(ctx: Context, program, case: str) -> dict:
     """Run an identification ``program`` (``command(t, q, qd)`` -> PWM, ``done``,
     ``total_s()``) in the controller's place through the graph until it is done; returns
     what it saw, {'time', 'position', 'voltage'} (lists, one row per control sample; in
-    realtime every encoder sample, :func:`~twolink_core.ident.program.every_sample`, and
-    'answered', how many the program answered)."""
+    realtime every encoder sample, and 'answered', how many the program answered). The
+    voltage in realtime: against a device the one it reports it applied at the sample's
+    tick (``device/terms``, paired by stamp); against the simulated plant the newest
+    command at or before the sample (:func:`~twolink_core.ident.program.every_sample`).
+    Through QEMU beside a busy core the commands did not say what the motor got: the
+    plant driven by them strayed 0.6-1.5 deg from the encoder within 0.3 s of a fast run
+    (the virtual MCU's 0.03-0.27), and those runs' friction came out up to 11 % low."""
     from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
     case_dir = os.path.join(ctx.out, case)
     os.makedirs(case_dir, exist_ok=True)
     record = {'time': [], 'position': [], 'voltage': []}
@@ -409,6 +418,8 @@ def run_program(ctx: Context, program, case: str) -> dict:
         # takes every sample (program.every_sample)
         every = session.record(interfaces.ENCODER_STATES, JointState) \
             if session.mode == 'realtime' else None
+        applied = session.record(interfaces.DEVICE_TERMS, Float64MultiArray) \
+            if session.hardware is not None else None
         session.start(timeout_s=90.0)
         last = [0.0]
 
@@ -427,12 +438,31 @@ def run_program(ctx: Context, program, case: str) -> dict:
                                                              record['time'][-1]))
         samples = [(ns, q) for ns, q in _stamped_angles(every) if first <= ns <= last]
         answered = len(record['time'])
-        t, q, v = every_sample([ns / NS_PER_S for ns, _ in samples],
-                               [q for _, q in samples], record['time'], record['voltage'])
+        if applied is not None:
+            device = pair_device_samples(first, last, samples, _applied_volts(applied),
+                                         program.robot.driver)
+            t, q, v = device.time + first / NS_PER_S, device.position, device.voltage
+        else:
+            t, q, v = every_sample([ns / NS_PER_S for ns, _ in samples],
+                                   [q for _, q in samples], record['time'],
+                                   record['voltage'])
         record = {'time': t.tolist(), 'position': q.tolist(), 'voltage': v.tolist(),
                   'answered': answered}
-        eprint(f'[{case}] the program answered {answered} of {len(samples)} samples')
+        eprint(f'[{case}] the program answered {answered} of {len(samples)} samples'
+               + ('' if applied is None else
+                  f'; {len(t)} with the voltage the device reported applied'))
     return record
+
+
+def _applied_volts(recorded) -> list[tuple[int, bool, tuple]]:
+    """(stamp [ns], held, (v1, v2)) of every recorded ``device/terms``: the voltage the
+    device applied at each tick, as :func:`~twolink_core.ident.inertia.
+    pair_device_samples` takes it."""
+    out = []
+    for message in recorded.messages:
+        stamp, flags, _, values = unpack_terms(message.data)
+        out.append((stamp, bool(flags & TermsFlags.UNDERRUN), values['voltage']))
+    return out
 
 
 def _stamped_angles(recorded) -> list[tuple[int, tuple]]:
@@ -470,10 +500,7 @@ def run_excitation_on_device(ctx: Context, program, case: str):
     from trajectory_msgs.msg import JointTrajectory
     from trajectory_msgs.msg import JointTrajectoryPoint
 
-    from twolink_core.device.loop_setup import unpack_terms
-    from twolink_core.device.protocol import TermsFlags
     from twolink_core.ident.inertia import excitation_points
-    from twolink_core.ident.inertia import pair_device_samples
     from twolink_core.ident.program import HANGING
     case_dir = os.path.join(ctx.out, case)
     os.makedirs(case_dir, exist_ok=True)
@@ -511,13 +538,8 @@ def run_excitation_on_device(ctx: Context, program, case: str):
             end_ns / NS_PER_S, 120.0 + 3.0 * program.total_s(),
             _progress(case, end_ns / NS_PER_S, time.monotonic()),
             clock_topic=interfaces.ENCODER_STATES)
-    samples = _stamped_angles(states)
-    ticks = []
-    for message in terms.messages:
-        stamp, flags, _, values = unpack_terms(message.data)
-        ticks.append((stamp, bool(flags & TermsFlags.UNDERRUN), values['voltage']))
-    return pair_device_samples(start_ns, end_ns, samples, ticks,
-                               ctx.scenario().believed_robot.driver)
+    return pair_device_samples(start_ns, end_ns, _stamped_angles(states),
+                               _applied_volts(terms), ctx.scenario().believed_robot.driver)
 
 
 def identify_friction(ctx: Context, plan=None):

@@ -1,12 +1,13 @@
 """The device loop's configuration on the wire (controller.location device, no
 I/O): the control law's CONFIG sections, their handshake
 (:class:`DeviceLoopSetup`), and the ``controller/device_config`` and
-``device/terms`` messages' data. :class:`~twolink_core.device.link.DeviceLink`
-runs it.
+``device/terms`` messages' data (also with the loop on the host: :func:`pack_applied`).
+:class:`~twolink_core.device.link.DeviceLink` runs it.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 
 from twolink_core.control.controller import model_row
 from twolink_core.device import protocol as proto
@@ -79,6 +80,14 @@ def pack_terms(stamp_ns: int, terms: DeviceTerms, ref_stamp_ns: int) -> list[flo
     for name in proto.TERMS_PAIRS:
         data += list(terms.values[name])
     return data
+
+
+def pack_applied(stamp_ns: int, volts: tuple) -> list[float]:
+    """``device/terms`` data with the loop on the host: the voltage of the duty the device
+    applied at the tick (its STATE's), the law's parts NaN (the host has them), no flags
+    and no reference point."""
+    data = [float(stamp_ns), 0.0, -1.0, float(volts[0]), float(volts[1])]
+    return data + [math.nan] * (2 * (len(proto.TERMS_PAIRS) - 1))
 
 
 def unpack_terms(data) -> tuple[int, proto.TermsFlags, int, dict]:
