@@ -5,7 +5,9 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
+import types
 
 import numpy as np
 import pytest
@@ -16,6 +18,7 @@ from graph_helpers import joint_state_arrays
 from graph_helpers import offline
 from twolink_core import interfaces
 from twolink_ros.process import StopSignals
+from twolink_ros.process import process_priority
 from twolink_runner.processes import Supervisor
 from twolink_runner.processes import executable_path
 from twolink_runner.processes import graph_env
@@ -139,6 +142,27 @@ def test_a_signal_ends_the_spin_with_the_context_up_for_the_last_flush(domain_id
         assert proc.returncode == 0, out
         assert 'context ok at destroy: True' in out, out
         assert 'published: /x=0' in out and 'could not wait' not in out, out
+
+
+def test_process_priority_raises_every_thread_for_the_block_only():
+    """The runner's program is the control path for a while only: every thread at
+    SCHED_FIFO inside the block (one started before it too), as it was after."""
+    quiet = types.SimpleNamespace(info=lambda *_: None, warning=lambda *_: None)
+    node = types.SimpleNamespace(get_logger=lambda: quiet)
+    done = threading.Event()
+    worker = threading.Thread(target=done.wait)
+    worker.start()
+    before = os.sched_getscheduler(0), os.sched_getscheduler(worker.native_id)
+    try:
+        with process_priority(node, 3) as raised:
+            if not raised:
+                pytest.skip('this process may not take SCHED_FIFO')
+            assert os.sched_getscheduler(0) == os.SCHED_FIFO
+            assert os.sched_getparam(worker.native_id).sched_priority >= 3
+        assert (os.sched_getscheduler(0), os.sched_getscheduler(worker.native_id)) == before
+    finally:
+        done.set()
+        worker.join()
 
 
 def test_stop_signals_note_the_first_and_hand_on_the_second():

@@ -5,7 +5,9 @@ the realtime priority. What the nodes themselves share is :mod:`twolink_ros.node
 from __future__ import annotations
 
 from collections.abc import Callable
+from collections.abc import Iterator
 from collections.abc import Sequence
+from contextlib import contextmanager
 import faulthandler
 import os
 import signal
@@ -285,6 +287,30 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """:func:`run_nodes` for a node that runs alone (its own executable)."""
     return run_nodes([factory], args)
+
+
+@contextmanager
+def process_priority(node: Node, priority: int) -> Iterator[bool]:
+    """:func:`raise_process_priority` for the ``with`` block, then every thread it raised
+    back to the scheduling it had: for a process that is a realtime loop for a while
+    only (the runner's identification program in the controller's place, whose analysis
+    afterwards must not run at SCHED_FIFO). Yields whether it took effect."""
+    before = {}
+    for tid in os.listdir('/proc/self/task'):
+        try:
+            before[int(tid)] = (os.sched_getscheduler(int(tid)), os.sched_getparam(int(tid)))
+        except OSError:
+            pass                      # the thread ended meanwhile
+    raised = raise_process_priority(node, priority)
+    try:
+        yield raised
+    finally:
+        if raised:
+            for tid, (policy, param) in before.items():
+                try:
+                    os.sched_setscheduler(tid, policy, param)
+                except OSError:
+                    pass              # ended meanwhile
 
 
 def raise_process_priority(node: Node, priority: int) -> bool:

@@ -38,6 +38,7 @@ from twolink_core.model.params import PwmFrictionTable
 from twolink_core.parameter_file import build_scenario
 from twolink_core.timing.rates import NS_PER_S
 from twolink_core.wire.cdr import header_stamp_ns
+from twolink_ros.process import process_priority
 from twolink_runner.processes import eprint
 from twolink_runner.session import GraphSession
 
@@ -431,7 +432,13 @@ def run_program(ctx: Context, program, case: str) -> dict:
                 eprint(f'[{case}] {where}{record["time"][-1]:.0f} s of motion (at most '
                        f'{program.total_s():.0f})')
             return program.done
-        session.spin_until(finished, 120.0 + 30.0 * program.total_s(), 'the program')
+        # in realtime the program is the control path: the controller's priority (through
+        # QEMU beside a busy core it answered 35 % of the samples at normal scheduling and
+        # the runs stuck and slipped, 92 % at the controller's in the same hour)
+        priority = ctx.scenario().timing.realtime_priority - 10 \
+            if session.mode == 'realtime' else 0
+        with process_priority(session.probe, priority):
+            session.spin_until(finished, 120.0 + 30.0 * program.total_s(), 'the program')
     if every is not None and record['time']:
         from twolink_core.ident.program import every_sample
         first, last = (int(round(x * NS_PER_S)) for x in (record['time'][0],
