@@ -7,10 +7,14 @@ core, soft-float, newlib's libm. This process is its surroundings, through a mai
 the board's PSRAM, which QEMU maps from a file this process maps too (:class:`Mailbox`):
 
 * the timer: at every 1 ms of the wall clock the plant is stepped with the duties the
-  firmware drove last (both L298N channels' pins), the tick's time, both encoders'
-  counts (from 0 at power-up, as the quadrature decoder counts) and the e-stop input
-  are posted, and a doorbell byte on UART1 wakes the core, which runs its tick and rings
-  back;
+  firmware answered the last tick with (both L298N channels' pins), the tick's time,
+  both encoders' counts (from 0 at power-up, as the quadrature decoder counts) and the
+  e-stop input are posted, and a doorbell byte on UART1 wakes the core, which runs its
+  tick and rings back. An answer not in by the next tick is waited for (up to
+  :data:`ANSWER_WAIT_S`): a board's core answers within its tick, QEMU's when the host
+  runs it, and stepping on with the duty before put on the motor what the firmware's
+  STATE said it had replaced (4,116 of 142,105 ticks of an identification, whose fit
+  takes the STATE's duty as applied);
 * the USB serial: the host protocol's bytes between two rings in the mailbox and a pty
   (the device path printed first, a stable symlink to it), which the serial driver bridge
   opens as it would the LPC1768's. A host that does not read loses bytes at the pty, as
@@ -60,6 +64,8 @@ H2D_SIZE, D2H_SIZE = 4096, 8192
 #: the firmware's tick
 TICK_S = 1e-3
 DOORBELL = b'T'
+#: how long the plant waits past a tick for the firmware's answer to the one before
+ANSWER_WAIT_S = 0.02
 
 
 class Mailbox(ctypes.Structure):
@@ -171,7 +177,7 @@ class QemuBoard:
         self._to_device = bytearray()           # host bytes the ring had no room for
         self.pwm = (0, 0)
         self._t0_ns = time.monotonic_ns()
-        self.stats = {'ticks': 0, 'unanswered_ticks': 0, 'late_wakeups': 0,
+        self.stats = {'ticks': 0, 'unanswered_ticks': 0, 'waited_ticks': 0, 'late_wakeups': 0,
                       'bytes_in': 0, 'bytes_out': 0}
 
     def start(self, timeout_s: float = 30.0) -> str:
@@ -243,17 +249,34 @@ class QemuBoard:
     def tick(self, time_us: int, plant_ticks: int = 1) -> None:
         """The plant advanced by ``plant_ticks`` firmware ticks with the bridge's duties
         held, then the firmware's tick at ``time_us`` posted and its doorbell rung."""
+        if self.stats['ticks'] and not self._await_answer(ANSWER_WAIT_S):
+            self.stats['unanswered_ticks'] += 1     # the firmware late past the wait
         volts = [duty_to_voltage(p, self.driver) for p in self.pwm]
         for _ in range(self.steps_per_tick * plant_ticks):
             self.plant.step(*volts)
-        if self.stats['ticks'] and not self.mailbox.answered():
-            self.stats['unanswered_ticks'] += 1     # the firmware late for its tick
         self.mailbox.post_tick(time_us, self.counts(), self.estop)
         self.stats['ticks'] += 1
         try:
             self.doorbell.send(DOORBELL)
         except BlockingIOError:
             pass                                    # QEMU not reading: rung already
+
+    def _await_answer(self, timeout_s: float) -> bool:
+        """Until the firmware has answered the tick posted last (its duties then taken) or
+        ``timeout_s`` passed; returns whether it answered."""
+        deadline = time.monotonic() + timeout_s
+        self.stats['waited_ticks'] += not self.mailbox.answered()
+        while not self.mailbox.answered():
+            left = deadline - time.monotonic()
+            if left <= 0.0 or not select.select([self.doorbell], [], [], left)[0]:
+                return False
+            try:
+                if not self.doorbell.recv(4096):
+                    return False                    # QEMU closed it: serve() ends
+            except BlockingIOError:
+                pass
+        self.pwm = self.mailbox.bridge_pwm()
+        return True
 
     def _relay(self) -> None:
         """The host protocol's bytes between the pty and the mailbox's rings: from the
