@@ -134,7 +134,10 @@ def test_tracking_through_the_virtual_mcu_recorded_and_analysed(make_session, tm
     driver = Scenario().robot.driver
     per_count = driver.supply_voltage_v / driver.pwm_max_counts
     ticks = [unpack_terms(m.data) for m in applied.messages]
-    assert set(stamps) <= {stamp for stamp, _, _, _ in ticks}, 'a sample without its terms'
+    paired = {stamp for stamp, _, _, _ in ticks}
+    # (the bridge publishes a sample's terms after the sample: the stop can fall between)
+    assert set(stamps[stamps <= max(paired)]) <= paired, 'a sample without its terms'
+    assert np.count_nonzero(stamps > max(paired)) <= 1
     volts = np.array([values['voltage'] for _, _, _, values in ticks])
     assert np.abs(volts).max() > 0.5 and np.all(np.isnan([values['p'] for *_, values in ticks]))
     assert np.allclose(volts / per_count, np.round(volts / per_count), atol=1e-9)
@@ -205,7 +208,7 @@ def test_the_firmware_in_qemu_closes_the_loop_and_holds_the_set_point(make_sessi
     assert 'device disarmed' not in bridge_log(session), bridge_log(session)
     stats = re.search(r'stats: .*', mcu_log(session))
     figure('qemu_board_stats', stats.group(0) if stats else '(none)')
-    ticks = re.search(r'ticks=(\d+) unanswered_ticks=(\d+)', mcu_log(session))
+    ticks = re.search(r' ticks=(\d+) unanswered_ticks=(\d+)', mcu_log(session))
     assert ticks, mcu_log(session)
     unanswered = int(ticks.group(2)) / max(1, int(ticks.group(1)))
     # the bound holds for an emulator that kept its 1 ms: idle, 3 of 7,141 ticks went
