@@ -415,8 +415,8 @@ def run_program(ctx: Context, program, case: str) -> dict:
                       skip_nodes=(interfaces.CONTROLLER_NODE,), arrangement=ctx.arrangement,
                       hardware=ctx.hardware) as session:
         _program_driver(program, record)(session)
-        # realtime (a device): the program answers the newest sample only; the fit
-        # takes every sample (program.every_sample)
+        # realtime: the program answers the newest sample only; the fit takes every
+        # sample, with the voltage a device reports it applied (below)
         every = session.record(interfaces.ENCODER_STATES, JointState) \
             if session.mode == 'realtime' else None
         applied = session.record(interfaces.DEVICE_TERMS, Float64MultiArray) \
