@@ -72,17 +72,20 @@ def core_values(node, section):
             assert pid.gains == cfg.gains(j)       # the PID objects got the gains too
     elif section == 'trajectory':
         cfg = node.trajectory.config
+    elif section == 'bench':
+        cfg = node._params.configs['bench']           # what every sample's PWM reads
     else:
         raise AssertionError(section)
     return {name: value for name, (value, _) in flatten(cfg, section + '.').items()}
 
 
-@pytest.mark.parametrize('node_name', ['controller', 'trajectory_generator'])
+@pytest.mark.parametrize('node_name', ['controller', 'trajectory_generator', 'pwm_sweep'])
 def test_every_runtime_parameter_is_accepted_and_takes_effect(ros, node_name):
     from twolink_core.parameter_file import NODE_SECTIONS
     node = build_node(ros, node_name)
     try:
-        section = {'controller': 'controller', 'trajectory_generator': 'trajectory'}[node_name]
+        section = {'controller': 'controller', 'trajectory_generator': 'trajectory',
+                   'pwm_sweep': 'bench'}[node_name]
         default = NODE_SECTIONS[node_name][section]
         tried = 0
         from twolink_core.config import field_meta
@@ -106,7 +109,7 @@ def test_every_runtime_parameter_is_accepted_and_takes_effect(ros, node_name):
                 (name, new, held)
             assert node.set_parameters([Parameter(name, value=current)])[0].successful
             tried += 1
-        assert tried >= 10
+        assert tried >= min(10, len(flatten(default, section + '.')))
         for read_only in ('timing.control_rate_hz', 'robot.arm.link1_length_m'):
             if node.has_parameter(read_only):
                 result = node.set_parameters([Parameter(read_only, value=123.0)])[0]
@@ -116,7 +119,7 @@ def test_every_runtime_parameter_is_accepted_and_takes_effect(ros, node_name):
 
 
 @pytest.mark.parametrize('node_name', ['plant', 'driver_bridge', 'controller',
-                                       'trajectory_generator', 'recorder'])
+                                       'trajectory_generator', 'recorder', 'pwm_sweep'])
 def test_no_node_overwrites_an_attribute_of_rclpy_node(ros, node_name, tmp_path):
     """A node attribute named like one of rclpy's own (the trajectory node once set
     ``self._clock``, breaking every parameter change) is replaced silently: none may."""

@@ -17,14 +17,15 @@ setup(
     maintainer='twolink developers',
     maintainer_email='twolink-dev@example.org',
     description=(
-        'Encoder/PWM driver bridge node and the PID + friction compensator controller '
-        'node.'),
+        'Encoder/PWM driver bridge node, the PID + friction compensator controller '
+        'node and the friction bench\'s open-loop PWM node.'),
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
             'driver_bridge = twolink_control.driver_bridge_node:main',
             'controller = twolink_control.controller_node:main',
+            'pwm_sweep = twolink_control.pwm_sweep_node:main',
         ],
     },
 )

@@ -178,3 +178,7 @@
       transforms: true
       tf_rate_hz: 100.0
       discovery_period_s: 0.1
+    bench:
+      joint: 1
+      amplitude_counts: 255.0
+      frequency_hz: 0.1

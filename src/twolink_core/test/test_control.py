@@ -4,6 +4,8 @@ import math
 import numpy as np
 import pytest
 
+from twolink_core.control.bench import BenchConfig
+from twolink_core.control.bench import sweep_pwm
 from twolink_core.control.controller import ArmController
 from twolink_core.control.controller import CompensatorConfig
 from twolink_core.control.controller import ControllerConfig
@@ -136,3 +138,16 @@ def test_controller_output_is_clamped_to_the_bridge():
     ctl = ArmController(ControllerConfig(mode='pid'), RobotParams(), 1e-3)
     out = ctl.update((3.0, -3.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
     assert out.pwm == pytest.approx((255.0, -255.0))
+
+
+def test_the_bench_sweeps_one_joint_and_refuses_what_it_cannot():
+    """The friction bench's open-loop PWM (Section 4.1): A sin(2 pi f t) on the joint
+    asked for, 0 on the other; a third joint, an amplitude beyond the duty range or no
+    frequency are refused naming the field."""
+    bench = BenchConfig()
+    assert sweep_pwm(2.5, bench) == pytest.approx((255.0, 0.0))       # a quarter period
+    assert sweep_pwm(7.5, BenchConfig(joint=2, amplitude_counts=100.0)) == \
+        pytest.approx((0.0, -100.0))
+    for field, value in (('joint', 3), ('amplitude_counts', 300.0), ('frequency_hz', 0.0)):
+        with pytest.raises(ParameterError, match=field):
+            BenchConfig(**{field: value})

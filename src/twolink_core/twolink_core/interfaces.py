@@ -99,6 +99,8 @@ BRIDGE_NODE = 'driver_bridge'
 CONTROLLER_NODE = 'controller'
 TRAJECTORY_NODE = 'trajectory_generator'
 RECORDER_NODE = 'recorder'
+#: the paper's friction bench (Fig. 9): an open-loop PWM in the controller's place
+BENCH_NODE = 'pwm_sweep'
 
 #: Every node: (package, executable, ``module:Class``). Each node is its own executable
 #: (``ros2 run <package> <executable>``) and a class the container can compose.
@@ -111,6 +113,7 @@ NODES = {
                       'twolink_trajectory.trajectory_node:TrajectoryNode'),
     PLANT_NODE: ('twolink_plant', 'plant', 'twolink_plant.plant_node:PlantNode'),
     RECORDER_NODE: ('twolink_bag', 'recorder', 'twolink_bag.recorder_node:RecorderNode'),
+    BENCH_NODE: ('twolink_control', 'pwm_sweep', 'twolink_control.pwm_sweep_node:PwmSweepNode'),
 }
 #: The closed loop's nodes, in start order (the plant last: it owns time).
 LOOP_NODES = (BRIDGE_NODE, CONTROLLER_NODE, TRAJECTORY_NODE, PLANT_NODE)

@@ -22,6 +22,7 @@ from twolink_core import interfaces
 from twolink_core.config import Config
 from twolink_core.config import flatten
 from twolink_core.config import unflatten
+from twolink_core.control.bench import BenchConfig
 from twolink_core.control.controller import ControllerConfig
 from twolink_core.control.trajectory import TrajectoryConfig
 from twolink_core.device.link import DeviceBackendConfig
@@ -46,6 +47,8 @@ NODE_SECTIONS: dict[str, dict[str, Config]] = {
     interfaces.TRAJECTORY_NODE: {'robot.arm': ArmParams(), 'timing': LoopTiming(),
                                  'trajectory': TrajectoryConfig()},
     interfaces.RECORDER_NODE: {'recorder': RecorderConfig(), 'robot': RobotParams()},
+    interfaces.BENCH_NODE: {'robot.driver': DriverParams(), 'timing': LoopTiming(),
+                            'bench': BenchConfig()},
 }
 #: Sections shared by all nodes, written under ``/**``.
 SHARED_SECTIONS = ('robot', 'timing')
