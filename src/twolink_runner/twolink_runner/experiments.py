@@ -37,7 +37,6 @@ from twolink_core.model import dynamics as dyn
 from twolink_core.model.params import PwmFrictionTable
 from twolink_core.parameter_file import build_scenario
 from twolink_core.timing.rates import NS_PER_S
-from twolink_core.wire.cdr import header_stamp_ns
 from twolink_ros.process import process_priority
 from twolink_runner.processes import eprint
 from twolink_runner.session import GraphSession
@@ -46,8 +45,6 @@ SETPOINT_SECONDS = 5.0
 TRACKING_SECONDS = 4.0
 MOVE_HOLD_SECONDS = 0.5
 FRICTION_ID_SECONDS = 10.0
-FRICTION_ID_HZ = 0.1
-FRICTION_ID_AMPLITUDE = 255.0
 
 
 @dataclass
@@ -82,9 +79,11 @@ def _progress(case: str, total: float, started: float) -> Callable[[float], None
 
 
 def run_case(ctx: Context, case: str, overrides: list[str], seconds: float,
-             skip: tuple = (), driver=None, defaults: tuple = ()):
+             skip: tuple = (), driver=None, defaults: tuple = (),
+             controller: str = interfaces.CONTROLLER_NODE):
     """One graph run with the recorder, then its analysis. ``defaults``: settings of the
-    experiment that the user's ``--set`` may change (``overrides`` win over it)."""
+    experiment that the user's ``--set`` may change (``overrides`` win over it);
+    ``controller``: the node in the controller's place."""
     case_dir = os.path.join(ctx.out, case)
     bag = os.path.join(case_dir, 'bag')
     if os.path.exists(bag):
@@ -97,7 +96,7 @@ def run_case(ctx: Context, case: str, overrides: list[str], seconds: float,
     with GraphSession(params_file=ctx.params,
                       overrides=list(defaults) + list(ctx.set) + overrides,
                       domain_id=ctx.domain_id, log_dir=os.path.join(case_dir, 'logs'),
-                      record_to=bag, skip_nodes=skip,
+                      record_to=bag, skip_nodes=skip, controller=controller,
                       arrangement=ctx.arrangement, hardware=ctx.hardware) as session:
         # the bag is the run's record: the probe follows the recorder's progress reports
         # (every 20 steps written) and waits for the plant's plant/idle, rather than
@@ -229,37 +228,15 @@ def inverse_dynamics(ctx: Context) -> dict:
     return out
 
 
-def _pwm_driver(amplitude: float, hz: float):
-    """Stand-in for the controller: a sinusoidal PWM on joint 1, 0 on joint 2, one
-    command per control step (lockstep answers), as the paper's Fig. 9 rig."""
-    def attach(session: GraphSession) -> None:
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64
-        pubs = [session.publisher(t, Float64) for t in interfaces.PWM]
-        session.record(interfaces.REFERENCE, JointState)            # the plant wants a reader
-        msg = Float64()
-
-        def on_encoder(raw: bytes) -> None:
-            t = header_stamp_ns(raw) / NS_PER_S
-            msg.data = float(np.clip(amplitude * math.sin(2 * math.pi * hz * t), -255, 255))
-            pubs[0].publish(msg)
-            msg.data = 0.0
-            pubs[1].publish(msg)
-        from rclpy.qos import QoSProfile
-        from rclpy.qos import ReliabilityPolicy
-        session.probe.create_subscription(
-            JointState, session.topic(interfaces.ENCODER_STATES), on_encoder,
-            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
-    return attach
-
-
 def friction_bench(ctx: Context) -> dict:
     """Section 4.1: drive joint 1 with a sinusoidal PWM on the bench (gravity off, as the
-    single-motor rig of Fig. 9), record PWM and encoder velocity, fit eq. (42)."""
+    single-motor rig of Fig. 9), record PWM and encoder velocity, fit eq. (42). The PWM
+    comes from the ``pwm_sweep`` node in the controller's place (composed with the graph
+    by default); from this process, a round trip per 1 ms step, the 10 s sweep took about
+    9 s of wall time."""
     scenario = ctx.scenario()
     res = run_case(ctx, 'friction_id', ['robot.arm.gravity_m_s2:=0.0'], FRICTION_ID_SECONDS,
-                   skip=(interfaces.CONTROLLER_NODE,),
-                   driver=_pwm_driver(FRICTION_ID_AMPLITUDE, FRICTION_ID_HZ))
+                   controller=interfaces.BENCH_NODE)
     sig = res.signals
     t, pwm = sig.time, sig.pwm[:, 0]
     v = np.degrees(sig.encoder_velocity[:, 0])

@@ -75,10 +75,13 @@ class GraphSession:
                  record_to: str | None = None, recorder_args: Sequence[str] = (),
                  arrangement: str | None = None, hardware: str | None = None,
                  mcu_args: Sequence[str] = (), local_nodes: Sequence[str] | None = None,
-                 static_peers: str | None = None) -> None:
+                 static_peers: str | None = None, controller: str = interfaces.CONTROLLER_NODE
+                 ) -> None:
         # hardware: a device port (path or pyserial URL) replaces the plant node, in
         # realtime; 'sim'/'qemu' start a virtual MCU for it (mcu_args; ended by close()).
         # local_nodes: the loop nodes run here (None: all); the others are waited for
+        # controller: the node in the controller's place (interfaces.BENCH_NODE: the
+        # friction bench's open-loop PWM)
         self.mcu: VirtualMcuProcess | None = None
         overrides = [*overrides, *device_loop_overrides(params_file, overrides, hardware)]
         if hardware is not None:
@@ -109,6 +112,7 @@ class GraphSession:
                            overrides=list(overrides) + extra, domain_id=self.domain_id,
                            log_dir=log_dir, localhost=localhost, static_peers=static_peers)
         self.skip_nodes = tuple(skip_nodes)
+        self.controller = controller
         self.local_nodes = None if local_nodes is None else tuple(local_nodes)
         self.record_to = record_to
         self.autostart = autostart
@@ -328,7 +332,8 @@ class GraphSession:
 
     def loop_nodes(self) -> list[str]:
         """The loop's nodes in the whole graph (on every host), start order."""
-        return [n for n in interfaces.LOOP_NODES if n not in self.skip_nodes]
+        return [self.controller if n == interfaces.CONTROLLER_NODE else n
+                for n in interfaces.LOOP_NODES if n not in self.skip_nodes]
 
     def runs_here(self, node: str) -> bool:
         """Whether this session starts ``node`` (not skipped, not another host's)."""
@@ -345,7 +350,9 @@ class GraphSession:
             extra = self.recorder.overrides() if interfaces.RECORDER_NODE in group else []
             self.graph.start_process(group, extra)
         if self.recorder is not None:
-            self.recorder.wait_subscribed(self.skip_nodes, timeout_s)
+            replaced = () if self.controller == interfaces.CONTROLLER_NODE else \
+                (interfaces.CONTROLLER_NODE,)
+            self.recorder.wait_subscribed((*self.skip_nodes, *replaced), timeout_s)
         if not self.skip_nodes or self.remote_nodes():
             wait_for_graph(self.probe, self.namespace, self.loop_nodes(), timeout_s,
                            spin=self._spin_once)
