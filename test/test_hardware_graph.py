@@ -113,7 +113,8 @@ def test_tracking_through_the_virtual_mcu_recorded_and_analysed(make_session, tm
     seconds = 3.0                       # more than one 2 s period of the sinusoid
     bag = str(tmp_path / 'bag_sinusoid')
     session, states, _ = hardware_session(make_session, tmp_path / 'sinusoid',
-                                          ['trajectory.kind:=sinusoid'], record_to=bag,
+                                          ['trajectory.kind:=sinusoid',
+                                           'driver.report_applied:=true'], record_to=bag,
                                           watch_voltage=False)
     applied = session.record(interfaces.DEVICE_TERMS, Float64MultiArray)
     session.start(timeout_s=60)

@@ -84,6 +84,7 @@
       - 0.0
       autostart: true
       reconnect_max_s: 1.0
+      report_applied: false
     controller:
       mode: pid_friction
       joint1:

@@ -18,7 +18,7 @@ the device: it adds the encoder's section, configures the device
 (:meth:`SerialDevice.set_loop`), streams every ``reference`` point to it in device time,
 ignores ``joint{1,2}/pwm`` and publishes what the device reports on ``device/terms``
 (stamped like the samples) for the controller node to republish. With the loop on the
-host, ``device/terms`` (while someone reads it) carries the voltage of the duty each
+host and ``driver.report_applied``, ``device/terms`` carries the voltage of the duty each
 STATE says the device applied, the law's parts NaN.
 """
 from __future__ import annotations
@@ -139,7 +139,7 @@ class SerialBackend:
         volts = tuple(duty_to_voltage(duty, self.driver) for duty in sample.pwm)
         for j in (0, 1):
             self._publish_voltage(j, volts[j])
-        if self._law is None and self._terms_pub.get_subscription_count():
+        if self._law is None and self.config.report_applied:
             # the loop on the host: what the device applied at this tick, stamped, for a
             # reader that pairs it with the samples (the identification's record: the
             # command it sent is not what a late or lost CMD left the motor with)

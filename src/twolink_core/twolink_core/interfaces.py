@@ -55,8 +55,8 @@ CONTROLLER_TERM_NAMES = ('error', 'p', 'i', 'd', 'friction', 'feedforward', 'vol
 DEVICE_CONFIG = 'controller/device_config'
 #: std_msgs/Float64MultiArray, bridge -> controller with controller.location device: what
 #: the device reports at every control tick (:func:`twolink_core.device.loop_setup.pack_terms`);
-#: with the loop on the host, to whoever reads it, the voltage the device applied at each
-#: tick (:func:`twolink_core.device.loop_setup.pack_applied`).
+#: with the loop on the host and ``driver.report_applied``, the voltage the device applied
+#: at each tick (:func:`twolink_core.device.loop_setup.pack_applied`).
 DEVICE_TERMS = 'device/terms'
 
 #: rosgraph_msgs/Clock, recorder -> plant: the newest joint_states stamp the recorder has

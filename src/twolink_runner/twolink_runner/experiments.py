@@ -387,7 +387,9 @@ def run_program(ctx: Context, program, case: str) -> dict:
     os.makedirs(case_dir, exist_ok=True)
     record = {'time': [], 'position': [], 'voltage': []}
     eprint(f'[{case}] at most {program.total_s():.0f} s of motion')
-    with GraphSession(params_file=ctx.params, overrides=list(ctx.set),
+    # against a device the bridge reports the voltage it applied at each sample
+    applied_on = ['driver.report_applied:=true'] if ctx.hardware is not None else []
+    with GraphSession(params_file=ctx.params, overrides=[*ctx.set, *applied_on],
                       domain_id=ctx.domain_id, log_dir=os.path.join(case_dir, 'logs'),
                       skip_nodes=(interfaces.CONTROLLER_NODE,), arrangement=ctx.arrangement,
                       hardware=ctx.hardware) as session:

@@ -45,6 +45,11 @@ class DeviceBackendConfig(Config):
                            'call of the bridge\'s ~/start (the runner\'s start gate)')
     reconnect_max_s: float = spec(1.0, 'Longest wait between reconnection attempts',
                                   lo=0.01, hi=60.0, unit='s')
+    report_applied: bool = spec(False, 'With the loop on the host: also publish on '
+                                'device/terms the voltage each STATE says the device '
+                                'applied (the identification\'s record pairs it with the '
+                                'samples); off, a recorder of every topic does not take '
+                                '1 kHz more from the bridge', read_only=True)
 
     def validate(self) -> None:
         if self.backend == 'serial' and not self.port:
