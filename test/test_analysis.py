@@ -143,3 +143,23 @@ def test_friction_bench_experiment_recovers_table2(tmp_path, cli, domain_id):
     assert not params['vs_pos']['identifiable']
     assert os.path.exists(tmp_path / 'friction_id' / 'bag' / 'metadata.yaml')
     assert (tmp_path / 'report.html').exists()
+
+
+def test_the_bench_through_a_device_fits_the_pwm_the_device_applied():
+    """Against a device the bench's fit takes the PWM the device reports it applied at
+    each sample (device/terms, by stamp), NaN where a sample has none: a realtime bag's
+    PWM messages carry no stamp (placed by receive time they lagged by up to 0.5 s)."""
+    import types
+
+    from twolink_core.device.loop_setup import pack_applied
+    from twolink_core.model.motor import duty_to_voltage
+    from twolink_core.sim.simulation import Scenario
+    from twolink_runner.experiments import _applied_pwm
+    driver = Scenario().robot.driver
+    rows = [pack_applied(k * 1_000_000, (duty_to_voltage(k - 2, driver), 0.0))
+            for k in range(5) if k != 3]
+    terms = types.SimpleNamespace(fields={'data': rows})
+    bag = types.SimpleNamespace(find=lambda name: terms if name == 'device/terms' else None)
+    pwm = _applied_pwm(bag, np.arange(5) * 0.001, driver)
+    assert pwm[[0, 1, 2, 4]].tolist() == pytest.approx([-2.0, -1.0, 0.0, 2.0], abs=1e-9)
+    assert math.isnan(pwm[3])

@@ -228,17 +228,36 @@ def inverse_dynamics(ctx: Context) -> dict:
     return out
 
 
+def _applied_pwm(bag, time_s, driver):
+    """Joint 1's PWM [counts] the device reports it applied at each sample of ``time_s``
+    (``device/terms``, stamped like the samples; NaN where none came)."""
+    per_count = driver.supply_voltage_v / driver.pwm_max_counts
+    terms = bag.find(interfaces.DEVICE_TERMS)
+    applied = {}
+    for data in ([] if terms is None else terms.fields['data']):
+        stamp, _, _, values = unpack_terms(data)
+        applied[stamp] = values['voltage'][0] / per_count
+    return np.array([applied.get(int(round(x * NS_PER_S)), math.nan) for x in time_s])
+
+
 def friction_bench(ctx: Context) -> dict:
     """Section 4.1: drive joint 1 with a sinusoidal PWM on the bench (gravity off, as the
     single-motor rig of Fig. 9), record PWM and encoder velocity, fit eq. (42). The PWM
     comes from the ``pwm_sweep`` node in the controller's place (composed with the graph
     by default); from this process, a round trip per 1 ms step, the 10 s sweep took about
-    9 s of wall time."""
+    5.5-9 s of wall time. Against a device the fit takes the PWM the device reports it
+    applied at each sample (``driver.report_applied``): a realtime bag's PWM messages
+    carry no stamp, and placed by the recorder's receive times they lagged the samples
+    by up to 0.5 s (through the virtual MCU one side's Fc came out 118 % off, the other's
+    -100 %, or negative and refused)."""
     scenario = ctx.scenario()
-    res = run_case(ctx, 'friction_id', ['robot.arm.gravity_m_s2:=0.0'], FRICTION_ID_SECONDS,
-                   controller=interfaces.BENCH_NODE)
+    device = ['driver.report_applied:=true'] if ctx.hardware is not None else []
+    res = run_case(ctx, 'friction_id', ['robot.arm.gravity_m_s2:=0.0', *device],
+                   FRICTION_ID_SECONDS, controller=interfaces.BENCH_NODE)
     sig = res.signals
     t, pwm = sig.time, sig.pwm[:, 0]
+    if device:
+        pwm = _applied_pwm(res.bag, t, scenario.robot.driver)
     v = np.degrees(sig.encoder_velocity[:, 0])
     counts = np.round(sig.encoder_position[:, 0] / scenario.robot.encoder.rad_per_count)
     ok = np.isfinite(pwm) & np.isfinite(v) & np.isfinite(counts)
