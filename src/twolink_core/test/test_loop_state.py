@@ -115,3 +115,18 @@ def test_count_interpolator_follows_a_steady_slide_between_counts():
     stopped = 0.399
     assert abs(est.velocity(stopped + 1.0)) < 0.1 * abs(speed)
     assert est.still_for_s(stopped + 1.0) > 1.0
+
+
+def test_count_interpolator_ignores_a_sample_that_is_not_newer():
+    """A sample older than the last count change (another graph's, or a replay) leaves
+    the estimate alone, and a second change at one stamp gives no division by zero."""
+    from twolink_core.model.encoder import CountInterpolator
+    rpc = EncoderParams().rad_per_count
+    est = CountInterpolator(rpc)
+    est.update(0.010, rpc)
+    est.update(0.020, 2 * rpc)
+    before = est.velocity(0.020), est.angle(0.020)
+    est.update(0.015, -3 * rpc)                   # older
+    assert (est.velocity(0.020), est.angle(0.020)) == before
+    est.update(0.020, 5 * rpc)                    # same stamp, other count
+    assert est.velocity(0.020) == 0.0 and math.isfinite(est.angle(0.020))

@@ -88,9 +88,11 @@ class CountInterpolator:
         self.direction = 1.0           #: of the last change
 
     def update(self, t_s: float, q: float) -> None:
-        """Take the encoder angle ``q`` [rad] (a whole count) sampled at ``t_s``."""
+        """Take the encoder angle ``q`` [rad] (a whole count) sampled at ``t_s``; a
+        sample older than the last change is not taken (seen: another graph's samples in
+        the same domain)."""
         count = int(round(q / self.rad_per_count))
-        if count != self.count:
+        if count != self.count and t_s >= self.changed_at_s:
             step = count - self.count
             self.direction = 1.0 if step > 0 else -1.0
             self.interval_s = (t_s - self.changed_at_s) / abs(step)
@@ -104,6 +106,8 @@ class CountInterpolator:
     def velocity(self, t_s: float) -> float:
         """The velocity estimate at ``t_s`` [rad/s] (0 before two changes were seen)."""
         interval = max(self.interval_s, self.still_for_s(t_s))
+        if interval <= 0.0:
+            return 0.0          # two changes at one stamp: no interval to speak of
         return self.direction * self.rad_per_count / interval
 
     def angle(self, t_s: float) -> float:
