@@ -263,18 +263,27 @@ class QemuBoard:
 
     def _await_answer(self, timeout_s: float) -> bool:
         """Until the firmware has answered the tick posted last (its duties then taken) or
-        ``timeout_s`` passed; returns whether it answered."""
+        ``timeout_s`` passed; returns whether it answered. The host protocol's bytes are
+        relayed meanwhile: without that, a QEMU late for tick after tick kept the plant's
+        process waiting here and the bridge heard nothing from the device for so long
+        that it connected again (seen once in the suite: the device disarmed)."""
         deadline = time.monotonic() + timeout_s
         self.stats['waited_ticks'] += not self.mailbox.answered()
         while not self.mailbox.answered():
             left = deadline - time.monotonic()
-            if left <= 0.0 or not select.select([self.doorbell], [], [], left)[0]:
+            watched = [self.doorbell]
+            if self.link.master is not None:
+                watched.append(self.link.master)
+            readable = select.select(watched, [], [], left)[0] if left > 0.0 else []
+            if not readable:
                 return False
-            try:
-                if not self.doorbell.recv(4096):
-                    return False                    # QEMU closed it: serve() ends
-            except BlockingIOError:
-                pass
+            if self.doorbell in readable:
+                try:
+                    if not self.doorbell.recv(4096):
+                        return False                # QEMU closed it: serve() ends
+                except BlockingIOError:
+                    pass
+            self._relay()
         self.pwm = self.mailbox.bridge_pwm()
         return True
 
@@ -312,6 +321,7 @@ class QemuBoard:
                 self.stats['late_wakeups'] += ticks > 1
                 self.tick(next_us + (ticks - 1) * period_us, ticks)
                 next_us += ticks * period_us
+                self._relay()                       # also while behind: the host hears it
                 continue
             watched = [self.doorbell]
             if self.link.master is not None:
