@@ -209,14 +209,15 @@ def test_the_firmware_in_qemu_closes_the_loop_and_holds_the_set_point(make_sessi
     assert 'device disarmed' not in bridge_log(session), bridge_log(session)
     stats = re.search(r'stats: .*', mcu_log(session))
     figure('qemu_board_stats', stats.group(0) if stats else '(none)')
-    ticks = re.search(r' ticks=(\d+) unanswered_ticks=(\d+)', mcu_log(session))
+    ticks = re.search(r' ticks=(\d+) unanswered_ticks=(\d+) waited_ticks=(\d+)',
+                      mcu_log(session))
     assert ticks, mcu_log(session)
-    unanswered = int(ticks.group(2)) / max(1, int(ticks.group(1)))
+    unanswered = (int(ticks.group(2)) + int(ticks.group(3))) / max(1, int(ticks.group(1)))
     # the bound holds for an emulator that kept its 1 ms: idle, 3 of 7,141 ticks went
-    # unanswered; on a slow spell of this VM QEMU left 1,249 of 3,014 unanswered (the
-    # plant steps on the wall clock whether the emulated core answered or not) and the
+    # unanswered; on a slow spell of this VM QEMU left 1,249 of 3,014 unanswered and the
     # arm stood 2.1 deg off. Then the loop must still have closed and held the arm near
-    # its set point, and the error is a figure of how much time the machine gave QEMU
+    # its set point, and the error is a figure of how much time the machine gave QEMU.
+    # Late answers the board waited for count as late (728 of 1,671 ticks once: 2.2 deg)
     if unanswered <= 0.1:
         assert np.all(err < 0.5), (err, mcu_log(session))
     else:
