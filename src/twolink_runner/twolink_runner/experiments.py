@@ -233,10 +233,8 @@ def _applied_pwm(bag, time_s, driver):
     (``device/terms``, stamped like the samples; NaN where none came)."""
     per_count = driver.supply_voltage_v / driver.pwm_max_counts
     terms = bag.find(interfaces.DEVICE_TERMS)
-    applied = {}
-    for data in ([] if terms is None else terms.fields['data']):
-        stamp, _, _, values = unpack_terms(data)
-        applied[stamp] = values['voltage'][0] / per_count
+    applied = {stamp: volts[0] / per_count for stamp, _, volts in
+               _applied_volts([] if terms is None else terms.fields['data'])}
     return np.array([applied.get(int(round(x * NS_PER_S)), math.nan) for x in time_s])
 
 
@@ -444,8 +442,9 @@ def run_program(ctx: Context, program, case: str) -> dict:
         samples = [(ns, q) for ns, q in _stamped_angles(every) if first <= ns <= last]
         answered = len(record['time'])
         if applied is not None:
-            device = pair_device_samples(first, last, samples, _applied_volts(applied),
-                                         program.robot.driver)
+            device = pair_device_samples(
+                first, last, samples, _applied_volts(m.data for m in applied.messages),
+                program.robot.driver)
             t, q, v = device.time + first / NS_PER_S, device.position, device.voltage
         else:
             t, q, v = every_sample([ns / NS_PER_S for ns, _ in samples],
@@ -459,13 +458,13 @@ def run_program(ctx: Context, program, case: str) -> dict:
     return record
 
 
-def _applied_volts(recorded) -> list[tuple[int, bool, tuple]]:
-    """(stamp [ns], held, (v1, v2)) of every recorded ``device/terms``: the voltage the
-    device applied at each tick, as :func:`~twolink_core.ident.inertia.
+def _applied_volts(rows) -> list[tuple[int, bool, tuple]]:
+    """(stamp [ns], held, (v1, v2)) of every ``device/terms`` message's data in ``rows``:
+    the voltage the device applied at each tick, as :func:`~twolink_core.ident.inertia.
     pair_device_samples` takes it."""
     out = []
-    for message in recorded.messages:
-        stamp, flags, _, values = unpack_terms(message.data)
+    for data in rows:
+        stamp, flags, _, values = unpack_terms(data)
         out.append((stamp, bool(flags & TermsFlags.UNDERRUN), values['voltage']))
     return out
 
@@ -544,7 +543,8 @@ def run_excitation_on_device(ctx: Context, program, case: str):
             _progress(case, end_ns / NS_PER_S, time.monotonic()),
             clock_topic=interfaces.ENCODER_STATES)
     return pair_device_samples(start_ns, end_ns, _stamped_angles(states),
-                               _applied_volts(terms), ctx.scenario().believed_robot.driver)
+                               _applied_volts(m.data for m in terms.messages),
+                               ctx.scenario().believed_robot.driver)
 
 
 def identify_friction(ctx: Context, plan=None):
