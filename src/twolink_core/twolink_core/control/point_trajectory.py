@@ -16,6 +16,7 @@ beyond ``velocity_limit_rad_s``.
 """
 from __future__ import annotations
 
+import bisect
 from collections.abc import Sequence
 from dataclasses import dataclass
 import math
@@ -126,6 +127,7 @@ class PointTrajectory:
         for p in points:
             self._knots.append((p.time_s, p.positions, p.velocities or zero,
                                 p.accelerations or zero))
+        self._times = [knot[0] for knot in self._knots]
         self.end_s = start_s + points[-1].time_s
 
     def sample(self, t: float) -> ReferenceSample:
@@ -136,9 +138,9 @@ class PointTrajectory:
         if tau >= knots[-1][0]:
             last = knots[-1]
             return ReferenceSample(t, tuple(last[1]), (0.0, 0.0), (0.0, 0.0))
-        k = 0
-        while k + 1 < len(knots) and knots[k + 1][0] <= tau:
-            k += 1
+        # the last knot at or before tau (a search: a long trajectory is sampled at every
+        # reference step, and a scan from its start cost the trajectory node a core)
+        k = max(bisect.bisect_right(self._times, tau) - 1, 0)
         t0, q0, v0, a0 = knots[k]
         t1, q1, v1, a1 = knots[k + 1]
         if tau < 0.0 or t1 <= t0:
