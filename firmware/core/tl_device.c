@@ -8,8 +8,10 @@
  * integrals kept, as a gain change on the host); LOCATION device (once every section is
  * set) disarms, clears the queue and makes the device close the loop. At every STATE
  * tick it then measures (counts + home counts, the windowed velocity of
- * twolink_core.model.encoder), takes the newest REF point due, runs tl_controller_update and,
- * armed, drives its duty; TERMS reports the command and its parts. With no point due
+ * twolink_core.model.encoder), takes the newest REF point due and, with the next one
+ * queued, the quintic through both (tl_ref_between: points sparser than the tick are
+ * followed smoothly, so a host can stream them seconds ahead), runs tl_controller_update
+ * and, armed, drives its duty; TERMS reports the command and its parts. With no point due
  * (the host stalled past its lead) it holds the last point's position at zero velocity
  * (TL_STATUS_UNDERRUN) until points come again; no host frame at all for the LOCATION's
  * watchdog time trips the watchdog as in host mode. */
@@ -212,6 +214,7 @@ static uint8_t set_location(tl_device *d, const tl_location *loc, uint32_t now_u
     l->last_frame_us = now_us;
     l->ref_len = 0;
     l->has_current = false;
+    l->segment_ready = false;
     reset_history(l);
     tl_controller_init(&l->controller, &l->law);
     return TL_CONFIG_OK;
@@ -229,7 +232,59 @@ static void queue_ref(tl_device *d, const tl_ref *ref)
         return;
     }
     l->refs[(l->ref_head + l->ref_len) % TL_REF_CAPACITY] = *ref;
-    l->ref_len++;
+    if (l->ref_len++ == 0)
+        l->segment_ready = false;          /* a new next point: a new segment */
+}
+
+/* the quintic of twolink_core.control.point_trajectory._segment from a to b, per joint
+ * in powers of the time since a [s]: c[j][0..5] the position's coefficients, c[j][6..10]
+ * the velocity's, c[j][11..14] the acceleration's. One division, once per segment (the
+ * Cortex-M3 has no FPU: a soft double division costs as much as a dozen products). */
+static void quintic_coefficients(const tl_ref *a, const tl_ref *b,
+                                 double c[2][TL_SEGMENT_COEFFICIENTS])
+{
+    double s = (double)(int32_t)(b->t_us - a->t_us) * 1e-6;
+    double inv = 1.0 / s;
+    double inv2 = inv * inv, inv3 = inv2 * inv, s2 = s * s;
+    for (int j = 0; j < 2; ++j) {
+        double v0 = a->qd[j], a0 = a->qdd[j];
+        double h = b->q[j] - a->q[j], v1 = b->qd[j], a1 = b->qdd[j];
+        double *k = c[j];
+        k[0] = a->q[j];
+        k[1] = v0;
+        k[2] = 0.5 * a0;
+        k[3] = 0.5 * (20.0 * h - (8.0 * v1 + 12.0 * v0) * s - (3.0 * a0 - a1) * s2) * inv3;
+        k[4] = 0.5 * (-30.0 * h + (14.0 * v1 + 16.0 * v0) * s + (3.0 * a0 - 2.0 * a1) * s2) *
+               inv3 * inv;
+        k[5] = 0.5 * (12.0 * h - 6.0 * (v1 + v0) * s - (a0 - a1) * s2) * inv3 * inv2;
+        for (int n = 1; n <= 5; ++n)             /* velocity: n k[n] t^(n-1) */
+            k[5 + n] = (double)n * k[n];
+        for (int n = 2; n <= 5; ++n)             /* acceleration: n (n-1) k[n] t^(n-2) */
+            k[9 + n] = (double)(n * (n - 1)) * k[n];
+    }
+}
+
+/* position, velocity, acceleration of the quintic c at t [s] (Horner) */
+static void quintic_at(double c[2][TL_SEGMENT_COEFFICIENTS], double t, tl_ref *out)
+{
+    for (int j = 0; j < 2; ++j) {
+        const double *k = c[j];
+        out->q[j] = k[0] + t * (k[1] + t * (k[2] + t * (k[3] + t * (k[4] + t * k[5]))));
+        out->qd[j] = k[6] + t * (k[7] + t * (k[8] + t * (k[9] + t * k[10])));
+        out->qdd[j] = k[11] + t * (k[12] + t * (k[13] + t * k[14]));
+    }
+}
+
+void tl_ref_between(const tl_ref *a, const tl_ref *b, uint32_t now_us, tl_ref *out)
+{
+    double t = (double)(int32_t)(now_us - a->t_us) * 1e-6;
+    *out = *a;
+    out->t_us = now_us;
+    if (!((int32_t)(b->t_us - a->t_us) > 0) || !(t > 0.0))
+        return;
+    double c[2][TL_SEGMENT_COEFFICIENTS];
+    quintic_coefficients(a, b, c);
+    quintic_at(c, t, out);
 }
 
 /* one control tick of the device loop at now_us: measure, reference, law, duty; its
@@ -262,6 +317,7 @@ static void control_tick(tl_device *d, uint32_t now_us, tl_terms *t)
         l->ref_head = (uint16_t)((l->ref_head + 1) % TL_REF_CAPACITY);
         l->ref_len--;
         l->has_current = true;
+        l->segment_ready = false;
     }
     memset(t, 0, sizeof *t);
     t->mcu_time_us = now_us;
@@ -274,7 +330,18 @@ static void control_tick(tl_device *d, uint32_t now_us, tl_terms *t)
     } else {
         tl_ref ref = l->current;
         t->ref_time_us = ref.t_us;
-        if (l->ref_len == 0 && (int32_t)(now_us - ref.t_us) >= (int32_t)period_us) {
+        if (l->ref_len > 0) {      /* on the way to the next point: the quintic to it */
+            /* as tl_ref_between, its coefficients once per segment */
+            double t = (double)(int32_t)(now_us - ref.t_us) * 1e-6;
+            if (t > 0.0) {
+                if (!l->segment_ready) {
+                    quintic_coefficients(&l->current, &l->refs[l->ref_head], l->segment);
+                    l->segment_ready = true;
+                }
+                quintic_at(l->segment, t, &ref);
+            }
+            d->status &= (uint16_t)~TL_STATUS_UNDERRUN;
+        } else if ((int32_t)(now_us - ref.t_us) >= (int32_t)period_us) {
             /* the next point is overdue: hold the last position, at rest */
             ref.qd[0] = ref.qd[1] = ref.qdd[0] = ref.qdd[1] = 0.0;
             t->flags = TL_TERMS_UNDERRUN;

@@ -14,8 +14,11 @@
 #include "tl_protocol.h"
 
 #define TL_TX_CAPACITY 1024u
-/* reference points held ahead: 256 ms at 1 kHz (the host's lead is less) */
+/* reference points held ahead: 256 ms at 1 kHz, 2.56 s at 100 Hz (the device interpolates
+ * between them; the host's lead is less) */
 #define TL_REF_CAPACITY 256u
+/* a reference segment's polynomial coefficients per joint (tl_device.c) */
+#define TL_SEGMENT_COEFFICIENTS 15u
 /* longest velocity window, in samples */
 #define TL_VELOCITY_WINDOW_MAX 64u
 
@@ -63,6 +66,10 @@ typedef struct {
     uint16_t ref_len;
     tl_ref current;                 /* the reference point in force */
     bool has_current;
+    /* the quintic from current to the next point queued: position, velocity and
+     * acceleration coefficients per joint */
+    double segment[2][TL_SEGMENT_COEFFICIENTS];
+    bool segment_ready;             /* segment is for the current and next points */
     uint16_t watchdog_ms;           /* no host frame for this long: 0 PWM, latched */
     uint32_t last_frame_us;
     uint32_t refs_dropped;          /* points refused: queue full or out of order */
@@ -111,6 +118,10 @@ uint16_t tl_device_status(const tl_device *d);
 int16_t tl_device_pwm(const tl_device *d, int joint);
 uint32_t tl_device_frames_ok(const tl_device *d);
 uint8_t tl_device_location(const tl_device *d);
+/* the reference at now_us between the points a (in force) and b (next, later): the quintic
+ * with a's and b's position, velocity and acceleration at its ends (joint_trajectory_
+ * controller's segment); a itself at or before a's time */
+void tl_ref_between(const tl_ref *a, const tl_ref *b, uint32_t now_us, tl_ref *out);
 /* reference points queued ahead now (device loop) */
 uint16_t tl_device_refs_queued(const tl_device *d);
 size_t tl_device_size(void);

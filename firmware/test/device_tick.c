@@ -1,10 +1,11 @@
 /* The device loop's whole control tick on the Cortex-M3, counted in QEMU: tl_device_tick
  * with LOCATION device (measure, take the reference point, the law with feedforward, the
  * duty, STATE and TERMS framed and queued) and the host's frames of one tick received
- * (one REF and one keepalive CMD, byte by byte as the UART delivers them).
+ * (a keepalive CMD and, when one is due, a REF, byte by byte as the UART delivers them).
  *
- * usage (qemu -icount shift=0, see mps2_an385/run.sh): device_tick [TICKS [MODE]]
- * MODE: pid_friction_feedforward (default) or pid_friction
+ * usage (qemu -icount shift=0, see mps2_an385/run.sh): device_tick [TICKS [MODE [STEP_US]]]
+ * MODE: pid_friction_feedforward (default) or pid_friction; STEP_US: the spacing of the
+ * reference points (default 1000, one a tick; sparser, the ticks between interpolate)
  * prints "tick_instructions N" for each tick and "rx_instructions N" for each tick's
  * received bytes; SysTick runs on the 25 MHz processor clock: a count is 40 instructions. */
 #include <math.h>
@@ -64,6 +65,7 @@ static size_t ref_frame(uint32_t t_us, uint8_t *out)
 int main(int argc, char **argv)
 {
     int ticks = argc > 1 ? atoi(argv[1]) : 200;
+    uint32_t step_us = argc > 3 ? (uint32_t)atoi(argv[3]) : 1000u;
     tl_device_config cfg;
     tl_device_default_config(&cfg);
     tl_device_init(&dev, &cfg, 7u, 0);
@@ -94,7 +96,7 @@ int main(int argc, char **argv)
     send(TL_MSG_LOCATION, p, 0);
     send(TL_MSG_ENABLE, NULL, 0);
     uint8_t frame[TL_MAX_FRAME], drain[TL_TX_CAPACITY];
-    for (uint32_t t = 1000; t <= 250000; t += 1000)          /* 0.25 s queued ahead */
+    for (uint32_t t = step_us; t <= 250000; t += step_us)    /* 0.25 s queued ahead */
         receive(frame, ref_frame(t, frame), 0);
     tl_device_take_tx(&dev, drain, sizeof drain);
     if (!(dev.status & TL_STATUS_DEVICE) || !dev.armed) {
@@ -114,7 +116,7 @@ int main(int argc, char **argv)
         /* the encoders move a little every tick, as on a moving arm */
         tl_device_set_encoder(&dev, 0, (uint8_t)((k / 3) % 4 == 0 ? 0 : (k / 3) % 4 == 1 ? 1
                                                  : (k / 3) % 4 == 2 ? 3 : 2));
-        size_t n = ref_frame(250000u + now, frame);
+        size_t n = (250000u + now) % step_us == 0 ? ref_frame(250000u + now, frame) : 0;
         uint32_t before = SYST_CVR;
         receive(frame, n, now);
         receive(cmd_frame, cmd_len, now);

@@ -396,6 +396,39 @@ static void test_device_loop_configured_then_follows_holds_and_trips(void)
     CHECK(!d.armed && d.pwm[0] == 0 && (d.status & TL_STATUS_WATCHDOG));
     location(&d, TL_LOCATION_HOST, 0, 203600);              /* back to host PWM */
     CHECK(!(d.status & TL_STATUS_DEVICE) && tl_device_location(&d) == TL_LOCATION_HOST);
+    /* points 10 ms apart: the ticks between follow the quintic from one to the next */
+    send(&d, TL_PROTOCOL_VERSION, TL_MSG_CLEAR_FAULT, NULL, 203600);
+    location(&d, TL_LOCATION_DEVICE, 200, 203600);
+    send(&d, TL_PROTOCOL_VERSION, TL_MSG_ENABLE, NULL, 203600);
+    take_acks(&d, acks, 16, &terms, &n_terms);
+    ref(&d, 210000, 0.0, 0.0, 203600);
+    ref(&d, 220000, 1.0, 0.0, 203600);
+    tl_device_tick(&d, 215000);           /* half way: 0.5 rad, 187.5 rad/s; 5 V, 106 */
+    take_acks(&d, acks, 16, &terms, &n_terms);
+    CHECK(d.armed && d.pwm[0] == 106 && terms.flags == 0 && terms.ref_time_us == 210000);
+    CHECK(fabs(terms.p[0] - 5.0) < 1e-12);
+    tl_device_tick(&d, 220000);           /* at the point: its own value */
+    CHECK(d.pwm[0] == 213 && !(d.status & TL_STATUS_UNDERRUN));
+}
+
+static void test_reference_between_points_is_the_quintic_through_both(void)
+{
+    tl_ref a = {1000000u, {0.5, -1.0}, {2.0, 0.0}, {-3.0, 1.0}};
+    tl_ref b = {1020000u, {0.6, -0.9}, {1.0, 0.5}, {4.0, 0.0}};
+    tl_ref out;
+    tl_ref_between(&a, &b, 1000000u, &out);                  /* at a: a exactly */
+    CHECK(out.q[0] == 0.5 && out.qd[0] == 2.0 && out.qdd[0] == -3.0 && out.q[1] == -1.0);
+    tl_ref_between(&a, &b, 1020000u, &out);                  /* at b: b within rounding */
+    for (int j = 0; j < 2; ++j)
+        CHECK(fabs(out.q[j] - b.q[j]) < 1e-12 && fabs(out.qd[j] - b.qd[j]) < 1e-9 &&
+              fabs(out.qdd[j] - b.qdd[j]) < 1e-6);
+    tl_ref wrap_a = a, wrap_b = b;                           /* across the clock's wrap */
+    wrap_a.t_us = 0xFFFFFFFFu - 9999u;
+    wrap_b.t_us = 10000u;
+    tl_ref wrapped;
+    tl_ref_between(&wrap_a, &wrap_b, 0u, &wrapped);
+    tl_ref_between(&a, &b, 1010000u, &out);
+    CHECK(wrapped.q[0] == out.q[0] && wrapped.qd[1] == out.qd[1]);
 }
 
 int main(void)
@@ -412,6 +445,7 @@ int main(void)
     test_a_frame_cut_anywhere_is_received_once();
     test_tx_queue_keeps_whole_frames_in_order();
     test_device_loop_configured_then_follows_holds_and_trips();
+    test_reference_between_points_is_the_quintic_through_both();
     if (failures) {
         fprintf(stderr, "%d check(s) failed\n", failures);
         return 1;

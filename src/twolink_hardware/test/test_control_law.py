@@ -141,6 +141,30 @@ def test_the_duty_the_device_drives_is_the_kernels(pwm):
     assert bits(firmware.c_pwm_duty(pwm, 255.0)) == bits(kernel.pwm_duty(pwm, 255.0))
 
 
+@settings(max_examples=300, deadline=None)
+@given(ends=st.tuples(*[st.tuples(finite, st.floats(-30.0, 30.0), st.floats(-300.0, 300.0))
+                        for _ in range(4)]),
+       span_us=st.integers(1000, 100_000), at=st.floats(0.0, 1.0),
+       t0_us=st.integers(0, 2**32 - 1))
+def test_the_devices_reference_between_points_is_the_trajectorys_quintic(ends, span_us, at,
+                                                                         t0_us):
+    """tl_ref_between (points sparser than the tick) against point_trajectory's quintic
+    segment, the one joint_trajectory is interpolated with on the host: the same within
+    rounding (products on the device, powers here), also across the 32-bit clock's wrap."""
+    from twolink_core.control.point_trajectory import _segment
+    tau_us = int(at * span_us)
+    a0, a1, b0, b1 = ends
+    got = firmware.c_ref_between((t0_us, (a0[0], a1[0]), (a0[1], a1[1]), (a0[2], a1[2])),
+                                 (t0_us + span_us, (b0[0], b1[0]), (b0[1], b1[1]),
+                                  (b0[2], b1[2])), t0_us + tau_us)
+    for j, (a, b) in enumerate(((a0, b0), (a1, b1))):
+        want = _segment(tau_us * 1e-6, span_us * 1e-6, a, b, 'quintic')
+        for k in range(3):
+            scale = 1.0 + sum(abs(x) for x in (*a, *b)) * (1e6 / span_us) ** k
+            assert math.isclose(got[k][j], want[k], rel_tol=1e-9, abs_tol=1e-9 * scale), \
+                (j, k, got[k][j], want[k])
+
+
 def recorded_run(mode: str, trajectory: dict, seconds: float = 2.0):
     """Every control sample of an offline closed-loop run (ArmController's own inputs and
     output), recorded as the controller saw it."""
@@ -261,19 +285,28 @@ def test_one_control_update_fits_the_tick_on_a_cortex_m3(m3_programs, tmp_path):
     assert 0 < worst < TICK_BUDGET_CYCLES
 
 
-@pytest.mark.parametrize('mode', ['pid_friction', 'pid_friction_feedforward'])
-def test_the_device_loops_whole_tick_fits_the_1_ms_budget_on_a_cortex_m3(m3_programs, mode):
+@pytest.mark.parametrize('mode,step_us', [('pid_friction', 1000),
+                                          ('pid_friction_feedforward', 1000),
+                                          ('pid_friction_feedforward', 10000)])
+def test_the_device_loops_whole_tick_fits_the_1_ms_budget_on_a_cortex_m3(m3_programs, mode,
+                                                                         step_us):
     """firmware/test/device_tick.c: tl_device_tick with the loop on the device (measure,
     reference, law, duty, STATE and TERMS framed) and the receipt of a tick's host frames
     (REF and a keepalive), instructions counted in QEMU over 200 ticks. Deterministic, so
-    held to issue 19's aim: a quarter of the budget, the worst tick and receipt summed."""
-    done = firmware.run_in_qemu(m3_programs / 'device_tick.elf', ['200', mode], icount=True)
+    a point a tick (the paper's stream) is held to issue 19's aim: a quarter of the
+    budget, the worst tick and receipt summed. With points every 10 ms the ticks between
+    interpolate (tl_ref_between: 3,000 instructions) and a segment's first tick computes
+    its coefficients (6,900 more): 34.6 % when measured, held to 40 %."""
+    done = firmware.run_in_qemu(m3_programs / 'device_tick.elf', ['200', mode, str(step_us)],
+                                icount=True)
     assert done.returncode == 0, done.stderr
     counts = {kind: [int(line.split()[1]) for line in done.stdout.splitlines()
                      if line.startswith(f'{kind}_instructions ')] for kind in ('tick', 'rx')}
     assert len(counts['tick']) == len(counts['rx']) == 200
     worst = max(counts['tick']) + max(counts['rx'])
-    print(f'FIGURE m3_device_tick_{mode}_instructions_median='
+    name = f'{mode}_points_every_{step_us}us'
+    print(f'FIGURE m3_device_tick_{name}_instructions_median='
           f'{statistics.median(counts["tick"]):.0f}+rx {statistics.median(counts["rx"]):.0f}')
-    print(f'FIGURE m3_device_tick_{mode}_share_of_1ms_at_96MHz={worst / TICK_BUDGET_CYCLES:.1%}')
-    assert worst <= TICK_BUDGET_CYCLES / 4, (max(counts['tick']), max(counts['rx']))
+    print(f'FIGURE m3_device_tick_{name}_share_of_1ms_at_96MHz={worst / TICK_BUDGET_CYCLES:.1%}')
+    share = 0.25 if step_us == 1000 else 0.40
+    assert worst <= TICK_BUDGET_CYCLES * share, (max(counts['tick']), max(counts['rx']))

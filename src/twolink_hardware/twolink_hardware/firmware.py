@@ -75,6 +75,12 @@ class DeviceConfig(ctypes.Structure):
                 ('firmware_id', ctypes.c_char * FIRMWARE_ID_SIZE)]
 
 
+class Ref(ctypes.Structure):
+    """``tl_ref``: a reference point of the device loop at device time ``t_us``."""
+    _fields_ = [('t_us', ctypes.c_uint32), ('q', ctypes.c_double * 2),
+                ('qd', ctypes.c_double * 2), ('qdd', ctypes.c_double * 2)]
+
+
 _LIB: ctypes.CDLL | None = None
 
 
@@ -106,12 +112,27 @@ def library() -> ctypes.CDLL:
         'tl_device_pwm': (ctypes.c_int16, [ctypes.c_void_p, ctypes.c_int]),
         'tl_device_status': (ctypes.c_uint16, [ctypes.c_void_p]),
         'tl_device_frames_ok': (ctypes.c_uint32, [ctypes.c_void_p]),
+        'tl_ref_between': (None, [ctypes.POINTER(Ref), ctypes.POINTER(Ref), ctypes.c_uint32,
+                                  ctypes.POINTER(Ref)]),
     }
     for name, (restype, argtypes) in sigs.items():
         fn = getattr(lib, name)
         fn.restype, fn.argtypes = restype, argtypes
     _LIB = lib
     return lib
+
+
+def c_ref_between(a: tuple, b: tuple, now_us: int) -> tuple:
+    """The device loop's reference at ``now_us`` between points ``a`` and ``b``, each
+    (t_us, q, qd, qdd) with 2-tuples: (q, qd, qdd) as the firmware computes it."""
+    def ref(point):
+        t_us, q, qd, qdd = point
+        return Ref(t_us & 0xFFFFFFFF, (ctypes.c_double * 2)(*q),
+                   (ctypes.c_double * 2)(*qd), (ctypes.c_double * 2)(*qdd))
+    out = Ref()
+    library().tl_ref_between(ctypes.byref(ref(a)), ctypes.byref(ref(b)),
+                             now_us & 0xFFFFFFFF, ctypes.byref(out))
+    return tuple(out.q), tuple(out.qd), tuple(out.qdd)
 
 
 def c_frame_encode(version: int, msg_type: int, sequence: int, payload: bytes) -> bytes:
