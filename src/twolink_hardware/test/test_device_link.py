@@ -283,6 +283,50 @@ def test_device_loop_configures_then_computes_what_the_host_would_bit_for_bit():
     assert bench.samples[-1].status & proto.Status.WATCHDOG and not bench.link.may_drive
 
 
+def test_device_loop_interpolates_sparse_points_and_rides_out_their_lead():
+    """Points 10 ms apart (timing.trajectory_rate_hz 100): every tick between tracks the
+    quintic through its two points (point_trajectory's segment, as the host interpolates
+    a joint_trajectory), so 2 s of points queued at once carry the arm for 2 s with the
+    host silent; then the device holds."""
+    from twolink_core.control.controller import ArmController
+    from twolink_core.control.point_trajectory import _segment
+    bench, robot, controller, home = device_loop_bench(watchdog_ms=2500)
+    bench.run(10)
+    bench.to_device(bench.link.activate())
+    q_meas = tuple(c * robot.encoder.rad_per_count for c in home)
+    step_us = 10_000
+
+    def point(t_us):
+        t = t_us / 1e6
+        return ((-1.2 + 0.3 * math.sin(3 * t), 0.4 * math.cos(3 * t)),
+                (0.9 * math.cos(3 * t), -1.2 * math.sin(3 * t)),
+                (-2.7 * math.sin(3 * t), -3.6 * math.cos(3 * t)))
+    first = bench.now_us + 1000
+    knots = list(range(first, first + 2_000_000 + 1, step_us))
+    for t_us in knots:
+        bench.to_device(bench.link.reference(t_us, *point(t_us)))
+    bench.run(2100)
+    terms = [t for t in bench.link.take_terms() if t.ref_time_us]
+    moving = [t for t in terms if t.mcu_time_us < knots[-1]]
+    assert len(moving) >= 1900 and all(t.flags == 0 for t in moving)
+    host = ArmController(controller, robot, 0.001)
+    between = 0
+    for t in moving:
+        k = (t.mcu_time_us - first) // step_us
+        a, b = point(knots[k]), point(knots[k + 1])
+        tau = (t.mcu_time_us - knots[k]) * 1e-6
+        ref = [_segment(tau, step_us * 1e-6, (a[0][j], a[1][j], a[2][j]),
+                        (b[0][j], b[1][j], b[2][j]), 'quintic') for j in (0, 1)]
+        out = host.update(*(tuple(r[n] for r in ref) for n in range(3)), q_meas, (0.0, 0.0))
+        between += tau > 0.0
+        assert t.ref_time_us == knots[k]
+        for name in ('voltage', 'feedforward', 'error'):
+            assert t.values[name] == pytest.approx(getattr(out, name), rel=1e-9, abs=1e-9)
+    assert between >= 0.85 * len(moving)
+    held = [t for t in terms if t.mcu_time_us > knots[-1]]
+    assert held and all(t.flags & proto.TermsFlags.UNDERRUN for t in held)
+
+
 def test_device_loop_refusal_names_the_section_and_joint():
     bench, *_ = device_loop_bench()
     bench.run(10)
@@ -335,3 +379,19 @@ def test_fault_watch_reports_each_new_fault_once_by_its_kind():
     assert watch.update(1, latched) is None and watch.update(0, 0) is None
     assert watch.update(2, int(Status.ESTOP | Status.DISARMED)) == 'estop'
     assert watch.update(4, int(Status.DISARMED)) == 'disarmed'
+
+
+def test_the_lead_is_refused_when_its_points_overfill_the_devices_queue():
+    import re
+
+    from twolink_core.device.loop_setup import DEVICE_REF_CAPACITY
+    from twolink_core.device.loop_setup import check_device_lead
+    from twolink_core.errors import ParameterError
+    from twolink_hardware import firmware
+    header = (firmware.firmware_dir() / 'core' / 'tl_device.h').read_text()
+    assert int(re.search(r'#define TL_REF_CAPACITY (\d+)u', header).group(1)) == \
+        DEVICE_REF_CAPACITY
+    check_device_lead(0.25, 1000.0)                 # the default: 250 points
+    check_device_lead(2.5, 100.0)
+    with pytest.raises(ParameterError, match='trajectory.lead_s.*500 points.*1000 Hz'):
+        check_device_lead(0.5, 1000.0)

@@ -29,9 +29,11 @@ def run_parameter(params_file: str | None, overrides: Sequence[str], name: str,
 def device_loop_overrides(params_file: str | None, overrides: Sequence[str],
                           hardware: str | None) -> list[str]:
     """With ``controller.location`` device: the trajectory's lead (default
-    :data:`~twolink_core.device.loop_setup.DEVICE_LEAD_S` unless given); without hardware that
-    location is refused (nothing would run the law)."""
+    :data:`~twolink_core.device.loop_setup.DEVICE_LEAD_S` unless given), refused when its
+    points overfill the device's queue; without hardware that location is refused
+    (nothing would run the law)."""
     from twolink_core.device.loop_setup import DEVICE_LEAD_S
+    from twolink_core.device.loop_setup import check_device_lead
     location = run_parameter(params_file, overrides, 'controller.location', 'host',
                                interfaces.CONTROLLER_NODE)
     if location != 'device':
@@ -42,8 +44,12 @@ def device_loop_overrides(params_file: str | None, overrides: Sequence[str],
                              'to run the law')
     lead = run_parameter(params_file, overrides, 'trajectory.lead_s', '',
                            interfaces.TRAJECTORY_NODE)
+    rate = run_parameter(params_file, overrides, 'timing.trajectory_rate_hz',
+                         LoopTiming().trajectory_rate_hz, interfaces.TRAJECTORY_NODE)
     # 0 (the file's default) leaves the device no points ahead: it means the default here
-    return [] if float(lead or 0.0) > 0.0 else [f'trajectory.lead_s:={DEVICE_LEAD_S}']
+    given = float(lead or 0.0) > 0.0
+    check_device_lead(float(lead) if given else DEVICE_LEAD_S, float(rate))
+    return [] if given else [f'trajectory.lead_s:={DEVICE_LEAD_S}']
 
 
 def loop_mode(params_file: str | None, overrides: Sequence[str]) -> str:

@@ -77,8 +77,10 @@ class TrajectoryConfig(Config):
                              lo_open=True, hi=1.0e6, unit='s')
     lead_s: float = spec(0.0, 'Publish each reference this far ahead of the graph\'s time '
                          '(for controller.location device, which streams it to the '
-                         'device\'s queue of 256 points; 0: at its own time, as the host '
-                         'controller needs)', lo=0.0, hi=0.25, unit='s')
+                         'device\'s queue of 256 points: 0.25 s at 1 kHz; at a lower '
+                         'timing.trajectory_rate_hz the device interpolates and the lead '
+                         'can be longer, 2.5 s at 100 Hz; 0: at its own time, as the host '
+                         'controller needs)', lo=0.0, hi=2.5, unit='s')
     joint1: JointTrajectoryConfig = spec(_joint_defaults(REST_POSE_RAD[0]), 'Joint 1')
     joint2: JointTrajectoryConfig = spec(_joint_defaults(REST_POSE_RAD[1]), 'Joint 2')
     position_limit_rad: float = spec(2.0 * math.pi, 'joint_trajectory input: points beyond '

@@ -106,6 +106,25 @@ def unpack_terms(data) -> tuple[int, proto.TermsFlags, int, dict]:
 #: up to 0.25 s without a hold
 DEVICE_LEAD_S = 0.25
 
+#: the reference points the device queues (TL_REF_CAPACITY); it interpolates between
+#: them (tl_ref_between), so at a lower timing.trajectory_rate_hz they reach further ahead
+DEVICE_REF_CAPACITY = 256
+#: points the trajectory's lead may fill, the rest a margin for the one in force and the
+#: message's way
+DEVICE_REF_LEAD_MAX = DEVICE_REF_CAPACITY - 6
+
+
+def check_device_lead(lead_s: float, trajectory_rate_hz: float) -> None:
+    """Refuse a ``trajectory.lead_s`` whose points would not fit the device's queue at
+    ``timing.trajectory_rate_hz`` (the points past it would be dropped: a hold)."""
+    points = lead_s * trajectory_rate_hz
+    if points > DEVICE_REF_LEAD_MAX + 1e-9:
+        raise ParameterError('trajectory.lead_s', lead_s,
+                             f'is {points:g} points at timing.trajectory_rate_hz '
+                             f'{trajectory_rate_hz:g} Hz; the device queues '
+                             f'{DEVICE_REF_LEAD_MAX} ahead (lower the lead, or the rate: '
+                             'the device interpolates between its points)')
+
 #: the longest velocity window the device keeps, in samples (TL_VELOCITY_WINDOW_MAX)
 DEVICE_WINDOW_MAX = 64
 
