@@ -82,14 +82,17 @@ def test_identify_inertia_through_the_graph_writes_a_file_the_controller_takes(c
 @pytest.mark.wallclock
 def test_identify_inertia_through_a_virtual_mcu_fits_the_plant(cli, tmp_path, domain_id):
     """`twolink identify --what inertia --hardware sim`: the device's own loop tracks the
-    excitation (the host streams it 0.25 s ahead) and the fit takes the voltage the device
-    reports it put out, so a busy host thins the record but does not move the arm.
+    excitation (the host streams 100 points a second 2 s ahead; the device interpolates)
+    and the fit takes the voltage the device reports it put out, so a busy host thins the
+    record but does not move the arm.
     Driven from the runner's process instead, the inertias came out up to 128 % off
     beside a busy core and once the whole fit was lost; measured with this path, quiet
     and beside one and two busy cores: every parameter within 3.5 %. Wallclock all the
     same: the virtual MCU is a realtime device, and run beside the QEMU set-point test
     (QEMU at SCHED_FIFO 61) it was late for 49 % of its ticks and the fit was refused
-    (18 usable rows), once 39 % off."""
+    (18 usable rows), once 39 % off, while the host streamed a point a tick 0.25 s ahead.
+    With 2 s of points: within 3.5 % beside two busy cores and with the host stopped for
+    1.5 s in the middle, no hold."""
     import json
     import os
     out = tmp_path / 'identify'

@@ -479,16 +479,27 @@ def _stamped_angles(recorded) -> list[tuple[int, tuple]]:
     return out
 
 
+#: the excitation's reference points on a device: 100 a second, 2 s ahead (200 of the
+#: device's 256; it interpolates between them, tl_ref_between). A point a tick 0.25 s
+#: ahead (the location's default) held the arm whenever a slow host fell that far behind:
+#: the fit was refused three times in four on a slow evening (2026-12-21). Streaming a
+#: tenth of the points also spares the host that much work.
+EXCITATION_REFERENCE_RATE_HZ = 100.0
+EXCITATION_LEAD_S = 2.0
+#: the device's watchdog during the excitation: past the lead, so a host silent for
+#: less than the lead is ridden out on the points queued (the device keeps its own loop)
+EXCITATION_DEVICE_WATCHDOG_S = 2.5
 #: graph time between the excitation's trajectory being sent and its start: past the
-#: trajectory's lead (0.25 s on a device, at most 1 s) and the message's way
-EXCITATION_START_AFTER_S = 2.0
+#: trajectory's lead and the message's way
+EXCITATION_START_AFTER_S = EXCITATION_LEAD_S + 1.0
 
 
 def run_excitation_on_device(ctx: Context, program, case: str):
     """The inertia excitation tracked by the device's own loop (``controller.location
     device``, as the paper closes the loop on the microcontroller): the runner sends the
-    program's reference as one ``joint_trajectory``, the trajectory generator streams it
-    ``trajectory.lead_s`` ahead, the device's law tracks it at every tick of its clock,
+    program's reference as one ``joint_trajectory``, the trajectory generator streams its
+    points (:data:`EXCITATION_REFERENCE_RATE_HZ`) :data:`EXCITATION_LEAD_S` ahead, the
+    device's law tracks it, interpolated between them, at every tick of its clock,
     and the encoder samples and the device's terms (the voltage it put out, stamped with
     its tick) are recorded and paired (:func:`~twolink_core.ident.inertia.
     pair_device_samples`). A host that falls behind then thins the record without
@@ -510,6 +521,9 @@ def run_excitation_on_device(ctx: Context, program, case: str):
     os.makedirs(case_dir, exist_ok=True)
     # the device's loop, holding the hanging pose until the excitation starts from it
     hold = ['controller.location:=device', 'trajectory.kind:=step',
+            f'timing.trajectory_rate_hz:={EXCITATION_REFERENCE_RATE_HZ!r}',
+            f'trajectory.lead_s:={EXCITATION_LEAD_S!r}',
+            f'controller.device_watchdog_s:={EXCITATION_DEVICE_WATCHDOG_S!r}',
             *(f'trajectory.{joint}.{end}:={HANGING[j]!r}'
               for j, joint in enumerate(interfaces.JOINT_NAMES)
               for end in ('initial_rad', 'target_rad'))]
