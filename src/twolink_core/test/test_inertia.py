@@ -117,6 +117,24 @@ def test_the_fit_recovers_the_base_parameters_of_a_plant_unlike_the_nominal(seed
     assert np.all(rmse['identified'] <= 1.1 * rmse['true']), rmse
 
 
+def test_a_record_that_leaves_a_base_parameter_undetermined_is_refused_in_words():
+    """Joint 2 stood still (its samples held, say, by a device that lost its reference):
+    joint 1's rows alone cannot tell a from b; a one-line refusal, not numpy's
+    "Singular matrix" out of the covariance (a 1 s host stall did that before the device
+    interpolated its points)."""
+    from twolink_core.errors import ParameterError
+    from twolink_core.ident.program import Record
+    base, scenario = unlike_nominal(1)
+    program = inertia.ExcitationProgram(nominal_excitation(), base.robot,
+                                        base.timing.control_period_s, periods=1)
+    record = run_offline(program, scenario)
+    held = record.position.copy()
+    held[:, 1] = held[0, 1]
+    with pytest.raises(ParameterError, match='determine only [0-5] of the 6 base'):
+        inertia.fit_base_parameters(Record(record.time, held, record.voltage), scenario.robot,
+                                    program)
+
+
 def tracking_rmse_deg(scenario, believed, theta, seconds=4.0):
     """0.5 Hz tracking RMSE per joint [deg] after the first second, offline (the graph
     equals it), the controller in pid_friction_feedforward believing ``believed`` with

@@ -449,6 +449,11 @@ def least_squares_fit(record, robot: RobotParams, program: ExcitationProgram,
     if len(taus) < 10 * len(BASE_FIELDS):
         raise ParameterError('record', len(taus), 'too few usable samples for the fit '
                              '(the joints stuck, or the record lost most of its samples)')
+    rank = int(np.linalg.matrix_rank(ys))
+    if rank < len(BASE_FIELDS):
+        raise ParameterError('record', rank, f'the usable samples determine only {rank} of '
+                             f'the {len(BASE_FIELDS)} base parameters (a joint stood still '
+                             'or its samples were lost; excite both joints)')
     theta, *_ = np.linalg.lstsq(ys, taus, rcond=None)
     residual = taus - ys @ theta
     dof = max(1, len(taus) - 6)
