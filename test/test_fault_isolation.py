@@ -78,9 +78,15 @@ def test_parameter_service_fuzz_is_refused_with_reasons_and_changes_nothing(make
     session.run_until_sim_time(1.0, timeout_s=60)
     assert not session.graph.dead()
     session.close()
+    # each recorded sample against the offline one of its step: the plant runs on while
+    # the fuzz waits for replies (7,000 samples a second in lockstep), and a probe that
+    # falls 10,000 behind loses the oldest (its KEEP_LAST depth), which shifted an
+    # index-by-index comparison (1 run in 10 beside a busy core)
     stamps, pos, _ = joint_state_arrays(states.messages)
-    n = len(stamps)
-    assert np.max(np.abs(pos - offline(n / 1000.0).position[:n])) <= 1e-9
+    steps = np.asarray(stamps) // 1_000_000
+    assert len(steps) >= 1000 and np.array_equal(steps * 1_000_000, stamps)
+    ref = offline((steps.max() + 1) / 1000.0).position
+    assert np.max(np.abs(pos - ref[steps])) <= 1e-9
     figure('parameter_service_cases', tried)
 
 
