@@ -45,6 +45,7 @@ PARAM_CASES = {
         {'trajectory.kind': 'spiral'}, {'trajectory.duration_s': 0.0},
         {'trajectory.joint1.frequency_hz': -1.0}, {'trajectory.joint1.target_rad': math.nan},
         {'trajectory.start_time_s': 'soon'}, {'timing.trajectory_rate_hz': 7.0},
+        {'trajectory.lead_s': 2.0},         # 2,000 points at 1 kHz: the device holds 250
     ],
     interfaces.PLANT_NODE: [
         {'plant.substeps': 0}, {'plant.substeps': 2.5}, {'robot.arm.gravity_m_s2': -9.8},

@@ -26,6 +26,7 @@ from twolink_core.control.bench import BenchConfig
 from twolink_core.control.controller import ControllerConfig
 from twolink_core.control.trajectory import TrajectoryConfig
 from twolink_core.device.link import DeviceBackendConfig
+from twolink_core.device.loop_setup import check_device_lead
 from twolink_core.errors import ParameterError
 from twolink_core.model.params import ArmParams
 from twolink_core.model.params import DriverParams
@@ -127,13 +128,18 @@ def flatten_plain(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
 
 
 def build_sections(sections: Mapping[str, Config], flat: Mapping[str, Any]) -> dict[str, Config]:
-    """Build each section's config from flat dotted values, defaults filling the gaps."""
+    """Build each section's config from flat dotted values, defaults filling the gaps;
+    with both ``trajectory`` and ``timing``, a lead whose points would overfill the
+    device loop's queue is refused (:func:`~twolink_core.device.loop_setup.
+    check_device_lead`)."""
     out = {}
     for prefix, default in sections.items():
         values = {name: value for name, (value, _) in flatten(default, prefix + '.').items()}
         values.update({k: v for k, v in flat.items() if k in values})
         tree = unflatten({k[len(prefix) + 1:]: v for k, v in values.items()})
         out[prefix] = type(default).from_dict(tree, prefix + '.')
+    if 'trajectory' in out and 'timing' in out:    # the trajectory node's: across sections
+        check_device_lead(out['trajectory'].lead_s, out['timing'].trajectory_rate_hz)
     return out
 
 

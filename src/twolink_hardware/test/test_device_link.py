@@ -395,3 +395,13 @@ def test_the_lead_is_refused_when_its_points_overfill_the_devices_queue():
     check_device_lead(2.5, 100.0)
     with pytest.raises(ParameterError, match='trajectory.lead_s.*500 points.*1000 Hz'):
         check_device_lead(0.5, 1000.0)
+    # the trajectory node's sections refuse it as a parameter (start-up and run time)
+    from twolink_core import interfaces
+    from twolink_core.parameter_file import NODE_SECTIONS
+    from twolink_core.parameter_file import build_sections
+    sections = NODE_SECTIONS[interfaces.TRAJECTORY_NODE]
+    with pytest.raises(ParameterError, match='trajectory.lead_s'):
+        build_sections(sections, {'trajectory.lead_s': 2.0})
+    built = build_sections(sections, {'trajectory.lead_s': 2.0,
+                                      'timing.trajectory_rate_hz': 100.0})
+    assert built['trajectory'].lead_s == 2.0
