@@ -393,7 +393,7 @@ def test_wrong_protocol_version_refused_at_start_exit_2(tmp_path, domain_id):
         mcu.stop()
     fatal = [line for line in done.stderr.splitlines() if '[FATAL]' in line]
     assert done.returncode == 2, done.stderr
-    assert len(fatal) == 1 and 'device protocol version 1, host speaks 2' in fatal[0], fatal
+    assert len(fatal) == 1 and 'device protocol version 1, host speaks 3' in fatal[0], fatal
 
 
 @LOCATIONS

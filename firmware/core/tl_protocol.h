@@ -1,10 +1,11 @@
-/* twolink device protocol, version 2 (docs/protocol.md): the one C definition of the
+/* twolink device protocol, version 3 (docs/protocol.md): the one C definition of the
  * framing (COBS, 0x00 delimiter, CRC-16/CCITT-FALSE) and the message layouts. The Python
  * codec (twolink_core.device.protocol) holds the same layouts; TL_SCHEMA is hashed on both
  * sides and compared in the handshake, and golden frames are tested byte for byte.
  * Version 2 adds the loop on the device: CONFIG rows of the control law, LOCATION (who
  * closes the loop), REF points streamed ahead, and TERMS, the device's command and its
- * parts at every control tick. */
+ * parts at every control tick. Version 3 (the same layouts): the device interpolates
+ * between the REF points it holds, so a host may send them sparser than the tick. */
 #ifndef TL_PROTOCOL_H
 #define TL_PROTOCOL_H
 
@@ -12,7 +13,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define TL_PROTOCOL_VERSION 2u
+#define TL_PROTOCOL_VERSION 3u
 
 /* message types */
 #define TL_MSG_HELLO 0x01u
@@ -31,7 +32,7 @@
 /* Layouts, little-endian, no padding: u32 u16 i32 i16 u8, c16 = 16 bytes of text, f64 =
  * an IEEE-754 double, f64*N = N of them. */
 #define TL_SCHEMA                                                                    \
-    "twolink-device/2;HELLO=01:u32;HELLO_ACK=02:u32,u32,u16,u16,c16;"                 \
+    "twolink-device/3;HELLO=01:u32;HELLO_ACK=02:u32,u32,u16,u16,c16;"                 \
     "CMD=10:u32,i16,i16,u8;STATE=11:u32,u16,i32,i32,i16,i16,u16,u16;"                 \
     "ENABLE=20:;DISABLE=21:;CLEAR_FAULT=22:;TERMS=12:u32,u32,u16,f64*14;"             \
     "CONFIG=30:u8,u8,f64*9;CONFIG_ACK=31:u8,u8,u8;LOCATION=32:u8,u16;REF=33:u32,f64*6"

@@ -90,8 +90,9 @@ def test_watchdog_zeroes_the_pwm_within_50_ms():
 
 
 @pytest.mark.parametrize('device,needle', [
-    ({'protocol_version': 1}, 'device protocol version 1, host speaks 2'),
-    ({'protocol_version': 3}, 'device protocol version 3, host speaks 2'),
+    ({'protocol_version': 1}, 'device protocol version 1, host speaks 3'),
+    ({'protocol_version': 2}, 'device protocol version 2, host speaks 3'),
+    ({'protocol_version': 4}, 'device protocol version 4, host speaks 3'),
 ])
 def test_mismatch_is_refused_naming_both_sides(device, needle):
     bench = Bench(**device)
@@ -225,7 +226,7 @@ def test_a_link_removes_the_directory_it_made(tmp_path):
     assert tmp_path.exists() and not os.path.lexists(tmp_path / 'tty')
 
 
-# -- the loop on the device (protocol version 2) ---------------------------------------------
+# -- the loop on the device (protocol version 2, 3) ------------------------------------------
 
 def device_loop_bench(controller=None, watchdog_ms=300):
     from twolink_core.control.controller import ControllerConfig

@@ -1,4 +1,4 @@
-"""The device protocol (version 2) between the host and the arm's microcontroller.
+"""The device protocol (version 3) between the host and the arm's microcontroller.
 
 The firmware's C core (``firmware/core/tl_protocol.h``) is the other implementation of
 the same frames; :data:`SCHEMA` is the text both sides hash into the handshake's schema
@@ -6,7 +6,9 @@ hash, and golden frames are tested byte for byte against the C codec. A frame is
 ``COBS(header + payload + CRC-16/CCITT-FALSE) + 0x00``; the header is {protocol version
 u8, message type u8, sequence u16}; payloads are fixed-size little-endian. Any garbage
 resynchronises at the next 0x00. Version 2 adds the loop on the device (CONFIG rows,
-LOCATION, REF points, TERMS); a version-1 peer is refused in the handshake. See
+LOCATION, REF points, TERMS); version 3 (the same layouts) has the device interpolate
+between the REF points it holds (a host relying on it must not meet a version-2 device,
+which holds each point); another version is refused in the handshake. See
 ``docs/protocol.md``.
 """
 from __future__ import annotations
@@ -20,7 +22,7 @@ from cobs import cobs
 
 from twolink_core.errors import InputError
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 HEADER = struct.Struct('<BBH')
 CRC = struct.Struct('<H')
 DELIMITER = b'\x00'
