@@ -15,9 +15,11 @@ same run (never a pass/fail test):
 Host location: the device's watchdog is its default 50 ms, so a stall longer than that
 trips it (a latched stop: the rest of that run is at 0 V). Device location: its watchdog
 is ``controller.device_watchdog_s`` (1 s) and the trajectory runs ``trajectory.lead_s``
-(0.25 s) ahead.
+(0.25 s) ahead, a point a tick. ``device-sparse``: the device location with 100 points a
+second 2 s ahead (the device interpolates between them) and its watchdog at 2.5 s.
 
-Run with the workspace sourced: ``python benchmarks/device_loop.py [--seconds S]``.
+Run with the workspace sourced: ``python benchmarks/device_loop.py [--seconds S]
+[--boards sim,qemu] [--locations host,device,device-sparse] [--stalls 0,0.05,...]``.
 """
 from __future__ import annotations
 
@@ -41,19 +43,26 @@ from twolink_core.device.protocol import TermsFlags
 from twolink_runner.session import GraphSession
 
 DOMAIN = 95
-STALLS_S = (0.0, 0.05, 0.2, 0.5)
+STALLS_S = (0.0, 0.05, 0.2, 0.5, 1.5)
+#: each location's parameters beside the tracking's
+LOCATIONS = {
+    'host': ['controller.location:=host'],
+    'device': ['controller.location:=device'],
+    'device-sparse': ['controller.location:=device', 'timing.trajectory_rate_hz:=100.0',
+                      'trajectory.lead_s:=2.0', 'controller.device_watchdog_s:=2.5'],
+}
 
 
 def run(board: str, location: str, stall_s: float, seconds: float) -> dict:
     log_dir = tempfile.mkdtemp(prefix=f'twolink-loop-{board}-{location}-')
     overrides = ['trajectory.kind:=sinusoid', 'controller.mode:=pid_friction_feedforward',
-                 f'controller.location:={location}']
+                 *LOCATIONS[location]]
     session = GraphSession(overrides=overrides, domain_id=DOMAIN, log_dir=log_dir,
                            hardware=board)
     try:
         states = session.record(interfaces.JOINT_STATES, JointState)
         device_terms = session.record(interfaces.DEVICE_TERMS, Float64MultiArray) \
-            if location == 'device' else None
+            if location != 'host' else None
         session.start(timeout_s=60)
         session.run_until_sim_time(seconds / 2, timeout_s=60 + 3 * seconds)
         if stall_s > 0.0:
@@ -87,6 +96,8 @@ def main() -> None:
     parser.add_argument('--boards', default='sim',
                         help='comma-separated: sim (the virtual MCU), qemu (the firmware '
                              'on an emulated Cortex-M3)')
+    parser.add_argument('--locations', default=','.join(LOCATIONS),
+                        help='comma-separated: ' + ', '.join(LOCATIONS))
     parser.add_argument('--stalls', default=','.join(f'{s:g}' for s in STALLS_S),
                         help='host stalls in s, comma-separated (0: none)')
     args = parser.parse_args()
@@ -94,11 +105,11 @@ def main() -> None:
     show_bare('baseline (bare 1 ms sleep loop)', bare_loop(2.0))
     rows = {}
     for board in args.boards.split(','):
-        for location in ('host', 'device'):
+        for location in args.locations.split(','):
             for stall in stalls:
                 rows[board, location, stall] = got = run(board, location, stall,
                                                          args.seconds)
-                print(f'{board:4s} {location:6s} stall {stall * 1000:4.0f} ms: RMSE '
+                print(f'{board:4s} {location:13s} stall {stall * 1000:4.0f} ms: RMSE '
                       f'{got["rmse_deg"][0]:.2f} / {got["rmse_deg"][1]:.2f} deg, watchdog '
                       f'trips {got["trips"]}, underrun ticks {got["underruns"]}', flush=True)
     show_bare('baseline again', bare_loop(2.0))
