@@ -236,7 +236,7 @@ static void queue_ref(tl_device *d, const tl_ref *ref)
         l->segment_ready = false;          /* a new next point: a new segment */
 }
 
-/* the quintic of twolink_core.control.point_trajectory._segment from a to b, per joint
+/* the quintic of twolink_core.control.point_trajectory.segment_at from a to b, per joint
  * in powers of the time since a [s]: c[j][0..5] the position's coefficients, c[j][6..10]
  * the velocity's, c[j][11..14] the acceleration's. One division, once per segment (the
  * Cortex-M3 has no FPU: a soft double division costs as much as a dozen products). */

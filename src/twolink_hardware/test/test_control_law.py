@@ -151,14 +151,14 @@ def test_the_devices_reference_between_points_is_the_trajectorys_quintic(ends, s
     """tl_ref_between (points sparser than the tick) against point_trajectory's quintic
     segment, the one joint_trajectory is interpolated with on the host: the same within
     rounding (products on the device, powers here), also across the 32-bit clock's wrap."""
-    from twolink_core.control.point_trajectory import _segment
+    from twolink_core.control.point_trajectory import segment_at
     tau_us = int(at * span_us)
     a0, a1, b0, b1 = ends
     got = firmware.c_ref_between((t0_us, (a0[0], a1[0]), (a0[1], a1[1]), (a0[2], a1[2])),
                                  (t0_us + span_us, (b0[0], b1[0]), (b0[1], b1[1]),
                                   (b0[2], b1[2])), t0_us + tau_us)
     for j, (a, b) in enumerate(((a0, b0), (a1, b1))):
-        want = _segment(tau_us * 1e-6, span_us * 1e-6, a, b, 'quintic')
+        want = segment_at(tau_us * 1e-6, span_us * 1e-6, a, b, 'quintic')
         for k in range(3):
             scale = 1.0 + sum(abs(x) for x in (*a, *b)) * (1e6 / span_us) ** k
             assert math.isclose(got[k][j], want[k], rel_tol=1e-9, abs_tol=1e-9 * scale), \

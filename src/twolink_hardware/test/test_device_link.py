@@ -290,7 +290,7 @@ def test_device_loop_interpolates_sparse_points_and_rides_out_their_lead():
     a joint_trajectory), so 2 s of points queued at once carry the arm for 2 s with the
     host silent; then the device holds."""
     from twolink_core.control.controller import ArmController
-    from twolink_core.control.point_trajectory import _segment
+    from twolink_core.control.point_trajectory import segment_at
     bench, robot, controller, home = device_loop_bench(watchdog_ms=2500)
     bench.run(10)
     bench.to_device(bench.link.activate())
@@ -316,7 +316,7 @@ def test_device_loop_interpolates_sparse_points_and_rides_out_their_lead():
         k = (t.mcu_time_us - first) // step_us
         a, b = point(knots[k]), point(knots[k + 1])
         tau = (t.mcu_time_us - knots[k]) * 1e-6
-        ref = [_segment(tau, step_us * 1e-6, (a[0][j], a[1][j], a[2][j]),
+        ref = [segment_at(tau, step_us * 1e-6, (a[0][j], a[1][j], a[2][j]),
                         (b[0][j], b[1][j], b[2][j]), 'quintic') for j in (0, 1)]
         out = host.update(*(tuple(r[n] for r in ref) for n in range(3)), q_meas, (0.0, 0.0))
         between += tau > 0.0

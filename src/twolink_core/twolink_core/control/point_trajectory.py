@@ -89,9 +89,10 @@ def validate(joint_names: Sequence[str], points: Sequence[dict], arm_joints: Seq
     return out
 
 
-def _segment(t: float, span: float, a: tuple, b: tuple, kind: str) -> tuple:
+def segment_at(t, span, a: tuple, b: tuple, kind: str) -> tuple:
     """Position, velocity, acceleration at ``t`` in [0, span] of one joint's segment from
-    state ``a`` = (q, v, acc) to ``b``."""
+    state ``a`` = (q, v, acc) to ``b`` (arithmetic only: numpy arrays work elementwise;
+    the firmware's tl_ref_between and the analysis use the quintic)."""
     q0, v0, a0 = a
     q1, v1, a1 = b
     if kind == 'linear':
@@ -146,7 +147,7 @@ class PointTrajectory:
         if tau < 0.0 or t1 <= t0:
             return ReferenceSample(t, tuple(q0), tuple(v0), tuple(a0))
         kind = self.kind
-        out = [_segment(tau - t0, t1 - t0, (q0[j], v0[j], a0[j]), (q1[j], v1[j], a1[j]),
+        out = [segment_at(tau - t0, t1 - t0, (q0[j], v0[j], a0[j]), (q1[j], v1[j], a1[j]),
                         kind) for j in (0, 1)]
         return ReferenceSample(t, (out[0][0], out[1][0]), (out[0][1], out[1][1]),
                                (out[0][2], out[1][2]))
