@@ -163,3 +163,40 @@ def test_the_bench_through_a_device_fits_the_pwm_the_device_applied():
     pwm = _applied_pwm(bag, np.arange(5) * 0.001, driver)
     assert pwm[[0, 1, 2, 4]].tolist() == pytest.approx([-2.0, -1.0, 0.0, 2.0], abs=1e-9)
     assert math.isnan(pwm[3])
+
+
+def test_a_sparse_reference_reads_as_its_trajectory_not_a_staircase():
+    """A reference at 100 Hz (what the device loop may be sent) under joint_states at
+    1 kHz: between its points the analysis follows the quintic through them, as the
+    device does, within 1e-8 rad of the 0.5 Hz sinusoid they sample (holding each point
+    was up to 15 mrad off); at its points their own values; without accelerations, held."""
+    from twolink_analysis.bagread import BagData
+    from twolink_analysis.bagread import TopicData
+    from twolink_analysis.metrics import align
+    w, amp = math.pi, 0.5                                # 0.5 Hz
+    t_states = np.arange(2000) * 10 ** 6
+    t_ref = np.arange(0, 2000, 10) * 10 ** 6
+    s = t_ref * 1e-9
+
+    def topic(name, stamps, **fields):
+        return TopicData(name, JS, stamps, stamps, {k: np.asarray(v) for k, v in
+                                                    fields.items()}, ('joint1', 'joint2'))
+    zeros = np.zeros((len(t_states), 2))
+    states = topic('/twolink/joint_states', t_states, position=zeros, velocity=zeros,
+                   effort=zeros)
+    wave = np.column_stack([amp * np.sin(w * s), -amp * np.cos(w * s)])
+    rate = np.column_stack([amp * w * np.cos(w * s), amp * w * np.sin(w * s)])
+    ref = topic('/twolink/reference', t_ref, position=wave, velocity=rate, effort=-w * w * wave)
+    sig = align(BagData('synthetic', {'/twolink/joint_states': states,
+                                      '/twolink/reference': ref}, {}, 'mcap'))
+    t = t_states * 1e-9
+    truth = np.column_stack([amp * np.sin(w * t), -amp * np.cos(w * t)])
+    within = t_states <= t_ref[-1]                       # after the last point: held
+    assert np.max(np.abs(sig.reference_position - truth)[within]) < 1e-8
+    assert np.array_equal(sig.reference_position[~within], np.repeat(wave[-1:], 9, axis=0))
+    assert np.array_equal(sig.reference_position[::10], wave)
+    held = topic('/twolink/reference', t_ref, position=wave, velocity=rate,
+                 effort=np.zeros((len(t_ref), 0)))
+    sig = align(BagData('synthetic', {'/twolink/joint_states': states,
+                                      '/twolink/reference': held}, {}, 'mcap'))
+    assert np.array_equal(sig.reference_position, np.repeat(wave, 10, axis=0))

@@ -2,7 +2,9 @@
 
 :func:`align` puts every topic on the plant's time axis (joint_states stamps): stamped
 topics by stamp, headerless ones (PWM, voltage, controller terms) by the recorder's log
-time, both as a zero-order hold. :func:`compute_metrics` derives per-joint figures.
+time, both as a zero-order hold, except the reference between two of its points, which
+follows the quintic through both (:func:`_reference_on`). :func:`compute_metrics` derives
+per-joint figures.
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ from twolink_analysis.bagread import BagData
 from twolink_analysis.bagread import TopicData
 from twolink_bag.bagio import BagError
 from twolink_core import interfaces
+from twolink_core.control.point_trajectory import segment_at
 from twolink_core.model.params import RobotParams
 from twolink_core.sim.metrics import series_figures
 
@@ -65,6 +68,39 @@ def _hold(src_t: NDArray, values: NDArray, t: NDArray) -> NDArray:
     return out
 
 
+def _reference_on(ref: TopicData, t: NDArray) -> tuple[NDArray, NDArray]:
+    """The reference's position and velocity at the stamps ``t``: at a point its own
+    values; between two points the quintic through both (their positions, velocities
+    and accelerations, the reference's ``effort``: joint_trajectory's segment, which the
+    device interpolates sparse points with), so a reference sparser than the plant (e.g.
+    100 Hz) reads as the trajectory, not as a staircase; held where it carries no
+    velocity or acceleration, and after its last point. With a point at every stamp (the
+    default) each value is the point's own."""
+    order = np.argsort(ref.stamp, kind='stable')
+    src_t = ref.stamp[order]
+    pos = _joint_columns(ref, 'position')[order]
+    vel = _joint_columns(ref, 'velocity')[order]
+    acc = _joint_columns(ref, 'effort')[order]
+    held_pos, held_vel = _hold(src_t, pos, t), _hold(src_t, vel, t)
+    idx = np.searchsorted(src_t, t, side='right') - 1
+    k = np.clip(idx, 0, len(src_t) - 2) if len(src_t) > 1 else np.zeros_like(idx)
+    nxt = np.minimum(k + 1, len(src_t) - 1)
+    span = (src_t[nxt] - src_t[k]) * 1e-9
+    tau = (t - src_t[k]) * 1e-9
+    between = (idx >= 0) & (idx + 1 < len(src_t)) & (span > 0.0) & (tau > 0.0)
+    ends = np.column_stack([pos[k], vel[k], acc[k], pos[nxt], vel[nxt], acc[nxt]])
+    between &= np.all(np.isfinite(ends), axis=1)
+    if not between.any():
+        return held_pos, held_vel
+    out_pos, out_vel = held_pos.copy(), held_vel.copy()
+    w = np.flatnonzero(between)
+    for j in (0, 1):
+        q, v, _ = segment_at(tau[w], span[w], (pos[k[w], j], vel[k[w], j], acc[k[w], j]),
+                             (pos[nxt[w], j], vel[nxt[w], j], acc[nxt[w], j]), 'quintic')
+        out_pos[w, j], out_vel[w, j] = q, v
+    return out_pos, out_vel
+
+
 def _joint_columns(topic: TopicData, field_name: str) -> NDArray:
     values = topic.fields.get(field_name)
     if values is None or values.shape[1] == 0:
@@ -91,8 +127,7 @@ def align(bag: BagData) -> Signals:
                   effort=_joint_columns(states, 'effort')[sel])
     ref = bag.find(interfaces.REFERENCE)
     if ref is not None and len(ref):
-        sig.reference_position = _hold(ref.stamp, _joint_columns(ref, 'position'), t_ns)
-        sig.reference_velocity = _hold(ref.stamp, _joint_columns(ref, 'velocity'), t_ns)
+        sig.reference_position, sig.reference_velocity = _reference_on(ref, t_ns)
     enc = bag.find(interfaces.ENCODER_STATES)
     if enc is not None and len(enc):
         sig.encoder_position = _hold(enc.stamp, _joint_columns(enc, 'position'), t_ns)
