@@ -119,6 +119,12 @@ def test_tracking_through_the_virtual_mcu_recorded_and_analysed(make_session, tm
     applied = session.record(interfaces.DEVICE_TERMS, Float64MultiArray)
     session.start(timeout_s=60)
     session.run_until_sim_time(seconds, timeout_s=60)
+    # every sample up to this one has its terms once they have come: each follows its
+    # sample on another topic, and closing at once cut 85 ms of them off in one run
+    cut_ns = states.last_stamp_ns()
+    session.spin_until(lambda: applied.messages and
+                       unpack_terms(applied.messages[-1].data)[0] >= cut_ns, 30.0,
+                       'the terms of the samples recorded so far')
     session.close()
     result = analyze(bag, str(tmp_path / 'analysis_sinusoid'), title='sinusoid')
     rmse = [result.metrics[j]['rmse_deg'] for j in interfaces.JOINT_NAMES]
@@ -136,9 +142,7 @@ def test_tracking_through_the_virtual_mcu_recorded_and_analysed(make_session, tm
     per_count = driver.supply_voltage_v / driver.pwm_max_counts
     ticks = [unpack_terms(m.data) for m in applied.messages]
     paired = {stamp for stamp, _, _, _ in ticks}
-    # (the bridge publishes a sample's terms after the sample: the stop can fall between)
-    assert set(stamps[stamps <= max(paired)]) <= paired, 'a sample without its terms'
-    assert np.count_nonzero(stamps > max(paired)) <= 1
+    assert set(stamps[stamps <= cut_ns]) <= paired, 'a sample without its terms'
     volts = np.array([values['voltage'] for _, _, _, values in ticks])
     assert np.abs(volts).max() > 0.5 and np.all(np.isnan([values['p'] for *_, values in ticks]))
     assert np.allclose(volts / per_count, np.round(volts / per_count), atol=1e-9)
