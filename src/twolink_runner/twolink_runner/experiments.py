@@ -37,6 +37,7 @@ from twolink_core.model import dynamics as dyn
 from twolink_core.model.params import PwmFrictionTable
 from twolink_core.parameter_file import build_scenario
 from twolink_core.timing.rates import NS_PER_S
+from twolink_core.units import voltage_to_pwm
 from twolink_ros.process import process_priority
 from twolink_runner.processes import eprint
 from twolink_runner.session import GraphSession
@@ -231,9 +232,9 @@ def inverse_dynamics(ctx: Context) -> dict:
 def _applied_pwm(bag, time_s, driver):
     """Joint 1's PWM [counts] the device reports it applied at each sample of ``time_s``
     (``device/terms``, stamped like the samples; NaN where none came)."""
-    per_count = driver.supply_voltage_v / driver.pwm_max_counts
     terms = bag.find(interfaces.DEVICE_TERMS)
-    applied = {stamp: volts[0] / per_count for stamp, _, volts in
+    applied = {stamp: voltage_to_pwm(volts[0], driver.supply_voltage_v, driver.pwm_max_counts)
+               for stamp, _, volts in
                _applied_volts([] if terms is None else terms.fields['data'])}
     return np.array([applied.get(int(round(x * NS_PER_S)), math.nan) for x in time_s])
 
