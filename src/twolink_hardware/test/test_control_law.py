@@ -296,7 +296,7 @@ def test_the_device_loops_whole_tick_fits_the_1_ms_budget_on_a_cortex_m3(m3_prog
     a point a tick (the paper's stream) is held to issue 19's aim: a quarter of the
     budget, the worst tick and receipt summed. With points every 10 ms the ticks between
     interpolate (tl_ref_between: 3,000 instructions) and a segment's first tick computes
-    its coefficients (6,900 more): 34.6 % when measured, held to 40 %."""
+    its coefficients (6,900 more): 34.7 % when measured, held to 40 %."""
     done = firmware.run_in_qemu(m3_programs / 'device_tick.elf', ['200', mode, str(step_us)],
                                 icount=True)
     assert done.returncode == 0, done.stderr
