@@ -5,6 +5,7 @@ import math
 import pytest
 
 from twolink_core.control.point_trajectory import PointTrajectory
+from twolink_core.control.point_trajectory import segment_at
 from twolink_core.control.point_trajectory import validate
 from twolink_core.control.trajectory import ReferenceSample
 from twolink_core.errors import InputError
@@ -61,3 +62,35 @@ def test_joint_order_follows_the_message():
 def test_bad_trajectories_are_refused_naming_the_field(names, rows, needle):
     with pytest.raises(InputError, match=needle):
         validate(names, pts(*rows), JOINTS, 6.3, 10.0)
+
+
+def test_the_segment_search_picks_what_a_scan_from_the_start_picks():
+    """PointTrajectory.sample finds its segment by bisection; on a point at time 0 (a tie
+    with the start) and at every point and between, it gives what walking the points
+    from the first did (the scan it replaced, here as the reference)."""
+    rows = [(0.0, (-0.9, 0.1), (0.2, 0.0), (0.0, 0.0))]
+    rows += [(0.1 * k, (-0.9 + 0.01 * k, 0.1 * math.sin(k)), (0.2, 0.0), (0.0, 0.1))
+             for k in range(1, 40)]
+    points = validate(JOINTS, pts(*rows), JOINTS, 6.3, 10.0)
+    traj = PointTrajectory(1.0, REST, points)
+    knots = traj._knots
+
+    def scanned(t):
+        tau = t - traj.start_s
+        k = 0
+        while k + 1 < len(knots) and knots[k + 1][0] <= tau:
+            k += 1
+        return k
+    for t in [0.5, 1.0] + [1.0 + 0.05 * i for i in range(1, 90)]:
+        tau = t - traj.start_s
+        if tau >= knots[-1][0]:
+            continue
+        k = scanned(t)
+        t0, q0, v0, a0 = knots[k]
+        t1, q1, v1, a1 = knots[k + 1]
+        if tau < 0.0 or t1 <= t0:
+            want = tuple(q0)
+        else:
+            want = tuple(segment_at(tau - t0, t1 - t0, (q0[j], v0[j], a0[j]),
+                                    (q1[j], v1[j], a1[j]), 'quintic')[0] for j in (0, 1))
+        assert traj.sample(t).position == want, t
