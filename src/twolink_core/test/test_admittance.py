@@ -6,11 +6,12 @@ import math
 import numpy as np
 import pytest
 
+from twolink_core.control.admittance import ADMITTANCE_STANDSTILL_BAND_RAD as STANDSTILL_BAND_RAD
 from twolink_core.control.admittance import MAX_POLE_DELAY_RAD
 from twolink_core.control.admittance import Admittance
 from twolink_core.control.admittance import AdmittanceConfig
 from twolink_core.control.admittance import AxisAdmittance
-from twolink_core.control.admittance import push_response
+from twolink_core.control.admittance import simulated_push_response
 from twolink_core.control.controller import ControllerConfig
 from twolink_core.control.observer import tip_force_estimate as tip_force
 from twolink_core.errors import ParameterError
@@ -29,6 +30,7 @@ LINKS = (ROBOT.arm.link1_length_m, ROBOT.arm.link2_length_m)
 #: push saturates it)
 POSE_RAD = (-math.pi / 2.0, math.pi / 2.0)
 ADMITTANCE = ['controller.mode:=admittance', 'controller.observer_gain_per_s:=50.0',
+              f'controller.compensator.standstill_error_band_rad:={STANDSTILL_BAND_RAD}',
               f'trajectory.joint1.target_rad:={POSE_RAD[0]}',
               f'trajectory.joint2.target_rad:={POSE_RAD[1]}']
 PUSH_AT_S, PUSH_FOR_S = 3.0, 3.0
@@ -76,26 +78,37 @@ def test_the_offset_is_held_within_its_limit_and_off_singular_poses():
     assert math.hypot(*forward(*q, *LINKS)) < reach and q != before
 
 
-def test_standstill_takes_the_estimate_the_joints_stuck_with_until_it_changes():
-    """Moving, the estimate is taken; stuck, the one they stuck with, whatever static
-    friction adds within its band; a change beyond the band (a release) is taken."""
-    band = (0.2, 0.2)
-    adm = Admittance(AdmittanceConfig(), LINKS, band, 0.1)
+def test_a_joint_estimate_is_taken_after_it_has_slid_and_kept_within_the_band_else():
+    """Per joint: the estimate is taken once the joint has slid one way for trust_s;
+    a shorter slip, or one that turns, takes nothing that lies within the static
+    friction band of what was taken; standing, a change beyond the band (a push on a
+    stuck arm, a release) moves the torque taken into the band, by the least it can."""
+    band, trust_s, dt = (0.2, 0.2), 0.14, 1e-3
+    adm = Admittance(AdmittanceConfig(), LINKS, band, 0.1, trust_s)
     push = (0.0, -3.0)
     tau = tuple(jacobian(*POSE_RAD, *LINKS).T @ np.array(push))
     moving, still = (0.5, 0.5), (0.0, 0.0)
-    adm.update(tau, POSE_RAD, moving, 1e-3)
+    for _ in range(round(trust_s / dt) - 1):          # sliding, not yet for trust_s
+        adm.update(tau, POSE_RAD, moving, dt)
+    assert adm.taken_nm == pytest.approx([t - math.copysign(b, t) for t, b in zip(tau, band)])
+    adm.update(tau, POSE_RAD, moving, dt)             # trust_s of sliding: taken
     assert adm.force_n == pytest.approx(push)
-    ghost = (tau[0] + 0.15, tau[1] - 0.15)              # friction holding, within the band
-    adm.update(ghost, POSE_RAD, still, 1e-3)
-    assert adm.force_n == pytest.approx(push)
-    released = (0.3, -0.3)                             # beyond the band from the push
-    adm.update(released, POSE_RAD, still, 1e-3)
-    assert adm.force_n == pytest.approx(tip_force(*POSE_RAD, *LINKS, released), abs=1e-12)
-    small = (0.02, -0.02)                              # below the force threshold: 0
-    adm.update(small, POSE_RAD, moving, 1e-3)
+    ghost = (tau[0] + 0.15, tau[1] - 0.15)            # friction holding, within the band
+    for qd in [still] * 50 + [moving] * 100 + [(-0.5, -0.5)] * 100:   # stick-slip
+        adm.update(ghost, POSE_RAD, qd, dt)
+        assert adm.force_n == pytest.approx(push)
+    released = (0.3, -0.3)                            # beyond the band from the push
+    adm.update(released, POSE_RAD, still, dt)
+    nearest = tuple(r - math.copysign(b, r - t) for r, t, b in zip(released, tau, band))
+    assert adm.taken_nm == pytest.approx(nearest, abs=1e-12)
+    assert adm.force_n == pytest.approx(tip_force(*POSE_RAD, *LINKS, nearest), abs=1e-12)
+    small = (0.02, -0.02)                             # below the force threshold: 0
+    for _ in range(round(trust_s / dt)):
+        adm.update(small, POSE_RAD, moving, dt)
     assert math.hypot(*tip_force(*POSE_RAD, *LINKS, small)) < \
         AdmittanceConfig().force_threshold_n and adm.force_n == (0.0, 0.0)
+    assert ControllerConfig(mode='admittance',
+                            observer_gain_per_s=50.0).estimate_settle_s() == pytest.approx(0.14)
 
 
 def test_unstable_unpassive_and_too_fast_settings_are_refused():
@@ -127,25 +140,11 @@ def test_the_compiled_batch_refuses_admittance():
 
 def push_run(force_y_n):
     """The offline loop: the arm at POSE_RAD in mode admittance, ``force_y_n`` along y at
-    the tip from PUSH_AT_S for PUSH_FOR_S, measured by push_response."""
+    the tip from PUSH_AT_S for PUSH_FOR_S, measured by simulated_push_response."""
     scenario = build_scenario(None, [*ADMITTANCE, f'plant.push_force_n:=[0.0, {force_y_n}]',
                                      f'plant.push_start_s:={PUSH_AT_S}',
                                      f'plant.push_duration_s:={PUSH_FOR_S}'], 9.0)
-    res = simulate(scenario)
-    tip = np.stack(forward(res.position[:, 0], res.position[:, 1], *LINKS), axis=1)
-    nominal = np.stack(forward(res.reference_position[:, 0], res.reference_position[:, 1],
-                               *LINKS), axis=1)
-    delay = 40                                         # the observer's half window
-    estimate = np.full_like(tip, np.nan)
-    for k in range(delay, len(res.time)):
-        f = tip_force(*res.encoder_position[k - delay], *LINKS,
-                      res.parts['external_torque'][k])
-        if f is not None:
-            estimate[k - delay] = f
-    cfg = scenario.controller.admittance
-    return push_response(res.time, tip - nominal, estimate, (0.0, force_y_n),
-                         (cfg.x.stiffness_n_per_m, cfg.y.stiffness_n_per_m), PUSH_AT_S,
-                         PUSH_AT_S + PUSH_FOR_S)
+    return simulated_push_response(scenario, simulate(scenario))
 
 
 def figure(label, r):
@@ -158,30 +157,32 @@ def figure(label, r):
           f'back_mm={r.returned_within_m * 1e3:.2f}')
 
 
-def test_a_push_beyond_static_friction_is_yielded_to_and_the_arm_comes_back():
-    """3 N down at the tip (0.69 N m a joint, three times Table 2's static friction):
-    the estimate 100 ms after the step 10.2 % off the push (7.6 % along it, 0.2 N
-    across: the issue's 10 % narrowly missed; bound 15 %); the tip at F / K within 10 %
-    over the push's last second (4.9 %), without a limit cycle there (peak to peak over
-    its last 0.5 s within 10 % of F / K: 3.4 mm); back within 1 mm of the target 2 s
-    after the release, and staying there (0.86 mm)."""
-    r = push_run(-3.0)
-    figure('admittance_3N', r)
+@pytest.mark.parametrize('force_y_n', [-3.0, 3.0, -2.0])
+def test_a_push_beyond_static_friction_is_yielded_to_and_the_arm_comes_back(force_y_n):
+    """3 N down, 3 N up and 2 N down at the tip (0.69 and 0.46 N m a joint, three and
+    two times Table 2's static friction), the default M, D, K: every one of the issue's
+    aims (measured: the estimate 100 ms after the step 3.1, 0.7 and 4.3 % off the push;
+    the tip at F / K within 2.3, 2.3 and 5.6 % over the push's last second; peak to
+    peak over its last 0.5 s 0.11, 1.53 and 0 mm, within 10 % of F / K; back within
+    0.87, 0.44 and 0.56 mm of the target from 2 s after the release to the end)."""
+    r = push_run(force_y_n)
+    figure(f'admittance_{force_y_n:+.0f}N', r)
     final = abs(r.expected_offset_m[1])
-    assert r.estimate_error_percent <= 15.0
+    assert r.estimate_error_percent <= 10.0
     assert r.steady_error_percent <= 10.0
     assert r.steady_peak_to_peak_m <= 0.1 * final
     assert r.returned_within_m <= 1e-3
 
 
-def test_a_push_at_the_edge_of_static_friction_is_yielded_to_once_the_arm_moves():
+def test_a_push_within_static_friction_is_not_seen_and_moves_nothing():
     """1 N down at the tip is 0.23 N m a joint at this pose, as much as Table 2's static
-    friction (0.229 N m): at rest the estimate cannot tell it from the friction holding
-    the joints (100 ms after the step it is 0.8 N off: the issue's aim, 10 %, is not met
-    there), but the push is enough to break the arm away, and moving the estimate is
-    good: the tip still settles at F / K within 10 % (measured 8.4 %) and comes back."""
+    friction (0.229 N m; on this arm a 1 N push is within joint 2's at every pose, L2
+    being 0.23 m): the arm hardly slips under it, and what neither the encoder nor the
+    command shows no estimate can: 100 ms after the step the estimate is 79 % off, the
+    virtual system does not yield (the tip 93 % short of F / K), and the arm stays
+    within 1.4 mm of its target throughout (no ghost walks it away)."""
     r = push_run(-1.0)
     figure('admittance_1N', r)
     assert r.estimate_error_percent > 10.0                   # blind at rest
-    assert r.steady_error_percent <= 10.0
-    assert r.returned_within_m <= 1e-3
+    assert abs(r.steady_offset_m[1]) < 0.5 * abs(r.expected_offset_m[1])
+    assert r.returned_within_m <= 2e-3

@@ -655,7 +655,10 @@ ADMITTANCE_AIMS = {'estimate_error_percent': 10.0, 'steady_error_percent': 10.0,
 
 def admittance_defaults() -> list[str]:
     """The admittance experiment's settings, which ``--set`` may change."""
+    from twolink_core.control.admittance import ADMITTANCE_STANDSTILL_BAND_RAD
     return ['controller.mode:=admittance', 'controller.observer_gain_per_s:=50.0',
+            'controller.compensator.standstill_error_band_rad:='
+            f'{ADMITTANCE_STANDSTILL_BAND_RAD}',
             'trajectory.kind:=step',
             f'trajectory.joint1.target_rad:={ADMITTANCE_POSE_RAD[0]}',
             f'trajectory.joint2.target_rad:={ADMITTANCE_POSE_RAD[1]}',

@@ -12,20 +12,26 @@ The virtual system is stable and passive for M > 0, D > 0, K >= 0; K = 0 leaves 
 where it was pushed. Two rules come from the estimate rather than from the virtual
 system:
 
-* **Standstill.** At standstill static friction holds whatever lies within +-Fs, and
-  the friction model's value there is 0, so the estimate of a stuck arm carries the
-  holding friction and moves with the controller's own command (the PID's integral
-  winding, the compensator's standstill push): a "ghost" of up to 1-2 N at the tip with
-  nothing touching the arm; moving, the estimate is good (sliding friction is
-  modelled). So while both joints stand still (below the compensator's dead zone) the
-  virtual system takes the estimate it had when they stuck, the last one with a joint
-  moving, until the estimate changes by more than the believed static friction on some
-  joint since they stuck (a release; a push on a stuck arm shows only once it breaks
-  the arm away): then the new one, until they move again. Measured against other rules
-  (README): without one the virtual system went wherever the ghost pushed it; taking
-  only what lay beyond Fs at standstill, it hunted between ``(F - band) / K`` and
-  ``F / K`` (33-46 mm for 50 mm); holding the last moving estimate without taking a
-  change, or averaging it first, left it 2-14 mm off after releases.
+* **Standstill and stick-slip.** At standstill static friction holds whatever lies
+  within +-Fs, and the friction model's value there is 0, so the estimate of a stuck
+  joint carries the holding friction and moves with the controller's own command (the
+  PID's integral winding, the compensator's standstill push): a "ghost" of up to 1-2 N
+  at the tip with nothing touching the arm. Sliding, the estimate is good (sliding
+  friction is modelled), but only once the observer has forgotten the stick: its
+  velocity window must hold sliding samples only and its lag must have decayed. So,
+  per joint, the virtual system takes that joint's estimate once the joint has slid
+  one way for ``trust_s`` (the observer window plus three of its time constants,
+  0.14 s by default); otherwise it keeps the torque it took last, as long as that is
+  consistent with what a stuck joint shows (within the believed static friction
+  ``band_nm`` of the estimate), and else the nearest consistent value (the estimate
+  minus the band: a push on a stuck arm or a release, by the least it can be). A
+  joint that slips for less than ``trust_s`` (the stick-slip of a set point, the
+  arm's stops and starts) moves nothing. Measured against other rules (README): with
+  none the virtual system went wherever the ghost pushed it; taking only what lay
+  beyond Fs at standstill, it hunted between ``(F - band) / K`` and ``F / K``; taking
+  every estimate while either joint moved (the rule before this one) left the
+  virtual system off its rest point after most releases (the estimates of the stops
+  and starts went in).
 * **Delay.** The estimate is late by half the observer's velocity window plus its own
   lag ``1/K_obs`` (60 ms with the defaults); a virtual system faster than that follows
   its own echo. Refused: settings whose fastest pole ``|s|`` times that delay exceeds
@@ -50,6 +56,11 @@ from twolink_core.model.kinematics import joint_rates
 
 #: the largest ``|s| * delay`` of the virtual system's fastest pole that is accepted
 MAX_POLE_DELAY_RAD = 0.5
+#: ``controller.compensator.standstill_error_band_rad`` for an arm in admittance (the
+#: experiment's and the measured runs' setting; the default, 0.5 deg, is the set point's):
+#: the compensator's full Coulomb push at 2 counts of error, so the arm comes within a
+#: millimetre of an offset that has come back (with 0.5 deg it stuck 1-3 mm off)
+ADMITTANCE_STANDSTILL_BAND_RAD = 0.002
 
 
 @dataclass(frozen=True)
@@ -110,14 +121,17 @@ class AdmittanceConfig(Config):
 class Admittance:
     """The virtual system's state, stepped once per control sample, and the admitted
     reference. ``band_nm``: the believed static friction per joint (the standstill band);
-    ``dead_zone_rad_s``: below this both joints count as standing still."""
+    ``dead_zone_rad_s``: below this a joint counts as standing still; ``trust_s``: how
+    long a joint must slide one way before its estimate is taken (0: at once)."""
 
     def __init__(self, config: AdmittanceConfig, links_m: tuple[float, float],
-                 band_nm: tuple[float, float], dead_zone_rad_s: float) -> None:
+                 band_nm: tuple[float, float], dead_zone_rad_s: float,
+                 trust_s: float = 0.0) -> None:
         self.config = config
         self.links_m = links_m
         self.band_nm = band_nm
         self.dead_zone_rad_s = dead_zone_rad_s
+        self.trust_s = trust_s
         self.reset()
 
     def reset(self) -> None:
@@ -127,25 +141,31 @@ class Admittance:
         self.force_n = (0.0, 0.0)            #: the force the last step took
         self.held = False                    #: the last admitted point was not taken
         self._before = None                  #: (offset, rate) before the last step
-        self._moving = (0.0, 0.0)            #: the last estimate with a joint moving
-        self._stuck_at = None                #: the estimate when the joints stuck
+        self.taken_nm = [0.0, 0.0]           #: per joint: the torque the rule took
+        self._sliding_s = [0.0, 0.0]         #: per joint: how long it has slid one way
+        self._direction = [0, 0]             #: per joint: -1, 0 (standing) or 1
 
     def update(self, tau_nm: tuple, at_q: tuple, qd_meas: tuple, dt_s: float) -> None:
         """One control sample: the joint estimate ``tau_nm`` at the pose ``at_q`` it is
-        at, through the standstill rule, as a tip force (0 near a singular pose and below
-        ``force_threshold_n``, at most ``max_force_n``), and the virtual system stepped
-        with it."""
-        if all(abs(v) < self.dead_zone_rad_s for v in qd_meas):
-            if self._stuck_at is None:                 # the joints have just stuck
-                self._stuck_at = tau_nm
-            elif any(abs(t - s) > band for t, s, band in zip(tau_nm, self._stuck_at,
-                                                              self.band_nm)):
-                self._stuck_at = self._moving = tau_nm  # a new push, or a release
-            tau_nm = self._moving                      # what it was when they stuck
-        else:
-            self._stuck_at = None
-            self._moving = tau_nm
-        f = tip_force_estimate(*at_q, *self.links_m, tau_nm)
+        at, through the standstill rule (per joint: taken once the joint has slid one way
+        for ``trust_s``, else the torque taken before, moved into the estimate's static
+        friction band when it lies outside), as a tip force (0 near a singular pose and
+        below ``force_threshold_n``, at most ``max_force_n``), and the virtual system
+        stepped with it."""
+        for j in (0, 1):
+            v = qd_meas[j]
+            direction = 0 if abs(v) < self.dead_zone_rad_s else (1 if v > 0.0 else -1)
+            if direction != 0 and direction == self._direction[j]:
+                self._sliding_s[j] += dt_s
+            else:
+                self._sliding_s[j] = dt_s if direction else 0.0
+            self._direction[j] = direction
+            gap = tau_nm[j] - self.taken_nm[j]
+            if direction != 0 and self._sliding_s[j] >= self.trust_s:
+                self.taken_nm[j] = tau_nm[j]
+            elif abs(gap) > self.band_nm[j]:
+                self.taken_nm[j] = tau_nm[j] - math.copysign(self.band_nm[j], gap)
+        f = tip_force_estimate(*at_q, *self.links_m, tuple(self.taken_nm))
         if f is None:
             f = (0.0, 0.0)
         size, limit = math.hypot(*f), self.config.max_force_n
@@ -258,3 +278,32 @@ def push_response(time_s, offset_m, estimate_n, force_n: tuple[float, float],
         / math.hypot(*expected),
         steady_peak_to_peak_m=float(np.ptp(held[len(held) // 2:], axis=0).max()),
         returned_within_m=float(np.hypot(*back.T).max()) if len(back) else math.nan)
+
+
+def simulated_push_response(scenario, result) -> PushResponse:
+    """:class:`PushResponse` of an offline run (``twolink_core.sim.simulation.simulate``)
+    of ``scenario`` with its scripted push (``plant.push_*``): the tip against its
+    nominal point, the estimate of each sample at the pose it is at (half the observer's
+    window earlier, where the velocity it used is centred)."""
+    import numpy as np
+    arm = scenario.robot.arm
+    links = (arm.link1_length_m, arm.link2_length_m)
+
+    def tip(q):
+        return np.stack(forward(q[:, 0], q[:, 1], *links), axis=1)
+
+    nominal = tip(result.reference_position)
+    delay = round(0.5 * scenario.controller.observer_window_s
+                  * scenario.timing.control_rate_hz)
+    estimate = np.full_like(nominal, np.nan)
+    for k in range(delay, len(result.time)):
+        f = tip_force_estimate(*result.encoder_position[k - delay], *links,
+                               result.parts['external_torque'][k])
+        if f is not None:
+            estimate[k - delay] = f
+    cfg, plant = scenario.controller.admittance, scenario.plant
+    start = plant.push_start_s
+    return push_response(result.time, tip(result.position) - nominal, estimate,
+                         tuple(plant.push_force_n),
+                         (cfg.x.stiffness_n_per_m, cfg.y.stiffness_n_per_m), start,
+                         start + plant.push_duration_s)

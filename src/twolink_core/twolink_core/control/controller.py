@@ -174,6 +174,12 @@ class ControllerConfig(Config):
         first-order lag ``1 / K``."""
         return 0.5 * self.observer_window_s + 1.0 / self.observer_gain_per_s
 
+    def estimate_settle_s(self) -> float:
+        """How long a joint must slide before the observer's estimate has forgotten a
+        stick: its whole velocity window and three time constants ``1 / K`` of its lag
+        (e^-3, 5 % left)."""
+        return self.observer_window_s + 3.0 / self.observer_gain_per_s
+
     def gains(self, index: int) -> PidGains:
         """PID gains of joint ``index``."""
         return (self.joint1, self.joint2)[index]
@@ -251,10 +257,12 @@ class ArmController:
                          for j in (0, 1))
             self.admittance = Admittance(config.admittance,
                                          (arm.link1_length_m, arm.link2_length_m), band,
-                                         config.compensator.dead_zone_rad_s)
+                                         config.compensator.dead_zone_rad_s,
+                                         config.estimate_settle_s())
         else:                                   # new M, D, K: the state goes on
             self.admittance.config = config.admittance
             self.admittance.dead_zone_rad_s = config.compensator.dead_zone_rad_s
+            self.admittance.trust_s = config.estimate_settle_s()
 
     def reset(self) -> None:
         """Forget integral and derivative history (e.g. after a restart or a fault)."""
