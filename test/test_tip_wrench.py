@@ -135,3 +135,44 @@ def test_the_admittance_experiment_equals_the_offline_loop_and_reports_each_aim(
     report = (tmp_path / 'report.html').read_text()
     assert '<h2>admittance</h2>' in report and 'back at the target' in report
     assert (tmp_path / 'admittance.png').is_file()
+
+
+def test_admittance_publishes_what_it_admitted_and_took_as_the_offline_loop(make_session):
+    """Mode admittance, a scripted 3 N push down from 0.8 s for 0.5 s: at every control
+    sample ``admittance/reference`` carries the admitted reference (position, velocity)
+    with the joint torques the virtual system took (effort), and ``admittance/wrench``
+    the tip force it took, each the offline loop's bit for bit; both readers match
+    before the first sample (the controller makes its writers at start-up)."""
+    from twolink_core.sim.simulation import simulate
+    from twolink_runner.experiments import admittance_defaults
+    shorter = ['plant.push_start_s:=0.8', 'plant.push_duration_s:=0.5']
+    end_s = 1.6
+    session = make_session(overrides=[*admittance_defaults(), *shorter])
+    states = session.record(interfaces.JOINT_STATES, JointState)
+    admitted = session.record(interfaces.ADMITTANCE_REFERENCE, JointState)
+    taken = session.record(interfaces.ADMITTANCE_WRENCH, WrenchStamped)
+    session.start(start_simulation=False)
+    session.spin_until(lambda: admitted.subscription.get_publisher_count() >= 1 and
+                       taken.subscription.get_publisher_count() >= 1, 30, 'the controller')
+    session.start_simulation()
+    session.run_until_sim_time(end_s, timeout_s=120)
+    session.settle_last_step()
+    session.close()
+    offline_run = simulate(build_scenario(None, [*admittance_defaults(), *shorter],
+                                          end_s + 0.1))         # past the graph's last step
+    want = offline_run.parts
+    plant_pos = joint_state_arrays(states.messages)[1]
+    assert np.array_equal(plant_pos, offline_run.position[:len(plant_pos)])
+    stamps, pos, vel = joint_state_arrays(admitted.messages)
+    n = len(stamps)
+    assert n >= 1500 and np.array_equal(stamps, np.arange(n) * 1_000_000)
+    effort = np.array([m.effort for m in admitted.messages])
+    assert np.array_equal(pos, want['admittance_position'][:n])
+    assert np.array_equal(vel, want['admittance_velocity'][:n])
+    assert np.array_equal(effort, want['admittance_torque'][:n])
+    got = np.array([(stamp_to_ns(m.header.stamp), m.wrench.force.x, m.wrench.force.y)
+                    for m in taken.messages])
+    m = len(got)
+    assert m >= 1500 and np.array_equal(got[:, 0], np.arange(m) * 1_000_000)
+    assert np.array_equal(got[:, 1:], want['admittance_force'][:m])
+    assert np.abs(got[800:1300, 2]).max() > 2.0          # it took the push (3 N down)

@@ -3,7 +3,10 @@
 Subscribes ``encoder/joint_states`` and ``reference`` (sensor_msgs/JointState; the
 reference carries acceleration in ``effort``); publishes ``joint{1,2}/pwm``
 (std_msgs/Float64, counts) and ``controller/terms`` (std_msgs/Float64MultiArray: the
-command's parts in volts). It never sees the plant's truth.
+command's parts in volts); with the momentum observer ``external_torque_estimate`` and
+``tip_wrench_estimate``, and in mode admittance ``admittance/reference`` and
+``admittance/wrench`` (what the virtual system admitted and took). It never sees the
+plant's truth.
 
 At each control step (encoder stamp on the control grid) it waits for the reference of
 the latest trajectory step at or before that stamp, then computes
@@ -48,6 +51,7 @@ from twolink_core.device.protocol import TermsFlags
 from twolink_core.errors import InputError
 from twolink_core.graph.health import OK
 from twolink_core.loop import kernel
+from twolink_core.loop.codes import ADMITTANCE
 from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_core.timing.rates import NS_PER_S
 from twolink_core.wire.cdr import Float64MultiArrayEncoder
@@ -93,6 +97,11 @@ class ControllerNode(CountingNode):
         if cfg['controller'].observer_gain_per_s > 0.0:
             self._estimate_pubs = self._make_estimate_pubs()
         self._links_m = (cfg['robot'].arm.link1_length_m, cfg['robot'].arm.link2_length_m)
+        # mode admittance's admitted reference and the force it took: made at start-up
+        # (so that a reader matches before the first sample), or when the mode turns to it
+        self._admittance_pubs = None
+        if cfg['controller'].mode == ADMITTANCE:
+            self._admittance_pubs = self._make_admittance_pubs()
         self._on_device = cfg['controller'].location == 'device'
         if self._on_device:
             self._law_pub = self.create_publisher(Float64MultiArray, interfaces.DEVICE_CONFIG,
@@ -249,17 +258,38 @@ class ControllerNode(CountingNode):
         terms = []
         for name in interfaces.CONTROLLER_TERM_NAMES:
             terms.extend(getattr(out, name))
+        if self.controller.admittance is not None:
+            self._publish_admittance(stamp, self.controller.admittance)
         self._publish_outputs(stamp, terms, out.pwm)
         observer = self.controller.observer
         if observer is not None and observer.ready:
             self._publish_estimate(stamp - observer.delay_samples * self._sample_clock.period_ns,
                                    observer)
 
+    def _make_pubs(self, joint_topic: str, wrench_topic: str) -> tuple:
+        """A JointState and a WrenchStamped writer (the estimate's, the admittance's)."""
+        return (self.create_counted_publisher(JointState, joint_topic, qos.LOOP),
+                self.create_counted_publisher(WrenchStamped, wrench_topic, qos.LOOP))
+
     def _make_estimate_pubs(self) -> tuple:
-        return (self.create_counted_publisher(JointState, interfaces.EXTERNAL_TORQUE_ESTIMATE,
-                                              qos.LOOP),
-                self.create_counted_publisher(WrenchStamped, interfaces.TIP_WRENCH_ESTIMATE,
-                                              qos.LOOP))
+        return self._make_pubs(interfaces.EXTERNAL_TORQUE_ESTIMATE,
+                               interfaces.TIP_WRENCH_ESTIMATE)
+
+    def _make_admittance_pubs(self) -> tuple:
+        return self._make_pubs(interfaces.ADMITTANCE_REFERENCE, interfaces.ADMITTANCE_WRENCH)
+
+    @staticmethod
+    def _publish_pair(pubs: tuple, stamp: int, q, qd, tau, force) -> None:
+        """``q``, ``qd`` and the joint torques ``tau`` on the JointState writer, the tip
+        ``force`` (x, y in base_link; None: no message) on the WrenchStamped one."""
+        pubs[0].publish(joint_state_bytes(stamp, q, qd, tau))
+        if force is None:
+            return
+        msg = WrenchStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, NS_PER_S)
+        msg.header.frame_id = BASE_FRAME
+        msg.wrench.force.x, msg.wrench.force.y = force
+        pubs[1].publish(msg)
 
     def _publish_estimate(self, stamp: int, observer) -> None:
         """The observer's external torques and tip force, stamped with the sample they
@@ -267,16 +297,17 @@ class ControllerNode(CountingNode):
         if self._estimate_pubs is None:
             self._estimate_pubs = self._make_estimate_pubs()
         tau = observer.estimate
-        self._estimate_pubs[0].publish(joint_state_bytes(stamp, observer.at_q,
-                                                         observer.at_qd, tau))
-        force = tip_force_estimate(*observer.at_q, *self._links_m, tau)
-        if force is None:
-            return
-        msg = WrenchStamped()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, NS_PER_S)
-        msg.header.frame_id = BASE_FRAME
-        msg.wrench.force.x, msg.wrench.force.y = force
-        self._estimate_pubs[1].publish(msg)
+        self._publish_pair(self._estimate_pubs, stamp, observer.at_q, observer.at_qd, tau,
+                           tip_force_estimate(*observer.at_q, *self._links_m, tau))
+
+    def _publish_admittance(self, stamp: int, admittance) -> None:
+        """The sample's admitted reference with the joint torques the virtual system
+        took, and the tip force it took (before the commands, as the terms)."""
+        if self._admittance_pubs is None:
+            self._admittance_pubs = self._make_admittance_pubs()
+        q, qd, _ = admittance.admitted
+        self._publish_pair(self._admittance_pubs, stamp, q, qd, admittance.taken_nm,
+                           admittance.force_n)
 
     def _publish_outputs(self, stamp: int, terms: list, pwm) -> None:
         """The sample's terms, then its PWM commands (and their live-feed copies)."""

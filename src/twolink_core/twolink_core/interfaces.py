@@ -32,6 +32,15 @@ EXTERNAL_TORQUE_ESTIMATE = 'external_torque_estimate'
 #: geometry_msgs/WrenchStamped, the same: the tip force J^-T tau_ext in base_link (none
 #: sent where the arm is straight or folded)
 TIP_WRENCH_ESTIMATE = 'tip_wrench_estimate'
+#: sensor_msgs/JointState, controller -> you, recorder, in ``controller.mode`` admittance:
+#: at each control sample the admitted reference the PID follows (position, velocity: the
+#: nominal reference's tip plus the virtual system's offset, through the inverse
+#: kinematics) and, as effort, the external joint torques the virtual system took [N m]
+#: (the estimate through its standstill rule)
+ADMITTANCE_REFERENCE = 'admittance/reference'
+#: geometry_msgs/WrenchStamped, the same: the tip force the virtual system took (past its
+#: threshold and clip), in base_link
+ADMITTANCE_WRENCH = 'admittance/wrench'
 #: sensor_msgs/JointState, plant -> bridge, trajectory (its stamps are the graph's time),
 #: recorder: true position, velocity, and effort = motor output torque at the joint [N*m].
 JOINT_STATES = 'joint_states'

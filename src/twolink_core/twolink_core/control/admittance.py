@@ -141,6 +141,7 @@ class Admittance:
         self.force_n = (0.0, 0.0)            #: the force the last step took
         self.held = False                    #: the last admitted point was not taken
         self._before = None                  #: (offset, rate) before the last step
+        self.admitted = None                 #: the last admitted (q, qd, qdd)
         self.taken_nm = [0.0, 0.0]           #: per joint: the torque the rule took
         self._sliding_s = [0.0, 0.0]         #: per joint: how long it has slid one way
         self._direction = [0, 0]             #: per joint: -1, 0 (standing) or 1
@@ -204,7 +205,8 @@ class Admittance:
             self.held = True
         else:
             self.held = admitted is None
-        return admitted if admitted is not None else (q_d, qd_d, qdd_d)
+        self.admitted = admitted if admitted is not None else (q_d, qd_d, qdd_d)
+        return self.admitted
 
     def _admitted(self, q_d: tuple, qd_d: tuple, qdd_d: tuple):
         l1, l2 = self.links_m

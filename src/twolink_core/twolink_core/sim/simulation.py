@@ -171,7 +171,8 @@ def simulate(scenario: Scenario) -> SimulationResult:
     cols = {name: np.zeros((n, 2)) for name in (
         'position', 'velocity', 'encoder_position', 'encoder_velocity', 'reference_position',
         'reference_velocity', 'pwm', 'voltage', 'motor_torque', 'friction_torque',
-        'p', 'i', 'd', 'friction', 'feedforward', 'external_torque')}
+        'p', 'i', 'd', 'friction', 'feedforward', 'external_torque', 'admittance_position',
+        'admittance_velocity', 'admittance_torque', 'admittance_force')}
     time = np.zeros(n)
     for k in range(n):
         time[k] = loop.timing.stamp_ns(k) / NS_PER_S
@@ -192,6 +193,13 @@ def simulate(scenario: Scenario) -> SimulationResult:
                 cols[name][k] = getattr(last, name)
         if loop.controller.observer is not None:
             cols['external_torque'][k] = loop.controller.observer.estimate
-    parts = {name: cols.pop(name) for name in ('p', 'i', 'd', 'friction', 'feedforward',
-                                               'external_torque')}
+        admittance = loop.controller.admittance
+        if admittance is not None and admittance.admitted is not None:
+            cols['admittance_position'][k] = admittance.admitted[0]
+            cols['admittance_velocity'][k] = admittance.admitted[1]
+            cols['admittance_torque'][k] = admittance.taken_nm
+            cols['admittance_force'][k] = admittance.force_n
+    parts = {name: cols.pop(name) for name in (
+        'p', 'i', 'd', 'friction', 'feedforward', 'external_torque', 'admittance_position',
+        'admittance_velocity', 'admittance_torque', 'admittance_force')}
     return SimulationResult(time=time, parts=parts, **cols)
