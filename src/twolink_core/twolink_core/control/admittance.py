@@ -23,8 +23,9 @@ system:
   one way for ``trust_s`` (the observer window plus three of its time constants,
   0.14 s by default); otherwise it keeps the torque it took last, as long as that is
   consistent with what a stuck joint shows (within the believed static friction
-  ``band_nm`` of the estimate), and else the nearest consistent value (the estimate
-  minus the band: a push on a stuck arm or a release, by the least it can be). A
+  ``band_nm`` of the estimate), and else the nearest consistent value (the edge of the
+  estimate's band on the side of the torque taken before: a push on a stuck arm or a
+  release, by the least it can be). A
   joint that slips for less than ``trust_s`` (the stick-slip of a set point, the
   arm's stops and starts) moves nothing. Measured against other rules (README): with
   none the virtual system went wherever the ghost pushed it; taking only what lay
@@ -58,8 +59,9 @@ from twolink_core.model.kinematics import joint_rates
 MAX_POLE_DELAY_RAD = 0.5
 #: ``controller.compensator.standstill_error_band_rad`` for an arm in admittance (the
 #: experiment's and the measured runs' setting; the default, 0.5 deg, is the set point's):
-#: the compensator's full Coulomb push at 2 counts of error, so the arm comes within a
-#: millimetre of an offset that has come back (with 0.5 deg it stuck 1-3 mm off)
+#: the compensator's full Coulomb push at 2 counts of error. With 0.5 deg the arm stuck
+#: 1-3 mm off an offset that had come back; with this it came within 1 mm in 30 of the
+#: 40 runs of the README's range (benchmarks/admittance_sweep.py)
 ADMITTANCE_STANDSTILL_BAND_RAD = 0.002
 
 
