@@ -158,8 +158,11 @@ def test_admittance_publishes_what_it_admitted_and_took_as_the_offline_loop(make
     session.run_until_sim_time(end_s, timeout_s=120)
     session.settle_last_step()
     session.close()
+    # the plant runs on while the probe catches up (beside a busy core 565 steps past
+    # end_s, seen): the offline loop as long as the longest record
+    steps = max(len(states.messages), len(admitted.messages), len(taken.messages))
     offline_run = simulate(build_scenario(None, [*admittance_defaults(), *shorter],
-                                          end_s + 0.1))         # past the graph's last step
+                                          (steps + 1) / 1000.0))
     want = offline_run.parts
     plant_pos = joint_state_arrays(states.messages)[1]
     assert np.array_equal(plant_pos, offline_run.position[:len(plant_pos)])
