@@ -38,6 +38,9 @@ from twolink_hardware.firmware import FirmwareDevice
 GRAY = (0, 1, 3, 2)
 #: a hung MCU is reset by its hardware watchdog after this long (the LPC1768 port's WDT)
 HARDWARE_WATCHDOG_MS = 100
+#: a tick loop woken at most this late replays the ticks it missed (below the firmware's
+#: shortest host watchdog, 50 ms, so a replay never trips it)
+REPLAY_MAX_MS = 20
 
 
 @dataclass
@@ -234,8 +237,9 @@ class VirtualMcu:
                 self.device.set_encoder(j, GRAY[n % 4])
             self._pin_count[j] = n
 
-    def tick(self, now_us: int, plant_steps: int = 1) -> None:
-        """One MCU clock tick at ``now_us``, after ``plant_steps`` plant periods."""
+    def tick(self, now_us: int, plant_steps: int = 1, receive: bool = True) -> None:
+        """One MCU clock tick at ``now_us``, after ``plant_steps`` plant periods;
+        ``receive``: take the bytes the host has sent (a replayed tick does not)."""
         with self._lock:
             if self._replug_at_us is not None and now_us >= self._replug_at_us:
                 self.link.plug()
@@ -248,7 +252,7 @@ class VirtualMcu:
                 self.resets += 1
                 self.boot()
                 stalled = False
-            incoming = self._mangle(self.link.read())
+            incoming = self._mangle(self.link.read()) if receive else b''
             if not stalled:
                 if incoming:
                     self._last_rx_us = now_us
@@ -267,14 +271,15 @@ class VirtualMcu:
                 self.stats['bytes_out'] += len(out)
                 self.stats['frames_out'] += out.count(0)
                 self.link.write(self._mangle(out))
-                self._count_cycle()
+                self._count_cycle(receive)
 
-    def _count_cycle(self) -> None:
-        """While armed: a tick with no new frame from the host since the last is late."""
+    def _count_cycle(self, received: bool = True) -> None:
+        """While armed: a tick with no new frame from the host since the last is late (a
+        replayed tick, which takes no bytes, is not the host's lateness)."""
         frames = self.device.frames_ok
         if not self.device.status & Status.DISARMED:
             self.stats['armed_ticks'] += 1
-            if frames == self._frames_seen:
+            if received and frames == self._frames_seen:
                 self.stats['late_ticks'] += 1
         self.stats['frames_in'] += frames - self._frames_seen
         self._frames_seen = frames
@@ -291,17 +296,26 @@ class VirtualMcu:
         self._last_status = status
 
     def serve(self, stop: threading.Event) -> None:
-        """Tick every plant period until ``stop``. The MCU's clock is the wall clock: a
-        tick that comes late (this process was descheduled) integrates the plant steps it
-        missed with the held voltages and then runs the firmware once, at the timer's last
-        due grid point, so bytes from the host are stamped within a period of their arrival
-        as the UART would see them;
-        replaying the missed ticks instead would age those bytes and trip the watchdog
-        for a stall of the simulator, not of the host."""
+        """Tick every plant period until ``stop``. The MCU's clock is the wall clock. A
+        tick that comes up to :data:`REPLAY_MAX_MS` late (this process was descheduled:
+        on a VM with steal time, one wake-up in five, seen) first replays the ticks it
+        missed, each at its grid point and without the host's bytes, as a
+        microcontroller's timer would have run them; the host's bytes go to the tick due
+        last, so they are stamped within a period of their arrival. Later than that (the
+        simulator hung), it integrates the plant steps it missed with the held voltages
+        and runs the firmware once, at the grid point due last: replaying a long stall
+        would trip the watchdog for a stall of the simulator, not of the host."""
         period_us = int(round(self.period_s * 1e6))
+        replay_max = max(1, (REPLAY_MAX_MS * 1000) // period_us)
         next_us = self.now_us()
         while not stop.is_set():
             steps = 1 + max(0, (self.now_us() - next_us) // period_us)
+            if 1 < steps <= replay_max:
+                for k in range(steps - 1):
+                    self.tick(next_us + k * period_us, 1, receive=False)
+                next_us += (steps - 1) * period_us
+                self.stats['late_wakeups'] += 1
+                steps = 1
             # the timer's grid point due last (a hardware timer keeps its grid)
             self.tick(next_us + (steps - 1) * period_us, steps)
             self.stats['late_wakeups'] += steps > 1
