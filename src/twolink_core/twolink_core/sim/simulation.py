@@ -164,6 +164,14 @@ class LoopStep:
         self.step_index += 1
 
 
+#: :attr:`SimulationResult.parts`, (n, 2) each: the command's terms [V], the observer's
+#: external torques [N m], and in mode admittance the admitted reference [rad, rad/s],
+#: the joint torques [N m] and tip force [N] its virtual system took (zeros otherwise)
+PART_NAMES = ('p', 'i', 'd', 'friction', 'feedforward', 'external_torque',
+              'admittance_position', 'admittance_velocity', 'admittance_torque',
+              'admittance_force')
+
+
 def simulate(scenario: Scenario) -> SimulationResult:
     """Run ``scenario`` offline; row k holds the signals at ``t_k`` and the command after."""
     loop = LoopStep(scenario)
@@ -171,8 +179,7 @@ def simulate(scenario: Scenario) -> SimulationResult:
     cols = {name: np.zeros((n, 2)) for name in (
         'position', 'velocity', 'encoder_position', 'encoder_velocity', 'reference_position',
         'reference_velocity', 'pwm', 'voltage', 'motor_torque', 'friction_torque',
-        'p', 'i', 'd', 'friction', 'feedforward', 'external_torque', 'admittance_position',
-        'admittance_velocity', 'admittance_torque', 'admittance_force')}
+        *PART_NAMES)}
     time = np.zeros(n)
     for k in range(n):
         time[k] = loop.timing.stamp_ns(k) / NS_PER_S
@@ -199,7 +206,5 @@ def simulate(scenario: Scenario) -> SimulationResult:
             cols['admittance_velocity'][k] = admittance.admitted[1]
             cols['admittance_torque'][k] = admittance.taken_nm
             cols['admittance_force'][k] = admittance.force_n
-    parts = {name: cols.pop(name) for name in (
-        'p', 'i', 'd', 'friction', 'feedforward', 'external_torque', 'admittance_position',
-        'admittance_velocity', 'admittance_torque', 'admittance_force')}
+    parts = {name: cols.pop(name) for name in PART_NAMES}
     return SimulationResult(time=time, parts=parts, **cols)
