@@ -9,8 +9,8 @@ Per run, through ``twolink_core.control.admittance.push_response``: the estimate
 after the step within 10 % of the push, the tip over the push's last second within 10 %
 of F / K, its peak to peak over the last 0.5 s within 10 % of F / K (no limit cycle),
 and back within 1 mm of the target from 2 s after the release to the end; also whether
-the virtual system's own offset was back within 1 mm then (the admitted reference,
-from the PID's proportional term), which tells the standstill rule's part from the
+the virtual system's own offset was back within 1 mm then (the admitted reference the
+offline loop records), which tells the standstill rule's part from the
 set-point controller's. Settings the delay rule refuses are counted as refused; the
 counts are printed for every setting and for those whose F / K lies within the offset
 limit and whose slowest virtual pole decays at 4 rad/s or faster (the range the README
@@ -75,11 +75,9 @@ def run(case: tuple) -> dict:
         return np.stack(forward(q[:, 0], q[:, 1], *links), axis=1)
 
     nominal = tip(res.reference_position)
-    gains = scenario.controller
-    admitted = res.encoder_position + res.parts['p'] / np.array([gains.joint1.p,
-                                                                 gains.joint2.p])
+    admitted = tip(res.parts['admittance_position'])
     back = res.time >= PUSH_AT_S + PUSH_FOR_S + 2.0
-    offset_back = np.hypot(*(tip(admitted) - nominal)[back].T).max()
+    offset_back = np.hypot(*(admitted - nominal)[back].T).max()
     return {**row, 'estimate_error_percent': r.estimate_error_percent,
             'steady_error_percent': r.steady_error_percent,
             'peak_to_peak_m': r.steady_peak_to_peak_m,
