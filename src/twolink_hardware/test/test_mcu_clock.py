@@ -38,3 +38,4 @@ def test_a_late_wakeup_replays_its_ticks_and_a_hung_one_does_not(monkeypatch):
                      *replayed, (7000, 1, True),        # 5 ms late: every tick, in order
                      (58_000, 51, True)]                # 50 ms late: once, 51 plant steps
     assert mcu.stats['late_wakeups'] == 2
+    assert mcu.stats['unrun_ticks'] == 50               # the firmware ran none of those

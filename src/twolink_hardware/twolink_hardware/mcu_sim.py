@@ -156,7 +156,8 @@ class VirtualMcu:
         self._replug_at_us: int | None = None
         self.resets = 0
         self.stats = dict.fromkeys(('bytes_in', 'bytes_out', 'frames_in', 'frames_out',
-                                    'armed_ticks', 'late_ticks', 'late_wakeups'), 0)
+                                    'armed_ticks', 'late_ticks', 'late_wakeups',
+                                    'unrun_ticks', 'host_silence_max_ms'), 0)
         self.boot()
 
     # -- clock and lifecycle ------------------------------------------------------------
@@ -255,6 +256,7 @@ class VirtualMcu:
             incoming = self._mangle(self.link.read()) if receive else b''
             if not stalled:
                 if incoming:
+                    self._note_host_silence(now_us)
                     self._last_rx_us = now_us
                     self.stats['bytes_in'] += len(incoming)
                 self.device.receive(incoming, now_us)
@@ -272,6 +274,13 @@ class VirtualMcu:
                 self.stats['frames_out'] += out.count(0)
                 self.link.write(self._mangle(out))
                 self._count_cycle(receive)
+
+    def _note_host_silence(self, now_us: int) -> None:
+        """Bytes came at ``now_us``: the longest silence of the host while the device was
+        armed (what its command watchdog measures) is a stat, ``host_silence_max_ms``."""
+        if not self.device.status & Status.DISARMED:
+            self.stats['host_silence_max_ms'] = max(self.stats['host_silence_max_ms'],
+                                                    (now_us - self._last_rx_us) // 1000)
 
     def _count_cycle(self, received: bool = True) -> None:
         """While armed: a tick with no new frame from the host since the last is late (a
@@ -304,7 +313,8 @@ class VirtualMcu:
         last, so they are stamped within a period of their arrival. Later than that (the
         simulator hung), it integrates the plant steps it missed with the held voltages
         and runs the firmware once, at the grid point due last: replaying a long stall
-        would trip the watchdog for a stall of the simulator, not of the host."""
+        would trip the watchdog for a stall of the simulator, not of the host; those
+        missed ticks, which the firmware never ran, are the stat ``unrun_ticks``."""
         period_us = int(round(self.period_s * 1e6))
         replay_max = max(1, (REPLAY_MAX_MS * 1000) // period_us)
         next_us = self.now_us()
@@ -319,6 +329,7 @@ class VirtualMcu:
             # the timer's grid point due last (a hardware timer keeps its grid)
             self.tick(next_us + (steps - 1) * period_us, steps)
             self.stats['late_wakeups'] += steps > 1
+            self.stats['unrun_ticks'] += steps - 1
             next_us += steps * period_us
             delay = (next_us - self.now_us()) / 1e6
             if delay > 0:
