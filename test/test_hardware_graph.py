@@ -3,10 +3,8 @@ replaced by the serial driver bridge and ``twolink mcu-sim`` running the firmwar
 Each test bounds its time and ends every process it started (GraphSession.close)."""
 import os
 import re
-import signal
 import subprocess
 import sys
-import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
@@ -17,6 +15,7 @@ from std_msgs.msg import Float64MultiArray
 
 from graph_helpers import figure
 from graph_helpers import joint_state_arrays
+from graph_helpers import stall_process
 from graph_helpers import steady_error_deg
 from graph_helpers import wait_for_log
 from graph_helpers import wait_for_more
@@ -78,6 +77,14 @@ def bridge_log(session):
 
 def mcu_log(session):
     return open(session.mcu.log_path).read()
+
+
+def mcu_stats(session):
+    """The virtual MCU's ``stats:`` line (written as it exits) as a dict of numbers."""
+    line = re.search(r'stats: (.*)', mcu_log(session))
+    assert line, mcu_log(session)
+    return {key: float(value) for key, value in
+            (item.split('=') for item in line.group(1).split())}
 
 
 #: The firmware's 50 ms command watchdog trips on host stalls of that length, and under
@@ -172,24 +179,25 @@ def test_the_loop_on_the_device_holds_the_set_point_and_rides_out_host_stalls(
     figure('device_loop_terms_seen', f'{len(terms)}')
     assert len(terms) > 0
     pid = session.graph.node(BRIDGE).pid
-    marks = {}
+    marks, lasted = {}, {}
     for stall_s in (0.2, 0.6):
         before = states.last_stamp_ns()
-        os.kill(pid, signal.SIGSTOP)
-        time.sleep(stall_s)                          # the fault itself: a host stall
-        os.kill(pid, signal.SIGCONT)
+        lasted[stall_s] = stall_process(pid, stall_s)      # the fault itself
+        figure(f'device_loop_host_stall_{stall_s:g}_s_lasted_s', f'{lasted[stall_s]:.3f}')
         session.run_until_sim_time(before / 1e9 + stall_s + 1.0, timeout_s=30)
         marks[stall_s] = before
     controller_log = open(session.graph.node(interfaces.CONTROLLER_NODE).log_path).read()
     session.close()
-    assert 'watchdog tripped' not in mcu_log(session), mcu_log(session)
+    stats = mcu_stats(session)
+    figure('device_loop_mcu_stats', stats)
+    assert 'watchdog tripped' not in mcu_log(session), (lasted, mcu_log(session))
     assert 'fault: device disarmed' not in bridge_log(session)
     assert 'reference underrun' in controller_log          # the 0.6 s stall, past the lead
     stamps, pos, _ = joint_state_arrays(states.messages)
     after = stamps > marks[0.2]
     held = steady_error_deg(stamps[after], pos[after], TARGET)
     figure('device_loop_error_after_stalls_deg', f'{held[0]:.3f}/{held[1]:.3f}')
-    assert np.all(held < 0.5), held                   # held the set point through both
+    assert np.all(held < 0.5), (held, stats)          # held the set point through both
 
 
 def test_the_firmware_in_qemu_closes_the_loop_and_holds_the_set_point(make_session,
@@ -298,21 +306,18 @@ def test_host_stall_mcu_zeroes_pwm_within_50_ms_and_waits_for_enable(make_sessio
     check_faults = _device_faults(session, program)
     session.start(timeout_s=60)
     session.run_until_sim_time(1.0, timeout_s=30)
-    pid = session.graph.node(BRIDGE).pid
-    os.kill(pid, signal.SIGSTOP)
-    time.sleep(0.5)                                 # the fault itself: a 0.5 s host stall
-    os.kill(pid, signal.SIGCONT)
+    stall_s = stall_process(session.graph.node(BRIDGE).pid, 0.5)   # a 0.5 s host stall
     wait_for_log(session, lambda: mcu_log(session), 'watchdog tripped: PWM 0')
     wait_for_log(session, lambda: bridge_log(session), 'fault: device disarmed (watchdog)')
     match = re.search(r'watchdog tripped: PWM 0 ([0-9.]+) ms', mcu_log(session))
     assert match, mcu_log(session)
     silent_ms = float(match.group(1))
-    print(f'host stalled 0.5 s: MCU PWM 0 after {silent_ms} ms without a byte')
+    print(f'host stalled {stall_s:.3f} s: MCU PWM 0 after {silent_ms} ms without a byte')
     # the firmware trips at 50 ms of silence (its C core's unit test, on a simulated
     # clock); this stand-in is a Python process the host schedules, which notices late
     # when its own loop is late (seen: 112 ms beside a busy core). What must hold here:
     # it tripped on the stall's silence, not before it, and within the stall
-    assert 50.0 <= silent_ms < 500.0, mcu_log(session)
+    assert 50.0 <= silent_ms < 1000.0 * stall_s, (stall_s, mcu_log(session))
     assert 'watchdog 50 ms' in bridge_log(session)                # the firmware's default
     wait_for_zero_volts(session, voltage)
     # the identification's handling: the fault once, as a watchdog trip; it enables
