@@ -9,6 +9,7 @@ Figures are printed as ``FIGURE name=value`` for the README's reliability table.
 import os
 import re
 import signal
+import subprocess
 import time
 
 import numpy as np
@@ -90,6 +91,24 @@ class Run:
 
     def finish(self, timeout_s=120.0):
         codes = {h: p.wait(timeout_s) for h, p in self.procs.items()}
+        assert codes == {'a': 0, 'b': 0}, (self.output('a'), self.output('b'))
+
+    def stop(self, timeout_s=60.0):
+        """Ctrl-C to both hosts' `twolink up`; each exits 0 within ``timeout_s``, or the
+        test fails with where its threads are (Python stacks, and native ones with gdb:
+        a runner once did not stop within 60 s in CI, and nothing said where it was)."""
+        for proc in self.procs.values():
+            proc.send_signal(signal.SIGINT)
+        codes = {}
+        for host, proc in self.procs.items():
+            try:
+                codes[host] = proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                from twolink_runner.stacks import native_stacks
+                from twolink_runner.stacks import python_stacks
+                where = python_stacks(proc.pid, self.out[host]) + native_stacks(proc.pid)
+                pytest.fail(f'host {host}: `twolink up` still running {timeout_s:g} s '
+                            f'after Ctrl-C; its threads:\n{where}\n{self.output(host)}')
         assert codes == {'a': 0, 'b': 0}, (self.output('a'), self.output('b'))
 
     def bag_data(self):
@@ -273,7 +292,4 @@ def test_a_host_killed_the_other_warns_and_holds_safe(hosts, tmp_path, domain_id
     wait_for_text(lambda: lines_since(run.log('b'), a_killed_at),
                   'no encoder/joint_states for', 10.0)
     assert 'exited' not in run.output('b').rsplit('respawned', 1)[-1]
-    for proc in run.procs.values():
-        proc.send_signal(signal.SIGINT)
-    codes = {h: p.wait(60) for h, p in run.procs.items()}
-    assert codes == {'a': 0, 'b': 0}
+    run.stop()

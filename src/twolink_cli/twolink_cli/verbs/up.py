@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import os
 import signal
 import time
@@ -164,6 +165,7 @@ def run_up(args: argparse.Namespace) -> int:
         # the writers feed the view at its rate: no 1 kHz stream leaves the graph for it
         overrides.append(f'timing.live_feed_hz:={args.foxglove_rate}')
     # rclpy only now: every other verb, and a refused `up`, starts without it
+    from twolink_ros.process import STACK_DUMP_SIGNAL
     from twolink_runner.processes import Supervisor
     from twolink_runner.session import GraphSession
     session = GraphSession(params_file=args.params, overrides=overrides,
@@ -197,6 +199,8 @@ def run_up(args: argparse.Namespace) -> int:
     started = time.monotonic()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, session.request_stop)
+    # where a runner that does not stop is: its threads' stacks on stderr, as a node's
+    faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True)
 
     def supervise() -> None:
         """Report exits, respawn, and release a respawned plant (it waits for ~/start)
