@@ -19,6 +19,7 @@ from graph_helpers import clean_starts
 from graph_helpers import figure
 from graph_helpers import integral_of_a_fresh_pid
 from graph_helpers import offline
+from graph_helpers import timed_fault
 from graph_helpers import wait_for_text
 from twolink_core import interfaces
 from twolink_runner.netns import TwoHosts
@@ -122,24 +123,35 @@ def test_the_namespaces_hold_only_loopback_and_the_veth(hosts):
         assert 'default' not in hosts.routes(h)
 
 
+#: the lockstep timeout of the outage test [s]: what the test is about is that simulated
+#: time waits for what reliable DDS holds back, so the timeout (2 s by default) must not
+#: end the wait however long a starved machine takes to bring the link back and repair
+LOCKSTEP_OUTAGE_TIMEOUT_S = 20.0
+
+
 def test_lockstep_across_hosts_equals_offline_through_a_1_s_link_outage(hosts, tmp_path,
                                                                        domain_id):
     """The veth down for 1 s mid-run: in lockstep simulated time waits (the lockstep
-    timeout, 2 s, is longer), reliable DDS delivers what was held back, and the run goes
-    on where it stopped: the recorded run equals the offline simulation bit for bit."""
-    run = Run(hosts, tmp_path, domain_id, 'lockstep', 4.0)
+    timeout is longer), reliable DDS delivers what was held back, and the run goes on
+    where it stopped: the recorded run equals the offline simulation bit for bit."""
+    run = Run(hosts, tmp_path, domain_id, 'lockstep', 4.0,
+              extra=['--set', f'timing.lockstep_timeout_s:={LOCKSTEP_OUTAGE_TIMEOUT_S:g}'])
     run.wait_for('a', 'graph matched')
     run.wait_for_sim('a', 1.0)                  # mid-run (4 s); not a wall-clock wait
-    hosts.link(False)
-    time.sleep(1.0)                             # the fault itself: 1 s without the link
-    hosts.link(True)
+    outage_s = timed_fault(lambda: hosts.link(False), lambda: hosts.link(True), 1.0)
+    figure('multi_host_lockstep_outage_s', round(outage_s, 3))
     run.finish()
+    log_a, log_b = run.log('a'), run.log('b')
+    assert 'Traceback' not in log_a + log_b
+    # a step the watchdogs answered with 0 V is not the offline run: say so, and why
+    timed_out = [line for line in (log_a + log_b).splitlines()
+                 if any(needle in line for needle in ('watchdog: no command',
+                                                      'stepping with 0 V', 'stepping on'))]
+    assert not timed_out, (outage_s, timed_out)
     js = run.bag_data().find(interfaces.JOINT_STATES)
     n = len(js.stamp)
     assert n == 4001 and np.array_equal(js.stamp, np.arange(n) * 1_000_000)
     assert np.array_equal(js.fields['position'], offline(n / 1000.0).position[:n])
-    log_a, log_b = run.log('a'), run.log('b')
-    assert 'Traceback' not in log_a + log_b
     # the outage held a step for the 1 s the link was down, and not much longer
     wait_ms = float(re.search(r'longest_wait_ms=([\d.]+)', log_a).group(1))
     assert wait_ms > 900.0, log_a
