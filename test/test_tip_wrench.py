@@ -129,6 +129,9 @@ def test_the_admittance_experiment_equals_the_offline_loop_and_reports_each_aim(
     assert response['force_n'] == [0.0, -3.0]
     assert response['expected_offset_m'] == pytest.approx([0.0, -0.05])
     assert abs(response['estimate_n'][1] + 3.0) < 1.0
+    # the plot's force the virtual system took and its admitted reference, every sample
+    assert summary['admittance']['samples_taken'] >= 2000
+    assert summary['admittance']['samples_admitted'] >= 2000
     claims = [c for c in summary['claims'] if c['claim'].startswith('admittance')]
     assert len(claims) == 4
     assert claims[-1]['verdict'].startswith('not measured')     # the run ended at 2.5 s

@@ -142,15 +142,24 @@ def torque_profiles(profile, with_rotor, limit_nm: float, path: str, title: str)
     plt.close(fig)
 
 
-def admittance(time, applied, estimate, offset, expected, path: str) -> None:
-    """Mode admittance under a push: the applied tip force and its estimate, and the tip's
-    offset from its nominal point beside F / K, per base-frame axis."""
+def admittance(time, applied, estimate, offset, expected, path: str, taken=None,
+               admitted=None) -> None:
+    """Mode admittance under a push: the applied tip force, its estimate and the force the
+    virtual system took (``taken``: its standstill rule), and the tip's offset from its
+    nominal point beside the admitted reference's (``admitted``) and F / K, per
+    base-frame axis."""
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for i, (axis, color) in enumerate((('x', 'tab:blue'), ('y', 'tab:orange'))):
         axes[0].plot(time, applied[:, i], '--', color=color, label=f'applied {axis}')
         axes[0].plot(time, estimate[:, i], '-', color=color, lw=0.8, alpha=0.8,
                      label=f'estimate {axis}')
+        if taken is not None:
+            axes[0].plot(time, taken[:, i], '-.', color=color, lw=1.6,
+                         label=f'taken {axis}')
         axes[1].plot(time, 1e3 * offset[:, i], '-', color=color, label=f'tip offset {axis}')
+        if admitted is not None:
+            axes[1].plot(time, 1e3 * admitted[:, i], '--', color=color, lw=1.2,
+                         label=f'admitted {axis}')
         if np.isfinite(expected[i]) and expected[i] != 0.0:
             axes[1].axhline(1e3 * expected[i], ls=':', color=color, label=f'F / K {axis}')
     axes[0].set_ylabel('tip force [N]')

@@ -668,12 +668,27 @@ def admittance_defaults() -> list[str]:
 
 
 def _wrench_records(record: dict):
-    """The probe records the controller's tip force estimate (the bag has the loop's
-    topics only)."""
+    """The probe records the controller's tip force estimate and what its virtual system
+    took and admitted (the bag has the loop's topics only)."""
     def attach(session: GraphSession) -> None:
         from geometry_msgs.msg import WrenchStamped
+        from sensor_msgs.msg import JointState
         record['estimate'] = session.record(interfaces.TIP_WRENCH_ESTIMATE, WrenchStamped)
+        record['taken'] = session.record(interfaces.ADMITTANCE_WRENCH, WrenchStamped)
+        record['admitted'] = session.record(interfaces.ADMITTANCE_REFERENCE, JointState)
     return attach
+
+
+def _by_stamp(t_ns, messages, values) -> np.ndarray:
+    """(n, 2) rows of ``values(msg)`` at the sample of each message's stamp (NaN where
+    none came)."""
+    from twolink_ros.messages import stamp_to_ns
+    out = np.full((len(t_ns), 2), np.nan)
+    for msg in messages:
+        k = int(np.searchsorted(t_ns, stamp_to_ns(msg.header.stamp)))
+        if k < len(t_ns):
+            out[k] = values(msg)
+    return out
 
 
 def admittance(ctx: Context) -> dict:
@@ -683,7 +698,6 @@ def admittance(ctx: Context) -> dict:
     the applied force, the return, each beside the issue's aim."""
     from twolink_core.control.admittance import push_response
     from twolink_core.model.kinematics import forward
-    from twolink_ros.messages import stamp_to_ns
     defaults = admittance_defaults()
     scenario = build_scenario(ctx.params, [*defaults, *ctx.set])
     record = {}
@@ -696,24 +710,31 @@ def admittance(ctx: Context) -> dict:
     nominal = np.stack(forward(sig.reference_position[:, 0], sig.reference_position[:, 1],
                                *links), axis=1)
     offset = tip - nominal
-    estimate = np.full_like(offset, np.nan)
     t_ns = np.round(sig.time * NS_PER_S).astype(np.int64)
-    for msg in record['estimate'].messages:
-        k = int(np.searchsorted(t_ns, stamp_to_ns(msg.header.stamp)))
-        if k < len(t_ns):
-            estimate[k] = (msg.wrench.force.x, msg.wrench.force.y)
+
+    def force(msg):
+        return msg.wrench.force.x, msg.wrench.force.y
+
+    estimate = _by_stamp(t_ns, record['estimate'].messages, force)
+    taken = _by_stamp(t_ns, record['taken'].messages, force)
+    admitted_q = _by_stamp(t_ns, record['admitted'].messages, lambda m: m.position)
+    admitted = np.stack(forward(admitted_q[:, 0], admitted_q[:, 1], *links), axis=1) - nominal
     cfg = scenario.controller.admittance
     start, end = plant.push_start_s, plant.push_start_s + plant.push_duration_s
-    force = tuple(plant.push_force_n)
-    response = push_response(sig.time, offset, estimate, force,
+    push = tuple(plant.push_force_n)
+    response = push_response(sig.time, offset, estimate, push,
                              (cfg.x.stiffness_n_per_m, cfg.y.stiffness_n_per_m), start, end)
     applied = np.zeros_like(offset)
-    applied[(sig.time >= start) & (sig.time < end)] = force
+    applied[(sig.time >= start) & (sig.time < end)] = push
     plot = os.path.join(ctx.out, 'admittance.png')
-    plots.admittance(sig.time, applied, estimate, offset, response.expected_offset_m, plot)
+    plots.admittance(sig.time, applied, estimate, offset, response.expected_offset_m, plot,
+                     taken=taken, admitted=admitted)
     return {'response': response.to_dict(), 'aims': ADMITTANCE_AIMS, 'plot': plot,
             'admittance': cfg.to_dict(), 'pose_rad': list(ADMITTANCE_POSE_RAD),
-            'observer_gain_per_s': scenario.controller.observer_gain_per_s}
+            'observer_gain_per_s': scenario.controller.observer_gain_per_s,
+            # samples with the virtual system's force and admitted reference (plotted)
+            'samples_taken': int(np.isfinite(taken[:, 0]).sum()),
+            'samples_admitted': int(np.isfinite(admitted[:, 0]).sum())}
 
 
 EXPERIMENTS = {'setpoint': setpoint, 'tracking': tracking,
