@@ -24,10 +24,7 @@ Run with the workspace sourced: ``python benchmarks/device_loop.py [--seconds S]
 from __future__ import annotations
 
 import argparse
-import os
-import signal
 import tempfile
-import time
 
 import numpy as np
 from sensor_msgs.msg import JointState
@@ -40,6 +37,7 @@ from twolink_core.control.trajectory import Trajectory
 from twolink_core.control.trajectory import TrajectoryConfig
 from twolink_core.device.loop_setup import unpack_terms
 from twolink_core.device.protocol import TermsFlags
+from twolink_runner.faults import stall_process
 from twolink_runner.session import GraphSession
 
 DOMAIN = 95
@@ -65,11 +63,11 @@ def run(board: str, location: str, stall_s: float, seconds: float) -> dict:
             if location != 'host' else None
         session.start(timeout_s=60)
         session.run_until_sim_time(seconds / 2, timeout_s=60 + 3 * seconds)
+        stalled_s = 0.0
         if stall_s > 0.0:
-            pid = session.graph.node(interfaces.BRIDGE_NODE).pid
-            os.kill(pid, signal.SIGSTOP)
-            time.sleep(stall_s)                    # the fault itself: a host stall
-            os.kill(pid, signal.SIGCONT)
+            # the fault itself, a host stall, timed above the graph's priority
+            stalled_s = stall_process(session.graph.node(interfaces.BRIDGE_NODE).pid,
+                                      stall_s)
         session.run_until_sim_time(seconds, timeout_s=60 + 3 * seconds)
         underruns = 0
         if device_terms is not None:
@@ -87,7 +85,7 @@ def run(board: str, location: str, stall_s: float, seconds: float) -> dict:
     # the bridge names every latched stop the device reports (both boards)
     bridge_log = open(session.graph.node(interfaces.BRIDGE_NODE).log_path).read()
     trips = bridge_log.count('device disarmed (watchdog)')
-    return {'rmse_deg': rmse, 'trips': trips, 'underruns': underruns}
+    return {'rmse_deg': rmse, 'trips': trips, 'underruns': underruns, 'stalled_s': stalled_s}
 
 
 def main() -> None:
@@ -109,7 +107,8 @@ def main() -> None:
             for stall in stalls:
                 rows[board, location, stall] = got = run(board, location, stall,
                                                          args.seconds)
-                print(f'{board:4s} {location:13s} stall {stall * 1000:4.0f} ms: RMSE '
+                print(f'{board:4s} {location:13s} stall {stall * 1000:4.0f} ms '
+                      f'(lasted {got["stalled_s"] * 1000:.0f}): RMSE '
                       f'{got["rmse_deg"][0]:.2f} / {got["rmse_deg"][1]:.2f} deg, watchdog '
                       f'trips {got["trips"]}, underrun ticks {got["underruns"]}', flush=True)
     show_bare('baseline again', bare_loop(2.0))

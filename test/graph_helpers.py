@@ -1,9 +1,5 @@
 """Helpers of the topic-level tests: message arrays, the offline reference run, service
-calls, event predicates (a log line seen, messages counted) for ``spin_until``, and
-faults of a set length."""
-import os
-import signal
-import threading
+calls and event predicates (a log line seen, messages counted) for ``spin_until``."""
 import time
 
 import numpy as np
@@ -17,47 +13,6 @@ from twolink_ros.messages import stamp_to_ns
 def figure(name, value):
     """A measured figure, printed (``pytest -s`` shows them; never a pass mark)."""
     print(f'FIGURE {name}={value}')
-
-
-#: SCHED_FIFO priority of the thread that times a fault: above the graph's realtime
-#: processes (timing.realtime_priority, 50) and the virtual MCU's tick loop (60)
-FAULT_PRIORITY = 90
-
-
-def timed_fault(begin, end, seconds):
-    """Call ``begin()``, ``seconds`` later ``end()`` (SIGSTOP and SIGCONT of a process,
-    a link down and up), from a thread at :data:`FAULT_PRIORITY`; return how long the
-    fault lasted [s], from ``begin`` done to ``end`` done. The test process runs at
-    normal priority beside realtime graphs: its own ``time.sleep(0.6)`` between the two
-    can end whenever the scheduler gives it a core again, and a 0.6 s host stall became
-    one of over 1 s (a 1 s watchdog tripped in CI, the host's first byte 1 s after its
-    last). Without the right to SCHED_FIFO, normal scheduling (the length returned says
-    what the fault was)."""
-    lasted = []
-
-    def run():
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FAULT_PRIORITY))
-        except (PermissionError, OSError):
-            pass
-        begin()
-        began = time.monotonic()
-        time.sleep(seconds)
-        end()
-        lasted.append(time.monotonic() - began)
-    thread = threading.Thread(target=run, name='timed-fault')
-    thread.start()
-    thread.join()
-    if not lasted:
-        raise RuntimeError('the fault thread failed (its traceback is above)')
-    return lasted[0]
-
-
-def stall_process(pid, seconds):
-    """Stop process ``pid`` for ``seconds`` (a host stall: SIGSTOP, SIGCONT), timed by
-    :func:`timed_fault`; returns the stall's length [s]."""
-    return timed_fault(lambda: os.kill(pid, signal.SIGSTOP),
-                       lambda: os.kill(pid, signal.SIGCONT), seconds)
 
 
 def joint_state_arrays(messages):

@@ -15,12 +15,12 @@ from std_msgs.msg import Float64MultiArray
 
 from graph_helpers import figure
 from graph_helpers import joint_state_arrays
-from graph_helpers import stall_process
 from graph_helpers import steady_error_deg
 from graph_helpers import wait_for_log
 from graph_helpers import wait_for_more
 from twolink_core import interfaces
 from twolink_core.control.trajectory import TrajectoryConfig
+from twolink_runner.faults import stall_process
 
 pytestmark = [pytest.mark.ros, pytest.mark.wallclock]   # the virtual MCU keeps time
 

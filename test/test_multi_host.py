@@ -19,9 +19,9 @@ from graph_helpers import clean_starts
 from graph_helpers import figure
 from graph_helpers import integral_of_a_fresh_pid
 from graph_helpers import offline
-from graph_helpers import timed_fault
 from graph_helpers import wait_for_text
 from twolink_core import interfaces
+from twolink_runner.faults import timed_fault
 from twolink_runner.netns import TwoHosts
 from twolink_runner.netns import available
 
