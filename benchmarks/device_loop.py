@@ -73,6 +73,9 @@ def run(board: str, location: str, stall_s: float, seconds: float) -> dict:
         if device_terms is not None:
             underruns = sum(1 for m in device_terms.messages
                             if unpack_terms(m.data)[1] & TermsFlags.UNDERRUN)
+        # the bridge names every latched stop the device reports (both boards); read
+        # before the close, once the host stops sending the device trips as it should
+        bridge_log = open(session.graph.node(interfaces.BRIDGE_NODE).log_path).read()
     finally:
         session.close()
     stamps = np.array([m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec
@@ -82,8 +85,6 @@ def run(board: str, location: str, stall_s: float, seconds: float) -> dict:
     ref = np.array([traj.sample(t / 1e9).position for t in stamps])
     keep = stamps >= 1e9                           # after the first second
     rmse = np.degrees(np.sqrt(np.mean((ref[keep] - pos[keep]) ** 2, axis=0)))
-    # the bridge names every latched stop the device reports (both boards)
-    bridge_log = open(session.graph.node(interfaces.BRIDGE_NODE).log_path).read()
     trips = bridge_log.count('device disarmed (watchdog)')
     return {'rmse_deg': rmse, 'trips': trips, 'underruns': underruns, 'stalled_s': stalled_s}
 

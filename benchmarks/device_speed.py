@@ -55,6 +55,8 @@ def run_rate(rate_hz: int, seconds: float) -> dict:
         states = session.record(interfaces.JOINT_STATES, JointState)
         session.start(timeout_s=60)
         session.run_until_sim_time(seconds, timeout_s=60 + 3 * seconds)
+        # the run's trips, read before the close: the device trips once the host stops
+        trips = open(session.mcu.log_path).read().count('watchdog tripped')
     finally:
         session.close()
     mcu = stats_line(open(session.mcu.log_path).read(), 'stats:')
@@ -71,7 +73,7 @@ def run_rate(rate_hz: int, seconds: float) -> dict:
             'unanswered_share': rt['unanswered'] / max(1.0, rt['samples']),
             'resent': dev.get('cycles_resent', float('nan')),
             'error_deg': np.degrees(np.abs(target - pos).mean(axis=0)),
-            'trips': open(session.mcu.log_path).read().count('watchdog tripped')}
+            'trips': trips}
 
 
 def show_bare(label: str, period_s: float, figures: dict) -> None:
