@@ -191,7 +191,7 @@ def test_realtime_link_outage_gives_0_v_then_resumes_bumpless(hosts, tmp_path, d
     resumed = [line for line in lines_since(log_a, down_ns / 1e9).splitlines()
                if 'commands resumed' in line]
     assert resumed, log_a
-    resume_s = float(resumed[0].split('[')[2].split(']')[0]) - up_ns / 1e9
+    resume_s = stamp_of(resumed[0]) - up_ns / 1e9
     # bumpless: the controller restarted from a clean state after the gap
     starts = clean_starts(log_b)
     assert len(starts) >= 2, log_b
@@ -217,6 +217,17 @@ def test_realtime_link_outage_gives_0_v_then_resumes_bumpless(hosts, tmp_path, d
     figure('multi_host_realtime_final_error_deg', np.round(final_error, 3).tolist())
 
 
+def stamp_of(line):
+    """The wall-clock stamp [s] of a ROS log line (``[LEVEL] [stamp] [node]: text``)."""
+    return float(line.split('[')[2].split(']')[0])
+
+
+def wait_for_line(read, needle, timeout_s):
+    """:func:`wait_for_text`, then the first line of ``read()`` holding ``needle``."""
+    wait_for_text(read, needle, timeout_s)
+    return next(line for line in read().splitlines() if needle in line)
+
+
 def lines_since(log, since):
     """The lines of a ROS log stamped after ``since`` (wall clock): what a node wrote
     after an event, never a line from before it (a continuation line goes with its
@@ -224,7 +235,7 @@ def lines_since(log, since):
     kept, keep = [], False
     for line in log.splitlines():
         if line.startswith('['):
-            keep = float(line.split('[')[2].split(']')[0]) > since
+            keep = stamp_of(line) > since
         if keep:
             kept.append(line)
     return '\n'.join(kept)
@@ -244,7 +255,7 @@ def zero_volts_after(log, fault_at):
             joint, tripped = text.split('/')[0], False
         else:
             continue
-        events.append((float(line.split('[')[2].split(']')[0]), joint, tripped))
+        events.append((stamp_of(line), joint, tripped))
     events.sort()
     held = {}
     for stamp, joint, tripped in events:
@@ -280,22 +291,26 @@ def test_a_host_killed_the_other_warns_and_holds_safe(hosts, tmp_path, domain_id
     for pid in run.node_pids('b'):
         os.kill(pid, signal.SIGKILL)
     run.wait_for('b', 'respawned')
-    # the respawned controller's commands reached host a, each joint's after the kill (a
-    # bridge that tripped and resumed in a stall at start-up has the line already: CI
-    # once went on at once, killed host a before b's new controller had any input, and
-    # that controller, never having had a message, rightly never warned); a hang
-    # detector, not a bound (the respawn's time is the figure below)
+    # the respawned controller's commands reached host a, each joint's after its first
+    # sample (it logs that line before it publishes): a bridge that tripped and resumed
+    # in a stall at start-up has the line already (CI once went on at once, killed host a
+    # before b's new controller had any input, and that controller, never having had a
+    # message, rightly never warned), and on a starved machine the dead controller's last
+    # commands, delivered late, resumed it 79 ms after the kill. A hang detector, not a
+    # bound (the respawn's time is the figure below)
+    first = wait_for_line(lambda: lines_since(run.log('b'), killed_at),
+                          'first control sample', 150.0)
     for pwm in interfaces.PWM:
-        wait_for_text(lambda: lines_since(run.log('a'), killed_at),
+        wait_for_text(lambda: lines_since(run.log('a'), stamp_of(first)),
                       f'{pwm}: commands resumed', 150.0)
     log_a = run.log('a')
     zero_after_s = zero_volts_after(log_a, killed_at)    # a figure (see the outage test)
     assert run.procs['a'].poll() is None and 'exited' not in run.output('a')
     figure('multi_host_killed_host_0v_after_s', round(zero_after_s, 3))
-    resumed = [line for line in lines_since(log_a, killed_at).splitlines()
+    resumed = [line for line in lines_since(log_a, stamp_of(first)).splitlines()
                if 'commands resumed' in line]
     figure('multi_host_kill_to_respawned_control_s',
-           round(float(resumed[0].split('[')[2].split(']')[0]) - killed_at, 3))
+           round(stamp_of(resumed[0]) - killed_at, 3))
     # now host a's nodes: host b's controller warns, and its process stays up
     a_killed_at = time.time()
     for pid in run.node_pids('a'):
