@@ -277,7 +277,9 @@ class VirtualMcu:
 
     def _note_host_silence(self, now_us: int) -> None:
         """Bytes came at ``now_us``: the longest silence of the host while the device was
-        armed (what its command watchdog measures) is a stat, ``host_silence_max_ms``."""
+        armed is a stat, ``host_silence_max_ms`` (a lower bound of what its watchdog
+        measures: the firmware counts from the last valid frame, a corrupted one is
+        bytes without a frame)."""
         if not self.device.status & Status.DISARMED:
             self.stats['host_silence_max_ms'] = max(self.stats['host_silence_max_ms'],
                                                     (now_us - self._last_rx_us) // 1000)

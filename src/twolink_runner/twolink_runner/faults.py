@@ -5,8 +5,10 @@ keep off the CPU.
 The test or benchmark process runs at normal priority beside realtime graphs (their
 processes at SCHED_FIFO 50, the virtual MCU's tick loop at 60): its own
 ``time.sleep(0.6)`` between the two ends of a fault can end whenever the scheduler gives
-it a core again, and a 0.6 s host stall became one of over 1 s (a 1 s device watchdog
-tripped in CI, the host's first byte 1 s after its last).
+it a core again, so the fault lasts longer than it says. In CI a 1 s device watchdog
+tripped after a 0.6 s host stall, the device 1 s without a byte from the host (the
+stall's own length was not measured then; here, the host resumes within 10 ms of
+SIGCONT).
 """
 from __future__ import annotations
 
