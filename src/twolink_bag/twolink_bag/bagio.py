@@ -183,6 +183,23 @@ class _Writer(Writer):
             self.max_timestamp = timestamp
 
 
+def new_bag_path(path: str, compression: str) -> Path:
+    """The path of a bag to create, refused (:class:`BagError`) if it exists or the
+    compression is unknown."""
+    bag = Path(path)
+    if bag.exists():
+        raise BagError(f'{bag} exists already, not overwriting')
+    if compression not in COMPRESSIONS:
+        raise BagError(f'unknown compression {compression!r}')
+    return bag
+
+
+def check_recordable(name: str, msgtype: str) -> None:
+    """Refuse (:class:`BagError`) a topic whose type the Jazzy typestore lacks."""
+    if msgtype not in TYPESTORE.fielddefs:
+        raise BagError(f'{name}: message type {msgtype} is unknown to the Jazzy typestore')
+
+
 class BagWriter:
     """A rosbag2 bag (metadata v9, MCAP storage) written from serialized messages.
 
@@ -193,11 +210,7 @@ class BagWriter:
 
     def __init__(self, path: str, compression: str = 'none', max_duration_ns: int = 0,
                  max_size_bytes: int = 0) -> None:
-        self.path = Path(path)
-        if self.path.exists():
-            raise BagError(f'{self.path} exists already, not overwriting')
-        if compression not in COMPRESSIONS:
-            raise BagError(f'unknown compression {compression!r}')
+        self.path = new_bag_path(path, compression)
         self.compression = compression
         self.max_duration_ns = int(max_duration_ns)
         self.max_size_bytes = int(max_size_bytes)
@@ -235,8 +248,7 @@ class BagWriter:
         """Register a topic (type must be in the Jazzy typestore)."""
         if name in self.topics:
             return
-        if msgtype not in TYPESTORE.fielddefs:
-            raise BagError(f'{name}: message type {msgtype} is unknown to the Jazzy typestore')
+        check_recordable(name, msgtype)
         topic = _Topic(name, msgtype, list(qos), cdr_trimmer(msgtype))
         topic.connection = self._add(topic)
         self.topics[name] = topic
@@ -252,6 +264,10 @@ class BagWriter:
         topic = self.topics[name]
         self._writer.write(topic.connection, timestamp_ns, topic.trim(data))
         self.counts[name] += 1
+
+    def flush(self) -> None:
+        """Nothing to hand on: every message is with rosbags' writer already (the
+        interface of :class:`twolink_bag.writer_process.BackgroundBagWriter`)."""
 
     def _due(self, timestamp_ns: int) -> bool:
         if self.max_duration_ns and timestamp_ns - self._part_start_ns >= self.max_duration_ns:

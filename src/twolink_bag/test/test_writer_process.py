@@ -1,0 +1,116 @@
+"""The bag writer in a process of its own: the same bag as BagWriter, byte for byte, and
+what happens when either end dies."""
+import io
+import os
+from pathlib import Path
+import signal
+
+import pytest
+from test_bagio import TOPICS
+from test_bagio import messages
+import yaml
+
+from twolink_bag.bagio import BagError
+from twolink_bag.bagio import BagWriter
+from twolink_bag.bagio import make_qos
+from twolink_bag.writer_process import CONTROL
+from twolink_bag.writer_process import RECORD_HEAD
+from twolink_bag.writer_process import BackgroundBagWriter
+from twolink_bag.writer_process import serve
+
+
+def write_both(tmp_path, n, **options):
+    """The same messages through BagWriter and BackgroundBagWriter; their two bags."""
+    bags = tmp_path / 'direct' / 'bag', tmp_path / 'process' / 'bag'
+    writers = BagWriter(str(bags[0]), **options), BackgroundBagWriter(str(bags[1]), **options)
+    for writer in writers:
+        for topic, msgtype in TOPICS:
+            writer.add_topic(topic, msgtype, [make_qos(True)])
+    for topic, stamp, raw in messages(n):
+        for writer in writers:
+            writer.write(topic, stamp, raw)
+    paths = [writer.close() for writer in writers]
+    assert paths == list(bags)
+    assert dict(writers[0].counts) == dict(writers[1].counts)
+    return bags
+
+
+def files(bag: Path) -> dict:
+    return {p.name: p.read_bytes() for p in sorted(bag.iterdir())}
+
+
+def test_the_bag_is_the_one_bagwriter_writes_byte_for_byte(tmp_path):
+    """Several MCAP chunks, every batch size boundary crossed: the same files."""
+    direct, process = write_both(tmp_path, 1500)
+    assert (direct / 'bag.mcap').stat().st_size > 2 ** 20
+    assert files(direct) == files(process)
+
+
+def test_split_and_zstd_run_in_the_writer_process(tmp_path):
+    direct, process = write_both(tmp_path, 400, compression='zstd',
+                                 max_size_bytes=200_000)
+    assert files(direct) == files(process)
+    meta = yaml.safe_load((process / 'metadata.yaml').read_text())
+    assert len(meta['rosbag2_bagfile_information']['relative_file_paths']) > 1
+
+
+def test_refused_at_once_as_bagwriter_refuses(tmp_path):
+    (tmp_path / 'there').mkdir()
+    with pytest.raises(BagError, match='exists already'):
+        BackgroundBagWriter(str(tmp_path / 'there'))
+    with pytest.raises(BagError, match='unknown compression'):
+        BackgroundBagWriter(str(tmp_path / 'bag'), compression='lz4')
+    writer = BackgroundBagWriter(str(tmp_path / 'bag'))
+    with pytest.raises(BagError, match='unknown to the Jazzy typestore'):
+        writer.add_topic('/x', 'no_pkg/msg/Nothing', [make_qos(True)])
+    writer.close()
+
+
+def records(commands_and_messages) -> bytes:
+    import pickle
+    out = b''
+    for item in commands_and_messages:
+        if isinstance(item, tuple) and isinstance(item[0], str) and item[0] in (
+                'open', 'topic', 'close'):
+            payload = pickle.dumps(item)
+            out += RECORD_HEAD.pack(CONTROL, 0, len(payload)) + payload
+        else:
+            index, stamp, data = item
+            out += RECORD_HEAD.pack(index, stamp, len(data)) + data
+    return out
+
+
+def test_the_writer_closes_the_bag_when_the_recorder_dies(tmp_path, capsys):
+    """The pipe ends without a close (the recorder was killed, mid-record even): the
+    writer process writes what it got and closes the bag properly."""
+    bag = tmp_path / 'bag'
+    sent = list(messages(30))
+    names = [name for name, _ in TOPICS]
+    stream = records([('open', str(bag), 'none', 0, 0)]
+                     + [('topic', name, msgtype, [make_qos(True)]) for name, msgtype in TOPICS]
+                     + [(names.index(t), stamp, raw) for t, stamp, raw in sent])
+    reply = io.StringIO()
+    assert serve(io.BytesIO(stream[:-5]), reply) == 0           # the last record cut short
+    assert 'stopped without closing' in capsys.readouterr().err
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['message_count'] == len(sent) - 1
+    assert '"counts"' in reply.getvalue()
+
+
+def test_a_bad_stream_is_one_line_of_error(tmp_path):
+    reply = io.StringIO()
+    assert serve(io.BytesIO(records([(0, 0, b'xx')])), reply) == 2    # no bag opened
+    assert 'error' in reply.getvalue()
+
+
+def test_a_dead_writer_process_is_a_bag_error_naming_it(tmp_path):
+    writer = BackgroundBagWriter(str(tmp_path / 'bag'))
+    writer.add_topic('/clock', 'rosgraph_msgs/msg/Clock', [make_qos(True)])
+    os.kill(writer.pid, signal.SIGKILL)
+    with pytest.raises(BagError, match='writer process stopped'):
+        for topic, stamp, raw in messages(10_000):
+            if topic == '/clock':
+                writer.write(topic, stamp, raw)
+        writer.flush()
+    with pytest.raises(BagError, match='writer process stopped'):
+        writer.close()
