@@ -1,5 +1,6 @@
 """The recorder: real rosbag2 bags, zero loss at the full rate, options, and recovery."""
 from collections import Counter
+import os
 from pathlib import Path
 import signal
 
@@ -93,22 +94,48 @@ def test_topic_selection_split_and_zstd(make_session, tmp_path):
     assert b'zstd' in raw                                        # chunk compression
 
 
-def test_sigkill_mid_write_then_recover(make_session, tmp_path, cli):
-    """After a SIGKILL the bag has no metadata; `twolink bag recover` rebuilds it with
-    every message up to the last chunk on disk (MCAP chunks are 1 MiB)."""
-    bag = tmp_path / 'bag'
+def writer_pid(session) -> int:
+    """The recorder's bag writer process (its start-up log line names it)."""
+    import re
+    log = session.graph.node(interfaces.RECORDER_NODE).log_path
+    found = re.search(r'bag writer: process (\d+)', open(log).read())
+    assert found, 'the recorder did not name its bag writer process'
+    return int(found[1])
+
+
+def wait_for_exit(pid: int, timeout_s: float) -> None:
+    """Until process ``pid`` (not a child of ours) has ended: its pidfd becomes readable."""
+    import select
+    try:
+        fd = os.pidfd_open(pid)
+    except ProcessLookupError:
+        return
+    try:
+        assert select.select([fd], [], [], timeout_s)[0], f'process {pid} still running'
+    finally:
+        os.close(fd)
+
+
+def start_then_kill(make_session, bag, which):
+    """The lockstep graph recording, 4 s in, then SIGKILL of ``which`` (the recorder
+    process, or its bag writer's); returns the session once the plant steps on without
+    the recorder."""
     # the recorder in a process of its own (to kill it alone), the loop composed
     session = make_session(record_to=str(bag), arrangement=','.join((
         interfaces.RECORDER_NODE, '+'.join(interfaces.LOOP_NODES))))
     session.record(interfaces.JOINT_STATES, JointState)
     session.start()
+    writer = writer_pid(session)
     session.run_until_sim_time(4.0, timeout_s=180)
-    session.graph.kill(interfaces.RECORDER_NODE, signal.SIGKILL)
+    if which == 'recorder':
+        session.graph.kill(interfaces.RECORDER_NODE, signal.SIGKILL)
+    else:
+        os.kill(writer, signal.SIGKILL)
     # the dead recorder holds the plant for at most timing.lockstep_timeout_s, or until
-    # the plant sees it leave the graph (its DDS lease: first when the machine was slow
-    # to bring the plant to the recorder's allowed lag, seen beside a busy core); either
-    # way the plant says so and steps on without it (waited for on the plant's own word:
-    # the probe's latest stamp can lag the plant by more than the allowed lag)
+    # the plant sees it leave the graph (its DDS lease, or a recorder whose writer died
+    # leaving it); either way the plant says so and steps on without it (waited for on
+    # the plant's own word: the probe's latest stamp can lag the plant by more than the
+    # allowed lag)
     plant_log_path = session.graph.node(interfaces.PLANT_NODE).log_path
 
     def released_by_the_plant():
@@ -119,7 +146,47 @@ def test_sigkill_mid_write_then_recover(make_session, tmp_path, cli):
     released = session.now_ns(interfaces.JOINT_STATES)
     session.spin_until(lambda: session.now_ns(interfaces.JOINT_STATES) > released + 100_000_000,
                        60, 'the plant to step on without the recorder', allow_dead=True)
+    return session, writer
+
+
+def joint_state_stamps_ns(bag: Path) -> list[int]:
+    from rosbags.highlevel import AnyReader
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == '/twolink/joint_states']
+        stamps = [reader.deserialize(raw, c.msgtype).header.stamp
+                  for c, _, raw in reader.messages(connections=conns)]
+    return [s.sec * 10 ** 9 + s.nanosec for s in stamps]
+
+
+def test_sigkill_of_the_recorder_its_writer_still_closes_the_bag(make_session, tmp_path):
+    """The recorder's bag writer runs in a process of its own: when the recorder is
+    killed, the writer writes what had been handed over and closes the bag properly
+    (summary, metadata), a prefix of what was sent, readable by rosbags and mcap."""
+    bag = tmp_path / 'bag'
+    session, writer = start_then_kill(make_session, bag, 'recorder')
+    wait_for_exit(writer, 60)
     session.close()
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    got = bag_counts_rosbags(bag)
+    assert got == bag_counts_mcap(bag) and sum(got.values()) == meta['message_count']
+    assert got['/twolink/joint_states'] > 3000           # 4 s at 1 kHz, less one batch
+    ns = joint_state_stamps_ns(bag)
+    assert ns == [k * 1_000_000 for k in range(len(ns))]
+    assert 'stopped without closing' in open(
+        session.graph.node(interfaces.RECORDER_NODE).log_path).read()
+
+
+def test_sigkill_of_the_bag_writer_then_recover(make_session, tmp_path, cli):
+    """A killed bag writer leaves its MCAP without a summary and no metadata; the
+    recorder says why it stopped and leaves the graph, which goes on; `twolink bag
+    recover` rebuilds the bag with every message up to the last chunk on disk (MCAP
+    chunks are 1 MiB)."""
+    bag = tmp_path / 'bag'
+    session, _ = start_then_kill(make_session, bag, 'writer')
+    recorder_log = session.graph.node(interfaces.RECORDER_NODE).log_path
+    session.close()
+    log = open(recorder_log).read()
+    assert 'recording stopped' in log and 'bag not closed' in log
     assert not (bag / 'metadata.yaml').exists()
     res = cli('bag', 'recover', str(bag), '--json')
     assert res.returncode == 0, res.stderr
@@ -135,10 +202,5 @@ def test_sigkill_mid_write_then_recover(make_session, tmp_path, cli):
     on_disk = sum(complete_chunk_messages(p) for p in sorted(bag.glob('*.mcap')))
     assert report['messages'] == on_disk
     # the recovered messages are a prefix of what was sent: joint_states stamps 0, 1, ... ms
-    from rosbags.highlevel import AnyReader
-    with AnyReader([out]) as reader:
-        conns = [c for c in reader.connections if c.topic == '/twolink/joint_states']
-        stamps = [reader.deserialize(raw, c.msgtype).header.stamp
-                  for c, _, raw in reader.messages(connections=conns)]
-    ns = [s.sec * 10 ** 9 + s.nanosec for s in stamps]
+    ns = joint_state_stamps_ns(out)
     assert ns == [k * 1_000_000 for k in range(len(ns))]

@@ -4,8 +4,11 @@ Subscribes every topic (or ``recorder.topics`` / ``recorder.regex``, minus
 ``recorder.exclude_regex``) with raw, serialized subscriptions: the CDR bytes go to disk
 unchanged, with each publisher's offered QoS and the Jazzy type hash. Messages are logged
 at the latest simulated time seen on ``/clock`` (what ``ros2 bag record --use-sim-time``
-does), or the node clock when ``/clock`` is not recorded. Ctrl-C or SIGTERM closes the bag
-properly; after a SIGKILL, ``twolink bag recover`` rebuilds it from what reached the disk.
+does), or the node clock when ``/clock`` is not recorded. The bag is written by a process
+of its own (:mod:`twolink_bag.writer_process`: the MCAP work on another core). Ctrl-C or
+SIGTERM closes the bag properly; so does the writer process after a SIGKILL of the
+recorder (with what had been handed over); after one of the writer process, ``twolink
+bag recover`` rebuilds the bag from what reached the disk.
 Parameters: ``recorder.*``.
 """
 from __future__ import annotations
@@ -28,6 +31,7 @@ from twolink_bag.bagio import make_qos
 from twolink_bag.transforms import DESCRIPTION_TOPIC
 from twolink_bag.transforms import TF_TOPIC
 from twolink_bag.transforms import BagTransforms
+from twolink_bag.writer_process import BackgroundBagWriter
 from twolink_core import interfaces
 from twolink_core.parameter_file import NODE_SECTIONS
 from twolink_core.wire.cdr import CdrError
@@ -55,7 +59,8 @@ def get_message(msgtype: str):
 
 
 class RecorderNode(IntraProcessNode):
-    """Raw subscriptions -> :class:`twolink_bag.bagio.BagWriter`."""
+    """Raw subscriptions -> :class:`twolink_bag.writer_process.BackgroundBagWriter` (or
+    :class:`twolink_bag.bagio.BagWriter` in this thread: ``recorder.writer_process``)."""
 
     def __init__(self) -> None:
         super().__init__(RECORDER_NODE)
@@ -64,8 +69,11 @@ class RecorderNode(IntraProcessNode):
         cfg = self._params.configs['recorder']
         self.cfg = cfg
         output = cfg.output or time.strftime('bags/twolink_%Y%m%d_%H%M%S')
-        self._writer = BagWriter(output, cfg.compression,
-                                 int(cfg.max_bag_duration_s * 1e9), cfg.max_bag_size_bytes)
+        # by default written by a process of its own, on another core
+        # (:mod:`twolink_bag.writer_process`)
+        writer = BackgroundBagWriter if cfg.writer_process else BagWriter
+        self._writer = writer(output, cfg.compression, int(cfg.max_bag_duration_s * 1e9),
+                              cfg.max_bag_size_bytes)
         # /tf and /robot_description: on by default, subject to the topic selection
         tf, described = (self._selected(t) for t in (TF_TOPIC, DESCRIPTION_TOPIC))
         self._transforms = (BagTransforms(self._writer, self._params.configs['robot'],
@@ -82,14 +90,16 @@ class RecorderNode(IntraProcessNode):
         self._states_topic = self._qualify(interfaces.JOINT_STATES)
         self._states_written = 0
         self._closing = False
+        self._failed: str | None = None           # why the bag writer stopped, if it did
         # counted: a report after the context shut down (the last sweep at exit) is
         # dropped, not raised out of a timer callback
         self._progress_pub = CountingPublisher(self.create_publisher(
             ClockMsg, interfaces.RECORDER_PROGRESS, ros_qos.LOOP))
-        self.create_timer(cfg.discovery_period_s, self._discover,
+        self.create_timer(cfg.discovery_period_s, self._tick,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._discover()
-        self.get_logger().info(f'recording to {output}')
+        self.get_logger().info(f'recording to {output}' + (
+            f' (bag writer: process {self._writer.pid})' if cfg.writer_process else ''))
 
     def _qualify(self, topic: str) -> str:
         if topic.startswith('/'):
@@ -99,6 +109,17 @@ class RecorderNode(IntraProcessNode):
 
     def _selected(self, topic: str) -> bool:
         return selects(self.cfg, topic, self.get_namespace())
+
+    def _tick(self) -> None:
+        """Discover new topics; hand what waits to the bag writer (a slow topic's
+        messages reach it within a discovery period, not only with a full batch)."""
+        if self._failed:
+            return
+        self._discover()
+        try:
+            self._writer.flush()
+        except BagError as err:
+            self._stop_recording(err)
 
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
@@ -134,23 +155,43 @@ class RecorderNode(IntraProcessNode):
             self.get_logger().info(f'recording {topic} [{msgtype}]')
 
     def _on_message(self, topic: str, is_clock: bool, data: bytes) -> None:
+        if self._failed:
+            return
         if is_clock:
             self._clock_ns = header_stamp_ns(data)
         # the graph's time (/clock) as log time; messages before the first /clock (topic
         # discovery, parameter events) at 0, where that time starts: one time base, in
         # order (a wall-clock stamp there would put them decades after the run)
         stamp = self._clock_ns if self._clock_ns >= 0 else 0
-        self._writer.write(topic, stamp, data)
-        self.received += 1
-        if topic == self._states_topic:
-            if self._transforms is not None:
-                try:
-                    self._transforms.joint_states(stamp, data)
-                except (CdrError, ValueError) as err:
-                    self._warn.warn('tf', f'{topic}: no /tf for a bad message ({err})')
-            self._states_written += 1
-            if self._states_written % PROGRESS_EVERY == 0 and not self._closing:
-                self._progress_pub.publish(encode_clock(header_stamp_ns(data)))
+        try:
+            self._writer.write(topic, stamp, data)
+            self.received += 1
+            if topic == self._states_topic:
+                self._joint_states(topic, stamp, data)
+        except BagError as err:
+            self._stop_recording(err)
+
+    def _joint_states(self, topic: str, stamp: int, data: bytes) -> None:
+        if self._transforms is not None:
+            try:
+                self._transforms.joint_states(stamp, data)
+            except (CdrError, ValueError) as err:
+                self._warn.warn('tf', f'{topic}: no /tf for a bad message ({err})')
+        self._states_written += 1
+        if self._states_written % PROGRESS_EVERY == 0 and not self._closing:
+            self._progress_pub.publish(encode_clock(header_stamp_ns(data)))
+
+    def _stop_recording(self, err: BagError) -> None:
+        """The bag writer failed (its process died, a disk error): say why, once, and leave
+        the graph's recording endpoints, so a lockstep plant pacing on this recorder sees
+        it go and steps on; the graph itself goes on."""
+        self._failed = str(err)
+        self.get_logger().error(f'recording stopped: {err}')
+        for topic, sub in list(self._subs.items()):
+            if sub is not None:
+                self.destroy_subscription(sub)
+                self._subs[topic] = None
+        self.destroy_publisher(self._progress_pub.publisher)
 
     def destroy_node(self) -> None:
         # what the writers had delivered (and so were acknowledged for) but no callback
@@ -161,15 +202,23 @@ class RecorderNode(IntraProcessNode):
             if sub is not None:
                 for data in self.take_waiting(sub):
                     sub.callback(data)
-        path = self._writer.close()
-        counts = ', '.join(f'{t}: {n}' for t, n in sorted(self._writer.counts.items()))
-        self.get_logger().info(f'bag closed: {path} ({self.received} messages; {counts})')
+        try:
+            path = self._writer.close()
+        except BagError as err:
+            self.get_logger().error(f'bag not closed: {err}')
+        else:
+            counts = ', '.join(f'{t}: {n}' for t, n in sorted(self._writer.counts.items()))
+            self.get_logger().info(f'bag closed: {path} ({self.received} messages; '
+                                   f'{counts})')
         super().destroy_node()
 
     def _status(self) -> tuple[int, str, dict]:
-        """``/diagnostics`` output task: what was written."""
-        return 0, 'recording', {'messages received': self.received,
-                                'topics': sum(1 for v in self._subs.values() if v)}
+        """``/diagnostics`` output task: what was written (ERROR once recording stopped)."""
+        values = {'messages received': self.received,
+                  'topics': sum(1 for v in self._subs.values() if v)}
+        if self._failed:
+            return 2, f'recording stopped: {self._failed}', values
+        return 0, 'recording', values
 
 
 def main(args=None) -> int:

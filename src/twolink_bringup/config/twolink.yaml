@@ -179,6 +179,7 @@
       transforms: true
       tf_rate_hz: 100.0
       discovery_period_s: 0.1
+      writer_process: true
     bench:
       joint: 1
       amplitude_counts: 255.0

@@ -36,6 +36,9 @@ class RecorderConfig(Config):
                              lo=0.0, lo_open=True, hi=10000.0, unit='Hz')
     discovery_period_s: float = spec(0.1, 'How often new topics are looked for', lo=0.01,
                                      hi=60.0, unit='s')
+    writer_process: bool = spec(True, 'Write the bag from a process of its own (the MCAP '
+                                'work on another core); false: in the recorder\'s thread, '
+                                'as on a one-core machine is cheaper')
 
     def validate(self) -> None:
         for name in ('regex', 'exclude_regex'):
