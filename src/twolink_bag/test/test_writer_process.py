@@ -114,3 +114,28 @@ def test_a_dead_writer_process_is_a_bag_error_naming_it(tmp_path):
         writer.flush()
     with pytest.raises(BagError, match='writer process stopped'):
         writer.close()
+
+
+def test_transforms_made_in_the_writer_process_are_the_recorders(tmp_path):
+    """/tf and /robot_description from the joint states, made by the writer process
+    (add_transforms), are the bytes BagTransforms writes in the recorder's thread."""
+    from twolink_bag.transforms import BagTransforms
+    from twolink_core.model.params import RobotParams
+    robot = RobotParams()
+    states = TOPICS[0][0]
+    direct = BagWriter(str(tmp_path / 'direct' / 'bag'))
+    process = BackgroundBagWriter(str(tmp_path / 'process' / 'bag'))
+    made_here = BagTransforms(direct, robot, 100.0)
+    process.add_transforms(states, robot, 100.0)
+    for writer in (direct, process):
+        for topic, msgtype in TOPICS:
+            writer.add_topic(topic, msgtype, [make_qos(True)])
+    for topic, stamp, raw in messages(300):
+        for writer in (direct, process):
+            writer.write(topic, stamp, raw)
+        if topic == states:
+            made_here.joint_states(stamp, raw)
+    bags = [writer.close() for writer in (direct, process)]
+    assert files(bags[0]) == files(bags[1])
+    assert process.counts['/tf'] == made_here.written == 30
+    assert dict(process.counts) == dict(direct.counts)

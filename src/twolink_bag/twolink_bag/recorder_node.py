@@ -74,20 +74,27 @@ class RecorderNode(IntraProcessNode):
         writer = BackgroundBagWriter if cfg.writer_process else BagWriter
         self._writer = writer(output, cfg.compression, int(cfg.max_bag_duration_s * 1e9),
                               cfg.max_bag_size_bytes)
-        # /tf and /robot_description: on by default, subject to the topic selection
+        self._states_topic = self._qualify(interfaces.JOINT_STATES)
+        # /tf and /robot_description: on by default, subject to the topic selection; made
+        # from the joint states by the writer process, or here
         tf, described = (self._selected(t) for t in (TF_TOPIC, DESCRIPTION_TOPIC))
-        self._transforms = (BagTransforms(self._writer, self._params.configs['robot'],
-                                          cfg.tf_rate_hz, tf, described)
-                            if cfg.transforms and (tf or described) else None)
+        made = cfg.transforms and (tf or described)
+        robot = self._params.configs['robot']
+        self._transforms = None
+        if made and cfg.writer_process:
+            self._writer.add_transforms(self._states_topic, robot, cfg.tf_rate_hz, tf,
+                                        described)
+        elif made:
+            self._transforms = BagTransforms(self._writer, robot, cfg.tf_rate_hz, tf,
+                                             described)
         self._subs: dict[str, object] = {}
         for topic, ours in ((TF_TOPIC, tf), (DESCRIPTION_TOPIC, described)):
-            if self._transforms is not None and ours:
-                self._subs[topic] = None           # written here, never subscribed
+            if made and ours:
+                self._subs[topic] = None           # written, never subscribed
         self._clock_ns = -1
         self._warn = Throttled(self)
         self._diagnostics = NodeDiagnostics(self, self._warn, self._status)
         self.received = 0
-        self._states_topic = self._qualify(interfaces.JOINT_STATES)
         self._states_written = 0
         self._closing = False
         self._failed: str | None = None           # why the bag writer stopped, if it did

@@ -13,6 +13,10 @@ plant waits for the recorder's progress). Records on the pipe: a head
 (:data:`RECORD_HEAD`: topic index, log time [ns], length) and the bytes; index
 :data:`CONTROL` carries a pickled command (a topic to add, or close).
 
+The recorder can have the writer make the bag's /tf and /robot_description from the
+joint states too (:meth:`BackgroundBagWriter.add_transforms`): building and serializing
+a TFMessage through rosbags' type store was a fifth of the recorder's time.
+
 If the recorder dies (SIGKILL), the pipe closes with everything it had handed over in
 it; the writer process writes that, closes the bag properly (summary, metadata.yaml)
 and says so on stderr: the bag then lacks only what was still in the recorder's batch
@@ -24,12 +28,14 @@ from __future__ import annotations
 from collections import defaultdict
 import fcntl
 import json
+import math
 from pathlib import Path
 import pickle
 import signal
 import struct
 import subprocess
 import sys
+import time
 
 from twolink_bag.bagio import BagError
 from twolink_bag.bagio import BagWriter
@@ -93,6 +99,14 @@ class BackgroundBagWriter:
         self._index[name] = len(self._index)
         self._command(('topic', name, msgtype, list(qos)))
 
+    def add_transforms(self, states_topic: str, robot, rate_hz: float, tf: bool = True,
+                       description: bool = True) -> None:
+        """/tf and /robot_description from ``states_topic``'s messages
+        (:class:`~twolink_bag.transforms.BagTransforms`), made in the writer process too:
+        the recorder hands over the joint states only."""
+        self._command(('transforms', states_topic, robot, float(rate_hz), bool(tf),
+                       bool(description)))
+
     def write(self, name: str, timestamp_ns: int, data: bytes) -> None:
         """Queue one serialized message; a full batch goes to the writer process."""
         self._pending.append(RECORD_HEAD.pack(self._index[name], timestamp_ns, len(data)))
@@ -143,10 +157,13 @@ class BackgroundBagWriter:
         if self._proc.returncode != 0 or 'counts' not in result:
             raise BagError(f'{self.path}: the bag writer failed '
                            f'({result.get("error") or f"exit status {self._proc.returncode}"})')
-        written = {name: n for name, n in result['counts'].items() if n}
-        handed = {name: n for name, n in self.counts.items() if n}
-        if written != handed:
-            raise BagError(f'{self.path}: the bag writer wrote {written}, handed {handed}')
+        written = result['counts']
+        short = {name: (written.get(name, 0), n) for name, n in self.counts.items()
+                 if written.get(name, 0) != n}
+        if short:
+            raise BagError(f'{self.path}: the bag writer wrote other counts than it was '
+                           f'handed (written, handed): {short}')
+        self.counts = defaultdict(int, written)   # with what it wrote itself (/tf)
         return Path(result['path'])
 
 
@@ -164,7 +181,10 @@ def serve(stream, reply) -> int:
     """The writer process: records from ``stream`` into one BagWriter until a close
     command, or the end of the stream (the recorder died: the bag is closed all the
     same); one line of JSON to ``reply``. Returns the exit status."""
+    from twolink_bag.transforms import BagTransforms
+    from twolink_core.wire.cdr import CdrError
     writer = None
+    transforms, states_topic, warned_s = None, None, -math.inf
     names: list[str] = []
     head_size = RECORD_HEAD.size
     unpack = RECORD_HEAD.unpack
@@ -181,7 +201,16 @@ def serve(stream, reply) -> int:
             if writer is None and index != CONTROL:
                 raise BagError('a message before the bag was opened')
             if index != CONTROL:
-                writer.write(names[index], stamp, data)
+                name = names[index]
+                writer.write(name, stamp, data)
+                if name == states_topic:
+                    try:
+                        transforms.joint_states(stamp, data)
+                    except (CdrError, ValueError) as err:
+                        if time.monotonic() - warned_s > 1.0:
+                            warned_s = time.monotonic()
+                            print(f'twolink bag writer: {name}: no /tf for a bad message '
+                                  f'({err})', file=sys.stderr, flush=True)
                 continue
             command = pickle.loads(data)
             if writer is None and command[0] != 'open':
@@ -191,6 +220,9 @@ def serve(stream, reply) -> int:
             elif command[0] == 'topic':
                 writer.add_topic(command[1], command[2], command[3])
                 names.append(command[1])
+            elif command[0] == 'transforms':
+                states_topic = command[1]
+                transforms = BagTransforms(writer, *command[2:])
             elif command[0] == 'close':
                 closed = True
                 break
