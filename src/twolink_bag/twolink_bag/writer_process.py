@@ -15,7 +15,8 @@ plant waits for the recorder's progress). Records on the pipe: a head
 
 The recorder can have the writer make the bag's /tf and /robot_description from the
 joint states too (:meth:`BackgroundBagWriter.add_transforms`): building and serializing
-a TFMessage through rosbags' type store was a fifth of the recorder's time.
+a TFMessage through rosbags' type store, at 100 Hz of graph time, was 7 % of the
+composed graph's executor thread, a third of what the recorder still took there.
 
 If the recorder dies (SIGKILL), the pipe closes with everything it had handed over in
 it; the writer process writes that, closes the bag properly (summary, metadata.yaml)
