@@ -28,8 +28,15 @@ def check_report(path, bag_states):
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=browser_path,
                                      args=['--no-sandbox', '--disable-gpu', *OFFLINE])
+        # what ended the page if it ends early (seen once beside a busy core: "Target page,
+        # context or browser has been closed" right after the load; cause not found in 55
+        # runs of the same report beside one or two busy loops): said in the failure
+        ended: list[str] = []
+        browser.on('disconnected', lambda _: ended.append('the browser disconnected'))
         try:
             page = browser.new_page()
+            page.on('crash', lambda _: ended.append('the page crashed (renderer)'))
+            page.on('close', lambda _: ended.append('the page closed'))
             page.on('console', lambda m: errors.append(m.text) if m.type == 'error' else None)
             page.on('pageerror', lambda e: errors.append(str(e)))
             page.goto(f'file://{path}')
@@ -54,6 +61,11 @@ def check_report(path, bag_states):
             page.click(f'#{ident}-play')                 # the play button runs
             page.wait_for_timeout(200)
             moved = page.get_attribute(f'#{ident}-time', 'data-time')
+        except Exception as err:
+            if ended:
+                raise AssertionError(f'Chromium ended early ({"; ".join(ended)}): '
+                                     f'{err}') from err
+            raise
         finally:
             browser.close()
     return errors, images, checked, moved
