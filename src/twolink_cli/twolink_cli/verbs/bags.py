@@ -61,7 +61,7 @@ def add_parsers(subparsers) -> None:
     rc.add_argument('--json', action='store_true')
     rc.set_defaults(func=run_replay_controller)
     r = verbs.add_parser('recover', help='rebuild a readable bag from a truncated MCAP '
-                         '(a recorder killed mid-write)')
+                         '(its writer killed mid-write)')
     r.add_argument('bag')
     r.add_argument('-o', '--output', help='new bag (default: <bag>_recovered)')
     r.add_argument('--json', action='store_true')
