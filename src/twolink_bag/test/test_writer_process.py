@@ -1,6 +1,7 @@
 """The bag writer in a process of its own: the same bag as BagWriter, byte for byte, and
 what happens when either end dies."""
 import io
+import json
 import os
 from pathlib import Path
 import signal
@@ -70,8 +71,7 @@ def records(commands_and_messages) -> bytes:
     import pickle
     out = b''
     for item in commands_and_messages:
-        if isinstance(item, tuple) and isinstance(item[0], str) and item[0] in (
-                'open', 'topic', 'close'):
+        if isinstance(item[0], str):                  # a command, else (index, stamp, data)
             payload = pickle.dumps(item)
             out += RECORD_HEAD.pack(CONTROL, 0, len(payload)) + payload
         else:
@@ -139,3 +139,29 @@ def test_transforms_made_in_the_writer_process_are_the_recorders(tmp_path):
     assert files(bags[0]) == files(bags[1])
     assert process.counts['/tf'] == made_here.written == 30
     assert dict(process.counts) == dict(direct.counts)
+
+
+def test_a_bad_joint_state_costs_its_tf_only(tmp_path, capsys):
+    """A joint_states message that does not decode is written as it came, without its
+    /tf, and the writer process says so once (in the recorder's thread the recorder's
+    throttled warning gives the same text)."""
+    from twolink_bag.transforms import BagTransforms
+    from twolink_core.model.params import RobotParams
+    robot = RobotParams()
+    states, msgtype = TOPICS[0]
+    here = BagTransforms(BagWriter(str(tmp_path / 'here')), robot, 100.0)
+    assert here.take(states, 0, b'\x00\x01\x00\x00bad').startswith(
+        f'{states}: no /tf for a bad message (')
+    assert here.written == 0
+    bag = tmp_path / 'bag'
+    stream = records([('open', str(bag), 'none', 0, 0),
+                      ('topic', states, msgtype, [make_qos(True)]),
+                      ('transforms', states, robot, 100.0, True, True),
+                      (0, 0, b'\x00\x01\x00\x00bad'), (0, 1, b'\x00\x01\x00\x00bad'),
+                      ('close',)])
+    reply = io.StringIO()
+    assert serve(io.BytesIO(stream), reply) == 0
+    err = capsys.readouterr().err
+    assert err.count('no /tf for a bad message') == 1
+    counts = json.loads(reply.getvalue())['counts']
+    assert counts == {states: 2, '/robot_description': 1}

@@ -34,7 +34,6 @@ from twolink_bag.transforms import BagTransforms
 from twolink_bag.writer_process import BackgroundBagWriter
 from twolink_core import interfaces
 from twolink_core.parameter_file import NODE_SECTIONS
-from twolink_core.wire.cdr import CdrError
 from twolink_core.wire.cdr import encode_clock
 from twolink_core.wire.cdr import header_stamp_ns
 from twolink_core.wire.recording import PROGRESS_EVERY
@@ -180,10 +179,9 @@ class RecorderNode(IntraProcessNode):
 
     def _joint_states(self, topic: str, stamp: int, data: bytes) -> None:
         if self._transforms is not None:
-            try:
-                self._transforms.joint_states(stamp, data)
-            except (CdrError, ValueError) as err:
-                self._warn.warn('tf', f'{topic}: no /tf for a bad message ({err})')
+            warning = self._transforms.take(topic, stamp, data)
+            if warning:
+                self._warn.warn('tf', warning)
         self._states_written += 1
         if self._states_written % PROGRESS_EVERY == 0 and not self._closing:
             self._progress_pub.publish(encode_clock(header_stamp_ns(data)))

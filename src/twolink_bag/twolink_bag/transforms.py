@@ -8,6 +8,7 @@ from twolink_bag.bagio import make_qos
 from twolink_core.model.urdf import joint_transforms
 from twolink_core.model.urdf import urdf_text
 from twolink_core.timing.rates import NS_PER_S
+from twolink_core.wire.cdr import CdrError
 from twolink_core.wire.cdr import decode_joint_state
 from twolink_core.wire.cdr import header_stamp_ns
 
@@ -73,3 +74,12 @@ class BagTransforms:
         self.writer.write(TF_TOPIC, log_ns, tf_message_cdr(self.robot.arm, state.stamp_ns,
                                                            *state.position))
         self.written += 1
+
+    def take(self, topic: str, log_ns: int, raw: bytes) -> str | None:
+        """:meth:`joint_states`, a bad message answered with the warning to give (the
+        recorder's thread and the writer process each give it their own way), else None."""
+        try:
+            self.joint_states(log_ns, raw)
+        except (CdrError, ValueError) as err:
+            return f'{topic}: no /tf for a bad message ({err})'
+        return None

@@ -183,7 +183,6 @@ def serve(stream, reply) -> int:
     command, or the end of the stream (the recorder died: the bag is closed all the
     same); one line of JSON to ``reply``. Returns the exit status."""
     from twolink_bag.transforms import BagTransforms
-    from twolink_core.wire.cdr import CdrError
     writer = None
     transforms, states_topic, warned_s = None, None, -math.inf
     names: list[str] = []
@@ -205,13 +204,10 @@ def serve(stream, reply) -> int:
                 name = names[index]
                 writer.write(name, stamp, data)
                 if name == states_topic:
-                    try:
-                        transforms.joint_states(stamp, data)
-                    except (CdrError, ValueError) as err:
-                        if time.monotonic() - warned_s > 1.0:
-                            warned_s = time.monotonic()
-                            print(f'twolink bag writer: {name}: no /tf for a bad message '
-                                  f'({err})', file=sys.stderr, flush=True)
+                    warning = transforms.take(name, stamp, data)
+                    if warning and time.monotonic() - warned_s > 1.0:
+                        warned_s = time.monotonic()
+                        print(f'twolink bag writer: {warning}', file=sys.stderr, flush=True)
                 continue
             command = pickle.loads(data)
             if writer is None and command[0] != 'open':
